@@ -1,0 +1,1 @@
+//! Wire types and the handshake of hmas.

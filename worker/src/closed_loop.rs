@@ -1,0 +1,46 @@
+//! The closed loop of the plant under full-state feedback u = −K x, with the 11 evaluation
+//! indices and the 4 actuator forces as outputs:
+//!
+//!   ẋ = (A − B_u K) x + B_ω ω,   [y; u] = [C − D_u K; −K] x + [D_ω; 0] ω.
+
+use crate::model::{Plant, N_U, N_W, N_X, N_Y};
+use faer::Mat;
+
+/// Outputs of the closed loop: 11 indices then 4 forces.
+pub const N_OUT_CL: usize = N_Y + N_U;
+
+/// RMS of the 11 indices and of the 4 actuator forces.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Rms {
+    pub y: [f64; N_Y],
+    pub u: [f64; N_U],
+}
+
+impl Rms {
+    pub fn from_mean_squares(ms: &[f64; N_OUT_CL]) -> Self {
+        Rms { y: std::array::from_fn(|j| ms[j].sqrt()), u: std::array::from_fn(|i| ms[N_Y + i].sqrt()) }
+    }
+    pub fn is_finite(&self) -> bool {
+        self.y.iter().chain(&self.u).all(|v| v.is_finite())
+    }
+}
+
+#[derive(Debug, Clone)]
+pub struct ClosedLoop {
+    pub a: Mat<f64>,
+    /// Input map of ω = [q_1..q_4, F_h1..F_h4].
+    pub b: Mat<f64>,
+    pub c: Mat<f64>,
+    pub d: Mat<f64>,
+    pub k: Mat<f64>,
+}
+
+impl ClosedLoop {
+    pub fn new(plant: &Plant, k: &Mat<f64>) -> Self {
+        let a = &plant.a - &plant.b_u * k;
+        let cy = &plant.c - &plant.d_u * k;
+        let c = Mat::from_fn(N_OUT_CL, N_X, |i, j| if i < N_Y { cy[(i, j)] } else { -k[(i - N_Y, j)] });
+        let d = Mat::from_fn(N_OUT_CL, N_W, |i, j| if i < N_Y { plant.d_w[(i, j)] } else { 0.0 });
+        ClosedLoop { a, b: plant.b_w.clone(), c, d, k: k.clone() }
+    }
+}

@@ -1,0 +1,82 @@
+//! The paper's comparison (Tables 3 and 4): passive, Skyhook, LQR without GA (Bryson's rule)
+//! and optionally an LQR with given weights, on one scenario with one evaluator.
+
+use crate::closed_loop::Rms;
+use crate::config::{Config, EvaluatorKind, ScenarioKind, N_OUT};
+use crate::control::{bryson_weights, passive_gain, skyhook_gain, ControllerKind, Weights};
+use crate::evaluator::{EvalError, Evaluator};
+use crate::model::Plant;
+use crate::stationary::Stationary;
+use faer::Mat;
+
+/// One controller's column.
+#[derive(Debug, Clone)]
+pub struct Column {
+    pub kind: ControllerKind,
+    pub rms: Rms,
+    /// (RMS_passive − RMS) / RMS_passive in %, positive = better.
+    pub improvement: [f64; N_OUT],
+    pub gain: Mat<f64>,
+}
+
+#[derive(Debug, Clone)]
+pub struct Comparison {
+    pub scenario: ScenarioKind,
+    pub evaluator: EvaluatorKind,
+    pub columns: Vec<Column>,
+    pub bryson: Weights,
+}
+
+/// The Bryson ("LQR without GA") weights: y_ref is the passive stationary RMS on the random
+/// road, whatever scenario is evaluated, so that one controller is compared on both roads.
+pub fn bryson_for(cfg: &Config) -> Result<Weights, EvalError> {
+    let st = Evaluator::new(cfg, EvaluatorKind::Stationary, ScenarioKind::Random)?;
+    Ok(bryson_weights(&st.passive.y, cfg.control.u_ref))
+}
+
+/// The gains of the compared controllers.
+pub fn gains(
+    cfg: &Config,
+    plant: &Plant,
+    bryson: &Weights,
+    weights: Option<&Weights>,
+    ev: &Evaluator,
+) -> Result<Vec<(ControllerKind, Mat<f64>)>, EvalError> {
+    let mut out = vec![
+        (ControllerKind::Passive, passive_gain()),
+        (ControllerKind::Skyhook, skyhook_gain(plant, cfg.control.c_sky)),
+        (ControllerKind::LqrBryson, ev.lqr(bryson)?.k),
+    ];
+    if let Some(w) = weights {
+        out.push((ControllerKind::LqrWeights, ev.lqr(w)?.k));
+    }
+    Ok(out)
+}
+
+pub fn compare(
+    cfg: &Config,
+    scenario: ScenarioKind,
+    kind: EvaluatorKind,
+    weights: Option<&Weights>,
+) -> Result<Comparison, EvalError> {
+    let bryson = bryson_for(cfg)?;
+    let ev = Evaluator::new(cfg, kind, scenario)?;
+    let mut columns = Vec::new();
+    for (k, gain) in gains(cfg, &ev.plant, &bryson, weights, &ev)? {
+        let poles = Stationary::poles(&crate::closed_loop::ClosedLoop::new(&ev.plant, &gain))?;
+        if poles.iter().any(|p| p.0 >= 0.0) {
+            return Err(EvalError::Response(crate::linalg::LinalgError::NotFinite));
+        }
+        let rms = ev.rms_for_gain(&gain, Some(&poles))?;
+        let improvement = std::array::from_fn(|j| {
+            let p = ev.passive.y[j];
+            if p == 0.0 {
+                0.0
+            } else {
+                100.0 * (p - rms.y[j]) / p
+            }
+        });
+        columns.push(Column { kind: k, rms, improvement, gain });
+    }
+    Ok(Comparison { scenario, evaluator: kind, columns, bryson })
+}

@@ -1,0 +1,130 @@
+//! Controllers (SPEC §4). Every controller is a full-state feedback u = −K x (K is 4×22), so
+//! one closed-loop evaluator serves passive, Skyhook and every LQR alike.
+
+use crate::config::{N_OUT, N_WEIGHTS};
+use crate::model::{Plant, N_U, N_X};
+use crate::riccati::{care, CareError, CareSolution};
+use faer::Mat;
+
+/// The 15 LQR weights: p_1..p_11 on the outputs y, then s_1..s_4 on the controls.
+pub type Weights = [f64; N_WEIGHTS];
+
+/// The controllers compared in the paper's tables.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ControllerKind {
+    Passive,
+    Skyhook,
+    LqrBryson,
+    LqrWeights,
+}
+
+impl ControllerKind {
+    pub fn name(self) -> &'static str {
+        match self {
+            ControllerKind::Passive => "passive",
+            ControllerKind::Skyhook => "skyhook",
+            ControllerKind::LqrBryson => "lqr_bryson",
+            ControllerKind::LqrWeights => "lqr_weights",
+        }
+    }
+    pub fn title(self) -> &'static str {
+        match self {
+            ControllerKind::Passive => "Uncontrolled",
+            ControllerKind::Skyhook => "Skyhook",
+            ControllerKind::LqrBryson => "LQR without GA",
+            ControllerKind::LqrWeights => "LQR (weights)",
+        }
+    }
+}
+
+/// u = 0.
+pub fn passive_gain() -> Mat<f64> {
+    Mat::zeros(N_U, N_X)
+}
+
+/// Skyhook (Eq. 36): F_u,i = −c_sky ż_s,i with ż_s,i the body-corner velocity.
+pub fn skyhook_gain(plant: &Plant, c_sky: f64) -> Mat<f64> {
+    plant.corner_velocity_rows() * c_sky
+}
+
+/// The LQR data of output weighting (Eq. 31–33), with the weight-independent products cached.
+#[derive(Debug, Clone)]
+pub struct LqrDesign {
+    a: Mat<f64>,
+    b: Mat<f64>,
+    c: Mat<f64>,
+    d: Mat<f64>,
+}
+
+impl LqrDesign {
+    pub fn new(plant: &Plant) -> Self {
+        LqrDesign { a: plant.a.clone(), b: plant.b_u.clone(), c: plant.c.clone(), d: plant.d_u.clone() }
+    }
+
+    /// Q_c = Cᵀ Q C, R_c = D_uᵀ Q D_u + R, N_c = Cᵀ Q D_u for Q = diag(p), R = diag(s).
+    pub fn weighting(&self, w: &Weights) -> (Mat<f64>, Mat<f64>, Mat<f64>) {
+        let p = &w[..N_OUT];
+        let s = &w[N_OUT..];
+        let qc_half = Mat::from_fn(N_OUT, N_X, |i, j| self.c[(i, j)] * p[i]); // Q C
+        let qd = Mat::from_fn(N_OUT, N_U, |i, j| self.d[(i, j)] * p[i]); // Q D
+        let qc = self.c.transpose() * &qc_half;
+        let mut rc = self.d.transpose() * &qd;
+        for (i, si) in s.iter().enumerate() {
+            rc[(i, i)] += si;
+        }
+        let nc = self.c.transpose() * &qd;
+        (qc, rc, nc)
+    }
+
+    /// K = lqr(A, B_u, Q_c, R_c, N_c), checked.
+    pub fn solve(&self, w: &Weights) -> Result<CareSolution, CareError> {
+        let (q, r, n) = self.weighting(w);
+        care(self.a.as_ref(), self.b.as_ref(), q.as_ref(), r.as_ref(), Some(n.as_ref()))
+    }
+}
+
+/// Bryson's rule (SPEC §4): p_j = 1/y_ref,j², s_i = 1/u_ref², scaled so the smallest weight is 1.
+pub fn bryson_weights(y_ref: &[f64; N_OUT], u_ref: f64) -> Weights {
+    let mut w = [0.0; N_WEIGHTS];
+    for j in 0..N_OUT {
+        w[j] = 1.0 / (y_ref[j] * y_ref[j]);
+    }
+    for i in 0..N_U {
+        w[N_OUT + i] = 1.0 / (u_ref * u_ref);
+    }
+    let min = w.iter().copied().fold(f64::INFINITY, f64::min);
+    w.map(|x| x / min)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::Config;
+
+    #[test]
+    fn bryson_scaling_and_common_factor() {
+        let y = [1.0, 1e-4, 1e-4, 1e-4, 1e-4, 900.0, 900.0, 900.0, 900.0, 1.7, 0.75];
+        let w = bryson_weights(&y, 1000.0);
+        let min = w.iter().copied().fold(f64::INFINITY, f64::min);
+        assert_eq!(min, 1.0);
+        // A common factor of the weights leaves K unchanged.
+        let plant = Plant::from_config(&Config::default()).unwrap();
+        let d = LqrDesign::new(&plant);
+        let k1 = d.solve(&w).unwrap().k;
+        let k2 = d.solve(&w.map(|x| x * 1e3)).unwrap().k;
+        let rel = (&k1 - &k2).norm_l2() / k1.norm_l2();
+        assert!(rel < 1e-8, "{rel}");
+    }
+
+    #[test]
+    fn skyhook_gain_is_corner_velocity() {
+        let cfg = Config::default();
+        let plant = Plant::from_config(&cfg).unwrap();
+        let k = skyhook_gain(&plant, 2000.0);
+        // Corner 1 (front-left): ż_s + (d/2) φ̇ − l_f θ̇.
+        assert_eq!(k[(0, 11)], 2000.0);
+        assert!((k[(0, 12)] - 2000.0 * 0.775).abs() < 1e-12);
+        assert!((k[(0, 13)] + 2000.0 * 0.795).abs() < 1e-12);
+        assert_eq!(k[(0, 0)], 0.0);
+    }
+}

@@ -1,0 +1,223 @@
+//! The fitness of a weight set (SPEC §5–6), the single entry point the GA and the workers call:
+//! weights → Q_c, R_c, N_c → K (checked CARE) → closed loop → RMS → ratios, H, feasibility.
+//!
+//! Everything that does not depend on the weights (plant, road, passive reference) is built
+//! once in `Evaluator::new`, so `evaluate` is cheap to call 20 000 times.
+
+use crate::closed_loop::{ClosedLoop, Rms};
+use crate::config::{Config, ConfigError, EvaluatorKind, Fitness, Penalty, ScenarioKind, N_OUT};
+use crate::control::{passive_gain, LqrDesign, Weights};
+use crate::linalg::LinalgError;
+use crate::model::{Plant, N_U};
+use crate::riccati::{CareError, CareSolution};
+use crate::road::{steps_for, Bump, RandomRoad, RoadSpectrum};
+use crate::stationary::Stationary;
+use crate::timedomain::{Start, TimeDomain};
+use crate::umf::Umf;
+use faer::Mat;
+
+/// Fitness given to a candidate whose Riccati solve or simulation failed: worse than any
+/// feasible or merely infeasible candidate, finite so that every GA operator still works.
+pub const FAILED_FITNESS: f64 = 1.0e6;
+
+/// How an evaluation ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(u32)]
+pub enum Status {
+    Ok = 0,
+    /// The Riccati solve returned no checked stabilising solution.
+    CareFailed = 1,
+    /// The closed-loop response could not be computed (non-finite values).
+    ResponseFailed = 2,
+}
+
+impl Status {
+    pub fn from_code(c: u32) -> Option<Self> {
+        match c {
+            0 => Some(Status::Ok),
+            1 => Some(Status::CareFailed),
+            2 => Some(Status::ResponseFailed),
+            _ => None,
+        }
+    }
+    pub fn name(self) -> &'static str {
+        match self {
+            Status::Ok => "ok",
+            Status::CareFailed => "care_failed",
+            Status::ResponseFailed => "response_failed",
+        }
+    }
+}
+
+/// The result of one fitness evaluation.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Outcome {
+    pub status: Status,
+    /// RMS of the 11 indices (NaN when the evaluation failed).
+    pub rms: [f64; N_OUT],
+    /// RMS / passive RMS.
+    pub ratios: [f64; N_OUT],
+    /// RMS of the four actuator forces, N.
+    pub force_rms: [f64; N_U],
+    /// H = Σ w_j ratio_j (Eq. 34).
+    pub h: f64,
+    /// Σ_j max(0, ratio_j / c_j − 1) (Eq. 35).
+    pub violation: f64,
+    pub feasible: bool,
+    /// What the GA minimises: H when feasible, penalised otherwise.
+    pub fitness: f64,
+}
+
+impl Outcome {
+    pub fn failed(status: Status) -> Self {
+        Outcome {
+            status,
+            rms: [f64::NAN; N_OUT],
+            ratios: [f64::NAN; N_OUT],
+            force_rms: [f64::NAN; N_U],
+            h: f64::NAN,
+            violation: f64::INFINITY,
+            feasible: false,
+            fitness: FAILED_FITNESS,
+        }
+    }
+}
+
+/// Why an evaluator could not be built or a response computed.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum EvalError {
+    #[error(transparent)]
+    Config(#[from] ConfigError),
+    #[error("Riccati: {0}")]
+    Care(#[from] CareError),
+    #[error("closed-loop response: {0}")]
+    Response(#[from] LinalgError),
+}
+
+/// The RMS calculator behind an evaluator.
+#[derive(Debug, Clone)]
+pub enum Response {
+    Stationary(Stationary),
+    Time(TimeDomain),
+}
+
+impl Response {
+    /// Builds the scenario's response calculator (the random road is generated here, once).
+    pub fn new(cfg: &Config, kind: EvaluatorKind, scenario: ScenarioKind) -> Result<Self, EvalError> {
+        let e = &cfg.evaluator;
+        match (kind, scenario) {
+            (EvaluatorKind::Stationary, ScenarioKind::Random) => {
+                let v = cfg.scenario.random.v_kmh / 3.6;
+                Ok(Response::Stationary(Stationary {
+                    spectrum: RoadSpectrum::from_config(cfg, v),
+                    f_min: e.f_min,
+                    f_max: e.f_max,
+                    points_per_decade: e.points_per_decade,
+                }))
+            }
+            (EvaluatorKind::Stationary, ScenarioKind::Bump) => Err(ConfigError(
+                "the stationary evaluator applies to the random road only; use --evaluator time for the bump"
+                    .into(),
+            )
+            .into()),
+            (EvaluatorKind::Time, scenario) => {
+                let (road, start, v) = match scenario {
+                    ScenarioKind::Random => {
+                        let s = &cfg.scenario.random;
+                        let v = s.v_kmh / 3.6;
+                        let steps = steps_for(s.duration, e.dt);
+                        let road = RandomRoad::generate(RoadSpectrum::from_config(cfg, v), e.dt, steps, s.seed);
+                        (road.samples(steps), Start::Equilibrium, v)
+                    }
+                    ScenarioKind::Bump => {
+                        let b = Bump::from_config(cfg);
+                        let steps = steps_for(cfg.scenario.bump.duration, e.dt);
+                        (b.samples(e.dt, steps), Start::Rest, b.v)
+                    }
+                };
+                let umf = if e.umf_harmonics { Some((Umf::new(&cfg.motor), v)) } else { None };
+                Ok(Response::Time(TimeDomain { road, start, umf }))
+            }
+        }
+    }
+
+    /// RMS of a closed loop; `poles` are its poles when already known.
+    pub fn rms(&self, cl: &ClosedLoop, poles: Option<&[(f64, f64)]>) -> Result<Rms, LinalgError> {
+        match self {
+            Response::Stationary(s) => s.rms(cl, poles),
+            Response::Time(t) => t.rms(cl),
+        }
+    }
+}
+
+/// Fitness evaluator for one (config, evaluator kind, scenario).
+#[derive(Debug, Clone)]
+pub struct Evaluator {
+    pub plant: Plant,
+    pub design: LqrDesign,
+    pub response: Response,
+    /// Passive RMS: the reference of every ratio.
+    pub passive: Rms,
+    pub fitness: Fitness,
+}
+
+impl Evaluator {
+    /// The GA's evaluator: kind and scenario from `[evaluator]`.
+    pub fn from_config(cfg: &Config) -> Result<Self, EvalError> {
+        Self::new(cfg, cfg.evaluator.kind, cfg.evaluator.scenario)
+    }
+
+    pub fn new(cfg: &Config, kind: EvaluatorKind, scenario: ScenarioKind) -> Result<Self, EvalError> {
+        let plant = Plant::from_config(cfg)?;
+        let design = LqrDesign::new(&plant);
+        let response = Response::new(cfg, kind, scenario)?;
+        let passive = response.rms(&ClosedLoop::new(&plant, &passive_gain()), None)?;
+        Ok(Evaluator { plant, design, response, passive, fitness: cfg.fitness.clone() })
+    }
+
+    /// The checked LQR solution of a weight set.
+    pub fn lqr(&self, w: &Weights) -> Result<CareSolution, CareError> {
+        self.design.solve(w)
+    }
+
+    /// RMS of the closed loop under gain K.
+    pub fn rms_for_gain(&self, k: &Mat<f64>, poles: Option<&[(f64, f64)]>) -> Result<Rms, LinalgError> {
+        self.response.rms(&ClosedLoop::new(&self.plant, k), poles)
+    }
+
+    /// The fitness of one weight set. Never panics; failures are a status.
+    pub fn evaluate(&self, w: &Weights) -> Outcome {
+        if !w.iter().all(|x| x.is_finite() && *x > 0.0) {
+            return Outcome::failed(Status::CareFailed);
+        }
+        let sol = match self.lqr(w) {
+            Ok(s) => s,
+            Err(_) => return Outcome::failed(Status::CareFailed),
+        };
+        match self.rms_for_gain(&sol.k, Some(&sol.closed_loop_poles)) {
+            Ok(rms) => self.score(&rms),
+            Err(_) => Outcome::failed(Status::ResponseFailed),
+        }
+    }
+
+    /// Ratios, H, constraints and the penalised fitness of an RMS result.
+    pub fn score(&self, rms: &Rms) -> Outcome {
+        let f = &self.fitness;
+        let ratios: [f64; N_OUT] = std::array::from_fn(|j| rms.y[j] / self.passive.y[j]);
+        let h: f64 = (0..N_OUT).map(|j| f.w[j] * ratios[j]).sum();
+        let violation: f64 = (0..N_OUT).map(|j| (ratios[j] / f.c[j] - 1.0).max(0.0)).sum();
+        let feasible = violation == 0.0;
+        // Any feasible H is at most Σ w_j c_j; infeasible candidates rank above that.
+        let h_cap: f64 = (0..N_OUT).map(|j| f.w[j] * f.c[j]).sum();
+        let fitness = if feasible {
+            h
+        } else {
+            match f.penalty {
+                Penalty::Paper => h_cap + h + 100.0 * violation,
+                Penalty::Deb => h_cap + 1.0 + violation,
+            }
+        };
+        let fitness = fitness.min(FAILED_FITNESS * 0.5);
+        Outcome { status: Status::Ok, rms: rms.y, ratios, force_rms: rms.u, h, violation, feasible, fitness }
+    }
+}

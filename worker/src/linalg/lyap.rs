@@ -1,0 +1,172 @@
+//! Bartels–Stewart solution of the continuous Lyapunov equation Aᵀ X + X A = F from the real
+//! Schur form A = Z T Zᵀ (the Newton–Kleinman steps of the Riccati solver need one per step).
+//! The quasi-triangular equation Tᵀ Y + Y T = Zᵀ F Z is solved block by block (LAPACK dtrsyl
+//! is the model), each 1×1/2×2 block pair a Kronecker system of order ≤ 4.
+
+use super::schur::RealSchur;
+use super::{from_colmajor, to_colmajor, LinalgError};
+use faer::{Mat, MatRef};
+
+/// Diagonal block starts and sizes of a quasi-upper-triangular matrix (column-major n×n).
+pub fn blocks(t: &[f64], n: usize) -> Vec<(usize, usize)> {
+    let mut out = Vec::with_capacity(n);
+    let mut i = 0;
+    while i < n {
+        if i + 1 < n && t[(i + 1) + i * n] != 0.0 {
+            out.push((i, 2));
+            i += 2;
+        } else {
+            out.push((i, 1));
+            i += 1;
+        }
+    }
+    out
+}
+
+/// Solves Tᵀ Y + Y T = F for quasi-upper-triangular T (column-major), in place of F.
+pub fn solve_quasi_triangular(t: &[f64], n: usize, f: &mut [f64]) -> Result<(), LinalgError> {
+    let bl = blocks(t, n);
+    let tt = |i: usize, j: usize| t[i + j * n];
+    let scale = t.iter().fold(0.0f64, |m, v| m.max(v.abs())).max(f64::MIN_POSITIVE);
+    for &(k0, p) in &bl {
+        for &(l0, q) in &bl {
+            // rhs = F_kl − Σ_{i<k0} T_{i,k}ᵀ Y_{i,l} − Σ_{j<l0} Y_{k,j} T_{j,l}
+            let mut rhs = [0.0f64; 4];
+            for a in 0..p {
+                for b in 0..q {
+                    let (r, c) = (k0 + a, l0 + b);
+                    let mut s = f[r + c * n];
+                    for i in 0..k0 {
+                        s -= tt(i, r) * f[i + c * n];
+                    }
+                    for j in 0..l0 {
+                        s -= f[r + j * n] * tt(j, c);
+                    }
+                    rhs[a + b * p] = s;
+                }
+            }
+            // Kronecker system (I_q ⊗ T_kkᵀ + T_llᵀ ⊗ I_p) vec(Y) = vec(rhs), order p·q.
+            let m = p * q;
+            let mut mat = [[0.0f64; 4]; 4];
+            for b in 0..q {
+                for a in 0..p {
+                    let row = a + b * p;
+                    for a2 in 0..p {
+                        mat[row][a2 + b * p] += tt(k0 + a2, k0 + a);
+                    }
+                    for b2 in 0..q {
+                        mat[row][a + b2 * p] += tt(l0 + b2, l0 + b);
+                    }
+                }
+            }
+            let y = solve_small(&mut mat, &mut rhs, m, scale)?;
+            for a in 0..p {
+                for b in 0..q {
+                    f[(k0 + a) + (l0 + b) * n] = y[a + b * p];
+                }
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Gaussian elimination with complete pivoting on an m×m system (m ≤ 4).
+fn solve_small(
+    mat: &mut [[f64; 4]; 4],
+    rhs: &mut [f64; 4],
+    m: usize,
+    scale: f64,
+) -> Result<[f64; 4], LinalgError> {
+    let mut perm = [0usize, 1, 2, 3];
+    for k in 0..m {
+        let (mut pi, mut pj, mut best) = (k, k, 0.0);
+        for i in k..m {
+            for j in k..m {
+                if mat[i][j].abs() > best {
+                    best = mat[i][j].abs();
+                    pi = i;
+                    pj = j;
+                }
+            }
+        }
+        // Only a pivot at the level of rounding of the largest entry squared counts as singular:
+        // a slow closed-loop pole (λ_i + λ_j ≈ −1e-3) next to fast ones (|T| ≈ 1e13) is a
+        // legitimate, well-posed case, and the caller checks the result (Newton's residual).
+        if best <= f64::EPSILON * f64::EPSILON * scale || !best.is_finite() {
+            return Err(LinalgError::SingularSylvester);
+        }
+        mat.swap(k, pi);
+        rhs.swap(k, pi);
+        for row in mat.iter_mut() {
+            row.swap(k, pj);
+        }
+        perm.swap(k, pj);
+        for i in k + 1..m {
+            let l = mat[i][k] / mat[k][k];
+            for j in k..m {
+                mat[i][j] -= l * mat[k][j];
+            }
+            rhs[i] -= l * rhs[k];
+        }
+    }
+    let mut z = [0.0f64; 4];
+    for k in (0..m).rev() {
+        let mut s = rhs[k];
+        for j in k + 1..m {
+            s -= mat[k][j] * z[j];
+        }
+        z[k] = s / mat[k][k];
+    }
+    let mut y = [0.0f64; 4];
+    for k in 0..m {
+        y[perm[k]] = z[k];
+    }
+    Ok(y)
+}
+
+/// Solves Aᵀ X + X A = F given the real Schur form of A.
+pub fn lyapunov(schur: &RealSchur, f: MatRef<'_, f64>) -> Result<Mat<f64>, LinalgError> {
+    let n = schur.n;
+    let z = from_colmajor(&schur.z, n, n);
+    let ft = z.transpose() * f * &z;
+    let mut fv = to_colmajor(ft.as_ref());
+    solve_quasi_triangular(&schur.t, n, &mut fv)?;
+    let y = from_colmajor(&fv, n, n);
+    Ok(&z * y * z.transpose())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::linalg::schur::real_schur;
+
+    fn lcg(seed: &mut u64) -> f64 {
+        *seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        ((*seed >> 11) as f64 / (1u64 << 53) as f64) - 0.5
+    }
+
+    #[test]
+    fn lyapunov_residual_on_random_stable_matrices() {
+        let mut s = 7u64;
+        for n in [1usize, 2, 3, 5, 8, 22] {
+            let a = Mat::from_fn(n, n, |i, j| lcg(&mut s) + if i == j { -(n as f64) } else { 0.0 });
+            let q = Mat::from_fn(n, n, |_, _| lcg(&mut s));
+            let q = &q * q.transpose();
+            let sch = real_schur(&to_colmajor(a.as_ref()), n).unwrap();
+            let x = lyapunov(&sch, q.as_ref()).unwrap();
+            let r = a.transpose() * &x + &x * &a - &q;
+            assert!(r.norm_l2() < 1e-12 * q.norm_l2().max(1.0), "n={n}: {}", r.norm_l2());
+            let asym = (&x - x.transpose()).norm_l2();
+            assert!(asym < 1e-12 * x.norm_l2(), "n={n}");
+        }
+    }
+
+    #[test]
+    fn singular_lyapunov_is_an_error() {
+        // A has eigenvalues ±1: λ_i + λ_j = 0 makes the equation singular.
+        let a = Mat::from_fn(2, 2, |i, j| if i == j { if i == 0 { 1.0 } else { -1.0 } } else { 0.0 });
+        let sch = real_schur(&to_colmajor(a.as_ref()), 2).unwrap();
+        let q = Mat::<f64>::identity(2, 2);
+        assert_eq!(lyapunov(&sch, q.as_ref()).unwrap_err(), LinalgError::SingularSylvester);
+    }
+}

@@ -1,0 +1,566 @@
+//! Continuous algebraic Riccati equation with cross term (SPEC §4):
+//!
+//!   Aᵀ X + X A − (X B + N) R⁻¹ (Bᵀ X + Nᵀ) + Q = 0,   K = R⁻¹ (Bᵀ X + Nᵀ).
+//!
+//! Route (Laub's Hamiltonian Schur method, made robust for weights spanning 15 decades):
+//! 1. Cholesky R = L Lᵀ removes R and the cross term: Â = A − B̂ N̂ᵀ, G = B̂ B̂ᵀ, Q̂ = Q − N̂ N̂ᵀ
+//!    with B̂ = B L⁻ᵀ, N̂ = N L⁻ᵀ.
+//! 2. Symplectic diagonal balancing (a state scaling x = D x̂ by powers of two) so that the
+//!    Hamiltonian's rows and columns have comparable norms; without it this model's weight box
+//!    fails almost everywhere.
+//! 3. Real Schur form of the Hamiltonian with the n stable eigenvalues reordered first; exactly n
+//!    must be stable, and U₁₁ of the stable basis must be well conditioned; X = U₂₁ U₁₁⁻¹.
+//! 4. Newton–Kleinman steps with the Benner–Byers exact line search polish X to rounding.
+//! 5. The relative residual is measured in the original (A, B, Q, R, N); closed-loop stability,
+//!    symmetry and finiteness are checked. Any failure is a typed error, never a panic.
+
+use crate::linalg::schur::real_schur;
+use crate::linalg::{all_finite, fro, from_colmajor, lyap, symmetrize, to_colmajor, LinalgError};
+use faer::linalg::solvers::{DenseSolveCore, Solve};
+use faer::{Mat, MatRef, Side};
+
+/// A stabilising solution and its checks.
+#[derive(Debug, Clone)]
+pub struct CareSolution {
+    /// The stabilising solution X (n×n, symmetric).
+    pub x: Mat<f64>,
+    /// The optimal gain K (m×n), u = −K x.
+    pub k: Mat<f64>,
+    /// Eigenvalues (re, im) of A − B K.
+    pub closed_loop_poles: Vec<(f64, f64)>,
+    /// ‖Res(X)‖_F / (‖Q‖_F + 2‖AᵀX‖_F + ‖(XB+N) R⁻¹ (BᵀX+Nᵀ)‖_F) in the original data.
+    pub residual: f64,
+    /// What float64 rounding of X alone makes of that residual:
+    /// eps ‖2|Aᵀ||X| + 2|X||B||K| + |N||K| + |Q|‖_F over the same denominator.
+    pub residual_floor: f64,
+    /// Newton–Kleinman steps taken after the Schur solve.
+    pub newton_steps: usize,
+}
+
+/// Why no stabilising solution was returned.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum CareError {
+    #[error("dimension mismatch: {0}")]
+    Dimension(String),
+    #[error("{0} has non-finite entries")]
+    NotFinite(&'static str),
+    #[error("{0} is not symmetric (relative asymmetry {1:.2e})")]
+    NotSymmetric(&'static str, f64),
+    #[error("R is singular (smallest eigenvalue of the Jacobi-scaled R is {0:.3e}): every control input needs a positive weight")]
+    SingularR(f64),
+    #[error("R is not positive definite (smallest eigenvalue of the Jacobi-scaled R is {0:.3e})")]
+    RNotPositiveDefinite(f64),
+    #[error("the Hamiltonian has eigenvalues on or near the imaginary axis ({stable} of {n} stable, min |Re λ| = {min_re:.3e}): a mode on the imaginary axis is uncontrollable or unobservable")]
+    ImaginaryAxis { stable: usize, n: usize, min_re: f64 },
+    #[error("(A, B) is not stabilisable: the stable invariant subspace has a singular first block (rcond {0:.3e}); an unstable mode is uncontrollable")]
+    NotStabilizable(f64),
+    #[error("the Schur decomposition failed: {0}")]
+    Schur(#[from] LinalgError),
+    #[error("the solution does not stabilise A − BK (max Re of the closed-loop poles {0:.3e})")]
+    Unstable(f64),
+    #[error("the solution is not accurate: relative residual {0:.3e} above the tolerance {1:.1e}")]
+    Residual(f64, f64),
+}
+
+impl From<crate::linalg::schur::SchurError> for CareError {
+    fn from(e: crate::linalg::schur::SchurError) -> Self {
+        CareError::Schur(e.into())
+    }
+}
+
+impl CareError {
+    /// A short machine-readable reason.
+    pub fn code(&self) -> &'static str {
+        match self {
+            CareError::Dimension(_) => "dimension",
+            CareError::NotFinite(_) => "not_finite",
+            CareError::NotSymmetric(..) => "not_symmetric",
+            CareError::SingularR(_) => "singular_r",
+            CareError::RNotPositiveDefinite(_) => "r_not_positive_definite",
+            CareError::ImaginaryAxis { .. } => "imaginary_axis",
+            CareError::NotStabilizable(_) => "not_stabilizable",
+            CareError::Schur(_) => "schur_failed",
+            CareError::Unstable(_) => "unstable",
+            CareError::Residual(..) => "residual",
+        }
+    }
+}
+
+/// Solver settings.
+#[derive(Debug, Clone, Copy)]
+pub struct CareOptions {
+    /// Accept a solution whose relative residual is at most this.
+    pub tolerance: f64,
+    /// At most this many Newton–Kleinman steps.
+    pub max_newton: usize,
+    /// Symplectic diagonal balancing of the Hamiltonian.
+    pub balance: bool,
+}
+
+impl Default for CareOptions {
+    fn default() -> Self {
+        CareOptions { tolerance: 1e-9, max_newton: 3, balance: true }
+    }
+}
+
+/// Solves the CARE with the default options.
+pub fn care(
+    a: MatRef<'_, f64>,
+    b: MatRef<'_, f64>,
+    q: MatRef<'_, f64>,
+    r: MatRef<'_, f64>,
+    n: Option<MatRef<'_, f64>>,
+) -> Result<CareSolution, CareError> {
+    care_with(a, b, q, r, n, CareOptions::default())
+}
+
+/// Solves the CARE.
+pub fn care_with(
+    a: MatRef<'_, f64>,
+    b: MatRef<'_, f64>,
+    q: MatRef<'_, f64>,
+    r: MatRef<'_, f64>,
+    n_cross: Option<MatRef<'_, f64>>,
+    opt: CareOptions,
+) -> Result<CareSolution, CareError> {
+    let n = a.nrows();
+    let m = b.ncols();
+    check_dims(a, b, q, r, n_cross)?;
+    for (name, mat) in [("A", a), ("B", b), ("Q", q), ("R", r)] {
+        if !all_finite(mat) {
+            return Err(CareError::NotFinite(name));
+        }
+    }
+    let zero_n = Mat::<f64>::zeros(n, m);
+    let nc = n_cross.unwrap_or(zero_n.as_ref());
+    if !all_finite(nc) {
+        return Err(CareError::NotFinite("N"));
+    }
+    let q = symmetric_copy("Q", q)?;
+    let r = symmetric_copy("R", r)?;
+    check_r(&r)?;
+
+    // 1. Cholesky of R and elimination of R and N.
+    let llt = r.llt(Side::Lower).map_err(|_| CareError::RNotPositiveDefinite(0.0))?;
+    let l = llt.L().to_owned();
+    // B̂ = B L⁻ᵀ  ⇔  L B̂ᵀ = Bᵀ.
+    let bh = solve_lower(&l, b.transpose()).transpose().to_owned();
+    let nh = solve_lower(&l, nc.transpose()).transpose().to_owned();
+    let ah = a - &bh * nh.transpose();
+    let g = &bh * bh.transpose();
+    let mut qh = &q - &nh * nh.transpose();
+    symmetrize(&mut qh);
+
+    // 2. Balancing: x = D x̂; Â ← D⁻¹ Â D, G ← D⁻¹ G D⁻¹, Q̂ ← D Q̂ D.
+    let d = if opt.balance { symplectic_balance(&ah, &g, &qh) } else { vec![1.0; n] };
+    let as_ = Mat::from_fn(n, n, |i, j| ah[(i, j)] * d[j] / d[i]);
+    let gs = Mat::from_fn(n, n, |i, j| g[(i, j)] / (d[i] * d[j]));
+    let qs = Mat::from_fn(n, n, |i, j| qh[(i, j)] * d[i] * d[j]);
+
+    // 3. Hamiltonian Schur solve, back in the original coordinates: X = D⁻¹ X̂ D⁻¹.
+    let xs = hamiltonian_solution(&as_, &gs, &qs)?;
+    let mut x = Mat::from_fn(n, n, |i, j| xs[(i, j)] / (d[i] * d[j]));
+    symmetrize(&mut x);
+    let gain = |x: &Mat<f64>| llt.solve(b.transpose() * x + nc.transpose());
+    let mut k = gain(&x);
+    let mut res = residual_matrix(a, b, q.as_ref(), nc, &x, &k);
+    let mut rel = relative(a, q.as_ref(), &x, b, nc, &k, &res);
+
+    // 4. Newton–Kleinman with line search. The residual is formed from the original data (no
+    //    cancellation in Q − N R⁻¹ Nᵀ), the Lyapunov equation is solved in the balanced
+    //    coordinates, where it is well scaled: D Res D is the balanced residual.
+    let mut steps = 0;
+    for _ in 0..opt.max_newton {
+        if !(rel > 1e-15) {
+            break;
+        }
+        let acl = a - b * &k;
+        let acl_s = Mat::from_fn(n, n, |i, j| acl[(i, j)] * d[j] / d[i]);
+        let sch = real_schur(&to_colmajor(acl_s.as_ref()), n)?;
+        if sch.eigenvalues().iter().any(|e| e.0 >= 0.0) {
+            break; // Newton–Kleinman needs a stabilising iterate
+        }
+        let neg_res_s = Mat::from_fn(n, n, |i, j| -res[(i, j)] * d[i] * d[j]);
+        let delta_s = match lyap::lyapunov(&sch, neg_res_s.as_ref()) {
+            Ok(dx) => dx,
+            Err(_) => break,
+        };
+        let delta = Mat::from_fn(n, n, |i, j| delta_s[(i, j)] / (d[i] * d[j]));
+        let bd = bh.transpose() * &delta; // B̂ᵀ Δ, so Δ G Δ = (B̂ᵀΔ)ᵀ (B̂ᵀΔ)
+        let v = bd.transpose() * &bd;
+        let t = line_search(&res, &v);
+        let mut x_new = &x + &delta * t;
+        symmetrize(&mut x_new);
+        let k_new = gain(&x_new);
+        let res_new = residual_matrix(a, b, q.as_ref(), nc, &x_new, &k_new);
+        let rel_new = relative(a, q.as_ref(), &x_new, b, nc, &k_new, &res_new);
+        if !(rel_new < rel) {
+            break;
+        }
+        steps += 1;
+        x = x_new;
+        k = k_new;
+        res = res_new;
+        rel = rel_new;
+    }
+    if !all_finite(x.as_ref()) {
+        return Err(CareError::NotFinite("X"));
+    }
+    if !all_finite(k.as_ref()) {
+        return Err(CareError::NotFinite("K"));
+    }
+    // 5. Checks in the original data.
+    let acl = a - b * &k;
+    let poles = real_schur(&to_colmajor(acl.as_ref()), n)?.eigenvalues();
+    let max_re = poles.iter().map(|p| p.0).fold(f64::NEG_INFINITY, f64::max);
+    if max_re >= 0.0 {
+        return Err(CareError::Unstable(max_re));
+    }
+    let residual = rel;
+    let floor = rounding_floor(a, b, q.as_ref(), nc, &x, &k);
+    // The residual cannot be evaluated below its rounding floor in float64: a solution at
+    // that floor is as accurate as the data allow.
+    let tol = opt.tolerance.max(100.0 * floor);
+    if !(residual <= tol) {
+        return Err(CareError::Residual(residual, tol));
+    }
+    Ok(CareSolution { x, k, closed_loop_poles: poles, residual, residual_floor: floor, newton_steps: steps })
+}
+
+fn check_dims(
+    a: MatRef<'_, f64>,
+    b: MatRef<'_, f64>,
+    q: MatRef<'_, f64>,
+    r: MatRef<'_, f64>,
+    nc: Option<MatRef<'_, f64>>,
+) -> Result<(), CareError> {
+    let n = a.nrows();
+    let m = b.ncols();
+    let err = |s: String| Err(CareError::Dimension(s));
+    if a.ncols() != n || n == 0 {
+        return err(format!("A must be square and non-empty, got {}×{}", a.nrows(), a.ncols()));
+    }
+    if b.nrows() != n || m == 0 {
+        return err(format!("B must be {n}×m with m ≥ 1, got {}×{}", b.nrows(), b.ncols()));
+    }
+    if q.nrows() != n || q.ncols() != n {
+        return err(format!("Q must be {n}×{n}, got {}×{}", q.nrows(), q.ncols()));
+    }
+    if r.nrows() != m || r.ncols() != m {
+        return err(format!("R must be {m}×{m}, got {}×{}", r.nrows(), r.ncols()));
+    }
+    if let Some(nc) = nc {
+        if nc.nrows() != n || nc.ncols() != m {
+            return err(format!("N must be {n}×{m}, got {}×{}", nc.nrows(), nc.ncols()));
+        }
+    }
+    Ok(())
+}
+
+fn symmetric_copy(name: &'static str, m: MatRef<'_, f64>) -> Result<Mat<f64>, CareError> {
+    let mut s = m.to_owned();
+    let asym = fro((m - m.transpose()).as_ref());
+    let scale = fro(m).max(f64::MIN_POSITIVE);
+    if asym > 1e-10 * scale {
+        return Err(CareError::NotSymmetric(name, asym / scale));
+    }
+    symmetrize(&mut s);
+    Ok(s)
+}
+
+/// R must be symmetric positive definite; judged after Jacobi scaling so that weights spanning
+/// many decades on the diagonal are not mistaken for singularity.
+fn check_r(r: &Mat<f64>) -> Result<(), CareError> {
+    let m = r.nrows();
+    for i in 0..m {
+        if r[(i, i)] == 0.0 {
+            return Err(CareError::SingularR(0.0));
+        }
+        if r[(i, i)] < 0.0 {
+            return Err(CareError::RNotPositiveDefinite(r[(i, i)]));
+        }
+    }
+    let s: Vec<f64> = (0..m).map(|i| r[(i, i)].sqrt()).collect();
+    let rs = Mat::from_fn(m, m, |i, j| r[(i, j)] / (s[i] * s[j]));
+    let ev = rs
+        .self_adjoint_eigenvalues(Side::Lower)
+        .map_err(|_| CareError::RNotPositiveDefinite(f64::NAN))?;
+    let min = ev.iter().copied().fold(f64::INFINITY, f64::min);
+    if min.abs() <= 1e2 * m as f64 * f64::EPSILON {
+        return Err(CareError::SingularR(min));
+    }
+    if min < 0.0 {
+        return Err(CareError::RNotPositiveDefinite(min));
+    }
+    Ok(())
+}
+
+/// Solves L Y = B for lower-triangular L.
+fn solve_lower(l: &Mat<f64>, b: MatRef<'_, f64>) -> Mat<f64> {
+    let (m, c) = (l.nrows(), b.ncols());
+    let mut y = b.to_owned();
+    for col in 0..c {
+        for i in 0..m {
+            let mut s = y[(i, col)];
+            for k in 0..i {
+                s -= l[(i, k)] * y[(k, col)];
+            }
+            y[(i, col)] = s / l[(i, i)];
+        }
+    }
+    y
+}
+
+/// Symplectic diagonal balancing (powers of two) of H = [[Â, −G], [−Q̂, −Âᵀ]]: scaling d_i
+/// by f multiplies Â's column i and Q̂'s row/column i by f and divides Â's row i and G's
+/// row/column i by f; iterate until the two sides balance (Parlett–Reinsch, Benner 2001).
+fn symplectic_balance(a: &Mat<f64>, g: &Mat<f64>, q: &Mat<f64>) -> Vec<f64> {
+    let n = a.nrows();
+    let mut d = vec![1.0f64; n];
+    for _sweep in 0..60 {
+        let mut changed = false;
+        for i in 0..n {
+            let mut c = 0.0; // scales with f
+            let mut r = 0.0; // scales with 1/f
+            for j in 0..n {
+                if j != i {
+                    c += (a[(j, i)] * d[i] / d[j]).abs();
+                    r += (a[(i, j)] * d[j] / d[i]).abs();
+                }
+                c += (q[(j, i)] * d[i] * d[j]).abs();
+                r += (g[(i, j)] / (d[i] * d[j])).abs();
+            }
+            if c == 0.0 || r == 0.0 || !c.is_finite() || !r.is_finite() {
+                continue;
+            }
+            let f = (r / c).sqrt();
+            let e = f.log2().round();
+            if e == 0.0 {
+                continue;
+            }
+            let f = 2f64.powf(e);
+            if c * f + r / f < 0.95 * (c + r) {
+                d[i] *= f;
+                changed = true;
+            }
+        }
+        if !changed {
+            break;
+        }
+    }
+    d
+}
+
+/// X = U₂₁ U₁₁⁻¹ from the ordered real Schur form of the Hamiltonian.
+fn hamiltonian_solution(a: &Mat<f64>, g: &Mat<f64>, q: &Mat<f64>) -> Result<Mat<f64>, CareError> {
+    let n = a.nrows();
+    let nn = 2 * n;
+    let h = Mat::from_fn(nn, nn, |i, j| match (i < n, j < n) {
+        (true, true) => a[(i, j)],
+        (true, false) => -g[(i, j - n)],
+        (false, true) => -q[(i - n, j)],
+        (false, false) => -a[(j - n, i - n)],
+    });
+    let mut sch = real_schur(&to_colmajor(h.as_ref()), nn)?;
+    let ev = sch.eigenvalues();
+    let hnorm = fro(h.as_ref());
+    let min_re = ev.iter().map(|e| e.0.abs()).fold(f64::INFINITY, f64::min);
+    let stable = ev.iter().filter(|e| e.0 < 0.0).count();
+    if stable != n || min_re <= 1e2 * nn as f64 * f64::EPSILON * hnorm {
+        return Err(CareError::ImaginaryAxis { stable, n: nn, min_re });
+    }
+    let lead = sch.reorder(|re, _| re < 0.0)?;
+    if lead != n {
+        return Err(CareError::ImaginaryAxis { stable: lead, n: nn, min_re });
+    }
+    let z = from_colmajor(&sch.z, nn, nn);
+    let u11 = z.as_ref().submatrix(0, 0, n, n).to_owned();
+    let u21 = z.as_ref().submatrix(n, 0, n, n).to_owned();
+    let lu = u11.partial_piv_lu();
+    let inv = lu.inverse();
+    let rcond = 1.0 / (norm1(&u11) * norm1(&inv));
+    if !(rcond > 1e3 * f64::EPSILON) || !all_finite(inv.as_ref()) {
+        let rcond = if rcond.is_finite() { rcond } else { 0.0 };
+        return Err(CareError::NotStabilizable(rcond));
+    }
+    // X U₁₁ = U₂₁  ⇔  U₁₁ᵀ Xᵀ = U₂₁ᵀ.
+    let xt = lu.solve_transpose(u21.transpose());
+    let mut x = xt.transpose().to_owned();
+    symmetrize(&mut x);
+    if !all_finite(x.as_ref()) {
+        return Err(CareError::NotFinite("X"));
+    }
+    Ok(x)
+}
+
+/// 1-norm; NaN if any entry is NaN (so a singular inverse cannot pass a condition check).
+fn norm1(m: &Mat<f64>) -> f64 {
+    let mut best = 0.0f64;
+    for j in 0..m.ncols() {
+        let s: f64 = (0..m.nrows()).map(|i| m[(i, j)].abs()).sum();
+        if s.is_nan() {
+            return f64::NAN;
+        }
+        best = best.max(s);
+    }
+    best
+}
+
+/// Res(X) = AᵀX + XA − (XB + N) K + Q with K = R⁻¹(BᵀX + Nᵀ), symmetrised.
+fn residual_matrix(
+    a: MatRef<'_, f64>,
+    b: MatRef<'_, f64>,
+    q: MatRef<'_, f64>,
+    nc: MatRef<'_, f64>,
+    x: &Mat<f64>,
+    k: &Mat<f64>,
+) -> Mat<f64> {
+    let ax = a.transpose() * x;
+    let quad = (x * b + nc) * k;
+    let mut r = &ax + ax.transpose() - &quad + q;
+    symmetrize(&mut r);
+    r
+}
+
+/// The relative residual of NOTES.md: ‖Res‖ / (‖Q‖ + 2‖AᵀX‖ + ‖(XB+N)K‖).
+fn relative(
+    a: MatRef<'_, f64>,
+    q: MatRef<'_, f64>,
+    x: &Mat<f64>,
+    b: MatRef<'_, f64>,
+    nc: MatRef<'_, f64>,
+    k: &Mat<f64>,
+    res: &Mat<f64>,
+) -> f64 {
+    fro(res.as_ref()) / denominator(a, q, x, b, nc, k)
+}
+
+fn denominator(
+    a: MatRef<'_, f64>,
+    q: MatRef<'_, f64>,
+    x: &Mat<f64>,
+    b: MatRef<'_, f64>,
+    nc: MatRef<'_, f64>,
+    k: &Mat<f64>,
+) -> f64 {
+    let den = fro(q) + 2.0 * fro((a.transpose() * x).as_ref()) + fro(((x * b + nc) * k).as_ref());
+    den.max(f64::MIN_POSITIVE)
+}
+
+/// The relative residual of NOTES.md in the original data, for a given X and K.
+pub fn original_residual(
+    a: MatRef<'_, f64>,
+    b: MatRef<'_, f64>,
+    q: MatRef<'_, f64>,
+    nc: MatRef<'_, f64>,
+    x: &Mat<f64>,
+    k: &Mat<f64>,
+) -> f64 {
+    let res = residual_matrix(a, b, q, nc, x, k);
+    relative(a, q, x, b, nc, k, &res)
+}
+
+fn abs_mat(m: MatRef<'_, f64>) -> Mat<f64> {
+    Mat::from_fn(m.nrows(), m.ncols(), |i, j| m[(i, j)].abs())
+}
+
+/// eps ‖2|Aᵀ||X| + 2|X||B||K| + |N||K| + |Q|‖_F / denominator.
+fn rounding_floor(
+    a: MatRef<'_, f64>,
+    b: MatRef<'_, f64>,
+    q: MatRef<'_, f64>,
+    nc: MatRef<'_, f64>,
+    x: &Mat<f64>,
+    k: &Mat<f64>,
+) -> f64 {
+    let (aa, ab, an, aq) = (abs_mat(a), abs_mat(b), abs_mat(nc), abs_mat(q));
+    let (ax, ak) = (abs_mat(x.as_ref()), abs_mat(k.as_ref()));
+    let m = aa.transpose() * &ax * 2.0 + &ax * &ab * &ak * 2.0 + &an * &ak + aq;
+    f64::EPSILON * fro(m.as_ref()) / denominator(a, q, x, b, nc, k)
+}
+
+/// Benner–Byers: t minimising ‖(1−t) F − t² V‖²_F on [0, 2].
+fn line_search(f: &Mat<f64>, v: &Mat<f64>) -> f64 {
+    let n = f.nrows();
+    let (mut alpha, mut beta, mut gamma) = (0.0, 0.0, 0.0);
+    for j in 0..n {
+        for i in 0..n {
+            alpha += f[(i, j)] * f[(i, j)];
+            beta += f[(i, j)] * v[(i, j)];
+            gamma += v[(i, j)] * v[(i, j)];
+        }
+    }
+    let obj = |t: f64| alpha * (1.0 - t).powi(2) - 2.0 * beta * (1.0 - t) * t * t + gamma * t.powi(4);
+    let dobj = |t: f64| -2.0 * alpha * (1.0 - t) - 2.0 * beta * (2.0 * t - 3.0 * t * t) + 4.0 * gamma * t.powi(3);
+    let d2obj = |t: f64| 2.0 * alpha - 2.0 * beta * (2.0 - 6.0 * t) + 12.0 * gamma * t * t;
+    let mut best = (1.0, obj(1.0));
+    for i in 0..=40 {
+        let mut t = i as f64 * 0.05;
+        for _ in 0..8 {
+            let h = d2obj(t);
+            if h <= 0.0 {
+                break;
+            }
+            t = (t - dobj(t) / h).clamp(0.0, 2.0);
+        }
+        let o = obj(t);
+        if o < best.1 {
+            best = (t, o);
+        }
+    }
+    best.0
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn m(rows: &[&[f64]]) -> Mat<f64> {
+        Mat::from_fn(rows.len(), rows[0].len(), |i, j| rows[i][j])
+    }
+
+    #[test]
+    fn scalar_closed_form() {
+        let one = m(&[&[1.0]]);
+        let s = care(one.as_ref(), one.as_ref(), one.as_ref(), one.as_ref(), None).unwrap();
+        assert!((s.x[(0, 0)] - (1.0 + 2f64.sqrt())).abs() < 1e-14);
+        assert!((s.closed_loop_poles[0].0 + 2f64.sqrt()).abs() < 1e-14);
+    }
+
+    #[test]
+    fn double_integrator() {
+        // A = [[0,1],[0,0]], B = [0;1], Q = I, R = 1: X = [[√3, 1], [1, √3]].
+        let a = m(&[&[0.0, 1.0], &[0.0, 0.0]]);
+        let b = m(&[&[0.0], &[1.0]]);
+        let q = Mat::<f64>::identity(2, 2);
+        let r = m(&[&[1.0]]);
+        let s = care(a.as_ref(), b.as_ref(), q.as_ref(), r.as_ref(), None).unwrap();
+        let r3 = 3f64.sqrt();
+        for (i, j, v) in [(0, 0, r3), (0, 1, 1.0), (1, 0, 1.0), (1, 1, r3)] {
+            assert!((s.x[(i, j)] - v).abs() < 1e-13, "{i}{j}: {}", s.x[(i, j)]);
+        }
+        assert!(s.residual < 1e-14);
+    }
+
+    #[test]
+    fn uncontrollable_unstable_mode_fails() {
+        let a = m(&[&[1.0, 0.0], &[0.0, -1.0]]);
+        let b = m(&[&[0.0], &[1.0]]);
+        let q = Mat::<f64>::identity(2, 2);
+        let r = m(&[&[1.0]]);
+        let e = care(a.as_ref(), b.as_ref(), q.as_ref(), r.as_ref(), None).unwrap_err();
+        assert!(matches!(e, CareError::NotStabilizable(_) | CareError::ImaginaryAxis { .. }), "{e}");
+    }
+
+    #[test]
+    fn singular_r_fails() {
+        let a = m(&[&[1.0, 0.0], &[0.0, -1.0]]);
+        let b = m(&[&[1.0, 1.0], &[1.0, 1.0]]);
+        let q = Mat::<f64>::identity(2, 2);
+        let r = m(&[&[1.0, 1.0], &[1.0, 1.0]]);
+        let e = care(a.as_ref(), b.as_ref(), q.as_ref(), r.as_ref(), None).unwrap_err();
+        assert_eq!(e.code(), "singular_r", "{e}");
+        let r0 = m(&[&[1.0, 0.0], &[0.0, 0.0]]);
+        assert_eq!(care(a.as_ref(), b.as_ref(), q.as_ref(), r0.as_ref(), None).unwrap_err().code(), "singular_r");
+    }
+}
