@@ -1,1 +1,45 @@
-//! Integration tests live in tests/.
+//! Helpers for the integration tests that run the real binaries.
+
+use std::path::PathBuf;
+use std::process::{Command, Output};
+
+/// Path of a workspace binary built in the same profile as the running test
+/// (`cargo test --workspace` builds the binaries of every package with integration tests).
+pub fn bin(name: &str) -> PathBuf {
+    let exe = std::env::current_exe().expect("test executable path");
+    let dir = exe
+        .parent()
+        .and_then(|d| d.parent())
+        .expect("target/<profile>/deps");
+    let p = dir.join(name);
+    assert!(
+        p.exists(),
+        "{} not found: build it with `cargo build --release --workspace --bins`",
+        p.display()
+    );
+    p
+}
+
+/// Runs `hmas` with arguments.
+pub fn hmas(args: &[&str]) -> Output {
+    Command::new(bin("hmas"))
+        .args(args)
+        .output()
+        .expect("run hmas")
+}
+
+pub fn stdout(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stdout).into_owned()
+}
+
+pub fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+/// A fresh temporary directory under the target directory.
+pub fn temp_dir(tag: &str) -> PathBuf {
+    let base = std::env::temp_dir().join(format!("hmas-test-{}-{tag}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&base);
+    std::fs::create_dir_all(&base).unwrap();
+    base
+}

@@ -18,7 +18,10 @@ pub struct Rms {
 
 impl Rms {
     pub fn from_mean_squares(ms: &[f64; N_OUT_CL]) -> Self {
-        Rms { y: std::array::from_fn(|j| ms[j].sqrt()), u: std::array::from_fn(|i| ms[N_Y + i].sqrt()) }
+        Rms {
+            y: std::array::from_fn(|j| ms[j].sqrt()),
+            u: std::array::from_fn(|i| ms[N_Y + i].sqrt()),
+        }
     }
     pub fn is_finite(&self) -> bool {
         self.y.iter().chain(&self.u).all(|v| v.is_finite())
@@ -39,8 +42,24 @@ impl ClosedLoop {
     pub fn new(plant: &Plant, k: &Mat<f64>) -> Self {
         let a = &plant.a - &plant.b_u * k;
         let cy = &plant.c - &plant.d_u * k;
-        let c = Mat::from_fn(N_OUT_CL, N_X, |i, j| if i < N_Y { cy[(i, j)] } else { -k[(i - N_Y, j)] });
-        let d = Mat::from_fn(N_OUT_CL, N_W, |i, j| if i < N_Y { plant.d_w[(i, j)] } else { 0.0 });
-        ClosedLoop { a, b: plant.b_w.clone(), c, d, k: k.clone() }
+        let c = Mat::from_fn(N_OUT_CL, N_X, |i, j| {
+            if i < N_Y {
+                cy[(i, j)]
+            } else {
+                -k[(i - N_Y, j)]
+            }
+        });
+        let d = Mat::from_fn(
+            N_OUT_CL,
+            N_W,
+            |i, j| if i < N_Y { plant.d_w[(i, j)] } else { 0.0 },
+        );
+        ClosedLoop {
+            a,
+            b: plant.b_w.clone(),
+            c,
+            d,
+            k: k.clone(),
+        }
     }
 }

@@ -44,7 +44,10 @@ pub fn gains(
 ) -> Result<Vec<(ControllerKind, Mat<f64>)>, EvalError> {
     let mut out = vec![
         (ControllerKind::Passive, passive_gain()),
-        (ControllerKind::Skyhook, skyhook_gain(plant, cfg.control.c_sky)),
+        (
+            ControllerKind::Skyhook,
+            skyhook_gain(plant, cfg.control.c_sky),
+        ),
         (ControllerKind::LqrBryson, ev.lqr(bryson)?.k),
     ];
     if let Some(w) = weights {
@@ -61,22 +64,52 @@ pub fn compare(
 ) -> Result<Comparison, EvalError> {
     let bryson = bryson_for(cfg)?;
     let ev = Evaluator::new(cfg, kind, scenario)?;
+    let excited = excited(&ev.passive);
     let mut columns = Vec::new();
     for (k, gain) in gains(cfg, &ev.plant, &bryson, weights, &ev)? {
         let poles = Stationary::poles(&crate::closed_loop::ClosedLoop::new(&ev.plant, &gain))?;
         if poles.iter().any(|p| p.0 >= 0.0) {
             return Err(EvalError::Response(crate::linalg::LinalgError::NotFinite));
         }
-        let rms = ev.rms_for_gain(&gain, Some(&poles))?;
+        let mut rms = ev.rms_for_gain(&gain, Some(&poles))?;
+        for j in 0..N_OUT {
+            if !excited[j] {
+                rms.y[j] = 0.0;
+            }
+        }
         let improvement = std::array::from_fn(|j| {
             let p = ev.passive.y[j];
-            if p == 0.0 {
-                0.0
-            } else {
+            if excited[j] {
                 100.0 * (p - rms.y[j]) / p
+            } else {
+                0.0
             }
         });
-        columns.push(Column { kind: k, rms, improvement, gain });
+        columns.push(Column {
+            kind: k,
+            rms,
+            improvement,
+            gain,
+        });
     }
-    Ok(Comparison { scenario, evaluator: kind, columns, bryson })
+    Ok(Comparison {
+        scenario,
+        evaluator: kind,
+        columns,
+        bryson,
+    })
+}
+
+/// Indices the scenario does not excite: the roll of the symmetric bump (Table 4 prints 0).
+/// An index counts as not excited when its passive RMS is below 1e-8 of the largest passive
+/// RMS with the same unit; what the solver leaves there is rounding, and is reported as 0.
+pub fn excited(passive: &Rms) -> [bool; N_OUT] {
+    use crate::model::OUTPUT_UNITS;
+    std::array::from_fn(|j| {
+        let scale = (0..N_OUT)
+            .filter(|&i| OUTPUT_UNITS[i] == OUTPUT_UNITS[j])
+            .map(|i| passive.y[i])
+            .fold(0.0, f64::max);
+        passive.y[j] > 1e-8 * scale
+    })
 }

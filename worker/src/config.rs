@@ -223,8 +223,12 @@ impl Default for Config {
 impl Config {
     /// Parses and validates a TOML text. Unknown keys and invalid values are errors.
     pub fn from_toml_str(text: &str) -> Result<Self, ConfigError> {
-        let de = toml::Deserializer::parse(text)
-            .map_err(|e| ConfigError(format!("config is not valid TOML: {}", one_line(&e.to_string()))))?;
+        let de = toml::Deserializer::parse(text).map_err(|e| {
+            ConfigError(format!(
+                "config is not valid TOML: {}",
+                one_line(&e.to_string())
+            ))
+        })?;
         let cfg: Config = serde_path_to_error::deserialize(de).map_err(|e| {
             let path = e.path().to_string();
             let inner = one_line(&e.inner().to_string());
@@ -309,7 +313,8 @@ impl Config {
         }
         if m.b_r.is_empty() {
             return Err(ConfigError(
-                "config field `motor.b_r` = []: give at least the fundamental radial field in T".into(),
+                "config field `motor.b_r` = []: give at least the fundamental radial field in T"
+                    .into(),
             ));
         }
         for (i, b) in m.b_r.iter().enumerate() {
@@ -332,6 +337,16 @@ impl Config {
             return Err(ConfigError(format!(
                 "config field `motor.quadrature_points` = {}: must be in 16..=65536",
                 m.quadrature_points
+            )));
+        }
+
+        let k_e = crate::umf::Umf::new(m).k_e();
+        if !(k_e < v.k_bea) {
+            return Err(ConfigError(format!(
+                "config field `vehicle.k_bea` = {}: must exceed the UMF stiffness k_e = {k_e:.4e} N/m \
+                 of [motor]; otherwise the net bearing stiffness k_bea − k_e ≤ 0 and the \
+                 stator/rotor mode is unstable (raise k_bea or weaken the motor field b_r)",
+                v.k_bea
             )));
         }
 
@@ -415,7 +430,9 @@ impl Config {
             non_negative(&format!("fitness.w[{j}]"), *w, "-")?;
         }
         if f.w.iter().all(|w| *w == 0.0) {
-            return Err(ConfigError("config field `fitness.w`: at least one weight must be > 0".into()));
+            return Err(ConfigError(
+                "config field `fitness.w`: at least one weight must be > 0".into(),
+            ));
         }
         for (j, c) in f.c.iter().enumerate() {
             positive(&format!("fitness.c[{j}]"), *c, "-")?;
@@ -443,7 +460,10 @@ impl Config {
             )));
         }
         if !(2..=52).contains(&g.bits) {
-            return Err(ConfigError(format!("config field `ga.bits` = {}: must be in 2..=52", g.bits)));
+            return Err(ConfigError(format!(
+                "config field `ga.bits` = {}: must be in 2..=52",
+                g.bits
+            )));
         }
         unit_interval("ga.crossover", g.crossover)?;
         unit_interval("ga.mutation", g.mutation)?;
@@ -482,7 +502,9 @@ fn finite(name: &str, v: f64, unit: &str) -> Result<(), ConfigError> {
     if v.is_finite() {
         Ok(())
     } else {
-        Err(ConfigError(format!("config field `{name}` = {v}: must be a finite number ({unit})")))
+        Err(ConfigError(format!(
+            "config field `{name}` = {v}: must be a finite number ({unit})"
+        )))
     }
 }
 
@@ -490,7 +512,9 @@ fn positive(name: &str, v: f64, unit: &str) -> Result<(), ConfigError> {
     if v.is_finite() && v > 0.0 {
         Ok(())
     } else {
-        Err(ConfigError(format!("config field `{name}` = {v}: must be a finite number > 0 ({unit})")))
+        Err(ConfigError(format!(
+            "config field `{name}` = {v}: must be a finite number > 0 ({unit})"
+        )))
     }
 }
 
@@ -498,7 +522,9 @@ fn non_negative(name: &str, v: f64, unit: &str) -> Result<(), ConfigError> {
     if v.is_finite() && v >= 0.0 {
         Ok(())
     } else {
-        Err(ConfigError(format!("config field `{name}` = {v}: must be a finite number >= 0 ({unit})")))
+        Err(ConfigError(format!(
+            "config field `{name}` = {v}: must be a finite number >= 0 ({unit})"
+        )))
     }
 }
 
@@ -506,7 +532,9 @@ fn unit_interval(name: &str, v: f64) -> Result<(), ConfigError> {
     if v.is_finite() && (0.0..=1.0).contains(&v) {
         Ok(())
     } else {
-        Err(ConfigError(format!("config field `{name}` = {v}: must be a probability in [0, 1]")))
+        Err(ConfigError(format!(
+            "config field `{name}` = {v}: must be a probability in [0, 1]"
+        )))
     }
 }
 
@@ -535,7 +563,10 @@ mod tests {
     #[test]
     fn negative_mass_names_the_field() {
         let e = with("m_s = 710.0", "m_s = -710.0").unwrap_err().0;
-        assert!(e.contains("vehicle.m_s") && e.contains("-710") && e.contains("> 0"), "{e}");
+        assert!(
+            e.contains("vehicle.m_s") && e.contains("-710") && e.contains("> 0"),
+            "{e}"
+        );
         assert!(!e.contains('\n'));
     }
 
@@ -553,10 +584,28 @@ mod tests {
     }
 
     #[test]
+    fn bearing_weaker_than_the_umf_is_rejected() {
+        let e = with("k_bea = 5000000.0", "k_bea = 200000.0").unwrap_err().0;
+        assert!(
+            e.contains("vehicle.k_bea") && e.contains("unstable") && e.contains("2.5000e5"),
+            "{e}"
+        );
+    }
+
+    #[test]
     fn bad_class_and_ranges() {
-        assert!(with("class = \"C\"", "class = \"Z\"").unwrap_err().0.contains("road.class"));
-        assert!(with("elites = 5", "elites = 100").unwrap_err().0.contains("ga.elites"));
-        assert!(with("v_kmh = 72.0", "v_kmh = 0.0").unwrap_err().0.contains("scenario.random.v_kmh"));
+        assert!(with("class = \"C\"", "class = \"Z\"")
+            .unwrap_err()
+            .0
+            .contains("road.class"));
+        assert!(with("elites = 5", "elites = 100")
+            .unwrap_err()
+            .0
+            .contains("ga.elites"));
+        assert!(with("v_kmh = 72.0", "v_kmh = 0.0")
+            .unwrap_err()
+            .0
+            .contains("scenario.random.v_kmh"));
         assert!(with("duration = 20.0", "duration = -1.0")
             .unwrap_err()
             .0

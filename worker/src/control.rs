@@ -58,7 +58,12 @@ pub struct LqrDesign {
 
 impl LqrDesign {
     pub fn new(plant: &Plant) -> Self {
-        LqrDesign { a: plant.a.clone(), b: plant.b_u.clone(), c: plant.c.clone(), d: plant.d_u.clone() }
+        LqrDesign {
+            a: plant.a.clone(),
+            b: plant.b_u.clone(),
+            c: plant.c.clone(),
+            d: plant.d_u.clone(),
+        }
     }
 
     /// Q_c = Cᵀ Q C, R_c = D_uᵀ Q D_u + R, N_c = Cᵀ Q D_u for Q = diag(p), R = diag(s).
@@ -79,7 +84,13 @@ impl LqrDesign {
     /// K = lqr(A, B_u, Q_c, R_c, N_c), checked.
     pub fn solve(&self, w: &Weights) -> Result<CareSolution, CareError> {
         let (q, r, n) = self.weighting(w);
-        care(self.a.as_ref(), self.b.as_ref(), q.as_ref(), r.as_ref(), Some(n.as_ref()))
+        care(
+            self.a.as_ref(),
+            self.b.as_ref(),
+            q.as_ref(),
+            r.as_ref(),
+            Some(n.as_ref()),
+        )
     }
 }
 
@@ -103,7 +114,9 @@ mod tests {
 
     #[test]
     fn bryson_scaling_and_common_factor() {
-        let y = [1.0, 1e-4, 1e-4, 1e-4, 1e-4, 900.0, 900.0, 900.0, 900.0, 1.7, 0.75];
+        let y = [
+            1.0, 1e-4, 1e-4, 1e-4, 1e-4, 900.0, 900.0, 900.0, 900.0, 1.7, 0.75,
+        ];
         let w = bryson_weights(&y, 1000.0);
         let min = w.iter().copied().fold(f64::INFINITY, f64::min);
         assert_eq!(min, 1.0);

@@ -103,7 +103,11 @@ pub enum Response {
 
 impl Response {
     /// Builds the scenario's response calculator (the random road is generated here, once).
-    pub fn new(cfg: &Config, kind: EvaluatorKind, scenario: ScenarioKind) -> Result<Self, EvalError> {
+    pub fn new(
+        cfg: &Config,
+        kind: EvaluatorKind,
+        scenario: ScenarioKind,
+    ) -> Result<Self, EvalError> {
         let e = &cfg.evaluator;
         match (kind, scenario) {
             (EvaluatorKind::Stationary, ScenarioKind::Random) => {
@@ -167,12 +171,22 @@ impl Evaluator {
         Self::new(cfg, cfg.evaluator.kind, cfg.evaluator.scenario)
     }
 
-    pub fn new(cfg: &Config, kind: EvaluatorKind, scenario: ScenarioKind) -> Result<Self, EvalError> {
+    pub fn new(
+        cfg: &Config,
+        kind: EvaluatorKind,
+        scenario: ScenarioKind,
+    ) -> Result<Self, EvalError> {
         let plant = Plant::from_config(cfg)?;
         let design = LqrDesign::new(&plant);
         let response = Response::new(cfg, kind, scenario)?;
         let passive = response.rms(&ClosedLoop::new(&plant, &passive_gain()), None)?;
-        Ok(Evaluator { plant, design, response, passive, fitness: cfg.fitness.clone() })
+        Ok(Evaluator {
+            plant,
+            design,
+            response,
+            passive,
+            fitness: cfg.fitness.clone(),
+        })
     }
 
     /// The checked LQR solution of a weight set.
@@ -181,7 +195,11 @@ impl Evaluator {
     }
 
     /// RMS of the closed loop under gain K.
-    pub fn rms_for_gain(&self, k: &Mat<f64>, poles: Option<&[(f64, f64)]>) -> Result<Rms, LinalgError> {
+    pub fn rms_for_gain(
+        &self,
+        k: &Mat<f64>,
+        poles: Option<&[(f64, f64)]>,
+    ) -> Result<Rms, LinalgError> {
         self.response.rms(&ClosedLoop::new(&self.plant, k), poles)
     }
 
@@ -205,7 +223,9 @@ impl Evaluator {
         let f = &self.fitness;
         let ratios: [f64; N_OUT] = std::array::from_fn(|j| rms.y[j] / self.passive.y[j]);
         let h: f64 = (0..N_OUT).map(|j| f.w[j] * ratios[j]).sum();
-        let violation: f64 = (0..N_OUT).map(|j| (ratios[j] / f.c[j] - 1.0).max(0.0)).sum();
+        let violation: f64 = (0..N_OUT)
+            .map(|j| (ratios[j] / f.c[j] - 1.0).max(0.0))
+            .sum();
         let feasible = violation == 0.0;
         // Any feasible H is at most Σ w_j c_j; infeasible candidates rank above that.
         let h_cap: f64 = (0..N_OUT).map(|j| f.w[j] * f.c[j]).sum();
@@ -218,6 +238,15 @@ impl Evaluator {
             }
         };
         let fitness = fitness.min(FAILED_FITNESS * 0.5);
-        Outcome { status: Status::Ok, rms: rms.y, ratios, force_rms: rms.u, h, violation, feasible, fitness }
+        Outcome {
+            status: Status::Ok,
+            rms: rms.y,
+            ratios,
+            force_rms: rms.u,
+            h,
+            violation,
+            feasible,
+            fitness,
+        }
     }
 }

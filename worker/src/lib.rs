@@ -4,6 +4,10 @@
 //! `closed_loop` → `stationary` / `timedomain` → `evaluator` (fitness). Everything here is pure
 //! computation: no files, no processes, no clocks.
 
+// Dense numerics read best with explicit indices, and `!(x < y)` is how a NaN is made to fail
+// a check on purpose.
+#![allow(clippy::needless_range_loop, clippy::neg_cmp_op_on_partial_ord)]
+
 pub mod closed_loop;
 pub mod compare;
 pub mod config;
@@ -17,3 +21,4 @@ pub mod spectral;
 pub mod stationary;
 pub mod timedomain;
 pub mod umf;
+pub mod wire;

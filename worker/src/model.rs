@@ -17,11 +17,22 @@ pub const N_Y: usize = 11;
 
 /// Names of the outputs (evaluation indices), in order.
 pub const OUTPUT_NAMES: [&str; N_Y] = [
-    "zs_acc", "e1", "e2", "e3", "e4", "fd1", "fd2", "fd3", "fd4", "roll_acc", "pitch_acc",
+    "zs_acc",
+    "e1",
+    "e2",
+    "e3",
+    "e4",
+    "fd1",
+    "fd2",
+    "fd3",
+    "fd4",
+    "roll_acc",
+    "pitch_acc",
 ];
 /// Units of the outputs.
-pub const OUTPUT_UNITS: [&str; N_Y] =
-    ["m/s²", "m", "m", "m", "m", "N", "N", "N", "N", "rad/s²", "rad/s²"];
+pub const OUTPUT_UNITS: [&str; N_Y] = [
+    "m/s²", "m", "m", "m", "m", "N", "N", "N", "N", "rad/s²", "rad/s²",
+];
 /// Human labels of the outputs (paper symbols).
 pub const OUTPUT_LABELS: [&str; N_Y] = [
     "z̈_s", "e_1", "e_2", "e_3", "e_4", "F_d1", "F_d2", "F_d3", "F_d4", "φ̈", "θ̈",
@@ -75,7 +86,10 @@ impl Corners {
     pub fn from_config(cfg: &Config) -> Self {
         let v = &cfg.vehicle;
         let h = v.d / 2.0;
-        Corners { roll_arm: [h, -h, h, -h], pitch_arm: [-v.l_f, -v.l_f, v.l_r, v.l_r] }
+        Corners {
+            roll_arm: [h, -h, h, -h],
+            pitch_arm: [-v.l_f, -v.l_f, v.l_r, v.l_r],
+        }
     }
 }
 
@@ -194,7 +208,17 @@ impl Plant {
             c[(5 + i, dof_t(i))] = v.k_t;
             d_w[(5 + i, i)] = -v.k_t;
         }
-        Ok(Plant { a, b_u, b_w, c, d_u, d_w, air, corners, k_e })
+        Ok(Plant {
+            a,
+            b_u,
+            b_w,
+            c,
+            d_u,
+            d_w,
+            air,
+            corners,
+            k_e,
+        })
     }
 
     /// Body-corner velocity map: ż_s,i = (row i) · x. Used by Skyhook.
@@ -280,7 +304,11 @@ mod tests {
         let k_pitch = 2.0 * (kf * v.l_f.powi(2) + kr * v.l_r.powi(2));
         let k_cross = 2.0 * (kr * v.l_r - kf * v.l_f);
         // Heave/pitch are coupled: 2×2 eigenproblem.
-        let (a11, a22, a12) = (k_heave / v.m_s, k_pitch / v.i_y, k_cross / (v.m_s * v.i_y).sqrt());
+        let (a11, a22, a12) = (
+            k_heave / v.m_s,
+            k_pitch / v.i_y,
+            k_cross / (v.m_s * v.i_y).sqrt(),
+        );
         let tr = a11 + a22;
         let det = a11 * a22 - a12 * a12;
         let disc = (tr * tr / 4.0 - det).sqrt();
@@ -300,7 +328,9 @@ mod tests {
         for (got, want, tol) in [(f[0], pitch, 0.01), (f[1], heave, 0.01), (f[2], roll, 0.01)] {
             assert!((got - want).abs() < tol * want, "{got} vs {want}");
         }
-        assert!((f[0] - 0.91).abs() < 0.01 && (f[1] - 1.17).abs() < 0.01 && (f[2] - 1.31).abs() < 0.01);
+        assert!(
+            (f[0] - 0.91).abs() < 0.01 && (f[1] - 1.17).abs() < 0.01 && (f[2] - 1.31).abs() < 0.01
+        );
         // Wheel hop ≈ 10.2 Hz, four of them; stator/rotor ≈ 89 Hz, four of them.
         for fi in &f[3..7] {
             assert!((fi - hop_f).abs() < 0.01 * hop_f, "{fi} vs {hop_f}");

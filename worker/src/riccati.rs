@@ -51,7 +51,11 @@ pub enum CareError {
     #[error("R is not positive definite (smallest eigenvalue of the Jacobi-scaled R is {0:.3e})")]
     RNotPositiveDefinite(f64),
     #[error("the Hamiltonian has eigenvalues on or near the imaginary axis ({stable} of {n} stable, min |Re λ| = {min_re:.3e}): a mode on the imaginary axis is uncontrollable or unobservable")]
-    ImaginaryAxis { stable: usize, n: usize, min_re: f64 },
+    ImaginaryAxis {
+        stable: usize,
+        n: usize,
+        min_re: f64,
+    },
     #[error("(A, B) is not stabilisable: the stable invariant subspace has a singular first block (rcond {0:.3e}); an unstable mode is uncontrollable")]
     NotStabilizable(f64),
     #[error("the Schur decomposition failed: {0}")]
@@ -99,7 +103,11 @@ pub struct CareOptions {
 
 impl Default for CareOptions {
     fn default() -> Self {
-        CareOptions { tolerance: 1e-9, max_newton: 3, balance: true }
+        CareOptions {
+            tolerance: 1e-9,
+            max_newton: 3,
+            balance: true,
+        }
     }
 }
 
@@ -141,7 +149,9 @@ pub fn care_with(
     check_r(&r)?;
 
     // 1. Cholesky of R and elimination of R and N.
-    let llt = r.llt(Side::Lower).map_err(|_| CareError::RNotPositiveDefinite(0.0))?;
+    let llt = r
+        .llt(Side::Lower)
+        .map_err(|_| CareError::RNotPositiveDefinite(0.0))?;
     let l = llt.L().to_owned();
     // B̂ = B L⁻ᵀ  ⇔  L B̂ᵀ = Bᵀ.
     let bh = solve_lower(&l, b.transpose()).transpose().to_owned();
@@ -152,7 +162,11 @@ pub fn care_with(
     symmetrize(&mut qh);
 
     // 2. Balancing: x = D x̂; Â ← D⁻¹ Â D, G ← D⁻¹ G D⁻¹, Q̂ ← D Q̂ D.
-    let d = if opt.balance { symplectic_balance(&ah, &g, &qh) } else { vec![1.0; n] };
+    let d = if opt.balance {
+        symplectic_balance(&ah, &g, &qh)
+    } else {
+        vec![1.0; n]
+    };
     let as_ = Mat::from_fn(n, n, |i, j| ah[(i, j)] * d[j] / d[i]);
     let gs = Mat::from_fn(n, n, |i, j| g[(i, j)] / (d[i] * d[j]));
     let qs = Mat::from_fn(n, n, |i, j| qh[(i, j)] * d[i] * d[j]);
@@ -224,7 +238,14 @@ pub fn care_with(
     if !(residual <= tol) {
         return Err(CareError::Residual(residual, tol));
     }
-    Ok(CareSolution { x, k, closed_loop_poles: poles, residual, residual_floor: floor, newton_steps: steps })
+    Ok(CareSolution {
+        x,
+        k,
+        closed_loop_poles: poles,
+        residual,
+        residual_floor: floor,
+        newton_steps: steps,
+    })
 }
 
 fn check_dims(
@@ -238,20 +259,40 @@ fn check_dims(
     let m = b.ncols();
     let err = |s: String| Err(CareError::Dimension(s));
     if a.ncols() != n || n == 0 {
-        return err(format!("A must be square and non-empty, got {}×{}", a.nrows(), a.ncols()));
+        return err(format!(
+            "A must be square and non-empty, got {}×{}",
+            a.nrows(),
+            a.ncols()
+        ));
     }
     if b.nrows() != n || m == 0 {
-        return err(format!("B must be {n}×m with m ≥ 1, got {}×{}", b.nrows(), b.ncols()));
+        return err(format!(
+            "B must be {n}×m with m ≥ 1, got {}×{}",
+            b.nrows(),
+            b.ncols()
+        ));
     }
     if q.nrows() != n || q.ncols() != n {
-        return err(format!("Q must be {n}×{n}, got {}×{}", q.nrows(), q.ncols()));
+        return err(format!(
+            "Q must be {n}×{n}, got {}×{}",
+            q.nrows(),
+            q.ncols()
+        ));
     }
     if r.nrows() != m || r.ncols() != m {
-        return err(format!("R must be {m}×{m}, got {}×{}", r.nrows(), r.ncols()));
+        return err(format!(
+            "R must be {m}×{m}, got {}×{}",
+            r.nrows(),
+            r.ncols()
+        ));
     }
     if let Some(nc) = nc {
         if nc.nrows() != n || nc.ncols() != m {
-            return err(format!("N must be {n}×{m}, got {}×{}", nc.nrows(), nc.ncols()));
+            return err(format!(
+                "N must be {n}×{m}, got {}×{}",
+                nc.nrows(),
+                nc.ncols()
+            ));
         }
     }
     Ok(())
@@ -367,11 +408,19 @@ fn hamiltonian_solution(a: &Mat<f64>, g: &Mat<f64>, q: &Mat<f64>) -> Result<Mat<
     let min_re = ev.iter().map(|e| e.0.abs()).fold(f64::INFINITY, f64::min);
     let stable = ev.iter().filter(|e| e.0 < 0.0).count();
     if stable != n || min_re <= 1e2 * nn as f64 * f64::EPSILON * hnorm {
-        return Err(CareError::ImaginaryAxis { stable, n: nn, min_re });
+        return Err(CareError::ImaginaryAxis {
+            stable,
+            n: nn,
+            min_re,
+        });
     }
     let lead = sch.reorder(|re, _| re < 0.0)?;
     if lead != n {
-        return Err(CareError::ImaginaryAxis { stable: lead, n: nn, min_re });
+        return Err(CareError::ImaginaryAxis {
+            stable: lead,
+            n: nn,
+            min_re,
+        });
     }
     let z = from_colmajor(&sch.z, nn, nn);
     let u11 = z.as_ref().submatrix(0, 0, n, n).to_owned();
@@ -490,8 +539,11 @@ fn line_search(f: &Mat<f64>, v: &Mat<f64>) -> f64 {
             gamma += v[(i, j)] * v[(i, j)];
         }
     }
-    let obj = |t: f64| alpha * (1.0 - t).powi(2) - 2.0 * beta * (1.0 - t) * t * t + gamma * t.powi(4);
-    let dobj = |t: f64| -2.0 * alpha * (1.0 - t) - 2.0 * beta * (2.0 * t - 3.0 * t * t) + 4.0 * gamma * t.powi(3);
+    let obj =
+        |t: f64| alpha * (1.0 - t).powi(2) - 2.0 * beta * (1.0 - t) * t * t + gamma * t.powi(4);
+    let dobj = |t: f64| {
+        -2.0 * alpha * (1.0 - t) - 2.0 * beta * (2.0 * t - 3.0 * t * t) + 4.0 * gamma * t.powi(3)
+    };
     let d2obj = |t: f64| 2.0 * alpha - 2.0 * beta * (2.0 - 6.0 * t) + 12.0 * gamma * t * t;
     let mut best = (1.0, obj(1.0));
     for i in 0..=40 {
@@ -549,7 +601,13 @@ mod tests {
         let q = Mat::<f64>::identity(2, 2);
         let r = m(&[&[1.0]]);
         let e = care(a.as_ref(), b.as_ref(), q.as_ref(), r.as_ref(), None).unwrap_err();
-        assert!(matches!(e, CareError::NotStabilizable(_) | CareError::ImaginaryAxis { .. }), "{e}");
+        assert!(
+            matches!(
+                e,
+                CareError::NotStabilizable(_) | CareError::ImaginaryAxis { .. }
+            ),
+            "{e}"
+        );
     }
 
     #[test]
@@ -561,6 +619,11 @@ mod tests {
         let e = care(a.as_ref(), b.as_ref(), q.as_ref(), r.as_ref(), None).unwrap_err();
         assert_eq!(e.code(), "singular_r", "{e}");
         let r0 = m(&[&[1.0, 0.0], &[0.0, 0.0]]);
-        assert_eq!(care(a.as_ref(), b.as_ref(), q.as_ref(), r0.as_ref(), None).unwrap_err().code(), "singular_r");
+        assert_eq!(
+            care(a.as_ref(), b.as_ref(), q.as_ref(), r0.as_ref(), None)
+                .unwrap_err()
+                .code(),
+            "singular_r"
+        );
     }
 }

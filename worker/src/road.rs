@@ -128,7 +128,14 @@ impl RandomRoad {
             left.push(cl);
             right.push(cl * g + ci * (1.0 - g * g).max(0.0).sqrt());
         }
-        RandomRoad { spectrum, period, left, right, n_fft, h }
+        RandomRoad {
+            spectrum,
+            period,
+            left,
+            right,
+            n_fft,
+            h,
+        }
     }
 
     /// Samples q_1..q_4 at t_k = k dt for k = 0..=steps (one inverse FFT per wheel).
@@ -161,7 +168,9 @@ impl RandomRoad {
         let amp = if right { &self.right } else { &self.left };
         amp.iter()
             .enumerate()
-            .map(|(i, c)| (c * Complex64::from_polar(1.0, 2.0 * PI * (i + 1) as f64 * x / self.period)).re)
+            .map(|(i, c)| {
+                (c * Complex64::from_polar(1.0, 2.0 * PI * (i + 1) as f64 * x / self.period)).re
+            })
             .sum()
     }
 }
@@ -180,7 +189,13 @@ impl Bump {
     pub fn from_config(cfg: &Config) -> Self {
         let b = &cfg.scenario.bump;
         let v = b.v_kmh / 3.6;
-        Bump { h_b: b.h_b, l_b: b.l_b, v, t_0: b.t_0, delay: (cfg.vehicle.l_f + cfg.vehicle.l_r) / v }
+        Bump {
+            h_b: b.h_b,
+            l_b: b.l_b,
+            v,
+            t_0: b.t_0,
+            delay: (cfg.vehicle.l_f + cfg.vehicle.l_r) / v,
+        }
     }
 
     /// Height of a wheel that reaches the bump at t_start.
@@ -253,7 +268,10 @@ mod tests {
             }
         }
         let model_psd: Vec<f64> = f.iter().map(|&x| spec.g_q(x)).collect();
-        let model_cross: Vec<f64> = f.iter().map(|&x| spec.coherence(x / spec.v) * spec.g_q(x)).collect();
+        let model_cross: Vec<f64> = f
+            .iter()
+            .map(|&x| spec.coherence(x / spec.v) * spec.g_q(x))
+            .collect();
         let mut worst: f64 = 0.0;
         let mut lo = 0.5f64;
         while lo < 50.0 {
@@ -262,12 +280,18 @@ mod tests {
             for (name, p) in [("q1", &p11), ("q2", &p22)] {
                 let got = band_average(&f, p, lo, hi);
                 worst = worst.max((got / model - 1.0).abs());
-                assert!((got / model - 1.0).abs() < 0.04, "PSD {name} in [{lo:.2},{hi:.2}] Hz: {got} vs {model}");
+                assert!(
+                    (got / model - 1.0).abs() < 0.04,
+                    "PSD {name} in [{lo:.2},{hi:.2}] Hz: {got} vs {model}"
+                );
             }
             // Coherency Re S12 / S11 against γ(n) (absolute: γ is tiny at high n).
             let g_model = band_average(&f, &model_cross, lo, hi) / model;
             let g_got = band_average(&f, &c12, lo, hi) / band_average(&f, &p11, lo, hi);
-            assert!((g_got - g_model).abs() < 0.02, "coherency [{lo:.2},{hi:.2}]: {g_got} vs {g_model}");
+            assert!(
+                (g_got - g_model).abs() < 0.02,
+                "coherency [{lo:.2},{hi:.2}]: {g_got} vs {g_model}"
+            );
             lo = hi;
         }
         assert!(worst > 0.0);
@@ -277,7 +301,10 @@ mod tests {
             let hi = lo * 10f64.powf(1.0 / 3.0);
             let gm = band_average(&f, &model_cross, lo, hi) / band_average(&f, &model_psd, lo, hi);
             let gg = band_average(&f, &c12, lo, hi) / band_average(&f, &p11, lo, hi);
-            assert!(gm > 0.3 && (gg - gm).abs() < 0.05, "[{lo:.2},{hi:.2}]: {gg} vs {gm}");
+            assert!(
+                gm > 0.3 && (gg - gm).abs() < 0.05,
+                "[{lo:.2},{hi:.2}]: {gg} vs {gm}"
+            );
             lo = hi;
         }
     }

@@ -22,7 +22,9 @@ fn segments(len: usize, seg: usize) -> Vec<usize> {
 pub fn cross_spectrum(a: &[f64], b: &[f64], dt: f64, seg: usize) -> (Vec<f64>, Vec<Complex64>) {
     let len = a.len().min(b.len());
     let seg = seg.min(len).max(2);
-    let window: Vec<f64> = (0..seg).map(|i| 0.5 - 0.5 * (2.0 * PI * i as f64 / seg as f64).cos()).collect();
+    let window: Vec<f64> = (0..seg)
+        .map(|i| 0.5 - 0.5 * (2.0 * PI * i as f64 / seg as f64).cos())
+        .collect();
     let wss: f64 = window.iter().map(|w| w * w).sum();
     let fft = FftPlanner::<f64>::new().plan_fft_forward(seg);
     let nf = seg / 2 + 1;
@@ -30,8 +32,11 @@ pub fn cross_spectrum(a: &[f64], b: &[f64], dt: f64, seg: usize) -> (Vec<f64>, V
     let starts = segments(len, seg);
     let spectrum = |x: &[f64]| -> Vec<Complex64> {
         let mean = x.iter().sum::<f64>() / x.len() as f64;
-        let mut buf: Vec<Complex64> =
-            x.iter().zip(&window).map(|(v, w)| Complex64::new((v - mean) * w, 0.0)).collect();
+        let mut buf: Vec<Complex64> = x
+            .iter()
+            .zip(&window)
+            .map(|(v, w)| Complex64::new((v - mean) * w, 0.0))
+            .collect();
         fft.process(&mut buf);
         buf
     };
@@ -48,7 +53,11 @@ pub fn cross_spectrum(a: &[f64], b: &[f64], dt: f64, seg: usize) -> (Vec<f64>, V
         .iter()
         .enumerate()
         .map(|(k, z)| {
-            let one_sided = if k == 0 || (seg % 2 == 0 && k == nf - 1) { 1.0 } else { 2.0 };
+            let one_sided = if k == 0 || (seg.is_multiple_of(2) && k == nf - 1) {
+                1.0
+            } else {
+                2.0
+            };
             z * (scale * one_sided)
         })
         .collect();
@@ -79,7 +88,11 @@ pub fn band_average(freqs: &[f64], values: &[f64], lo: f64, hi: f64) -> f64 {
 
 /// ∫ PSD df by the trapezoidal rule on the given frequencies.
 pub fn integrate(freqs: &[f64], psd: &[f64]) -> f64 {
-    freqs.windows(2).zip(psd.windows(2)).map(|(f, p)| 0.5 * (f[1] - f[0]) * (p[0] + p[1])).sum()
+    freqs
+        .windows(2)
+        .zip(psd.windows(2))
+        .map(|(f, p)| 0.5 * (f[1] - f[0]) * (p[0] + p[1]))
+        .sum()
 }
 
 #[cfg(test)]
@@ -90,9 +103,14 @@ mod tests {
     fn sine_power_lands_at_its_frequency_and_integrates_to_variance() {
         let dt = 1e-3;
         let n = 200_000;
-        let x: Vec<f64> = (0..n).map(|k| 2.0 * (2.0 * PI * 12.5 * k as f64 * dt).sin()).collect();
+        let x: Vec<f64> = (0..n)
+            .map(|k| 2.0 * (2.0 * PI * 12.5 * k as f64 * dt).sin())
+            .collect();
         let (f, p) = welch(&x, dt, 4096);
-        let (imax, _) = p.iter().enumerate().fold((0, 0.0), |m, (i, v)| if *v > m.1 { (i, *v) } else { m });
+        let (imax, _) = p
+            .iter()
+            .enumerate()
+            .fold((0, 0.0), |m, (i, v)| if *v > m.1 { (i, *v) } else { m });
         assert!((f[imax] - 12.5).abs() < 0.5);
         // Variance of 2 sin = 2.
         let var = integrate(&f, &p);

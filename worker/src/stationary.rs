@@ -38,9 +38,12 @@ impl Stationary {
     /// half-width of its resonance), poles at nearly the same place sharing one set.
     pub fn breakpoints(&self, poles: &[(f64, f64)]) -> Vec<f64> {
         let decades = (self.f_max / self.f_min).log10();
-        let panels = ((decades * self.points_per_decade as f64) / GAUSS_ORDER as f64).ceil().max(1.0) as usize;
-        let mut f: Vec<f64> =
-            (0..=panels).map(|i| self.f_min * 10f64.powf(decades * i as f64 / panels as f64)).collect();
+        let panels = ((decades * self.points_per_decade as f64) / GAUSS_ORDER as f64)
+            .ceil()
+            .max(1.0) as usize;
+        let mut f: Vec<f64> = (0..=panels)
+            .map(|i| self.f_min * 10f64.powf(decades * i as f64 / panels as f64))
+            .collect();
         let mut res: Vec<(f64, f64)> = poles
             .iter()
             .filter(|p| p.1 > 0.0)
@@ -104,7 +107,9 @@ impl Stationary {
     pub fn psd(&self, cl: &ClosedLoop, poles: &[(f64, f64)]) -> Psd {
         let freqs = self.grid(poles);
         let resp = Response::new(cl, self.spectrum.delay());
-        let mut psd = vec![Vec::with_capacity(freqs.len()); N_OUT_CL];
+        let mut psd: Vec<Vec<f64>> = (0..N_OUT_CL)
+            .map(|_| Vec::with_capacity(freqs.len()))
+            .collect();
         let mut buf = Workspace::new();
         for &f in &freqs {
             let p = resp.output_psd(f, &self.spectrum, &mut buf);
@@ -193,7 +198,9 @@ struct Workspace {
 
 impl Workspace {
     fn new() -> Self {
-        Workspace { m: vec![C64::new(0.0, 0.0); N_X * N_X] }
+        Workspace {
+            m: vec![C64::new(0.0, 0.0); N_X * N_X],
+        }
     }
 }
 
@@ -204,8 +211,12 @@ impl Response {
         let qb_m = qm.transpose() * &cl.b;
         let cq_m = &cl.c * &qm;
         let qb = std::array::from_fn(|i| std::array::from_fn(|r| qb_m[(r, i)]));
-        let cq = (0..N_OUT_CL).map(|j| std::array::from_fn(|c| cq_m[(j, c)])).collect();
-        let d = (0..N_OUT_CL).map(|j| std::array::from_fn(|i| cl.d[(j, i)])).collect();
+        let cq = (0..N_OUT_CL)
+            .map(|j| std::array::from_fn(|c| cq_m[(j, c)]))
+            .collect();
+        let d = (0..N_OUT_CL)
+            .map(|j| std::array::from_fn(|i| cl.d[(j, i)]))
+            .collect();
         Response { h, qb, cq, d, tau }
     }
 

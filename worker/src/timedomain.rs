@@ -106,7 +106,14 @@ impl TimeDomain {
                 d[i * m + j] = cl.d[(i, j)];
             }
         }
-        Ok(Discrete { m, phi, g0, g1, c, d })
+        Ok(Discrete {
+            m,
+            phi,
+            g0,
+            g1,
+            c,
+            d,
+        })
     }
 
     fn initial_state(&self, cl: &ClosedLoop) -> [f64; N_X] {
@@ -114,7 +121,9 @@ impl TimeDomain {
             Start::Rest => [0.0; N_X],
             Start::Equilibrium => {
                 let q0 = self.road.q[0];
-                let bq = Mat::from_fn(N_X, 1, |i, _| (0..4).map(|j| cl.b[(i, j)] * q0[j]).sum::<f64>());
+                let bq = Mat::from_fn(N_X, 1, |i, _| {
+                    (0..4).map(|j| cl.b[(i, j)] * q0[j]).sum::<f64>()
+                });
                 let x = cl.a.partial_piv_lu().solve(&bq);
                 std::array::from_fn(|i| -x[(i, 0)])
             }
@@ -143,11 +152,18 @@ impl TimeDomain {
     pub fn trajectory(&self, cl: &ClosedLoop) -> Result<Trajectory, LinalgError> {
         let mut y = Vec::with_capacity(self.road.q.len());
         self.run(cl, |v| y.push(*v))?;
-        Ok(Trajectory { dt: self.road.dt, y })
+        Ok(Trajectory {
+            dt: self.road.dt,
+            y,
+        })
     }
 
     /// Steps the closed loop through the road, calling `sink` with the outputs at every sample.
-    fn run(&self, cl: &ClosedLoop, mut sink: impl FnMut(&[f64; N_OUT_CL])) -> Result<usize, LinalgError> {
+    fn run(
+        &self,
+        cl: &ClosedLoop,
+        mut sink: impl FnMut(&[f64; N_OUT_CL]),
+    ) -> Result<usize, LinalgError> {
         let dsc = self.discretise(cl)?;
         let n = N_X;
         let m = dsc.m;

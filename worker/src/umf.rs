@@ -140,8 +140,15 @@ mod tests {
         let m = Config::default().motor;
         let u = Umf::new(&m);
         let closed = k_e_closed_form(&m);
-        assert!((closed - 2.5e5).abs() < 1e-6 * 2.5e5, "closed form {closed}");
-        assert!((u.k_e() - closed).abs() < 1e-10 * closed, "quadrature {} vs {closed}", u.k_e());
+        assert!(
+            (closed - 2.5e5).abs() < 1e-6 * 2.5e5,
+            "closed form {closed}"
+        );
+        assert!(
+            (u.k_e() - closed).abs() < 1e-10 * closed,
+            "quadrature {} vs {closed}",
+            u.k_e()
+        );
     }
 
     #[test]
@@ -161,7 +168,11 @@ mod tests {
                 / (2.0 * h);
         }
         fd /= nb as f64;
-        assert!((fd - u.k_e()).abs() < 1e-6 * u.k_e(), "fd {fd} vs {}", u.k_e());
+        assert!(
+            (fd - u.k_e()).abs() < 1e-6 * u.k_e(),
+            "fd {fd} vs {}",
+            u.k_e()
+        );
     }
 
     #[test]
@@ -184,7 +195,10 @@ mod tests {
             let f = u.field(beta);
             let fh = u.residual(&f, 0.0, beta);
             let lin = -u.k_e() * m.e_dyn * beta.sin();
-            assert!((fh - lin).abs() < 0.02 * u.k_e() * m.e_dyn, "beta {beta}: {fh} vs {lin}");
+            assert!(
+                (fh - lin).abs() < 0.02 * u.k_e() * m.e_dyn,
+                "beta {beta}: {fh} vs {lin}"
+            );
         }
         // And the residual is second order in e at e_dyn = 0 (linearisation is exact to O(e²)).
         let mut m0 = m.clone();

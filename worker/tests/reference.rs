@@ -2,6 +2,8 @@
 //! SPEC.md in `tests/fixtures/gen_fixtures.py` (model matrices, stationary RMS, CARE solutions
 //! on this model's whole weight box, textbook and must-fail CARE cases).
 
+#![allow(clippy::needless_range_loop)]
+
 use faer::Mat;
 use hmas::closed_loop::ClosedLoop;
 use hmas::config::{Config, EvaluatorKind, ScenarioKind};
@@ -24,7 +26,11 @@ fn mat(v: &Value) -> Mat<f64> {
 }
 
 fn vec_f(v: &Value) -> Vec<f64> {
-    v.as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect()
+    v.as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_f64().unwrap())
+        .collect()
 }
 
 fn rel(a: &Mat<f64>, b: &Mat<f64>) -> f64 {
@@ -35,7 +41,14 @@ fn rel(a: &Mat<f64>, b: &Mat<f64>) -> f64 {
 fn model_matrices_match_the_independent_implementation() {
     let f = fixture("model.json");
     let p = Plant::from_config(&Config::default()).unwrap();
-    for (name, m) in [("a", &p.a), ("b_u", &p.b_u), ("b_w", &p.b_w), ("c", &p.c), ("d_u", &p.d_u), ("d_w", &p.d_w)] {
+    for (name, m) in [
+        ("a", &p.a),
+        ("b_u", &p.b_u),
+        ("b_w", &p.b_w),
+        ("c", &p.c),
+        ("d_u", &p.d_u),
+        ("d_w", &p.d_w),
+    ] {
         let r = mat(&f[name]);
         assert_eq!((r.nrows(), r.ncols()), (m.nrows(), m.ncols()), "{name}");
         let e = rel(m, &r);
@@ -69,10 +82,19 @@ fn stationary_rms_matches_the_independent_integration() {
                 let w = bryson_weights(&ev.passive.y, cfg.control.u_ref);
                 let wr = &case["weights"];
                 let w_ref: Weights = std::array::from_fn(|i| {
-                    if i < 11 { wr["p"][i].as_f64().unwrap() } else { wr["s"][i - 11].as_f64().unwrap() }
+                    if i < 11 {
+                        wr["p"][i].as_f64().unwrap()
+                    } else {
+                        wr["s"][i - 11].as_f64().unwrap()
+                    }
                 });
                 for i in 0..15 {
-                    assert!((w[i] / w_ref[i] - 1.0).abs() < 4e-4, "Bryson weight {i}: {} vs {}", w[i], w_ref[i]);
+                    assert!(
+                        (w[i] / w_ref[i] - 1.0).abs() < 4e-4,
+                        "Bryson weight {i}: {} vs {}",
+                        w[i],
+                        w_ref[i]
+                    );
                 }
                 let sol = ev.lqr(&w_ref).unwrap();
                 let e = rel(&sol.k, &mat(&case["K"]));
@@ -91,7 +113,12 @@ fn stationary_rms_matches_the_independent_integration() {
         let want = vec_f(&case["rms"]);
         for j in 0..11 {
             let e = (rms.y[j] / want[j] - 1.0).abs();
-            assert!(e < 1e-4, "{name} index {j}: {} vs {} ({e:e})", rms.y[j], want[j]);
+            assert!(
+                e < 1e-4,
+                "{name} index {j}: {} vs {} ({e:e})",
+                rms.y[j],
+                want[j]
+            );
         }
         let want_u = vec_f(&case["force_rms"]);
         for i in 0..4 {
@@ -194,7 +221,13 @@ fn time_domain_agrees_with_stationary() {
         let b = td.rms_for_gain(&k, None).unwrap();
         for j in 0..11 {
             let e = (b.y[j] / a.y[j] - 1.0).abs();
-            assert!(e < 0.03, "{name} index {j}: time {} vs stationary {} ({:.2} %)", b.y[j], a.y[j], 100.0 * e);
+            assert!(
+                e < 0.03,
+                "{name} index {j}: time {} vs stationary {} ({:.2} %)",
+                b.y[j],
+                a.y[j],
+                100.0 * e
+            );
         }
         let _ = ClosedLoop::new(&st.plant, &k);
     }

@@ -33,7 +33,11 @@ fn norm1(m: MatRef<'_, f64>) -> f64 {
 pub fn expm(a: MatRef<'_, f64>) -> Mat<f64> {
     let n = a.nrows();
     let nrm = norm1(a);
-    let s = if nrm > THETA13 { (nrm / THETA13).log2().ceil() as i32 } else { 0 };
+    let s = if nrm > THETA13 {
+        (nrm / THETA13).log2().ceil() as i32
+    } else {
+        0
+    };
     let scale = 2f64.powi(-s);
     let a1 = Mat::from_fn(n, n, |i, j| a[(i, j)] * scale);
     let id = Mat::<f64>::identity(n, n);
@@ -70,11 +74,22 @@ mod tests {
         let e = expm(a.as_ref());
         assert!((e[(0, 0)] - w.cos()).abs() < 1e-14);
         assert!((e[(0, 1)] - w.sin()).abs() < 1e-14);
-        let d = Mat::from_fn(3, 3, |i, j| if i == j { -(100.0 * (i + 1) as f64) } else { 0.0 });
+        let d = Mat::from_fn(3, 3, |i, j| {
+            if i == j {
+                -(100.0 * (i + 1) as f64)
+            } else {
+                0.0
+            }
+        });
         let e = expm(d.as_ref());
         for i in 0..3 {
             let want = (-(100.0 * (i + 1) as f64)).exp();
-            assert!((e[(i, i)] - want).abs() <= 1e-13 * want, "{} {}", e[(i, i)], want);
+            assert!(
+                (e[(i, i)] - want).abs() <= 1e-13 * want,
+                "{} {}",
+                e[(i, i)],
+                want
+            );
         }
     }
 
@@ -82,7 +97,15 @@ mod tests {
     fn exp_of_jordan_block() {
         // exp([[l, 1], [0, l]]) = e^l [[1, 1], [0, 1]]
         let l = -2.5;
-        let a = Mat::from_fn(2, 2, |i, j| if i == j { l } else if j == i + 1 { 1.0 } else { 0.0 });
+        let a = Mat::from_fn(2, 2, |i, j| {
+            if i == j {
+                l
+            } else if j == i + 1 {
+                1.0
+            } else {
+                0.0
+            }
+        });
         let e = expm(a.as_ref());
         assert!((e[(0, 1)] - l.exp()).abs() < 1e-14);
         assert!((e[(1, 0)]).abs() < 1e-16);

@@ -27,7 +27,10 @@ pub fn blocks(t: &[f64], n: usize) -> Vec<(usize, usize)> {
 pub fn solve_quasi_triangular(t: &[f64], n: usize, f: &mut [f64]) -> Result<(), LinalgError> {
     let bl = blocks(t, n);
     let tt = |i: usize, j: usize| t[i + j * n];
-    let scale = t.iter().fold(0.0f64, |m, v| m.max(v.abs())).max(f64::MIN_POSITIVE);
+    let scale = t
+        .iter()
+        .fold(0.0f64, |m, v| m.max(v.abs()))
+        .max(f64::MIN_POSITIVE);
     for &(k0, p) in &bl {
         for &(l0, q) in &bl {
             // rhs = F_kl − Σ_{i<k0} T_{i,k}ᵀ Y_{i,l} − Σ_{j<l0} Y_{k,j} T_{j,l}
@@ -141,7 +144,9 @@ mod tests {
     use crate::linalg::schur::real_schur;
 
     fn lcg(seed: &mut u64) -> f64 {
-        *seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        *seed = seed
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
         ((*seed >> 11) as f64 / (1u64 << 53) as f64) - 0.5
     }
 
@@ -149,13 +154,19 @@ mod tests {
     fn lyapunov_residual_on_random_stable_matrices() {
         let mut s = 7u64;
         for n in [1usize, 2, 3, 5, 8, 22] {
-            let a = Mat::from_fn(n, n, |i, j| lcg(&mut s) + if i == j { -(n as f64) } else { 0.0 });
+            let a = Mat::from_fn(n, n, |i, j| {
+                lcg(&mut s) + if i == j { -(n as f64) } else { 0.0 }
+            });
             let q = Mat::from_fn(n, n, |_, _| lcg(&mut s));
             let q = &q * q.transpose();
             let sch = real_schur(&to_colmajor(a.as_ref()), n).unwrap();
             let x = lyapunov(&sch, q.as_ref()).unwrap();
             let r = a.transpose() * &x + &x * &a - &q;
-            assert!(r.norm_l2() < 1e-12 * q.norm_l2().max(1.0), "n={n}: {}", r.norm_l2());
+            assert!(
+                r.norm_l2() < 1e-12 * q.norm_l2().max(1.0),
+                "n={n}: {}",
+                r.norm_l2()
+            );
             let asym = (&x - x.transpose()).norm_l2();
             assert!(asym < 1e-12 * x.norm_l2(), "n={n}");
         }
@@ -164,9 +175,22 @@ mod tests {
     #[test]
     fn singular_lyapunov_is_an_error() {
         // A has eigenvalues ±1: λ_i + λ_j = 0 makes the equation singular.
-        let a = Mat::from_fn(2, 2, |i, j| if i == j { if i == 0 { 1.0 } else { -1.0 } } else { 0.0 });
+        let a = Mat::from_fn(2, 2, |i, j| {
+            if i == j {
+                if i == 0 {
+                    1.0
+                } else {
+                    -1.0
+                }
+            } else {
+                0.0
+            }
+        });
         let sch = real_schur(&to_colmajor(a.as_ref()), 2).unwrap();
         let q = Mat::<f64>::identity(2, 2);
-        assert_eq!(lyapunov(&sch, q.as_ref()).unwrap_err(), LinalgError::SingularSylvester);
+        assert_eq!(
+            lyapunov(&sch, q.as_ref()).unwrap_err(),
+            LinalgError::SingularSylvester
+        );
     }
 }

@@ -1,0 +1,202 @@
+//! Tables and machine-readable documents of results: the paper's Tables 3/4 layout, gains.
+//! Pure formatting: strings and JSON values, no I/O.
+
+use faer::Mat;
+use hmas::compare::Comparison;
+use hmas::config::{ScenarioKind, N_OUT};
+use hmas::control::Weights;
+use hmas::model::{CONTROL_NAMES, OUTPUT_NAMES, OUTPUT_UNITS, STATE_NAMES};
+use serde_json::{json, Value};
+
+/// Scientific or fixed notation with 5 significant digits, as the paper prints RMS values.
+pub fn num(v: f64) -> String {
+    if v == 0.0 {
+        "0".into()
+    } else if !v.is_finite() {
+        format!("{v}")
+    } else if v.abs() >= 1e-2 && v.abs() < 1e5 {
+        let digits = (4 - v.abs().log10().floor() as i32).max(0) as usize;
+        format!("{v:.digits$}")
+    } else {
+        format!("{v:.4e}")
+    }
+}
+
+fn scenario_title(c: &Comparison) -> String {
+    let road = match c.scenario {
+        ScenarioKind::Random => "random road",
+        ScenarioKind::Bump => "speed bump",
+    };
+    let how = match c.evaluator {
+        hmas::config::EvaluatorKind::Stationary => {
+            "stationary RMS (frequency domain, infinite horizon)"
+        }
+        hmas::config::EvaluatorKind::Time => "time-domain RMS over the run",
+    };
+    format!("{road}: {how}")
+}
+
+/// The comparison as a text table: RMS and improvement against passive, then the forces.
+pub fn comparison_table(c: &Comparison) -> String {
+    let mut out = String::new();
+    out.push_str(&format!("== {} ==\n", scenario_title(c)));
+    let w0 = 18;
+    let wc = 24;
+    out.push_str(&format!("{:<w0$}", "index (unit)"));
+    for col in &c.columns {
+        out.push_str(&format!("{:>wc$}", col.kind.title()));
+    }
+    out.push('\n');
+    for j in 0..N_OUT {
+        let label = format!("{} ({})", OUTPUT_NAMES[j], OUTPUT_UNITS[j]);
+        out.push_str(&format!("{label:<w0$}"));
+        for (i, col) in c.columns.iter().enumerate() {
+            let cell = if i == 0 {
+                num(col.rms.y[j])
+            } else if c.columns[0].rms.y[j] == 0.0 {
+                format!("{} (   -   )", num(col.rms.y[j]))
+            } else {
+                format!("{} ({:+.2}%)", num(col.rms.y[j]), col.improvement[j])
+            };
+            out.push_str(&format!("{cell:>wc$}"));
+        }
+        out.push('\n');
+    }
+    out.push_str("improvement: (passive − RMS)/passive, positive = better; 0 (-): not excited by this road\n");
+    for (i, name) in CONTROL_NAMES.iter().enumerate() {
+        let label = format!("{name} (N)");
+        out.push_str(&format!("{label:<w0$}"));
+        for col in &c.columns {
+            out.push_str(&format!("{:>wc$}", num(col.rms.u[i])));
+        }
+        out.push('\n');
+    }
+    out.push_str("F_u: RMS of the actuator forces (not part of H)\n");
+    out
+}
+
+/// The comparison as JSON with the index and controller names of the CLI contract.
+pub fn comparison_json(c: &Comparison) -> Value {
+    let mut ctrls = serde_json::Map::new();
+    for col in &c.columns {
+        let rms: serde_json::Map<String, Value> = (0..N_OUT)
+            .map(|j| (OUTPUT_NAMES[j].to_string(), json!(col.rms.y[j])))
+            .collect();
+        let imp: serde_json::Map<String, Value> = (0..N_OUT)
+            .map(|j| (OUTPUT_NAMES[j].to_string(), json!(col.improvement[j])))
+            .collect();
+        ctrls.insert(
+            col.kind.name().to_string(),
+            json!({
+                "rms": rms,
+                "improvement_pct": imp,
+                "force_rms": col.rms.u.to_vec(),
+            }),
+        );
+    }
+    json!({
+        "scenario": c.scenario.name(),
+        "evaluator": c.evaluator.name(),
+        "indices": OUTPUT_NAMES.to_vec(),
+        "units": OUTPUT_UNITS.to_vec(),
+        "controllers": ctrls,
+        "bryson_weights": weights_json(&c.bryson),
+    })
+}
+
+/// Weights in the file format of `--weights`: {"q": [11], "r": [4]}.
+pub fn weights_json(w: &Weights) -> Value {
+    json!({ "q": w[..N_OUT].to_vec(), "r": w[N_OUT..].to_vec() })
+}
+
+/// Parses a weights document {"q": [11 values], "r": [4 values]}.
+pub fn parse_weights(v: &Value) -> Result<Weights, String> {
+    let get = |key: &str, n: usize| -> Result<Vec<f64>, String> {
+        let arr = v
+            .get(key)
+            .and_then(|x| x.as_array())
+            .ok_or_else(|| format!("weights: missing array `{key}` ({n} positive numbers)"))?;
+        if arr.len() != n {
+            return Err(format!(
+                "weights: `{key}` has {} values, expected {n}",
+                arr.len()
+            ));
+        }
+        arr.iter()
+            .enumerate()
+            .map(|(i, x)| {
+                let f = x
+                    .as_f64()
+                    .ok_or_else(|| format!("weights: `{key}[{i}]` is not a number"))?;
+                if f.is_finite() && f > 0.0 {
+                    Ok(f)
+                } else {
+                    Err(format!(
+                        "weights: `{key}[{i}]` = {f} must be a finite number > 0"
+                    ))
+                }
+            })
+            .collect()
+    };
+    let q = get("q", N_OUT)?;
+    let r = get("r", 4)?;
+    Ok(std::array::from_fn(|i| {
+        if i < N_OUT {
+            q[i]
+        } else {
+            r[i - N_OUT]
+        }
+    }))
+}
+
+pub fn mat_json(m: &Mat<f64>) -> Value {
+    Value::Array(
+        (0..m.nrows())
+            .map(|i| json!((0..m.ncols()).map(|j| m[(i, j)]).collect::<Vec<_>>()))
+            .collect(),
+    )
+}
+
+pub fn poles_json(p: &[(f64, f64)]) -> Value {
+    Value::Array(p.iter().map(|(re, im)| json!([re, im])).collect())
+}
+
+/// A labelled gain table: one row per control, one column per state.
+pub fn gain_table(k: &Mat<f64>) -> String {
+    let mut out = String::new();
+    out.push_str(&format!("{:<6}", "K"));
+    for s in STATE_NAMES {
+        out.push_str(&format!("{s:>12}"));
+    }
+    out.push('\n');
+    for i in 0..k.nrows() {
+        out.push_str(&format!("{:<6}", CONTROL_NAMES[i]));
+        for j in 0..k.ncols() {
+            out.push_str(&format!("{:>12.4e}", k[(i, j)]));
+        }
+        out.push('\n');
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn weights_round_trip_and_errors() {
+        let w: Weights = std::array::from_fn(|i| (i + 1) as f64);
+        assert_eq!(parse_weights(&weights_json(&w)).unwrap(), w);
+        let bad = json!({"q": [1.0; 10], "r": [1.0; 4]});
+        assert!(parse_weights(&bad).unwrap_err().contains("`q` has 10"));
+        let neg = json!({"q": [1.0; 11], "r": [1.0, -1.0, 1.0, 1.0]});
+        assert!(parse_weights(&neg).unwrap_err().contains("r[1]"));
+    }
+
+    #[test]
+    fn numbers_print_like_the_paper() {
+        assert_eq!(num(1.44784), "1.4478");
+        assert_eq!(num(1206.83), "1206.8");
+        assert_eq!(num(1.85271e-4), "1.8527e-4");
+    }
+}

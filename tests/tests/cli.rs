@@ -1,0 +1,235 @@
+//! The `hmas` command line as a user meets it: compare, config, gain, care, bad input.
+
+use hmas_tests::{hmas, stderr, stdout, temp_dir};
+use serde_json::Value;
+
+const NAMES: [&str; 11] = [
+    "zs_acc",
+    "e1",
+    "e2",
+    "e3",
+    "e4",
+    "fd1",
+    "fd2",
+    "fd3",
+    "fd4",
+    "roll_acc",
+    "pitch_acc",
+];
+
+#[test]
+fn compare_json_has_both_scenarios_and_spec_levels() {
+    let o = hmas(&["compare", "--json"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: Value = serde_json::from_str(&stdout(&o)).unwrap();
+    let docs = v.as_array().unwrap();
+    assert_eq!(docs.len(), 2);
+    let random = &docs[0];
+    assert_eq!(random["scenario"], "random");
+    for c in ["passive", "skyhook", "lqr_bryson"] {
+        for n in NAMES {
+            assert!(
+                random["controllers"][c]["rms"][n]
+                    .as_f64()
+                    .unwrap()
+                    .is_finite(),
+                "{c} {n}"
+            );
+        }
+    }
+    // SPEC §7: passive about 1.2–1.35× the paper's random-road levels.
+    let p = &random["controllers"]["passive"]["rms"];
+    for (n, paper) in [
+        ("zs_acc", 1.0755),
+        ("e1", 1.4e-4),
+        ("fd1", 947.5),
+        ("roll_acc", 1.7435),
+        ("pitch_acc", 0.7555),
+    ] {
+        let r = p[n].as_f64().unwrap() / paper;
+        assert!((1.15..=1.4).contains(&r), "{n}: {r}");
+    }
+    // Skyhook changes z̈_s by a few percent.
+    let sky = random["controllers"]["skyhook"]["improvement_pct"]["zs_acc"]
+        .as_f64()
+        .unwrap();
+    assert!(sky.abs() < 10.0 && sky != 0.0, "{sky}");
+    // Bump: roll not excited, passive near Table 4 (z̈_s 1.18, θ̈ 0.81).
+    let bump = &docs[1];
+    assert_eq!(bump["scenario"], "bump");
+    assert_eq!(bump["evaluator"], "time");
+    let bp = &bump["controllers"]["passive"]["rms"];
+    assert_eq!(bp["roll_acc"].as_f64().unwrap(), 0.0);
+    assert!((bp["zs_acc"].as_f64().unwrap() / 1.18 - 1.0).abs() < 0.1);
+    assert!((bp["pitch_acc"].as_f64().unwrap() / 0.81 - 1.0).abs() < 0.1);
+}
+
+#[test]
+fn compare_with_weights_adds_a_column() {
+    let dir = temp_dir("weights");
+    let w = dir.join("w.json");
+    std::fs::write(
+        &w,
+        r#"{"q": [1e6, 1e13, 1e13, 1e13, 1e13, 1, 1, 1, 1, 1e5, 1e6], "r": [1, 1, 1, 1]}"#,
+    )
+    .unwrap();
+    let o = hmas(&[
+        "compare",
+        "--scenario",
+        "random",
+        "--json",
+        "--weights",
+        w.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: Value = serde_json::from_str(&stdout(&o)).unwrap();
+    assert!(
+        v["controllers"]["lqr_weights"]["rms"]["zs_acc"]
+            .as_f64()
+            .unwrap()
+            > 0.0
+    );
+    let t = hmas(&[
+        "compare",
+        "--scenario",
+        "random",
+        "--weights",
+        w.to_str().unwrap(),
+    ]);
+    assert!(stdout(&t).contains("LQR (weights)"));
+}
+
+#[test]
+fn config_prints_a_complete_valid_file() {
+    let o = hmas(&["config"]);
+    assert!(o.status.success());
+    let text = stdout(&o);
+    assert!(text.contains("m_s = 710.0") && text.contains("assumed"));
+    let dir = temp_dir("config");
+    let f = dir.join("c.toml");
+    std::fs::write(&f, &text).unwrap();
+    let o = hmas(&[
+        "compare",
+        "--scenario",
+        "random",
+        "--config",
+        f.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+}
+
+fn bad_config(tag: &str, from: &str, to: &str) -> String {
+    let text = stdout(&hmas(&["config"])).replacen(from, to, 1);
+    let dir = temp_dir(tag);
+    let f = dir.join("bad.toml");
+    std::fs::write(&f, text).unwrap();
+    let o = hmas(&["compare", "--config", f.to_str().unwrap()]);
+    assert!(!o.status.success());
+    let e = stderr(&o);
+    assert_eq!(e.trim_end().lines().count(), 1, "one line: {e}");
+    e
+}
+
+#[test]
+fn bad_configs_get_one_line_naming_the_field() {
+    assert!(bad_config("neg", "m_s = 710.0", "m_s = -710.0").contains("vehicle.m_s"));
+    assert!(bad_config("nan", "k_t = 260000.0", "k_t = nan").contains("vehicle.k_t"));
+    let e = bad_config("unknown", "m_t = 34.4", "m_t = 34.4\nmass_typo = 1.0");
+    assert!(e.contains("mass_typo"), "{e}");
+    assert!(bad_config("kbea", "k_bea = 5000000.0", "k_bea = 200000.0").contains("k_bea"));
+}
+
+#[test]
+fn gain_exports_every_format() {
+    let dir = temp_dir("gain");
+    let w = dir.join("w.json");
+    std::fs::write(
+        &w,
+        r#"{"q": [1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1], "r": [1, 1, 1, 1]}"#,
+    )
+    .unwrap();
+    let o = hmas(&["gain", "--weights", w.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: Value = serde_json::from_str(&stdout(&o)).unwrap();
+    assert_eq!(v["k"].as_array().unwrap().len(), 4);
+    assert_eq!(v["k"][0].as_array().unwrap().len(), 22);
+    assert_eq!(v["states"][0], "z_s");
+    assert!(v["closed_loop_poles"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .all(|p| p[0].as_f64().unwrap() < 0.0));
+    for (fmt, check) in [("csv", "control,z_s"), ("m", "K = [")] {
+        let out = dir.join(format!("k.{fmt}"));
+        let o = hmas(&[
+            "gain",
+            "--weights",
+            w.to_str().unwrap(),
+            "--format",
+            fmt,
+            "--out",
+            out.to_str().unwrap(),
+        ]);
+        assert!(o.status.success(), "{}", stderr(&o));
+        assert!(std::fs::read_to_string(&out).unwrap().contains(check));
+    }
+    let out = dir.join("k.npy");
+    let o = hmas(&[
+        "gain",
+        "--weights",
+        w.to_str().unwrap(),
+        "--format",
+        "npy",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success());
+    let b = std::fs::read(&out).unwrap();
+    assert_eq!(&b[..6], b"\x93NUMPY");
+    // K from the .npy equals K from the JSON, bit for bit.
+    let hl = u16::from_le_bytes([b[8], b[9]]) as usize;
+    let k00 = f64::from_le_bytes(b[10 + hl..18 + hl].try_into().unwrap());
+    assert_eq!(k00, v["k"][0][0].as_f64().unwrap());
+}
+
+#[test]
+fn care_cli_solves_and_rejects() {
+    let dir = temp_dir("care");
+    let ok = dir.join("ok.json");
+    std::fs::write(
+        &ok,
+        r#"{"a": [[0, 1], [0, 0]], "b": [[0], [1]], "q": [[1, 0], [0, 1]], "r": [[1]]}"#,
+    )
+    .unwrap();
+    let o = hmas(&["care", "--input", ok.to_str().unwrap(), "--json"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: Value = serde_json::from_str(&stdout(&o)).unwrap();
+    assert!((v["x"][0][0].as_f64().unwrap() - 3f64.sqrt()).abs() < 1e-12);
+    let text = stdout(&hmas(&["care", "--input", ok.to_str().unwrap()]));
+    assert!(text.contains("relative residual") && text.contains("closed-loop poles"));
+
+    let unstab = dir.join("unstab.json");
+    std::fs::write(
+        &unstab,
+        r#"{"a": [[1, 0], [0, -1]], "b": [[0], [1]], "q": [[1, 0], [0, 1]], "r": [[1]]}"#,
+    )
+    .unwrap();
+    let o = hmas(&["care", "--input", unstab.to_str().unwrap()]);
+    assert!(!o.status.success());
+    assert!(stderr(&o).contains("not stabilisable"), "{}", stderr(&o));
+
+    let ragged = dir.join("ragged.json");
+    std::fs::write(
+        &ragged,
+        r#"{"a": [[1, 0], [0]], "b": [[0], [1]], "q": [[1, 0], [0, 1]], "r": [[1]]}"#,
+    )
+    .unwrap();
+    let o = hmas(&["care", "--input", ragged.to_str().unwrap()]);
+    assert!(!o.status.success());
+    assert!(stderr(&o).contains("ragged"), "{}", stderr(&o));
+
+    let garbage = dir.join("garbage.json");
+    std::fs::write(&garbage, "{not json").unwrap();
+    let o = hmas(&["care", "--input", garbage.to_str().unwrap()]);
+    assert!(!o.status.success() && stderr(&o).contains("not valid JSON"));
+}
