@@ -2,6 +2,9 @@
 //! (in-process, iceoryx2 pool), checkpoints, exports and reports. `main.rs` is the CLI.
 
 pub mod batch;
+pub mod checkpoint;
 pub mod export;
+pub mod ga;
 pub mod pool;
 pub mod report;
+pub mod run;

@@ -3,12 +3,16 @@
 use anyhow::{anyhow, bail, Context, Result};
 use clap::{Parser, Subcommand};
 use faer::Mat;
-use hmas::compare::compare;
+use hmas::compare::{bryson_for, compare};
 use hmas::config::{Config, EvaluatorKind, ScenarioKind, DEFAULT_CONFIG};
 use hmas::evaluator::Evaluator;
 use hmas::riccati::care;
+use hmas_coordinator::batch::{BatchEvaluator, InProcess};
+use hmas_coordinator::checkpoint::Checkpoint;
 use hmas_coordinator::export::{self, Design, Format};
-use hmas_coordinator::report;
+use hmas_coordinator::ga::{GaSettings, GaState};
+use hmas_coordinator::pool::{Pool, PoolConfig};
+use hmas_coordinator::{report, run};
 use std::path::{Path, PathBuf};
 
 #[derive(Parser)]
@@ -53,6 +57,45 @@ enum Cmd {
         #[arg(long)]
         out: Option<PathBuf>,
     },
+    /// Run the GA (the paper's 100 × 200 on the embedded defaults) with a local worker pool.
+    Run {
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Worker processes (iceoryx2); 0 = in-process threads. Default: the number of cores.
+        #[arg(long)]
+        workers: Option<usize>,
+        /// Run directory (default runs/seed-<seed>-<unix time>).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        #[arg(long)]
+        seed: Option<u64>,
+        #[arg(long)]
+        population: Option<usize>,
+        #[arg(long)]
+        generations: Option<usize>,
+        /// Seconds before a silent worker counts as hung.
+        #[arg(long, default_value_t = 30.0)]
+        eval_timeout: f64,
+    },
+    /// Continue (or extend with --generations) a checkpointed run.
+    Resume {
+        dir: PathBuf,
+        #[arg(long)]
+        generations: Option<usize>,
+        #[arg(long)]
+        workers: Option<usize>,
+        #[arg(long, default_value_t = 30.0)]
+        eval_timeout: f64,
+    },
+    /// Export the best design of a run: K (labelled), Q, R, X, poles and the RMS table.
+    Export {
+        /// Run directory or checkpoint file.
+        run: PathBuf,
+        #[arg(long, value_enum, default_value = "json")]
+        format: Format,
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
     /// Solve a continuous algebraic Riccati equation from a JSON file {"a","b","q","r","n"?}.
     Care {
         #[arg(long)]
@@ -84,9 +127,17 @@ fn main() {
 
 fn run(cli: Cli) -> Result<()> {
     match cli.cmd {
-        None => {
-            bail!("give a command, e.g. `hmas compare` (see `hmas --help`)")
-        }
+        None => run(Cli {
+            cmd: Some(Cmd::Run {
+                config: None,
+                workers: None,
+                out: None,
+                seed: None,
+                population: None,
+                generations: None,
+                eval_timeout: 30.0,
+            }),
+        }),
         Some(Cmd::Config) => {
             print!("{DEFAULT_CONFIG}");
             Ok(())
@@ -111,7 +162,227 @@ fn run(cli: Cli) -> Result<()> {
             out,
         }) => cmd_gain(&weights, config.as_deref(), format, out),
         Some(Cmd::Care { input, json }) => cmd_care(&input, json),
+        Some(Cmd::Run {
+            config,
+            workers,
+            out,
+            seed,
+            population,
+            generations,
+            eval_timeout,
+        }) => {
+            let mut cfg = load_config(config.as_deref())?;
+            if let Some(s) = seed {
+                cfg.ga.seed = s;
+            }
+            if let Some(p) = population {
+                cfg.ga.population = p;
+            }
+            if let Some(g) = generations {
+                cfg.ga.generations = g;
+            }
+            cfg.validate().map_err(|e| anyhow!("{e}"))?;
+            let dir = out.unwrap_or_else(|| {
+                let t = std::time::SystemTime::now()
+                    .duration_since(std::time::UNIX_EPOCH)
+                    .map(|d| d.as_secs())
+                    .unwrap_or(0);
+                PathBuf::from(format!("runs/seed-{}-{t}", cfg.ga.seed))
+            });
+            cmd_run(cfg, &dir, workers, eval_timeout)
+        }
+        Some(Cmd::Resume {
+            dir,
+            generations,
+            workers,
+            eval_timeout,
+        }) => cmd_resume(&dir, generations, workers, eval_timeout),
+        Some(Cmd::Export { run, format, out }) => {
+            let (ck, cfg) = hmas_coordinator::run::load(&run)?;
+            let ev = Evaluator::from_config(&cfg).map_err(|e| anyhow!("{e}"))?;
+            let d = hmas_coordinator::run::best_design(&ck.state, &ev)?;
+            emit(&d, format, out)
+        }
     }
+}
+
+fn default_workers() -> usize {
+    std::thread::available_parallelism()
+        .map(|n| n.get())
+        .unwrap_or(1)
+}
+
+/// The evaluation backend: in-process threads (0) or an iceoryx2 pool of worker processes.
+fn backend(
+    cfg: &Config,
+    dir: &Path,
+    evaluator: std::sync::Arc<Evaluator>,
+    workers: usize,
+    eval_timeout: f64,
+    interrupt: &std::sync::Arc<std::sync::atomic::AtomicBool>,
+) -> Result<Box<dyn BatchEvaluator>> {
+    if workers == 0 {
+        return Ok(Box::new(InProcess::new(evaluator, default_workers())));
+    }
+    let opts = PoolConfig {
+        eval_timeout: std::time::Duration::from_secs_f64(eval_timeout),
+        worker_log_dir: Some(dir.to_path_buf()),
+        ..PoolConfig::default()
+    };
+    let pool =
+        Pool::spawn(&dir.join(run::CONFIG), cfg.model_hash(), workers, opts).map_err(|e| {
+            anyhow!(
+                "cannot start the worker pool: {e} (or use --workers 0 for in-process evaluation)"
+            )
+        })?;
+    let flag = pool.interrupt_flag();
+    let watch = interrupt.clone();
+    std::thread::spawn(move || loop {
+        if watch.load(std::sync::atomic::Ordering::SeqCst) {
+            flag.store(true, std::sync::atomic::Ordering::SeqCst);
+            break;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    });
+    Ok(Box::new(pool))
+}
+
+fn interrupt_flag() -> std::sync::Arc<std::sync::atomic::AtomicBool> {
+    let flag = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let f = flag.clone();
+    let _ = ctrlc::set_handler(move || {
+        if f.swap(true, std::sync::atomic::Ordering::SeqCst) {
+            std::process::exit(130);
+        }
+        eprintln!(
+            "\ninterrupt: finishing with the last complete generation (Ctrl-C again to abort)"
+        );
+    });
+    flag
+}
+
+fn cmd_run(cfg: Config, dir: &Path, workers: Option<usize>, eval_timeout: f64) -> Result<()> {
+    if dir.join(run::CHECKPOINT).exists() {
+        bail!(
+            "{} already holds a run: continue it with `hmas resume {}` or choose another --out",
+            dir.display(),
+            dir.display()
+        );
+    }
+    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    std::fs::write(dir.join(run::CONFIG), cfg.to_toml_string())?;
+    // The GA starts from random individuals plus the "LQR without GA" design (Bryson's rule).
+    let seeds = if cfg.ga.seed_bryson {
+        vec![bryson_for(&cfg).map_err(|e| anyhow!("{e}"))?]
+    } else {
+        vec![]
+    };
+    let state = GaState::new(GaSettings::from_config(&cfg), &seeds);
+    let ck = Checkpoint {
+        config_toml: cfg.to_toml_string(),
+        model_hash: cfg.model_hash(),
+        state,
+    };
+    session(cfg, dir, ck, workers, eval_timeout)
+}
+
+fn cmd_resume(
+    dir: &Path,
+    generations: Option<usize>,
+    workers: Option<usize>,
+    eval_timeout: f64,
+) -> Result<()> {
+    let (mut ck, cfg) = run::load(dir)?;
+    let dir = if dir.is_dir() {
+        dir.to_path_buf()
+    } else {
+        dir.parent().map(Path::to_path_buf).unwrap_or_default()
+    };
+    if let Some(g) = generations {
+        if g < ck.state.history.len() {
+            bail!(
+                "--generations {g} is below the {} generations already done",
+                ck.state.history.len()
+            );
+        }
+        ck.state.settings.generations = g;
+        ck.state.settings.budget = (ck.state.settings.population * g) as u64;
+    }
+    if !dir.join(run::CONFIG).exists() {
+        std::fs::write(dir.join(run::CONFIG), &ck.config_toml)?;
+    }
+    eprintln!(
+        "resuming {} at generation {} ({} evaluations done)",
+        dir.display(),
+        ck.state.history.len(),
+        ck.state.evaluations
+    );
+    session(cfg, &dir, ck, workers, eval_timeout)
+}
+
+fn session(
+    cfg: Config,
+    dir: &Path,
+    mut ck: Checkpoint,
+    workers: Option<usize>,
+    eval_timeout: f64,
+) -> Result<()> {
+    let interrupt = interrupt_flag();
+    let evaluator = std::sync::Arc::new(Evaluator::from_config(&cfg).map_err(|e| anyhow!("{e}"))?);
+    let workers = workers.unwrap_or_else(default_workers);
+    let mut be = backend(
+        &cfg,
+        dir,
+        evaluator.clone(),
+        workers,
+        eval_timeout,
+        &interrupt,
+    )?;
+    let s = &ck.state.settings;
+    eprintln!(
+        "hmas run: {} × {} generations, seed {}, {} evaluator on the {} road, {}; writing {}",
+        s.population,
+        s.generations,
+        s.seed,
+        cfg.evaluator.kind.name(),
+        cfg.evaluator.scenario.name(),
+        be.describe(),
+        dir.display()
+    );
+    let end = run::drive(dir, &mut ck, be.as_mut(), &evaluator, &interrupt)?;
+    drop(be);
+    match end {
+        run::End::Interrupted => {
+            run::persist(dir, &ck, &evaluator).ok();
+            eprintln!(
+                "interrupted after generation {}: continue with `hmas resume {}`",
+                ck.state.generation,
+                dir.display()
+            );
+            std::process::exit(130);
+        }
+        run::End::Finished => {
+            let best = ck.state.best_weights().expect("finished run has a best");
+            let o = ck.state.best.as_ref().expect("best").1;
+            eprintln!(
+                "done: best H = {:.4} ({}), {} evaluations, {:.1} s",
+                o.h,
+                if o.feasible { "feasible" } else { "infeasible" },
+                ck.state.evaluations,
+                ck.state.elapsed_s
+            );
+            let c = compare(
+                &cfg,
+                cfg.evaluator.scenario,
+                cfg.evaluator.kind,
+                Some(&best),
+            )
+            .map_err(|e| anyhow!("{e}"))?;
+            println!("{}", report::comparison_table_titled(&c, "LQR (GA)"));
+            println!("results in {}", dir.display());
+        }
+    }
+    Ok(())
 }
 
 fn load_config(path: Option<&Path>) -> Result<Config> {

@@ -38,13 +38,23 @@ fn scenario_title(c: &Comparison) -> String {
 
 /// The comparison as a text table: RMS and improvement against passive, then the forces.
 pub fn comparison_table(c: &Comparison) -> String {
+    comparison_table_titled(c, "LQR (weights)")
+}
+
+/// The table with the title of the LQR-with-weights column (e.g. "LQR (GA)").
+pub fn comparison_table_titled(c: &Comparison, weights_title: &str) -> String {
     let mut out = String::new();
     out.push_str(&format!("== {} ==\n", scenario_title(c)));
     let w0 = 18;
     let wc = 24;
     out.push_str(&format!("{:<w0$}", "index (unit)"));
     for col in &c.columns {
-        out.push_str(&format!("{:>wc$}", col.kind.title()));
+        let t = if col.kind == hmas::control::ControllerKind::LqrWeights {
+            weights_title
+        } else {
+            col.kind.title()
+        };
+        out.push_str(&format!("{t:>wc$}"));
     }
     out.push('\n');
     for j in 0..N_OUT {
@@ -187,9 +197,9 @@ mod tests {
     fn weights_round_trip_and_errors() {
         let w: Weights = std::array::from_fn(|i| (i + 1) as f64);
         assert_eq!(parse_weights(&weights_json(&w)).unwrap(), w);
-        let bad = json!({"q": [1.0; 10], "r": [1.0; 4]});
+        let bad = json!({"q": vec![1.0; 10], "r": vec![1.0; 4]});
         assert!(parse_weights(&bad).unwrap_err().contains("`q` has 10"));
-        let neg = json!({"q": [1.0; 11], "r": [1.0, -1.0, 1.0, 1.0]});
+        let neg = json!({"q": vec![1.0; 11], "r": [1.0, -1.0, 1.0, 1.0]});
         assert!(parse_weights(&neg).unwrap_err().contains("r[1]"));
     }
 

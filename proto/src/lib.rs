@@ -284,7 +284,8 @@ mod tests {
 
     #[test]
     fn worker_lost_is_not_an_evaluator_status() {
-        assert!(status::WORKER_LOST > status::RESPONSE_FAILED);
+        let evaluator_codes = [status::OK, status::CARE_FAILED, status::RESPONSE_FAILED];
+        assert!(!evaluator_codes.contains(&status::WORKER_LOST));
         let o = Outcome::worker_lost(1, 2, 3);
         assert_eq!(
             (o.generation, o.index, o.status),

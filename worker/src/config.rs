@@ -207,6 +207,11 @@ pub struct Ga {
     pub elites: usize,
     pub tournament: usize,
     pub seed: u64,
+    pub seed_bryson: bool,
+    pub memetic: bool,
+    pub ls_every: usize,
+    pub ls_budget: usize,
+    pub ls_step: f64,
 }
 
 /// A configuration error: one line naming the field, the value and what is allowed.
@@ -466,6 +471,12 @@ impl Config {
             )));
         }
         unit_interval("ga.crossover", g.crossover)?;
+        positive("ga.ls_step", g.ls_step, "decades")?;
+        if g.generations < 1 {
+            return Err(ConfigError(
+                "config field `ga.generations` = 0: must be at least 1".into(),
+            ));
+        }
         unit_interval("ga.mutation", g.mutation)?;
         if g.tournament < 1 || g.tournament > g.population {
             return Err(ConfigError(format!(

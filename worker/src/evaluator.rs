@@ -21,7 +21,7 @@ use faer::Mat;
 pub const FAILED_FITNESS: f64 = 1.0e6;
 
 /// How an evaluation ended.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[repr(u32)]
 pub enum Status {
     Ok = 0,
@@ -50,7 +50,7 @@ impl Status {
 }
 
 /// The result of one fitness evaluation.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Outcome {
     pub status: Status,
     /// RMS of the 11 indices (NaN when the evaluation failed).

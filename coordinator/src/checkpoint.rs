@@ -1,0 +1,182 @@
+//! Checkpoints of a GA run: `HMASCKPT` magic, a format version, the payload length, its
+//! SHA-256, then the bincode payload (the config text, its model hash and the whole GA state).
+//! Written atomically (temp file, fsync, rename, fsync of the directory), so a crash at any
+//! moment leaves either the previous or the new checkpoint, never a torn one.
+
+use crate::ga::GaState;
+use serde::{Deserialize, Serialize};
+use sha2::{Digest, Sha256};
+use std::io::Write;
+use std::path::Path;
+
+pub const MAGIC: &[u8; 8] = b"HMASCKPT";
+pub const FORMAT_VERSION: u32 = 1;
+const HEADER: usize = 8 + 4 + 8 + 32;
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Checkpoint {
+    /// The run's configuration, as TOML.
+    pub config_toml: String,
+    /// `Config::model_hash` of that configuration.
+    pub model_hash: [u8; 32],
+    pub state: GaState,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum CheckpointError {
+    #[error("cannot read {path}: {source}")]
+    Io {
+        path: String,
+        source: std::io::Error,
+    },
+    #[error("{0} is not an hmas checkpoint (wrong magic bytes): give the run directory or its checkpoint.bin")]
+    Foreign(String),
+    #[error("{path} has checkpoint format {found}; this hmas reads format {FORMAT_VERSION}: resume it with the hmas version that wrote it")]
+    Version { path: String, found: u32 },
+    #[error("{path} is truncated ({len} bytes, expected {expected}): the run directory's previous checkpoint is gone; restart the run")]
+    Truncated {
+        path: String,
+        len: usize,
+        expected: usize,
+    },
+    #[error("{0} is corrupt (checksum mismatch): it was not modified; restart the run or restore the file")]
+    Corrupt(String),
+    #[error("{path} cannot be decoded: {msg}")]
+    Decode { path: String, msg: String },
+}
+
+fn io(path: &Path, source: std::io::Error) -> CheckpointError {
+    CheckpointError::Io {
+        path: path.display().to_string(),
+        source,
+    }
+}
+
+pub fn encode(c: &Checkpoint) -> Vec<u8> {
+    let payload =
+        bincode::serde::encode_to_vec(c, bincode::config::standard()).expect("encodable state");
+    let mut out = Vec::with_capacity(HEADER + payload.len());
+    out.extend_from_slice(MAGIC);
+    out.extend_from_slice(&FORMAT_VERSION.to_le_bytes());
+    out.extend_from_slice(&(payload.len() as u64).to_le_bytes());
+    out.extend_from_slice(&Sha256::digest(&payload));
+    out.extend_from_slice(&payload);
+    out
+}
+
+pub fn decode(bytes: &[u8], path: &Path) -> Result<Checkpoint, CheckpointError> {
+    let p = path.display().to_string();
+    if bytes.len() < 8 || &bytes[..8] != MAGIC {
+        return Err(CheckpointError::Foreign(p));
+    }
+    if bytes.len() < HEADER {
+        return Err(CheckpointError::Truncated {
+            path: p,
+            len: bytes.len(),
+            expected: HEADER,
+        });
+    }
+    let version = u32::from_le_bytes(bytes[8..12].try_into().expect("4 bytes"));
+    if version != FORMAT_VERSION {
+        return Err(CheckpointError::Version {
+            path: p,
+            found: version,
+        });
+    }
+    let len = u64::from_le_bytes(bytes[12..20].try_into().expect("8 bytes")) as usize;
+    let expected = HEADER.saturating_add(len);
+    if bytes.len() != expected {
+        return Err(CheckpointError::Truncated {
+            path: p,
+            len: bytes.len(),
+            expected,
+        });
+    }
+    let payload = &bytes[HEADER..];
+    if Sha256::digest(payload).as_slice() != &bytes[20..52] {
+        return Err(CheckpointError::Corrupt(p));
+    }
+    let (c, _): (Checkpoint, usize) =
+        bincode::serde::decode_from_slice(payload, bincode::config::standard()).map_err(|e| {
+            CheckpointError::Decode {
+                path: p,
+                msg: e.to_string(),
+            }
+        })?;
+    Ok(c)
+}
+
+pub fn read(path: &Path) -> Result<Checkpoint, CheckpointError> {
+    let bytes = std::fs::read(path).map_err(|e| io(path, e))?;
+    decode(&bytes, path)
+}
+
+/// Writes `bytes` to `path` atomically: a crash leaves the old file or the new one.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
+    let tmp = path.with_extension("tmp");
+    {
+        let mut f = std::fs::File::create(&tmp)?;
+        f.write_all(bytes)?;
+        f.sync_all()?;
+    }
+    std::fs::rename(&tmp, path)?;
+    if let Some(dir) = path.parent() {
+        if let Ok(d) = std::fs::File::open(if dir.as_os_str().is_empty() {
+            Path::new(".")
+        } else {
+            dir
+        }) {
+            let _ = d.sync_all();
+        }
+    }
+    Ok(())
+}
+
+pub fn write(path: &Path, c: &Checkpoint) -> std::io::Result<()> {
+    write_atomic(path, &encode(c))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::ga::GaSettings;
+    use hmas::config::Config;
+
+    fn sample() -> Checkpoint {
+        let cfg = Config::default();
+        Checkpoint {
+            config_toml: cfg.to_toml_string(),
+            model_hash: cfg.model_hash(),
+            state: GaState::new(GaSettings::from_config(&cfg), &[]),
+        }
+    }
+
+    #[test]
+    fn round_trip_and_every_kind_of_damage() {
+        let p = Path::new("checkpoint.bin");
+        let bytes = encode(&sample());
+        let back = decode(&bytes, p).unwrap();
+        assert_eq!(back.state.population, sample().state.population);
+        assert!(matches!(
+            decode(b"PK\x03\x04 a zip file", p),
+            Err(CheckpointError::Foreign(_))
+        ));
+        assert!(matches!(
+            decode(&bytes[..bytes.len() - 10], p),
+            Err(CheckpointError::Truncated { .. })
+        ));
+        let mut flipped = bytes.clone();
+        let mid = HEADER + (bytes.len() - HEADER) / 2;
+        flipped[mid] ^= 0x40;
+        assert!(matches!(
+            decode(&flipped, p),
+            Err(CheckpointError::Corrupt(_))
+        ));
+        let mut v2 = bytes.clone();
+        v2[8] = 9;
+        assert!(matches!(
+            decode(&v2, p),
+            Err(CheckpointError::Version { found: 9, .. })
+        ));
+    }
+}

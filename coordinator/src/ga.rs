@@ -1,0 +1,605 @@
+//! The genetic algorithm of the paper's §4.2 (SPEC §6), with the search improvements that make
+//! it reach the optimum of Eq. 34 within the same budget:
+//!
+//! - binary chromosomes, `bits` per weight, the weight's log10 (default) or the paper's linear
+//!   value, optionally Gray-coded; tournament selection, single-point crossover, bit-flip
+//!   mutation, elitism;
+//! - a memetic step: pattern search (random orthonormal polls) in the log-weight lattice from
+//!   the best individual, every `ls_every` generations and with the rest of the budget at the end; its
+//!   evaluations count in the budget. The optimum has several weights on the box bounds and z̈_s
+//!   on its cap, which a GA reaches only by chance.
+//!
+//! All randomness comes from one ChaCha8 stream in the state, and every evaluation goes through
+//! the `BatchEvaluator` by index, so a run is a pure function of (config, seed), whatever the
+//! number of workers, and the serialised state resumes bit for bit.
+
+use crate::batch::{BatchError, BatchEvaluator, WeightSet};
+use hmas::config::{Config, Encoding, N_WEIGHTS};
+use hmas::evaluator::Outcome;
+use rand::{Rng, RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+
+/// One individual: 15 genes, each an integer of `bits` bits (Gray-coded if configured).
+pub type Genome = Vec<u64>;
+
+/// Search settings, from `[ga]` and the weight box of `[fitness]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct GaSettings {
+    pub population: usize,
+    pub generations: usize,
+    pub bits: u32,
+    pub encoding: Encoding,
+    pub gray: bool,
+    pub crossover: f64,
+    /// Per-bit mutation probability (already resolved from 0 = 1/L).
+    pub mutation: f64,
+    pub elites: usize,
+    pub tournament: usize,
+    pub seed: u64,
+    pub w_min: f64,
+    pub w_max: f64,
+    pub memetic: bool,
+    pub ls_every: usize,
+    pub ls_budget: usize,
+    pub ls_step: f64,
+    /// Total evaluation budget (population × generations).
+    pub budget: u64,
+}
+
+impl GaSettings {
+    pub fn from_config(cfg: &Config) -> Self {
+        let g = &cfg.ga;
+        let len = g.bits as f64 * N_WEIGHTS as f64;
+        GaSettings {
+            population: g.population,
+            generations: g.generations,
+            bits: g.bits,
+            encoding: g.encoding,
+            gray: g.gray,
+            crossover: g.crossover,
+            mutation: if g.mutation > 0.0 {
+                g.mutation
+            } else {
+                1.0 / len
+            },
+            elites: g.elites,
+            tournament: g.tournament,
+            seed: g.seed,
+            w_min: cfg.fitness.w_min,
+            w_max: cfg.fitness.w_max,
+            memetic: g.memetic,
+            ls_every: g.ls_every,
+            ls_budget: g.ls_budget,
+            ls_step: g.ls_step,
+            budget: (g.population * g.generations) as u64,
+        }
+    }
+
+    fn max_gene(&self) -> u64 {
+        (1u64 << self.bits) - 1
+    }
+
+    /// The weight of a gene.
+    pub fn decode_gene(&self, gene: u64) -> f64 {
+        let v = if self.gray { gray_decode(gene) } else { gene };
+        let x = v as f64 / self.max_gene() as f64;
+        match self.encoding {
+            Encoding::Log10 => {
+                let (a, b) = (self.w_min.log10(), self.w_max.log10());
+                10f64.powf(a + x * (b - a)).clamp(self.w_min, self.w_max)
+            }
+            Encoding::Linear => self.w_min + x * (self.w_max - self.w_min),
+        }
+    }
+
+    pub fn decode(&self, g: &Genome) -> WeightSet {
+        std::array::from_fn(|i| self.decode_gene(g[i]))
+    }
+
+    /// The genome nearest to a weight set (weights clamped to the box).
+    pub fn encode(&self, w: &WeightSet) -> Genome {
+        w.iter()
+            .map(|&x| {
+                let x = x.clamp(self.w_min, self.w_max);
+                let t = match self.encoding {
+                    Encoding::Log10 => {
+                        (x.log10() - self.w_min.log10()) / (self.w_max.log10() - self.w_min.log10())
+                    }
+                    Encoding::Linear => (x - self.w_min) / (self.w_max - self.w_min),
+                };
+                self.gene((t * self.max_gene() as f64).round() as u64)
+            })
+            .collect()
+    }
+
+    /// Lattice coordinate (plain binary value) of a gene, and back.
+    fn value(&self, gene: u64) -> u64 {
+        if self.gray {
+            gray_decode(gene)
+        } else {
+            gene
+        }
+    }
+    fn gene(&self, value: u64) -> u64 {
+        if self.gray {
+            value ^ (value >> 1)
+        } else {
+            value
+        }
+    }
+
+    /// Lattice steps per decade of weight (log encoding) or per unit of the encoded range.
+    fn steps_per_decade(&self) -> f64 {
+        match self.encoding {
+            Encoding::Log10 => self.max_gene() as f64 / (self.w_max.log10() - self.w_min.log10()),
+            Encoding::Linear => self.max_gene() as f64 / 15.0,
+        }
+    }
+}
+
+pub fn gray_decode(mut g: u64) -> u64 {
+    let mut shift = 1;
+    while shift < 64 {
+        g ^= g >> shift;
+        shift <<= 1;
+    }
+    g
+}
+
+/// One line of `history.csv`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct HistoryRow {
+    pub generation: usize,
+    pub best_h: f64,
+    pub best_fitness: f64,
+    pub mean_h: f64,
+    pub feasible_fraction: f64,
+    pub evaluations: u64,
+    pub elapsed_s: f64,
+}
+
+/// Everything a run needs to continue bit for bit.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct GaState {
+    pub settings: GaSettings,
+    /// Completed generations (0 = the initial population is evaluated).
+    pub generation: usize,
+    pub rng: ChaCha8Rng,
+    pub population: Vec<Genome>,
+    pub fitness: Vec<f64>,
+    pub cache: BTreeMap<Genome, Outcome>,
+    pub evaluations: u64,
+    pub history: Vec<HistoryRow>,
+    pub best: Option<(Genome, Outcome)>,
+    /// Where the memetic search stopped: its centre and step (lattice units).
+    pub ls: Option<(Genome, f64)>,
+    /// Wall time spent in earlier sessions of this run, s (not part of the result).
+    pub elapsed_s: f64,
+}
+
+impl GaState {
+    /// A new run: the initial population drawn, nothing evaluated yet. `seeds` (e.g. the
+    /// Bryson design) replace the first random individuals.
+    pub fn new(settings: GaSettings, seeds: &[WeightSet]) -> Self {
+        let mut rng = ChaCha8Rng::seed_from_u64(settings.seed);
+        let mut population = (0..settings.population)
+            .map(|_| random_genome(&settings, &mut rng))
+            .collect::<Vec<_>>();
+        for (slot, w) in population.iter_mut().zip(seeds) {
+            *slot = settings.encode(w);
+        }
+        GaState {
+            settings,
+            generation: 0,
+            rng,
+            population,
+            fitness: Vec::new(),
+            cache: BTreeMap::new(),
+            evaluations: 0,
+            history: Vec::new(),
+            best: None,
+            ls: None,
+            elapsed_s: 0.0,
+        }
+    }
+
+    pub fn finished(&self) -> bool {
+        !self.fitness.is_empty() && self.generation + 1 >= self.settings.generations
+    }
+
+    pub fn best_weights(&self) -> Option<WeightSet> {
+        self.best.as_ref().map(|(g, _)| self.settings.decode(g))
+    }
+
+    /// Outcomes of genomes, from the cache or evaluated in one batch (first occurrences in
+    /// order), counting each new evaluation once.
+    fn evaluate(
+        &mut self,
+        genomes: &[Genome],
+        eval: &mut dyn BatchEvaluator,
+        generation: u32,
+    ) -> Result<Vec<Outcome>, BatchError> {
+        let mut todo: Vec<Genome> = Vec::new();
+        for g in genomes {
+            if !self.cache.contains_key(g) && !todo.contains(g) {
+                todo.push(g.clone());
+            }
+        }
+        if !todo.is_empty() {
+            let weights: Vec<WeightSet> = todo.iter().map(|g| self.settings.decode(g)).collect();
+            let out = eval.evaluate_batch(generation, &weights)?;
+            if out.len() != todo.len() {
+                return Err(BatchError::Failed(format!(
+                    "evaluator returned {} outcomes for {} candidates",
+                    out.len(),
+                    todo.len()
+                )));
+            }
+            self.evaluations += todo.len() as u64;
+            for (g, o) in todo.into_iter().zip(out) {
+                self.consider_best(&g, &o);
+                self.cache.insert(g, o);
+            }
+        }
+        Ok(genomes.iter().map(|g| self.cache[g]).collect())
+    }
+
+    fn consider_best(&mut self, g: &Genome, o: &Outcome) {
+        let better = match &self.best {
+            None => true,
+            Some((bg, bo)) => o.fitness < bo.fitness || (o.fitness == bo.fitness && g < bg),
+        };
+        if better {
+            self.best = Some((g.clone(), *o));
+        }
+    }
+
+    /// Runs one step: generation 0 evaluates the initial population; every later call breeds
+    /// and evaluates one generation (and the memetic step when due). Pure apart from `eval`.
+    pub fn step(
+        &mut self,
+        eval: &mut dyn BatchEvaluator,
+        elapsed_s: f64,
+    ) -> Result<(), BatchError> {
+        let s = self.settings.clone();
+        if self.fitness.is_empty() {
+            let pop = self.population.clone();
+            let out = self.evaluate(&pop, eval, 0)?;
+            self.fitness = out.iter().map(|o| o.fitness).collect();
+        } else {
+            let gen = self.generation + 1;
+            let order = self.ranking();
+            let mut next: Vec<Genome> = order
+                .iter()
+                .take(s.elites)
+                .map(|&i| self.population[i].clone())
+                .collect();
+            let mut children = Vec::new();
+            while next.len() + children.len() < s.population {
+                let a = self.tournament();
+                let b = self.tournament();
+                let (mut c1, mut c2) = (self.population[a].clone(), self.population[b].clone());
+                if self.rng.random::<f64>() < s.crossover {
+                    crossover(&s, &mut c1, &mut c2, &mut self.rng);
+                }
+                mutate(&s, &mut c1, &mut self.rng);
+                mutate(&s, &mut c2, &mut self.rng);
+                children.push(c1);
+                if next.len() + children.len() < s.population {
+                    children.push(c2);
+                }
+            }
+            next.extend(children);
+            let out = self.evaluate(&next, eval, gen as u32)?;
+            self.population = next;
+            self.fitness = out.iter().map(|o| o.fitness).collect();
+            self.generation = gen;
+            let last = gen + 1 >= s.generations;
+            if s.memetic && (last || (s.ls_every > 0 && gen % s.ls_every == 0)) {
+                let budget = if last {
+                    s.budget.saturating_sub(self.evaluations)
+                } else {
+                    // Keep enough budget for the remaining generations.
+                    let reserve = ((s.generations - 1 - gen) * (s.population - s.elites)) as u64;
+                    (s.ls_budget as u64).min(s.budget.saturating_sub(self.evaluations + reserve))
+                };
+                self.local_search(eval, budget, gen as u32)?;
+            }
+        }
+        self.record(elapsed_s);
+        Ok(())
+    }
+
+    /// Indices of the population, best first (ties by index: deterministic).
+    fn ranking(&self) -> Vec<usize> {
+        let mut idx: Vec<usize> = (0..self.population.len()).collect();
+        idx.sort_by(|&a, &b| self.fitness[a].total_cmp(&self.fitness[b]).then(a.cmp(&b)));
+        idx
+    }
+
+    fn tournament(&mut self) -> usize {
+        let n = self.population.len();
+        let mut best = self.rng.random_range(0..n);
+        for _ in 1..self.settings.tournament {
+            let c = self.rng.random_range(0..n);
+            if self.fitness[c] < self.fitness[best]
+                || (self.fitness[c] == self.fitness[best] && c < best)
+            {
+                best = c;
+            }
+        }
+        best
+    }
+
+    /// Pattern search from the best individual in the log-weight lattice, polling ± the
+    /// columns of a fresh random orthonormal basis at each iteration (a MADS-type poll): unlike
+    /// a coordinate (compass) search it does not stall where the optimum sits on a constraint
+    /// that no single weight can follow (z̈_s at its cap). The step doubles on success and
+    /// halves on failure, and carries over to the next memetic step; the best point replaces
+    /// the worst individual.
+    fn local_search(
+        &mut self,
+        eval: &mut dyn BatchEvaluator,
+        budget: u64,
+        generation: u32,
+    ) -> Result<(), BatchError> {
+        let s = self.settings.clone();
+        let Some((best_g, best_o)) = self.best.clone() else {
+            return Ok(());
+        };
+        let spd = s.steps_per_decade();
+        let max = s.max_gene() as f64;
+        // Continue from where the last memetic step stopped, unless the GA found a new best.
+        let (mut center, mut center_o, mut step) = match &self.ls {
+            Some((g, st)) if *g == best_g => (best_g.clone(), best_o, *st),
+            _ => (best_g.clone(), best_o, s.ls_step * spd),
+        };
+        let start = self.evaluations;
+        while step >= 1.0 {
+            let basis = random_orthonormal(N_WEIGHTS, &mut self.rng);
+            let x: Vec<f64> = center.iter().map(|&g| s.value(g) as f64).collect();
+            let mut polls: Vec<Genome> = Vec::new();
+            for dir in &basis {
+                for sign in [1.0, -1.0] {
+                    let g: Genome = (0..N_WEIGHTS)
+                        .map(|i| {
+                            s.gene((x[i] + sign * step * dir[i]).round().clamp(0.0, max) as u64)
+                        })
+                        .collect();
+                    if g != center && !polls.contains(&g) {
+                        polls.push(g);
+                    }
+                }
+            }
+            let fresh = polls
+                .iter()
+                .filter(|g| !self.cache.contains_key(*g))
+                .count() as u64;
+            if self.evaluations - start + fresh > budget {
+                break;
+            }
+            let out = self.evaluate(&polls, eval, generation)?;
+            let mut best: Option<usize> = None;
+            for (k, o) in out.iter().enumerate() {
+                if o.fitness < center_o.fitness && best.is_none_or(|b| o.fitness < out[b].fitness) {
+                    best = Some(k);
+                }
+            }
+            match best {
+                Some(k) => {
+                    center = polls[k].clone();
+                    center_o = out[k];
+                    step = (step * 2.0).min(s.ls_step * spd * 4.0);
+                }
+                None => step *= 0.5,
+            }
+        }
+        self.ls = Some((center.clone(), step.max(1.0)));
+        if let Some(worst) = self.ranking().last().copied() {
+            if !self.population.contains(&center) {
+                self.population[worst] = center;
+                self.fitness[worst] = center_o.fitness;
+            }
+        }
+        Ok(())
+    }
+
+    fn record(&mut self, elapsed_s: f64) {
+        let outs: Vec<&Outcome> = self.population.iter().map(|g| &self.cache[g]).collect();
+        let feasible: Vec<&&Outcome> = outs.iter().filter(|o| o.feasible).collect();
+        let mean_h = if feasible.is_empty() {
+            f64::NAN
+        } else {
+            feasible.iter().map(|o| o.h).sum::<f64>() / feasible.len() as f64
+        };
+        let best = self.best.as_ref().map(|b| b.1).expect("evaluated");
+        self.history.push(HistoryRow {
+            generation: self.generation,
+            best_h: best.h,
+            best_fitness: best.fitness,
+            mean_h,
+            feasible_fraction: feasible.len() as f64 / outs.len() as f64,
+            evaluations: self.evaluations,
+            elapsed_s,
+        });
+    }
+}
+
+/// n orthonormal directions: Gram–Schmidt on Gaussian vectors (Box–Muller from the GA stream).
+fn random_orthonormal(n: usize, rng: &mut ChaCha8Rng) -> Vec<Vec<f64>> {
+    let mut basis: Vec<Vec<f64>> = Vec::with_capacity(n);
+    while basis.len() < n {
+        let mut v: Vec<f64> = (0..n)
+            .map(|_| {
+                let u: f64 = rng.random::<f64>().max(f64::MIN_POSITIVE);
+                let t: f64 = rng.random();
+                (-2.0 * u.ln()).sqrt() * (std::f64::consts::TAU * t).cos()
+            })
+            .collect();
+        for b in &basis {
+            let d: f64 = v.iter().zip(b).map(|(a, c)| a * c).sum();
+            for (vi, bi) in v.iter_mut().zip(b) {
+                *vi -= d * bi;
+            }
+        }
+        let norm = v.iter().map(|a| a * a).sum::<f64>().sqrt();
+        if norm > 1e-8 {
+            basis.push(v.into_iter().map(|a| a / norm).collect());
+        }
+    }
+    basis
+}
+
+fn random_genome(s: &GaSettings, rng: &mut ChaCha8Rng) -> Genome {
+    (0..N_WEIGHTS)
+        .map(|_| rng.next_u64() & s.max_gene())
+        .collect()
+}
+
+fn get_bit(g: &Genome, bits: u32, pos: usize) -> bool {
+    let (gi, bi) = (pos / bits as usize, pos % bits as usize);
+    (g[gi] >> bi) & 1 == 1
+}
+
+fn flip_bit(g: &mut Genome, bits: u32, pos: usize) {
+    let (gi, bi) = (pos / bits as usize, pos % bits as usize);
+    g[gi] ^= 1 << bi;
+}
+
+/// Single-point crossover on the concatenated bit string.
+fn crossover(s: &GaSettings, a: &mut Genome, b: &mut Genome, rng: &mut ChaCha8Rng) {
+    let len = s.bits as usize * N_WEIGHTS;
+    let point = rng.random_range(1..len);
+    for pos in point..len {
+        if get_bit(a, s.bits, pos) != get_bit(b, s.bits, pos) {
+            flip_bit(a, s.bits, pos);
+            flip_bit(b, s.bits, pos);
+        }
+    }
+}
+
+fn mutate(s: &GaSettings, g: &mut Genome, rng: &mut ChaCha8Rng) {
+    let len = s.bits as usize * N_WEIGHTS;
+    for pos in 0..len {
+        if rng.random::<f64>() < s.mutation {
+            flip_bit(g, s.bits, pos);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use hmas::evaluator::Status;
+
+    /// A cheap stand-in fitness: distance of log10 weights from a target with some on the bounds.
+    struct Sphere;
+    impl BatchEvaluator for Sphere {
+        fn evaluate_batch(&mut self, _g: u32, w: &[WeightSet]) -> Result<Vec<Outcome>, BatchError> {
+            Ok(w.iter()
+                .map(|w| {
+                    let h: f64 = w
+                        .iter()
+                        .enumerate()
+                        .map(|(i, x)| (x.log10() - (i % 4) as f64 * 5.0).powi(2))
+                        .sum();
+                    Outcome {
+                        status: Status::Ok,
+                        rms: [0.0; 11],
+                        ratios: [0.0; 11],
+                        force_rms: [0.0; 4],
+                        h,
+                        violation: 0.0,
+                        feasible: true,
+                        fitness: h,
+                    }
+                })
+                .collect())
+        }
+        fn describe(&self) -> String {
+            "sphere".into()
+        }
+    }
+
+    fn settings() -> GaSettings {
+        let mut cfg = Config::default();
+        cfg.ga.population = 30;
+        cfg.ga.generations = 40;
+        GaSettings::from_config(&cfg)
+    }
+
+    #[test]
+    fn encode_inverts_decode() {
+        for gray in [false, true] {
+            let mut s = settings();
+            s.gray = gray;
+            let g: Genome = (0..15).map(|i| s.gene(i * 4000 + 7)).collect();
+            assert_eq!(s.encode(&s.decode(&g)), g);
+        }
+    }
+
+    #[test]
+    fn gray_code_round_trips() {
+        for v in [0u64, 1, 2, 3, 1000, 65535] {
+            assert_eq!(gray_decode(v ^ (v >> 1)), v);
+        }
+    }
+
+    #[test]
+    fn decoding_spans_the_box() {
+        let s = settings();
+        assert_eq!(s.decode_gene(0), 1.0);
+        assert!((s.decode_gene(s.max_gene()) / 1e15 - 1.0).abs() < 1e-12);
+        let mut lin = s.clone();
+        lin.encoding = Encoding::Linear;
+        // The paper's linear encoding: the lower half of the genes is already ≥ 5e14.
+        assert!(lin.decode_gene(s.max_gene() / 2) > 4.9e14);
+    }
+
+    #[test]
+    fn runs_are_deterministic_and_resume_bit_for_bit() {
+        let s = settings();
+        let mut a = GaState::new(s.clone(), &[]);
+        while !a.finished() {
+            a.step(&mut Sphere, 0.0).unwrap();
+        }
+        // Same seed, and a run interrupted at generation 17 and resumed from its serialised state.
+        let mut b = GaState::new(s.clone(), &[]);
+        while b.generation < 17 || b.fitness.is_empty() {
+            b.step(&mut Sphere, 0.0).unwrap();
+        }
+        let bytes = bincode::serde::encode_to_vec(&b, bincode::config::standard()).unwrap();
+        let (mut c, _): (GaState, usize) =
+            bincode::serde::decode_from_slice(&bytes, bincode::config::standard()).unwrap();
+        while !c.finished() {
+            c.step(&mut Sphere, 0.0).unwrap();
+        }
+        assert_eq!(a.best.as_ref().unwrap().0, c.best.as_ref().unwrap().0);
+        assert_eq!(a.best.unwrap().1.h.to_bits(), c.best.unwrap().1.h.to_bits());
+        assert_eq!(a.evaluations, c.evaluations);
+        assert_eq!(a.history, c.history);
+        assert!(a.evaluations <= s.budget);
+    }
+
+    #[test]
+    fn memetic_search_beats_the_plain_ga_on_a_bounded_optimum() {
+        let mut plain = settings();
+        plain.memetic = false;
+        let mut memetic = settings();
+        memetic.memetic = true;
+        let run = |s: GaSettings| {
+            let mut st = GaState::new(s, &[]);
+            while !st.finished() {
+                st.step(&mut Sphere, 0.0).unwrap();
+            }
+            (st.best.unwrap().1.h, st.evaluations)
+        };
+        let (hp, _) = run(plain);
+        let (hm, em) = run(memetic.clone());
+        assert!(hm < hp, "memetic {hm} vs plain {hp}");
+        assert!(hm < 0.5 * hp, "memetic {hm} vs plain {hp}");
+        assert!(em <= memetic.budget);
+    }
+}

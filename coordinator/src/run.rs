@@ -1,0 +1,227 @@
+//! A GA run in a directory: the imperative shell around `GaState::step`. After every
+//! generation it writes `checkpoint.bin` (atomically), `history.csv` and `best.json`, so a
+//! crash or Ctrl-C loses at most the generation in progress.
+
+use crate::batch::BatchEvaluator;
+use crate::checkpoint::{self, Checkpoint};
+use crate::export::Design;
+use crate::ga::GaState;
+use crate::report;
+use anyhow::{anyhow, Context, Result};
+use hmas::config::{Config, N_OUT};
+use hmas::evaluator::Evaluator;
+use hmas::model::OUTPUT_NAMES;
+use serde_json::json;
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::Instant;
+
+pub const CHECKPOINT: &str = "checkpoint.bin";
+pub const CONFIG: &str = "config.toml";
+pub const HISTORY: &str = "history.csv";
+pub const BEST: &str = "best.json";
+
+/// How a run session ended.
+#[derive(Debug, PartialEq, Eq)]
+pub enum End {
+    Finished,
+    Interrupted,
+}
+
+/// The checkpoint path of a run directory or a checkpoint file.
+pub fn checkpoint_path(p: &Path) -> PathBuf {
+    if p.is_dir() {
+        p.join(CHECKPOINT)
+    } else {
+        p.to_path_buf()
+    }
+}
+
+/// Loads a checkpoint and checks it against the directory's config.toml when present.
+pub fn load(p: &Path) -> Result<(Checkpoint, Config)> {
+    let path = checkpoint_path(p);
+    let ck = checkpoint::read(&path).map_err(|e| anyhow!("{e}"))?;
+    let cfg =
+        Config::from_toml_str(&ck.config_toml).map_err(|e| anyhow!("checkpoint's config: {e}"))?;
+    if cfg.model_hash() != ck.model_hash {
+        return Err(anyhow!(
+            "{}: the stored config does not match its hash: the file is inconsistent",
+            path.display()
+        ));
+    }
+    if let Some(dir) = path.parent() {
+        let cfg_file = dir.join(CONFIG);
+        if cfg_file.exists() {
+            let on_disk = Config::load(&cfg_file).map_err(|e| anyhow!("{e}"))?;
+            if on_disk.model_hash() != ck.model_hash {
+                return Err(anyhow!(
+                    "{} differs from the configuration the checkpoint was made with (model hash {} vs {}): \
+                     restore it, or start a new run with `hmas run --config {}`",
+                    cfg_file.display(),
+                    hex(&on_disk.model_hash()),
+                    hex(&ck.model_hash),
+                    cfg_file.display()
+                ));
+            }
+        }
+    }
+    Ok((ck, cfg))
+}
+
+pub fn hex(h: &[u8]) -> String {
+    h.iter().map(|b| format!("{b:02x}")).collect::<String>()[..16].to_string()
+}
+
+/// The design of the best individual of a state.
+pub fn best_design(state: &GaState, ev: &Evaluator) -> Result<Design> {
+    let w = state
+        .best_weights()
+        .ok_or_else(|| anyhow!("the run has no evaluated individual yet"))?;
+    let sol = ev
+        .lqr(&w)
+        .map_err(|e| anyhow!("the best weights no longer solve: {e}"))?;
+    let o = state.best.as_ref().expect("best").1;
+    Ok(Design {
+        weights: w,
+        k: sol.k.clone(),
+        x: sol.x.clone(),
+        poles: sol.closed_loop_poles.clone(),
+        residual: sol.residual,
+        rms: Some((o.rms, o.ratios, o.force_rms)),
+        h: Some(o.h),
+    })
+}
+
+fn best_json(state: &GaState, d: &Design) -> serde_json::Value {
+    let o = state.best.as_ref().expect("best").1;
+    let named = |v: &[f64; N_OUT]| -> serde_json::Map<String, serde_json::Value> {
+        (0..N_OUT)
+            .map(|j| (OUTPUT_NAMES[j].to_string(), json!(v[j])))
+            .collect()
+    };
+    json!({
+        "h": o.h,
+        "fitness": o.fitness,
+        "feasible": o.feasible,
+        "violation": o.violation,
+        "weights": report::weights_json(&d.weights),
+        "rms": named(&o.rms),
+        "ratios": named(&o.ratios),
+        "force_rms": o.force_rms.to_vec(),
+        "k": report::mat_json(&d.k),
+        "states": hmas::model::STATE_NAMES.to_vec(),
+        "controls": hmas::model::CONTROL_NAMES.to_vec(),
+        "generation": state.generation,
+        "evaluations": state.evaluations,
+        "seed": state.settings.seed,
+    })
+}
+
+fn history_csv(state: &GaState) -> String {
+    let mut s = String::from("generation,best_h,mean_h,feasible_fraction,evaluations,elapsed_s\n");
+    for r in &state.history {
+        s.push_str(&format!(
+            "{},{},{},{},{},{:.3}\n",
+            r.generation, r.best_h, r.mean_h, r.feasible_fraction, r.evaluations, r.elapsed_s
+        ));
+    }
+    s
+}
+
+/// Writes the run directory's files for the current state.
+pub fn persist(dir: &Path, ck: &Checkpoint, ev: &Evaluator) -> Result<()> {
+    checkpoint::write(&dir.join(CHECKPOINT), ck).context("writing checkpoint")?;
+    checkpoint::write_atomic(&dir.join(HISTORY), history_csv(&ck.state).as_bytes())
+        .context("writing history")?;
+    if ck.state.best.is_some() {
+        let d = best_design(&ck.state, ev)?;
+        let mut text = serde_json::to_string_pretty(&best_json(&ck.state, &d))?;
+        text.push('\n');
+        checkpoint::write_atomic(&dir.join(BEST), text.as_bytes()).context("writing best.json")?;
+    }
+    Ok(())
+}
+
+/// Runs generations until the state is finished or `interrupt` is raised.
+pub fn drive(
+    dir: &Path,
+    ck: &mut Checkpoint,
+    eval: &mut dyn BatchEvaluator,
+    ev: &Evaluator,
+    interrupt: &Arc<AtomicBool>,
+) -> Result<End> {
+    let started = Instant::now();
+    let base_elapsed = ck.state.elapsed_s;
+    let total = ck.state.settings.generations;
+    let tty = std::io::stderr().is_terminal();
+    let bar = if tty {
+        let pb = indicatif::ProgressBar::new(total as u64);
+        pb.set_style(
+            indicatif::ProgressStyle::with_template(
+                "{spinner} gen {pos}/{len} [{bar:30}] {msg} ETA {eta}",
+            )
+            .expect("template")
+            .progress_chars("=> "),
+        );
+        pb.set_position(ck.state.history.len() as u64);
+        Some(pb)
+    } else {
+        None
+    };
+    let evals_at_start = ck.state.evaluations;
+    loop {
+        if ck.state.finished() {
+            if let Some(pb) = &bar {
+                pb.finish_and_clear();
+            }
+            return Ok(End::Finished);
+        }
+        if interrupt.load(Ordering::SeqCst) {
+            if let Some(pb) = &bar {
+                pb.abandon();
+            }
+            return Ok(End::Interrupted);
+        }
+        let elapsed = base_elapsed + started.elapsed().as_secs_f64();
+        match ck.state.step(eval, elapsed) {
+            Ok(()) => {}
+            Err(crate::batch::BatchError::Interrupted) => return Ok(End::Interrupted),
+            Err(e) => {
+                return Err(anyhow!(
+                    "evaluation failed: {e}; the last checkpoint is intact: `hmas resume {}`",
+                    dir.display()
+                ))
+            }
+        }
+        ck.state.elapsed_s = base_elapsed + started.elapsed().as_secs_f64();
+        persist(dir, ck, ev)?;
+        let row = ck.state.history.last().expect("row");
+        let rate = (ck.state.evaluations - evals_at_start) as f64
+            / started.elapsed().as_secs_f64().max(1e-9);
+        let msg = format!(
+            "best H {:.4}  mean H {:.3}  feasible {:.0}%  {} evals  {:.0} evals/s",
+            row.best_h,
+            row.mean_h,
+            100.0 * row.feasible_fraction,
+            row.evaluations,
+            rate
+        );
+        match &bar {
+            Some(pb) => {
+                pb.set_position(ck.state.history.len() as u64);
+                pb.set_message(msg);
+            }
+            None => {
+                if row.generation % 10 == 0 || ck.state.finished() {
+                    eprintln!(
+                        "gen {:>4}/{}  {msg}",
+                        row.generation,
+                        total.saturating_sub(1)
+                    );
+                }
+            }
+        }
+    }
+}
