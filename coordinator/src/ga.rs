@@ -44,6 +44,7 @@ pub struct GaSettings {
     pub ls_every: usize,
     pub ls_budget: usize,
     pub ls_step: f64,
+    pub ls_first: usize,
     /// Total evaluation budget (population × generations).
     pub budget: u64,
 }
@@ -73,6 +74,7 @@ impl GaSettings {
             ls_every: g.ls_every,
             ls_budget: g.ls_budget,
             ls_step: g.ls_step,
+            ls_first: g.ls_first,
             budget: (g.population * g.generations) as u64,
         }
     }
@@ -175,6 +177,8 @@ pub struct GaState {
     pub best: Option<(Genome, Outcome)>,
     /// Where the memetic search stopped: its centre and step (lattice units).
     pub ls: Option<(Genome, f64)>,
+    /// How many individuals of the initial population were seeded.
+    pub seeded: usize,
     /// Wall time spent in earlier sessions of this run, s (not part of the result).
     pub elapsed_s: f64,
 }
@@ -183,6 +187,7 @@ impl GaState {
     /// A new run: the initial population drawn, nothing evaluated yet. `seeds` (e.g. the
     /// Bryson design) replace the first random individuals.
     pub fn new(settings: GaSettings, seeds: &[WeightSet]) -> Self {
+        let population_size = settings.population;
         let mut rng = ChaCha8Rng::seed_from_u64(settings.seed);
         let mut population = (0..settings.population)
             .map(|_| random_genome(&settings, &mut rng))
@@ -201,12 +206,18 @@ impl GaState {
             history: Vec::new(),
             best: None,
             ls: None,
+            seeded: seeds.len().min(population_size),
             elapsed_s: 0.0,
         }
     }
 
+    /// Done when the generations are done or the budget cannot pay for another generation
+    /// (memetic evaluations count in the budget, so they can end a run early).
     pub fn finished(&self) -> bool {
-        !self.fitness.is_empty() && self.generation + 1 >= self.settings.generations
+        let s = &self.settings;
+        !self.fitness.is_empty()
+            && (self.generation + 1 >= s.generations
+                || self.evaluations + (s.population - s.elites) as u64 > s.budget)
     }
 
     pub fn best_weights(&self) -> Option<WeightSet> {
@@ -268,6 +279,13 @@ impl GaState {
             let pop = self.population.clone();
             let out = self.evaluate(&pop, eval, 0)?;
             self.fitness = out.iter().map(|o| o.fitness).collect();
+            // A seeded design (Bryson's) is refined first: it is often infeasible, so the GA
+            // alone would discard the basin it points to.
+            if s.memetic && self.seeded > 0 && s.ls_first > 0 {
+                let from = (self.population[0].clone(), out[0]);
+                let budget = (s.ls_first as u64).min(s.budget.saturating_sub(self.evaluations));
+                self.local_search(eval, budget, 0, Some(from))?;
+            }
         } else {
             let gen = self.generation + 1;
             let order = self.ranking();
@@ -296,16 +314,13 @@ impl GaState {
             self.population = next;
             self.fitness = out.iter().map(|o| o.fitness).collect();
             self.generation = gen;
-            let last = gen + 1 >= s.generations;
-            if s.memetic && (last || (s.ls_every > 0 && gen % s.ls_every == 0)) {
-                let budget = if last {
-                    s.budget.saturating_sub(self.evaluations)
-                } else {
-                    // Keep enough budget for the remaining generations.
-                    let reserve = ((s.generations - 1 - gen) * (s.population - s.elites)) as u64;
-                    (s.ls_budget as u64).min(s.budget.saturating_sub(self.evaluations + reserve))
-                };
-                self.local_search(eval, budget, gen as u32)?;
+            if s.memetic {
+                let remaining = s.budget.saturating_sub(self.evaluations);
+                if self.finished() {
+                    self.local_search(eval, remaining, gen as u32, None)?;
+                } else if s.ls_every > 0 && gen % s.ls_every == 0 {
+                    self.local_search(eval, (s.ls_budget as u64).min(remaining), gen as u32, None)?;
+                }
             }
         }
         self.record(elapsed_s);
@@ -344,9 +359,10 @@ impl GaState {
         eval: &mut dyn BatchEvaluator,
         budget: u64,
         generation: u32,
+        from: Option<(Genome, Outcome)>,
     ) -> Result<(), BatchError> {
         let s = self.settings.clone();
-        let Some((best_g, best_o)) = self.best.clone() else {
+        let Some((best_g, best_o)) = from.or_else(|| self.best.clone()) else {
             return Ok(());
         };
         let spd = s.steps_per_decade();

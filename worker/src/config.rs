@@ -212,6 +212,7 @@ pub struct Ga {
     pub ls_every: usize,
     pub ls_budget: usize,
     pub ls_step: f64,
+    pub ls_first: usize,
 }
 
 /// A configuration error: one line naming the field, the value and what is allowed.

@@ -1,0 +1,198 @@
+//! `hmas run` / `resume` / `export` with real processes: determinism across worker counts,
+//! a worker killed mid-run, the coordinator killed and resumed, damaged checkpoints.
+
+use hmas_tests::{bin, hmas, stderr, temp_dir};
+use std::path::Path;
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+const SMALL: [&str; 4] = ["--population", "16", "--generations", "12"];
+
+fn run_to(dir: &Path, workers: &str, extra: &[&str]) -> String {
+    let mut args = vec!["run", "--out", dir.to_str().unwrap(), "--workers", workers];
+    args.extend_from_slice(extra);
+    let o = hmas(&args);
+    assert!(o.status.success(), "hmas run failed: {}", stderr(&o));
+    std::fs::read_to_string(dir.join("best.json")).expect("best.json")
+}
+
+#[test]
+fn same_seed_same_best_for_0_1_2_workers() {
+    let base = temp_dir("workers");
+    let b0 = run_to(&base.join("w0"), "0", &SMALL);
+    let b1 = run_to(&base.join("w1"), "1", &SMALL);
+    let b2 = run_to(&base.join("w2"), "2", &SMALL);
+    assert_eq!(b0, b1, "1 worker differs from in-process");
+    assert_eq!(b0, b2, "2 workers differ from in-process");
+    let v: serde_json::Value = serde_json::from_str(&b0).unwrap();
+    assert!(v["h"].as_f64().unwrap() < 11.0);
+    assert_eq!(v["k"].as_array().unwrap().len(), 4);
+    // Another seed gives another result.
+    let mut other = SMALL.to_vec();
+    other.extend_from_slice(&["--seed", "7"]);
+    assert_ne!(b0, run_to(&base.join("s7"), "0", &other));
+    // history.csv has one row per generation plus the header.
+    let h = std::fs::read_to_string(base.join("w2/history.csv")).unwrap();
+    assert_eq!(h.lines().count(), 13);
+    assert!(h.starts_with("generation,best_h,mean_h,feasible_fraction,evaluations,elapsed_s"));
+}
+
+fn children(pid: u32) -> Vec<u32> {
+    let path = format!("/proc/{pid}/task/{pid}/children");
+    std::fs::read_to_string(path)
+        .unwrap_or_default()
+        .split_whitespace()
+        .filter_map(|s| s.parse().ok())
+        .collect()
+}
+
+fn generations_done(dir: &Path) -> usize {
+    std::fs::read_to_string(dir.join("history.csv"))
+        .map(|s| s.lines().count().saturating_sub(1))
+        .unwrap_or(0)
+}
+
+const MEDIUM: [&str; 4] = ["--population", "30", "--generations", "40"];
+
+#[test]
+fn killed_worker_changes_nothing() {
+    let base = temp_dir("killworker");
+    let reference = run_to(&base.join("ref"), "0", &MEDIUM);
+    let dir = base.join("kill");
+    let mut child = Command::new(bin("hmas"))
+        .args(["run", "--out", dir.to_str().unwrap(), "--workers", "2"])
+        .args(MEDIUM)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let t0 = Instant::now();
+    let mut killed = false;
+    while t0.elapsed() < Duration::from_secs(60) {
+        if let Some(status) = child.try_wait().unwrap() {
+            assert!(status.success());
+            break;
+        }
+        if !killed && generations_done(&dir) >= 3 {
+            let kids = children(child.id());
+            if let Some(w) = kids.first() {
+                Command::new("kill")
+                    .args(["-9", &w.to_string()])
+                    .status()
+                    .unwrap();
+                killed = true;
+            }
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    let status = child.wait().unwrap();
+    assert!(status.success());
+    assert!(killed, "no worker was killed: the run ended too early");
+    let after = std::fs::read_to_string(dir.join("best.json")).unwrap();
+    assert_eq!(after, reference);
+}
+
+#[test]
+fn killed_coordinator_resumes_to_the_same_result() {
+    let base = temp_dir("killcoord");
+    let reference = run_to(&base.join("ref"), "0", &MEDIUM);
+    let dir = base.join("kill");
+    let mut child = Command::new(bin("hmas"))
+        .args(["run", "--out", dir.to_str().unwrap(), "--workers", "1"])
+        .args(MEDIUM)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let t0 = Instant::now();
+    while generations_done(&dir) < 5 && t0.elapsed() < Duration::from_secs(60) {
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    Command::new("kill")
+        .args(["-9", &child.id().to_string()])
+        .status()
+        .unwrap();
+    let _ = child.wait();
+    let done = generations_done(&dir);
+    assert!((5..40).contains(&done), "killed after {done} generations");
+    let o = hmas(&["resume", dir.to_str().unwrap(), "--workers", "1"]);
+    assert!(o.status.success(), "resume failed: {}", stderr(&o));
+    let after = std::fs::read_to_string(dir.join("best.json")).unwrap();
+    assert_eq!(after, reference);
+    // Export reads the finished run.
+    let out = base.join("k.m");
+    let o = hmas(&[
+        "export",
+        dir.to_str().unwrap(),
+        "--format",
+        "m",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let m = std::fs::read_to_string(out).unwrap();
+    assert!(m.contains("K = [") && m.contains("Q = diag(") && m.contains("R = diag("));
+}
+
+#[test]
+fn damaged_checkpoints_are_refused_and_left_alone() {
+    let base = temp_dir("damaged");
+    let dir = base.join("run");
+    run_to(&dir, "0", &["--population", "8", "--generations", "3"]);
+    let ck = dir.join("checkpoint.bin");
+    let good = std::fs::read(&ck).unwrap();
+
+    let mut flipped = good.clone();
+    let mid = good.len() / 2;
+    flipped[mid] ^= 0x55;
+    std::fs::write(&ck, &flipped).unwrap();
+    let o = hmas(&["resume", dir.to_str().unwrap(), "--generations", "5"]);
+    assert!(!o.status.success());
+    assert!(stderr(&o).contains("corrupt"), "{}", stderr(&o));
+    assert_eq!(
+        std::fs::read(&ck).unwrap(),
+        flipped,
+        "a corrupt checkpoint must not be overwritten"
+    );
+
+    std::fs::write(&ck, &good[..good.len() - 100]).unwrap();
+    let o = hmas(&["resume", dir.to_str().unwrap(), "--generations", "5"]);
+    assert!(stderr(&o).contains("truncated"), "{}", stderr(&o));
+
+    std::fs::write(&ck, b"{\"not\": \"a checkpoint\"}").unwrap();
+    let o = hmas(&["export", dir.to_str().unwrap()]);
+    assert!(
+        !o.status.success() && stderr(&o).contains("not an hmas checkpoint"),
+        "{}",
+        stderr(&o)
+    );
+
+    // A config edited after the fact no longer matches the checkpoint.
+    std::fs::write(&ck, &good).unwrap();
+    let cfg = dir.join("config.toml");
+    let text = std::fs::read_to_string(&cfg).unwrap();
+    std::fs::write(&cfg, text.replacen("m_s = 710.0", "m_s = 720.0", 1)).unwrap();
+    let o = hmas(&["resume", dir.to_str().unwrap(), "--generations", "5"]);
+    assert!(
+        !o.status.success() && stderr(&o).contains("differs"),
+        "{}",
+        stderr(&o)
+    );
+    assert_eq!(std::fs::read(&ck).unwrap(), good);
+
+    // Resuming a finished run with more generations extends it.
+    std::fs::write(&cfg, text).unwrap();
+    let o = hmas(&[
+        "resume",
+        dir.to_str().unwrap(),
+        "--generations",
+        "5",
+        "--workers",
+        "0",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(generations_done(&dir), 5);
+    // A new run into a directory that holds one is refused.
+    let o = hmas(&["run", "--out", dir.to_str().unwrap()]);
+    assert!(!o.status.success() && stderr(&o).contains("hmas resume"));
+}
