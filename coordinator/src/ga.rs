@@ -44,7 +44,8 @@ pub struct GaSettings {
     pub ls_every: usize,
     pub ls_budget: usize,
     pub ls_step: f64,
-    pub ls_first: usize,
+    /// Share of the budget spent refining the seeded design first.
+    pub ls_first: f64,
     /// Total evaluation budget (population × generations).
     pub budget: u64,
 }
@@ -281,9 +282,10 @@ impl GaState {
             self.fitness = out.iter().map(|o| o.fitness).collect();
             // A seeded design (Bryson's) is refined first: it is often infeasible, so the GA
             // alone would discard the basin it points to.
-            if s.memetic && self.seeded > 0 && s.ls_first > 0 {
+            if s.memetic && self.seeded > 0 && s.ls_first > 0.0 {
                 let from = (self.population[0].clone(), out[0]);
-                let budget = (s.ls_first as u64).min(s.budget.saturating_sub(self.evaluations));
+                let share = (s.ls_first * s.budget as f64) as u64;
+                let budget = share.min(s.budget.saturating_sub(self.evaluations));
                 self.local_search(eval, budget, 0, Some(from))?;
             }
         } else {
@@ -318,7 +320,7 @@ impl GaState {
                 let remaining = s.budget.saturating_sub(self.evaluations);
                 if self.finished() {
                     self.local_search(eval, remaining, gen as u32, None)?;
-                } else if s.ls_every > 0 && gen % s.ls_every == 0 {
+                } else if s.ls_every > 0 && gen.is_multiple_of(s.ls_every) {
                     self.local_search(eval, (s.ls_budget as u64).min(remaining), gen as u32, None)?;
                 }
             }

@@ -214,7 +214,7 @@ pub fn drive(
                 pb.set_message(msg);
             }
             None => {
-                if row.generation % 10 == 0 || ck.state.finished() {
+                if row.generation.is_multiple_of(10) || ck.state.finished() {
                     eprintln!(
                         "gen {:>4}/{}  {msg}",
                         row.generation,

@@ -31,10 +31,21 @@ fn same_seed_same_best_for_0_1_2_workers() {
     let mut other = SMALL.to_vec();
     other.extend_from_slice(&["--seed", "7"]);
     assert_ne!(b0, run_to(&base.join("s7"), "0", &other));
-    // history.csv has one row per generation plus the header.
+    // history.csv has one row per generation (at most 12: memetic evaluations count in the
+    // 16 × 12 budget and can end the run a generation early) and never exceeds the budget.
     let h = std::fs::read_to_string(base.join("w2/history.csv")).unwrap();
-    assert_eq!(h.lines().count(), 13);
     assert!(h.starts_with("generation,best_h,mean_h,feasible_fraction,evaluations,elapsed_s"));
+    let rows: Vec<&str> = h.lines().skip(1).collect();
+    assert!((8..=12).contains(&rows.len()), "{} rows", rows.len());
+    let evals: u64 = rows
+        .last()
+        .unwrap()
+        .split(',')
+        .nth(4)
+        .unwrap()
+        .parse()
+        .unwrap();
+    assert!(evals <= 16 * 12, "{evals} evaluations");
 }
 
 fn children(pid: u32) -> Vec<u32> {

@@ -212,7 +212,7 @@ pub struct Ga {
     pub ls_every: usize,
     pub ls_budget: usize,
     pub ls_step: f64,
-    pub ls_first: usize,
+    pub ls_first: f64,
 }
 
 /// A configuration error: one line naming the field, the value and what is allowed.
@@ -473,6 +473,7 @@ impl Config {
         }
         unit_interval("ga.crossover", g.crossover)?;
         positive("ga.ls_step", g.ls_step, "decades")?;
+        unit_interval("ga.ls_first", g.ls_first)?;
         if g.generations < 1 {
             return Err(ConfigError(
                 "config field `ga.generations` = 0: must be at least 1".into(),
