@@ -65,18 +65,23 @@ fn generations_done(dir: &Path) -> usize {
 
 const MEDIUM: [&str; 4] = ["--population", "30", "--generations", "40"];
 
+/// `hmas run` of the MEDIUM size in the background.
+fn spawn_run(dir: &Path, workers: &str) -> std::process::Child {
+    Command::new(bin("hmas"))
+        .args(["run", "--out", dir.to_str().unwrap(), "--workers", workers])
+        .args(MEDIUM)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap()
+}
+
 #[test]
 fn killed_worker_changes_nothing() {
     let base = temp_dir("killworker");
     let reference = run_to(&base.join("ref"), "0", &MEDIUM);
     let dir = base.join("kill");
-    let mut child = Command::new(bin("hmas"))
-        .args(["run", "--out", dir.to_str().unwrap(), "--workers", "2"])
-        .args(MEDIUM)
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
+    let mut child = spawn_run(&dir, "2");
     let t0 = Instant::now();
     let mut killed = false;
     while t0.elapsed() < Duration::from_secs(60) {
@@ -108,13 +113,7 @@ fn killed_coordinator_resumes_to_the_same_result() {
     let base = temp_dir("killcoord");
     let reference = run_to(&base.join("ref"), "0", &MEDIUM);
     let dir = base.join("kill");
-    let mut child = Command::new(bin("hmas"))
-        .args(["run", "--out", dir.to_str().unwrap(), "--workers", "1"])
-        .args(MEDIUM)
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
+    let mut child = spawn_run(&dir, "1");
     let t0 = Instant::now();
     while generations_done(&dir) < 5 && t0.elapsed() < Duration::from_secs(60) {
         std::thread::sleep(Duration::from_millis(2));
