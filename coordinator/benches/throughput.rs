@@ -29,8 +29,9 @@ fn main() {
     let cfg = Config::default();
     let ev = Arc::new(Evaluator::from_config(&cfg).unwrap());
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
-    let sets: Vec<WeightSet> =
-        (0..1200).map(|_| std::array::from_fn(|_| 10f64.powf(15.0 * rng.random::<f64>()))).collect();
+    let sets: Vec<WeightSet> = (0..1200)
+        .map(|_| std::array::from_fn(|_| 10f64.powf(15.0 * rng.random::<f64>())))
+        .collect();
     let dir = std::env::temp_dir().join(format!("hmas-bench-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let cfg_path = dir.join("config.toml");
@@ -52,7 +53,13 @@ fn main() {
         println!("| {name} | {r:.0} |");
     }
     println!();
-    println!("pool overhead, 1 worker vs 1 in-process thread: {:+.1} %", 100.0 * (rows[0].1 / rows[2].1 - 1.0));
-    println!("pool scaling, 2 workers vs 1: {:.2}×", rows[3].1 / rows[2].1);
+    println!(
+        "pool overhead, 1 worker vs 1 in-process thread: {:+.1} %",
+        100.0 * (rows[0].1 / rows[2].1 - 1.0)
+    );
+    println!(
+        "pool scaling, 2 workers vs 1: {:.2}×",
+        rows[3].1 / rows[2].1
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -5,6 +5,7 @@ pub mod batch;
 pub mod checkpoint;
 pub mod export;
 pub mod ga;
+pub mod plot;
 pub mod pool;
 pub mod report;
 pub mod run;

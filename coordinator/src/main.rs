@@ -8,12 +8,14 @@ use hmas::config::{Config, EvaluatorKind, ScenarioKind, DEFAULT_CONFIG};
 use hmas::evaluator::Evaluator;
 use hmas::riccati::care;
 use hmas_coordinator::batch::{BatchEvaluator, InProcess};
-use hmas_coordinator::checkpoint::Checkpoint;
+use hmas_coordinator::checkpoint::{self, Checkpoint};
 use hmas_coordinator::export::{self, Design, Format};
 use hmas_coordinator::ga::{GaSettings, GaState};
 use hmas_coordinator::pool::{Pool, PoolConfig};
 use hmas_coordinator::{report, run};
 use std::path::{Path, PathBuf};
+
+mod plots;
 
 #[derive(Parser)]
 #[command(
@@ -86,6 +88,23 @@ enum Cmd {
         workers: Option<usize>,
         #[arg(long, default_value_t = 30.0)]
         eval_timeout: f64,
+    },
+    /// Time histories and PSDs of the compared controllers (SVG + PNG), and GA convergence.
+    Plot {
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Default: both scenarios.
+        #[arg(long, value_enum)]
+        scenario: Option<Scenario>,
+        /// Add "LQR (weights)" from a weights file.
+        #[arg(long, conflicts_with = "run")]
+        weights: Option<PathBuf>,
+        /// Add "LQR (GA)" and the convergence plots from a run directory.
+        #[arg(long)]
+        run: Option<PathBuf>,
+        /// Default: DIR/plots with --run, else ./plots.
+        #[arg(long)]
+        out: Option<PathBuf>,
     },
     /// Export the best design of a run: K (labelled), Q, R, X, poles and the RMS table.
     Export {
@@ -197,6 +216,47 @@ fn run(cli: Cli) -> Result<()> {
             workers,
             eval_timeout,
         }) => cmd_resume(&dir, generations, workers, eval_timeout),
+        Some(Cmd::Plot {
+            config,
+            scenario,
+            weights,
+            run: run_dir,
+            out,
+        }) => {
+            let scenarios = match scenario {
+                Some(Scenario::Random) => vec![ScenarioKind::Random],
+                Some(Scenario::Bump) => vec![ScenarioKind::Bump],
+                None => vec![ScenarioKind::Random, ScenarioKind::Bump],
+            };
+            let (cfg, extra, history) = match &run_dir {
+                Some(d) => {
+                    let (ck, cfg) = run::load(d)?;
+                    let w = ck
+                        .state
+                        .best_weights()
+                        .ok_or_else(|| anyhow!("the run has no result yet"))?;
+                    (
+                        cfg,
+                        Some(("LQR (GA)".to_string(), w)),
+                        ck.state.history.clone(),
+                    )
+                }
+                None => {
+                    let cfg = load_config(config.as_deref())?;
+                    let w = weights.as_deref().map(load_weights).transpose()?;
+                    (cfg, w.map(|w| ("LQR (weights)".to_string(), w)), Vec::new())
+                }
+            };
+            let out = out.unwrap_or_else(|| match &run_dir {
+                Some(d) => d.join("plots"),
+                None => PathBuf::from("plots"),
+            });
+            let files = plots::make_plots(&cfg, &scenarios, extra.as_ref(), &history, &out)?;
+            for f in files {
+                println!("{}", f.display());
+            }
+            Ok(())
+        }
         Some(Cmd::Export { run, format, out }) => {
             let (ck, cfg) = hmas_coordinator::run::load(&run)?;
             let ev = Evaluator::from_config(&cfg).map_err(|e| anyhow!("{e}"))?;
@@ -349,6 +409,7 @@ fn session(
         be.describe(),
         dir.display()
     );
+    let backend_name = be.describe();
     let end = run::drive(dir, &mut ck, be.as_mut(), &evaluator, &interrupt)?;
     drop(be);
     match end {
@@ -378,8 +439,32 @@ fn session(
                 Some(&best),
             )
             .map_err(|e| anyhow!("{e}"))?;
-            println!("{}", report::comparison_table_titled(&c, "LQR (GA)"));
-            println!("results in {}", dir.display());
+            let table = report::comparison_table_titled(&c, "LQR (GA)");
+            println!("{table}");
+            let bump = compare(&cfg, ScenarioKind::Bump, EvaluatorKind::Time, Some(&best))
+                .map_err(|e| anyhow!("{e}"))?;
+            let bump_table = report::comparison_table_titled(&bump, "LQR (GA)");
+            let scenarios = [ScenarioKind::Random, ScenarioKind::Bump];
+            let extra = ("LQR (GA)".to_string(), best);
+            let figs = plots::make_plots(
+                &cfg,
+                &scenarios,
+                Some(&extra),
+                &ck.state.history,
+                &dir.join("plots"),
+            )?;
+            let design = run::best_design(&ck.state, &evaluator)?;
+            let md = report::run_report(&report::RunSummary {
+                dir,
+                tables: &[table, bump_table],
+                figures: &figs,
+                design: &design,
+                state: &ck.state,
+                config_toml: &ck.config_toml,
+                backend: &backend_name,
+            });
+            checkpoint::write_atomic(&dir.join("report.md"), md.as_bytes())?;
+            println!("results in {} (report.md, plots/)", dir.display());
         }
     }
     Ok(())

@@ -189,6 +189,73 @@ pub fn gain_table(k: &Mat<f64>) -> String {
     out
 }
 
+/// What a run's `report.md` shows.
+pub struct RunSummary<'a> {
+    pub dir: &'a std::path::Path,
+    pub tables: &'a [String],
+    pub figures: &'a [std::path::PathBuf],
+    pub design: &'a crate::export::Design,
+    pub state: &'a crate::ga::GaState,
+    pub config_toml: &'a str,
+    pub backend: &'a str,
+}
+
+/// A Markdown report of a finished run: tables, figures, best weights and K, config, timing.
+pub fn run_report(r: &RunSummary) -> String {
+    let s = &r.state.settings;
+    let best = r.state.best.as_ref().map(|b| b.1);
+    let mut md = String::from("# hmas run report\n\n");
+    md.push_str(&format!(
+        "- seed {}, population {}, {} generations run of {}, {} evaluations (budget {})\n",
+        s.seed,
+        s.population,
+        r.state.history.len(),
+        s.generations,
+        r.state.evaluations,
+        s.budget
+    ));
+    md.push_str(&format!(
+        "- wall time {:.1} s, evaluation by {}\n",
+        r.state.elapsed_s, r.backend
+    ));
+    if let Some(o) = best {
+        md.push_str(&format!(
+            "- best H = {:.4} ({}; passive = 11)\n\n",
+            o.h,
+            if o.feasible { "feasible" } else { "infeasible" }
+        ));
+    }
+    md.push_str("## Comparison (Tables 3 and 4 layout)\n\n");
+    for t in r.tables {
+        md.push_str("```text\n");
+        md.push_str(t);
+        md.push_str("```\n\n");
+    }
+    md.push_str("## Figures\n\n");
+    for f in r.figures {
+        let rel = f.strip_prefix(r.dir).unwrap_or(f);
+        let name = f.file_stem().and_then(|x| x.to_str()).unwrap_or("figure");
+        md.push_str(&format!("![{name}]({})\n\n", rel.display()));
+    }
+    md.push_str("## Best weights\n\n| output | p |\n|---|---|\n");
+    for (j, n) in OUTPUT_NAMES.iter().enumerate() {
+        md.push_str(&format!("| {n} | {:.4e} |\n", r.design.weights[j]));
+    }
+    md.push_str("\n| control | s |\n|---|---|\n");
+    for (i, n) in CONTROL_NAMES.iter().enumerate() {
+        md.push_str(&format!("| {n} | {:.4e} |\n", r.design.weights[N_OUT + i]));
+    }
+    md.push_str(&format!(
+        "\n## Gain K (u = −K x), CARE residual {:.2e}\n\n```text\n",
+        r.design.residual
+    ));
+    md.push_str(&gain_table(&r.design.k));
+    md.push_str("```\n\n## Configuration\n\n```toml\n");
+    md.push_str(r.config_toml);
+    md.push_str("```\n");
+    md
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

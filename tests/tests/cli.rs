@@ -233,3 +233,24 @@ fn care_cli_solves_and_rejects() {
     let o = hmas(&["care", "--input", garbage.to_str().unwrap()]);
     assert!(!o.status.success() && stderr(&o).contains("not valid JSON"));
 }
+
+#[test]
+fn plot_writes_every_figure_as_svg_and_png() {
+    let dir = temp_dir("plot");
+    let o = hmas(&["plot", "--scenario", "bump", "--out", dir.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let pngs: Vec<String> = stdout(&o).lines().map(String::from).collect();
+    // z̈_s, e_1, F_d1, θ̈ (no roll on the bump) × (time history, PSD).
+    assert_eq!(pngs.len(), 8, "{pngs:?}");
+    for p in &pngs {
+        let b = std::fs::read(p).unwrap();
+        assert_eq!(&b[..8], b"\x89PNG\r\n\x1a\n", "{p}");
+        let svg = std::fs::read_to_string(p.replace(".png", ".svg")).unwrap();
+        assert!(
+            svg.starts_with("<svg")
+                && svg.contains("Uncontrolled")
+                && svg.contains("LQR without GA")
+        );
+    }
+    assert!(!pngs.iter().any(|p| p.contains("roll")));
+}

@@ -26,6 +26,18 @@ fn same_seed_same_best_for_0_1_2_workers() {
     assert_eq!(b0, b2, "2 workers differ from in-process");
     let v: serde_json::Value = serde_json::from_str(&b0).unwrap();
     assert!(v["h"].as_f64().unwrap() < 11.0);
+    // The run's report links its figures, which exist.
+    let md = std::fs::read_to_string(base.join("w0/report.md")).unwrap();
+    assert!(md.contains("LQR (GA)") && md.contains("## Configuration"));
+    for link in md
+        .lines()
+        .filter_map(|l| l.strip_prefix("!["))
+        .filter_map(|l| l.split("](").nth(1))
+    {
+        let f = base.join("w0").join(link.trim_end_matches(')'));
+        assert!(f.exists(), "{}", f.display());
+    }
+    assert!(md.contains("plots/convergence_h.png") && md.contains("plots/random_zs_acc_psd.png"));
     assert_eq!(v["k"].as_array().unwrap().len(), 4);
     // Another seed gives another result.
     let mut other = SMALL.to_vec();

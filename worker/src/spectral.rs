@@ -6,7 +6,18 @@ use rustfft::num_complex::Complex64;
 use rustfft::FftPlanner;
 use std::f64::consts::PI;
 
-fn segments(len: usize, seg: usize) -> Vec<usize> {
+fn segments(len: usize, seg: usize, overlap_quarters: usize) -> Vec<usize> {
+    if overlap_quarters == 3 {
+        // 75 % overlap with the segments spread evenly from the first to the last sample, so
+        // that the whole record is used and the sum of squared Hann windows is nearly flat.
+        if len <= seg {
+            return vec![0];
+        }
+        let count = (len - seg).div_ceil(seg / 4) + 1;
+        return (0..count)
+            .map(|i| (i * (len - seg)) / (count - 1))
+            .collect();
+    }
     let step = seg / 2;
     let mut starts = Vec::new();
     let mut s = 0;
@@ -20,6 +31,22 @@ fn segments(len: usize, seg: usize) -> Vec<usize> {
 /// One-sided cross-spectral density of `a` and `b` (E[A B*]); frequencies in Hz.
 /// Segments of `seg` samples (at most the signal length), Hann window, mean removed per segment.
 pub fn cross_spectrum(a: &[f64], b: &[f64], dt: f64, seg: usize) -> (Vec<f64>, Vec<Complex64>) {
+    cross_spectrum_with(a, b, dt, seg, 2)
+}
+
+/// Welch with 75 % overlap over the whole record (for plots of short records).
+pub fn welch_dense(x: &[f64], dt: f64, seg: usize) -> (Vec<f64>, Vec<f64>) {
+    let (f, s) = cross_spectrum_with(x, x, dt, seg, 3);
+    (f, s.into_iter().map(|z| z.re).collect())
+}
+
+fn cross_spectrum_with(
+    a: &[f64],
+    b: &[f64],
+    dt: f64,
+    seg: usize,
+    overlap_quarters: usize,
+) -> (Vec<f64>, Vec<Complex64>) {
     let len = a.len().min(b.len());
     let seg = seg.min(len).max(2);
     let window: Vec<f64> = (0..seg)
@@ -29,7 +56,7 @@ pub fn cross_spectrum(a: &[f64], b: &[f64], dt: f64, seg: usize) -> (Vec<f64>, V
     let fft = FftPlanner::<f64>::new().plan_fft_forward(seg);
     let nf = seg / 2 + 1;
     let mut acc = vec![Complex64::new(0.0, 0.0); nf];
-    let starts = segments(len, seg);
+    let starts = segments(len, seg, overlap_quarters);
     let spectrum = |x: &[f64]| -> Vec<Complex64> {
         let mean = x.iter().sum::<f64>() / x.len() as f64;
         let mut buf: Vec<Complex64> = x
@@ -68,6 +95,32 @@ pub fn cross_spectrum(a: &[f64], b: &[f64], dt: f64, seg: usize) -> (Vec<f64>, V
 pub fn welch(x: &[f64], dt: f64, seg: usize) -> (Vec<f64>, Vec<f64>) {
     let (f, s) = cross_spectrum(x, x, dt, seg);
     (f, s.into_iter().map(|z| z.re).collect())
+}
+
+/// One-sided periodogram of the whole record (rectangular window, mean removed): exact
+/// Parseval, ∫ P df = mean square, for transients that a window would distort.
+pub fn periodogram(x: &[f64], dt: f64) -> (Vec<f64>, Vec<f64>) {
+    let n = x.len().max(2);
+    let mean = x.iter().sum::<f64>() / x.len().max(1) as f64;
+    let mut buf: Vec<Complex64> = x.iter().map(|v| Complex64::new(v - mean, 0.0)).collect();
+    buf.resize(n, Complex64::new(0.0, 0.0));
+    FftPlanner::<f64>::new()
+        .plan_fft_forward(n)
+        .process(&mut buf);
+    let nf = n / 2 + 1;
+    let scale = dt / n as f64;
+    let freqs = (0..nf).map(|k| k as f64 / (n as f64 * dt)).collect();
+    let p = (0..nf)
+        .map(|k| {
+            let one_sided = if k == 0 || (n.is_multiple_of(2) && k == nf - 1) {
+                1.0
+            } else {
+                2.0
+            };
+            one_sided * scale * buf[k].norm_sqr()
+        })
+        .collect();
+    (freqs, p)
 }
 
 /// Mean of `values` over the frequencies in [lo, hi).

@@ -1,0 +1,448 @@
+//! Figures a person would rather look at than read (the paper's Figures 9–13): time histories
+//! and PSDs of the compared controllers, and GA convergence. `figures_*` compute the data
+//! (pure, testable); `write_figure` renders one as SVG and PNG with plotters.
+
+use crate::ga::HistoryRow;
+use faer::Mat;
+use hmas::closed_loop::ClosedLoop;
+use hmas::config::{Config, EvaluatorKind, ScenarioKind};
+use hmas::evaluator::{EvalError, Response};
+use hmas::model::{Plant, OUTPUT_NAMES, OUTPUT_UNITS};
+use hmas::spectral::{periodogram, welch_dense};
+use plotters::coord::Shift;
+use plotters::prelude::*;
+use std::path::{Path, PathBuf};
+
+/// Axis scaling of a figure.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Axes {
+    Linear,
+    LogLog,
+}
+
+/// One figure: named series of (x, y) points.
+#[derive(Debug, Clone)]
+pub struct Figure {
+    pub file_stem: String,
+    pub title: String,
+    pub x_label: String,
+    pub y_label: String,
+    pub axes: Axes,
+    /// Shade this x band (the 4–8 Hz band of human sensitivity on PSDs).
+    pub band: Option<(f64, f64)>,
+    pub series: Vec<(String, Vec<(f64, f64)>)>,
+}
+
+/// Plain-text names of the indices for figures (fonts rarely combine the diaeresis of z̈_s).
+const PLOT_LABELS: [&str; 11] = [
+    "body vertical acceleration",
+    "motor eccentricity e_1",
+    "e_2",
+    "e_3",
+    "e_4",
+    "tyre dynamic load F_d1",
+    "F_d2",
+    "F_d3",
+    "F_d4",
+    "roll acceleration",
+    "pitch acceleration",
+];
+
+/// Indices plotted (SPEC: z̈_s, e_1, F_d1, φ̈, θ̈; φ̈ left out on the bump).
+pub fn plotted_indices(scenario: ScenarioKind) -> Vec<usize> {
+    match scenario {
+        ScenarioKind::Random => vec![0, 1, 5, 9, 10],
+        ScenarioKind::Bump => vec![0, 1, 5, 10],
+    }
+}
+
+/// One sampled run per controller: (name, dt, samples of the 11 indices).
+pub type Runs = Vec<(String, f64, Vec<[f64; 15]>)>;
+
+/// Simulates each controller on the scenario's road (time domain).
+pub fn simulate(
+    cfg: &Config,
+    scenario: ScenarioKind,
+    controllers: &[(String, Mat<f64>)],
+) -> Result<Runs, EvalError> {
+    let plant = Plant::from_config(cfg)?;
+    let Response::Time(td) = Response::new(cfg, EvaluatorKind::Time, scenario)? else {
+        unreachable!("time evaluator requested")
+    };
+    controllers
+        .iter()
+        .map(|(name, k)| {
+            let tr = td.trajectory(&ClosedLoop::new(&plant, k))?;
+            Ok((name.clone(), tr.dt, tr.y))
+        })
+        .collect()
+}
+
+/// The PSD of a signal as plotted: Welch (Hann, 75 % overlap over the whole record, 4096-sample
+/// segments) for the
+/// random road; one whole-record periodogram for the transient bump, where a window would
+/// throw the bump away.
+pub fn psd_of(x: &[f64], dt: f64, scenario: ScenarioKind) -> (Vec<f64>, Vec<f64>) {
+    match scenario {
+        ScenarioKind::Random => welch_dense(x, dt, 4096),
+        ScenarioKind::Bump => periodogram(x, dt),
+    }
+}
+
+/// At most `n` points of a long time series: min and max of each bucket, so peaks survive.
+fn decimate(t0: f64, dt: f64, y: &[f64], n: usize) -> Vec<(f64, f64)> {
+    if y.len() <= n {
+        return y
+            .iter()
+            .enumerate()
+            .map(|(k, v)| (t0 + k as f64 * dt, *v))
+            .collect();
+    }
+    let bucket = y.len().div_ceil(n / 2);
+    let mut out = Vec::with_capacity(n + 2);
+    for (b, chunk) in y.chunks(bucket).enumerate() {
+        let base = b * bucket;
+        let (mut imin, mut imax) = (0, 0);
+        for (i, v) in chunk.iter().enumerate() {
+            if *v < chunk[imin] {
+                imin = i;
+            }
+            if *v > chunk[imax] {
+                imax = i;
+            }
+        }
+        let (a, c) = if imin <= imax {
+            (imin, imax)
+        } else {
+            (imax, imin)
+        };
+        out.push((t0 + (base + a) as f64 * dt, chunk[a]));
+        if c != a {
+            out.push((t0 + (base + c) as f64 * dt, chunk[c]));
+        }
+    }
+    out
+}
+
+/// Time-history and PSD figures of the plotted indices for the simulated runs.
+pub fn figures_for(runs: &Runs, scenario: ScenarioKind) -> Vec<Figure> {
+    let mut figs = Vec::new();
+    let road = match scenario {
+        ScenarioKind::Random => "random road",
+        ScenarioKind::Bump => "speed bump",
+    };
+    for j in plotted_indices(scenario) {
+        let label = format!("{} ({})", PLOT_LABELS[j], OUTPUT_UNITS[j]);
+        let mut time = Vec::new();
+        let mut psd = Vec::new();
+        // Four overlaid 20 s records are a wall of colour: show 4 s of the random road.
+        let (t0, t1) = match scenario {
+            ScenarioKind::Random => (2.0, 6.0),
+            ScenarioKind::Bump => (1.5, 4.5),
+        };
+        for (name, dt, y) in runs {
+            let x: Vec<f64> = y.iter().map(|s| s[j]).collect();
+            let (k0, k1) = (
+                ((t0 / dt) as usize).min(x.len()),
+                ((t1 / dt) as usize + 1).min(x.len()),
+            );
+            time.push((
+                name.clone(),
+                decimate(k0 as f64 * dt, *dt, &x[k0..k1], 3000),
+            ));
+            let (f, p) = psd_of(&x, *dt, scenario);
+            let pts: Vec<(f64, f64)> = f
+                .iter()
+                .zip(&p)
+                .filter(|(f, p)| **f >= 0.2 && **f <= 100.0 && **p > 0.0)
+                .map(|(a, b)| (*a, *b))
+                .collect();
+            psd.push((name.clone(), pts));
+        }
+        figs.push(Figure {
+            file_stem: format!("{}_{}_time", scenario.name(), OUTPUT_NAMES[j]),
+            title: format!(
+                "{}, {}: time history, t = {t0}–{t1} s",
+                PLOT_LABELS[j], road
+            ),
+            x_label: "t (s)".into(),
+            y_label: label.clone(),
+            axes: Axes::Linear,
+            band: None,
+            series: time,
+        });
+        figs.push(Figure {
+            file_stem: format!("{}_{}_psd", scenario.name(), OUTPUT_NAMES[j]),
+            title: format!("{}, {}: PSD (4–8 Hz shaded)", PLOT_LABELS[j], road),
+            x_label: "f (Hz)".into(),
+            y_label: format!("PSD ({}/Hz)", squared(OUTPUT_UNITS[j])),
+            axes: Axes::LogLog,
+            band: Some((4.0, 8.0)),
+            series: psd,
+        });
+    }
+    figs
+}
+
+/// GA convergence: best and mean H per generation, and the feasible fraction.
+pub fn convergence_figures(history: &[HistoryRow]) -> Vec<Figure> {
+    let best: Vec<(f64, f64)> = history
+        .iter()
+        .map(|r| (r.generation as f64, r.best_h))
+        .collect();
+    let mean: Vec<(f64, f64)> = history
+        .iter()
+        .filter(|r| r.mean_h.is_finite())
+        .map(|r| (r.generation as f64, r.mean_h))
+        .collect();
+    let feas: Vec<(f64, f64)> = history
+        .iter()
+        .map(|r| (r.generation as f64, 100.0 * r.feasible_fraction))
+        .collect();
+    vec![
+        Figure {
+            file_stem: "convergence_h".into(),
+            title: "GA convergence: fitness H (Eq. 34; passive = 11)".into(),
+            x_label: "generation".into(),
+            y_label: "H".into(),
+            axes: Axes::Linear,
+            band: None,
+            series: vec![
+                ("best H".into(), best),
+                ("mean H of the feasible".into(), mean),
+            ],
+        },
+        Figure {
+            file_stem: "convergence_feasible".into(),
+            title: "GA convergence: feasible share of the population".into(),
+            x_label: "generation".into(),
+            y_label: "feasible (%)".into(),
+            axes: Axes::Linear,
+            band: None,
+            series: vec![("feasible".into(), feas)],
+        },
+    ]
+}
+
+const COLORS: [RGBColor; 4] = [
+    RGBColor(90, 90, 90),
+    RGBColor(31, 119, 180),
+    RGBColor(255, 127, 14),
+    RGBColor(214, 39, 40),
+];
+
+fn bounds(fig: &Figure) -> ((f64, f64), (f64, f64)) {
+    let pts = fig.series.iter().flat_map(|s| s.1.iter());
+    let (mut x0, mut x1, mut y0, mut y1) = (
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+    );
+    for (x, y) in pts {
+        x0 = x0.min(*x);
+        x1 = x1.max(*x);
+        y0 = y0.min(*y);
+        y1 = y1.max(*y);
+    }
+    if !x0.is_finite() {
+        return ((0.0, 1.0), (0.0, 1.0));
+    }
+    match fig.axes {
+        Axes::LogLog => {
+            // Keep 6 decades of PSD below the peak: enough to read, without numerical dust.
+            let y0 = y0.max(y1 * 1e-6);
+            ((x0, x1), (y0 / 2.0, y1 * 2.0))
+        }
+        Axes::Linear => {
+            let pad = if y1 > y0 {
+                0.05 * (y1 - y0)
+            } else {
+                y0.abs().max(1.0) * 0.05
+            };
+            ((x0, x1.max(x0 + 1e-9)), (y0 - pad, y1 + pad))
+        }
+    }
+}
+
+/// "N" → "N²", "m/s²" → "(m/s²)²".
+fn squared(unit: &str) -> String {
+    if unit.contains('/') {
+        format!("({unit})²")
+    } else {
+        format!("{unit}²")
+    }
+}
+
+/// Tick labels: powers of ten as 1e-3 on log axes, short decimals on linear ones.
+fn tick(v: f64, axes: Axes) -> String {
+    if v == 0.0 {
+        return "0".into();
+    }
+    match axes {
+        Axes::LogLog if !(0.01..1000.0).contains(&v.abs()) => format!("{v:.0e}"),
+        Axes::LogLog => format!("{}", (v * 1000.0).round() / 1000.0),
+        Axes::Linear if v.abs() < 1e-2 || v.abs() >= 1e4 => format!("{v:.1e}"),
+        Axes::Linear => format!("{}", (v * 1000.0).round() / 1000.0),
+    }
+}
+
+fn draw<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, fig: &Figure) -> Result<(), String>
+where
+    DB::ErrorType: 'static,
+{
+    let e = |x: &dyn std::fmt::Display| x.to_string();
+    root.fill(&WHITE).map_err(|x| e(&x))?;
+    let ((x0, x1), (y0, y1)) = bounds(fig);
+    let mut cb = ChartBuilder::on(&root);
+    cb.caption(&fig.title, ("sans-serif", 26))
+        .margin(18)
+        .x_label_area_size(55)
+        .y_label_area_size(95);
+    macro_rules! body {
+        ($chart:expr) => {{
+            let mut chart = $chart;
+            chart
+                .configure_mesh()
+                .x_desc(fig.x_label.as_str())
+                .y_desc(fig.y_label.as_str())
+                .label_style(("sans-serif", 18))
+                .axis_desc_style(("sans-serif", 20))
+                .light_line_style(RGBColor(235, 235, 235))
+                .x_label_formatter(&|v| tick(*v, fig.axes))
+                .y_label_formatter(&|v| tick(*v, fig.axes))
+                .draw()
+                .map_err(|x| e(&x))?;
+            if let Some((a, b)) = fig.band {
+                chart
+                    .draw_series(std::iter::once(Rectangle::new(
+                        [(a, y0), (b, y1)],
+                        RGBColor(255, 200, 0).mix(0.25).filled(),
+                    )))
+                    .map_err(|x| e(&x))?;
+            }
+            for (i, (name, pts)) in fig.series.iter().enumerate() {
+                let color = COLORS[i % COLORS.len()];
+                let width = if fig.file_stem.ends_with("_time") {
+                    1
+                } else {
+                    2
+                };
+                chart
+                    .draw_series(LineSeries::new(
+                        pts.iter().copied(),
+                        color.stroke_width(width),
+                    ))
+                    .map_err(|x| e(&x))?
+                    .label(name.as_str())
+                    .legend(move |(x, y)| {
+                        PathElement::new(vec![(x, y), (x + 24, y)], color.stroke_width(3))
+                    });
+            }
+            chart
+                .configure_series_labels()
+                .label_font(("sans-serif", 18))
+                .background_style(WHITE.mix(0.85))
+                .border_style(BLACK)
+                .position(SeriesLabelPosition::UpperRight)
+                .draw()
+                .map_err(|x| e(&x))?;
+        }};
+    }
+    match fig.axes {
+        Axes::Linear => body!(cb.build_cartesian_2d(x0..x1, y0..y1).map_err(|x| e(&x))?),
+        Axes::LogLog => body!(cb
+            .build_cartesian_2d((x0..x1).log_scale(), (y0..y1).log_scale())
+            .map_err(|x| e(&x))?),
+    }
+    root.present().map_err(|x| e(&x))?;
+    Ok(())
+}
+
+/// Renders a figure as `<stem>.svg` and `<stem>.png` in `dir`; returns both paths.
+pub fn write_figure(dir: &Path, fig: &Figure) -> Result<(PathBuf, PathBuf), String> {
+    let svg = dir.join(format!("{}.svg", fig.file_stem));
+    let png = dir.join(format!("{}.png", fig.file_stem));
+    draw(SVGBackend::new(&svg, (1200, 700)).into_drawing_area(), fig)?;
+    draw(
+        BitMapBackend::new(&png, (1200, 700)).into_drawing_area(),
+        fig,
+    )?;
+    Ok((svg, png))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use hmas::control::{passive_gain, skyhook_gain};
+
+    fn runs(scenario: ScenarioKind) -> Runs {
+        let mut cfg = Config::default();
+        // A long random record: Welch's estimate converges to the record's mean square as the
+        // edge segments' share of the record shrinks (the plotted 20 s runs use the same code).
+        cfg.scenario.random.duration = 200.0;
+        let plant = Plant::from_config(&cfg).unwrap();
+        let ctrls = vec![
+            ("passive".to_string(), passive_gain()),
+            (
+                "skyhook".to_string(),
+                skyhook_gain(&plant, cfg.control.c_sky),
+            ),
+        ];
+        simulate(&cfg, scenario, &ctrls).unwrap()
+    }
+
+    /// The plotted PSD integrates to the mean square of the same (mean-removed) signal.
+    #[test]
+    fn psd_integrates_to_the_mean_square() {
+        for scenario in [ScenarioKind::Random, ScenarioKind::Bump] {
+            for (name, dt, y) in runs(scenario) {
+                for j in plotted_indices(scenario) {
+                    let x: Vec<f64> = y.iter().map(|s| s[j]).collect();
+                    let mean = x.iter().sum::<f64>() / x.len() as f64;
+                    let ms = x.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / x.len() as f64;
+                    let (f, p) = psd_of(&x, dt, scenario);
+                    let var = hmas::spectral::integrate(&f, &p);
+                    assert!(
+                        (var / ms - 1.0).abs() < 0.02,
+                        "{scenario:?} {name} {}: {var} vs {ms}",
+                        OUTPUT_NAMES[j]
+                    );
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn files_are_valid_with_one_line_per_controller() {
+        let dir = std::env::temp_dir().join(format!("hmas-plot-test-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let figs = figures_for(&runs(ScenarioKind::Bump), ScenarioKind::Bump);
+        assert_eq!(figs.len(), 8); // 4 indices × (time, PSD); no roll on the bump
+        for fig in &figs[..2] {
+            let (svg, png) = write_figure(&dir, fig).unwrap();
+            let text = std::fs::read_to_string(&svg).unwrap();
+            assert!(text.starts_with("<svg") && text.trim_end().ends_with("</svg>"));
+            // Each controller: its line and its legend mark, in its colour.
+            for c in &COLORS[..2] {
+                let stroke = format!("stroke=\"#{:02X}{:02X}{:02X}\"", c.0, c.1, c.2);
+                let n = text
+                    .split("<polyline")
+                    .filter(|p| p.split('>').next().unwrap_or("").contains(&stroke))
+                    .count();
+                assert_eq!(n, 2, "{stroke} in {}", svg.display());
+            }
+            let other = format!(
+                "stroke=\"#{:02X}{:02X}{:02X}\"",
+                COLORS[2].0, COLORS[2].1, COLORS[2].2
+            );
+            assert!(!text.contains(&other));
+            let b = std::fs::read(&png).unwrap();
+            assert_eq!(&b[..8], b"\x89PNG\r\n\x1a\n");
+            let w = u32::from_be_bytes(b[16..20].try_into().unwrap());
+            let h = u32::from_be_bytes(b[20..24].try_into().unwrap());
+            assert_eq!((w, h), (1200, 700));
+        }
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}
