@@ -184,8 +184,10 @@ pub fn care_with(
     //    cancellation in Q − N R⁻¹ Nᵀ), the Lyapunov equation is solved in the balanced
     //    coordinates, where it is well scaled: D Res D is the balanced residual.
     let mut steps = 0;
-    for _ in 0..opt.max_newton {
-        if !(rel > 1e-15) {
+    for it in 0..opt.max_newton {
+        // At least one step; more only while the residual is above 1e-13 (a Newton step from
+        // there changes K by less than 1e-10, and each one costs a Schur form and a Lyapunov solve).
+        if !(rel > 1e-15) || (it > 0 && rel < 1e-13) {
             break;
         }
         let acl = a - b * &k;

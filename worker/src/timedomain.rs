@@ -184,27 +184,67 @@ impl TimeDomain {
         };
         w[..4].copy_from_slice(&self.road.q[0]);
         fh(&x, 0, &mut w);
-        let mut y = [0.0f64; N_OUT_CL];
+        // Column-major, padded copies so that each update is a sum of fixed-length axpys, which
+        // the compiler vectorises (a row-wise dot product is a sequential FP reduction).
+        let sc: Vec<[f64; XP]> = (0..n + 2 * m)
+            .map(|j| {
+                std::array::from_fn(|i| {
+                    if i >= n {
+                        0.0
+                    } else if j < n {
+                        dsc.phi[i * n + j]
+                    } else if j < n + m {
+                        dsc.g0[i * m + (j - n)]
+                    } else {
+                        dsc.g1[i * m + (j - n - m)]
+                    }
+                })
+            })
+            .collect();
+        let oc: Vec<[f64; YP]> = (0..n + m)
+            .map(|j| {
+                std::array::from_fn(|i| {
+                    if i >= N_OUT_CL {
+                        0.0
+                    } else if j < n {
+                        dsc.c[i * n + j]
+                    } else {
+                        dsc.d[i * m + (j - n)]
+                    }
+                })
+            })
+            .collect();
+        let mut yout = [0.0f64; N_OUT_CL];
         for k in 0..steps {
-            for (j, yj) in y.iter_mut().enumerate() {
-                let cr = &dsc.c[j * n..(j + 1) * n];
-                let dr = &dsc.d[j * m..(j + 1) * m];
-                *yj = dot(cr, &x) + dot(dr, &w[..m]);
+            let mut y = [0.0f64; YP];
+            for (j, col) in oc.iter().enumerate() {
+                let zj = if j < n { x[j] } else { w[j - n] };
+                for i in 0..YP {
+                    y[i] += col[i] * zj;
+                }
             }
-            sink(&y);
+            yout.copy_from_slice(&y[..N_OUT_CL]);
+            sink(&yout);
             if k + 1 == steps {
                 break;
             }
             w_next[..4].copy_from_slice(&self.road.q[k + 1]);
             // F_h is held over the step (zero-order), see the module comment.
             w_next[4..].copy_from_slice(&w[4..]);
-            let mut xn = [0.0f64; N_X];
-            for (i, xi) in xn.iter_mut().enumerate() {
-                *xi = dot(&dsc.phi[i * n..(i + 1) * n], &x)
-                    + dot(&dsc.g0[i * m..(i + 1) * m], &w[..m])
-                    + dot(&dsc.g1[i * m..(i + 1) * m], &w_next[..m]);
+            let mut xn = [0.0f64; XP];
+            for (j, col) in sc.iter().enumerate() {
+                let zj = if j < n {
+                    x[j]
+                } else if j < n + m {
+                    w[j - n]
+                } else {
+                    w_next[j - n - m]
+                };
+                for i in 0..XP {
+                    xn[i] += col[i] * zj;
+                }
             }
-            x = xn;
+            x.copy_from_slice(&xn[..N_X]);
             w = w_next;
             fh(&x, k + 1, &mut w);
         }
@@ -215,7 +255,6 @@ impl TimeDomain {
     }
 }
 
-#[inline]
-fn dot(a: &[f64], b: &[f64]) -> f64 {
-    a.iter().zip(b).map(|(x, y)| x * y).sum()
-}
+/// Padded lengths of the state and output columns (multiples of the SIMD width).
+const XP: usize = 24;
+const YP: usize = 16;
