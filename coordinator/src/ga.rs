@@ -14,7 +14,7 @@
 //! number of workers, and the serialised state resumes bit for bit.
 
 use crate::batch::{BatchError, BatchEvaluator, WeightSet};
-use hmas::config::{Config, Encoding, N_WEIGHTS};
+use hmas::config::{Config, Encoding, Ga, N_WEIGHTS};
 use hmas::evaluator::Outcome;
 use rand::{Rng, RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -24,28 +24,15 @@ use std::collections::BTreeMap;
 /// One individual: 15 genes, each an integer of `bits` bits (Gray-coded if configured).
 pub type Genome = Vec<u64>;
 
-/// Search settings, from `[ga]` and the weight box of `[fitness]`.
+/// Search settings: the `[ga]` section as configured, plus what follows from it and from the
+/// weight box of `[fitness]`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct GaSettings {
-    pub population: usize,
-    pub generations: usize,
-    pub bits: u32,
-    pub encoding: Encoding,
-    pub gray: bool,
-    pub crossover: f64,
-    /// Per-bit mutation probability (already resolved from 0 = 1/L).
-    pub mutation: f64,
-    pub elites: usize,
-    pub tournament: usize,
-    pub seed: u64,
+    pub ga: Ga,
+    /// Per-bit mutation probability (`ga.mutation`, with 0 resolved to 1/L).
+    pub mutation_rate: f64,
     pub w_min: f64,
     pub w_max: f64,
-    pub memetic: bool,
-    pub ls_every: usize,
-    pub ls_budget: usize,
-    pub ls_step: f64,
-    /// Share of the budget spent refining the seeded design first.
-    pub ls_first: f64,
     /// Total evaluation budget (population × generations).
     pub budget: u64,
 }
@@ -55,40 +42,37 @@ impl GaSettings {
         let g = &cfg.ga;
         let len = g.bits as f64 * N_WEIGHTS as f64;
         GaSettings {
-            population: g.population,
-            generations: g.generations,
-            bits: g.bits,
-            encoding: g.encoding,
-            gray: g.gray,
-            crossover: g.crossover,
-            mutation: if g.mutation > 0.0 {
+            ga: g.clone(),
+            mutation_rate: if g.mutation > 0.0 {
                 g.mutation
             } else {
                 1.0 / len
             },
-            elites: g.elites,
-            tournament: g.tournament,
-            seed: g.seed,
             w_min: cfg.fitness.w_min,
             w_max: cfg.fitness.w_max,
-            memetic: g.memetic,
-            ls_every: g.ls_every,
-            ls_budget: g.ls_budget,
-            ls_step: g.ls_step,
-            ls_first: g.ls_first,
             budget: (g.population * g.generations) as u64,
         }
     }
 
+    /// More (or fewer) generations, with the budget that goes with them.
+    pub fn set_generations(&mut self, generations: usize) {
+        self.ga.generations = generations;
+        self.budget = (self.ga.population * generations) as u64;
+    }
+
     fn max_gene(&self) -> u64 {
-        (1u64 << self.bits) - 1
+        (1u64 << self.ga.bits) - 1
     }
 
     /// The weight of a gene.
     pub fn decode_gene(&self, gene: u64) -> f64 {
-        let v = if self.gray { gray_decode(gene) } else { gene };
+        let v = if self.ga.gray {
+            gray_decode(gene)
+        } else {
+            gene
+        };
         let x = v as f64 / self.max_gene() as f64;
-        match self.encoding {
+        match self.ga.encoding {
             Encoding::Log10 => {
                 let (a, b) = (self.w_min.log10(), self.w_max.log10());
                 10f64.powf(a + x * (b - a)).clamp(self.w_min, self.w_max)
@@ -106,7 +90,7 @@ impl GaSettings {
         w.iter()
             .map(|&x| {
                 let x = x.clamp(self.w_min, self.w_max);
-                let t = match self.encoding {
+                let t = match self.ga.encoding {
                     Encoding::Log10 => {
                         (x.log10() - self.w_min.log10()) / (self.w_max.log10() - self.w_min.log10())
                     }
@@ -119,14 +103,14 @@ impl GaSettings {
 
     /// Lattice coordinate (plain binary value) of a gene, and back.
     fn value(&self, gene: u64) -> u64 {
-        if self.gray {
+        if self.ga.gray {
             gray_decode(gene)
         } else {
             gene
         }
     }
     fn gene(&self, value: u64) -> u64 {
-        if self.gray {
+        if self.ga.gray {
             value ^ (value >> 1)
         } else {
             value
@@ -135,7 +119,7 @@ impl GaSettings {
 
     /// Lattice steps per decade of weight (log encoding) or per unit of the encoded range.
     fn steps_per_decade(&self) -> f64 {
-        match self.encoding {
+        match self.ga.encoding {
             Encoding::Log10 => self.max_gene() as f64 / (self.w_max.log10() - self.w_min.log10()),
             Encoding::Linear => self.max_gene() as f64 / 15.0,
         }
@@ -188,9 +172,9 @@ impl GaState {
     /// A new run: the initial population drawn, nothing evaluated yet. `seeds` (e.g. the
     /// Bryson design) replace the first random individuals.
     pub fn new(settings: GaSettings, seeds: &[WeightSet]) -> Self {
-        let population_size = settings.population;
-        let mut rng = ChaCha8Rng::seed_from_u64(settings.seed);
-        let mut population = (0..settings.population)
+        let population_size = settings.ga.population;
+        let mut rng = ChaCha8Rng::seed_from_u64(settings.ga.seed);
+        let mut population = (0..settings.ga.population)
             .map(|_| random_genome(&settings, &mut rng))
             .collect::<Vec<_>>();
         for (slot, w) in population.iter_mut().zip(seeds) {
@@ -217,8 +201,8 @@ impl GaState {
     pub fn finished(&self) -> bool {
         let s = &self.settings;
         !self.fitness.is_empty()
-            && (self.generation + 1 >= s.generations
-                || self.evaluations + (s.population - s.elites) as u64 > s.budget)
+            && (self.generation + 1 >= s.ga.generations
+                || self.evaluations + (s.ga.population - s.ga.elites) as u64 > s.budget)
     }
 
     pub fn best_weights(&self) -> Option<WeightSet> {
@@ -282,9 +266,9 @@ impl GaState {
             self.fitness = out.iter().map(|o| o.fitness).collect();
             // A seeded design (Bryson's) is refined first: it is often infeasible, so the GA
             // alone would discard the basin it points to.
-            if s.memetic && self.seeded > 0 && s.ls_first > 0.0 {
+            if s.ga.memetic && self.seeded > 0 && s.ga.ls_first > 0.0 {
                 let from = (self.population[0].clone(), out[0]);
-                let share = (s.ls_first * s.budget as f64) as u64;
+                let share = (s.ga.ls_first * s.budget as f64) as u64;
                 let budget = share.min(s.budget.saturating_sub(self.evaluations));
                 self.local_search(eval, budget, 0, Some(from))?;
             }
@@ -293,21 +277,21 @@ impl GaState {
             let order = self.ranking();
             let mut next: Vec<Genome> = order
                 .iter()
-                .take(s.elites)
+                .take(s.ga.elites)
                 .map(|&i| self.population[i].clone())
                 .collect();
             let mut children = Vec::new();
-            while next.len() + children.len() < s.population {
+            while next.len() + children.len() < s.ga.population {
                 let a = self.tournament();
                 let b = self.tournament();
                 let (mut c1, mut c2) = (self.population[a].clone(), self.population[b].clone());
-                if self.rng.random::<f64>() < s.crossover {
+                if self.rng.random::<f64>() < s.ga.crossover {
                     crossover(&s, &mut c1, &mut c2, &mut self.rng);
                 }
                 mutate(&s, &mut c1, &mut self.rng);
                 mutate(&s, &mut c2, &mut self.rng);
                 children.push(c1);
-                if next.len() + children.len() < s.population {
+                if next.len() + children.len() < s.ga.population {
                     children.push(c2);
                 }
             }
@@ -316,12 +300,17 @@ impl GaState {
             self.population = next;
             self.fitness = out.iter().map(|o| o.fitness).collect();
             self.generation = gen;
-            if s.memetic {
+            if s.ga.memetic {
                 let remaining = s.budget.saturating_sub(self.evaluations);
                 if self.finished() {
                     self.local_search(eval, remaining, gen as u32, None)?;
-                } else if s.ls_every > 0 && gen.is_multiple_of(s.ls_every) {
-                    self.local_search(eval, (s.ls_budget as u64).min(remaining), gen as u32, None)?;
+                } else if s.ga.ls_every > 0 && gen.is_multiple_of(s.ga.ls_every) {
+                    self.local_search(
+                        eval,
+                        (s.ga.ls_budget as u64).min(remaining),
+                        gen as u32,
+                        None,
+                    )?;
                 }
             }
         }
@@ -339,7 +328,7 @@ impl GaState {
     fn tournament(&mut self) -> usize {
         let n = self.population.len();
         let mut best = self.rng.random_range(0..n);
-        for _ in 1..self.settings.tournament {
+        for _ in 1..self.settings.ga.tournament {
             let c = self.rng.random_range(0..n);
             if self.fitness[c] < self.fitness[best]
                 || (self.fitness[c] == self.fitness[best] && c < best)
@@ -372,7 +361,7 @@ impl GaState {
         // Continue from where the last memetic step stopped, unless the GA found a new best.
         let (mut center, mut center_o, mut step) = match &self.ls {
             Some((g, st)) if *g == best_g => (best_g.clone(), best_o, *st),
-            _ => (best_g.clone(), best_o, s.ls_step * spd),
+            _ => (best_g.clone(), best_o, s.ga.ls_step * spd),
         };
         let start = self.evaluations;
         while step >= 1.0 {
@@ -409,7 +398,7 @@ impl GaState {
                 Some(k) => {
                     center = polls[k].clone();
                     center_o = out[k];
-                    step = (step * 2.0).min(s.ls_step * spd * 4.0);
+                    step = (step * 2.0).min(s.ga.ls_step * spd * 4.0);
                 }
                 None => step *= 0.5,
             }
@@ -488,21 +477,21 @@ fn flip_bit(g: &mut Genome, bits: u32, pos: usize) {
 
 /// Single-point crossover on the concatenated bit string.
 fn crossover(s: &GaSettings, a: &mut Genome, b: &mut Genome, rng: &mut ChaCha8Rng) {
-    let len = s.bits as usize * N_WEIGHTS;
+    let len = s.ga.bits as usize * N_WEIGHTS;
     let point = rng.random_range(1..len);
     for pos in point..len {
-        if get_bit(a, s.bits, pos) != get_bit(b, s.bits, pos) {
-            flip_bit(a, s.bits, pos);
-            flip_bit(b, s.bits, pos);
+        if get_bit(a, s.ga.bits, pos) != get_bit(b, s.ga.bits, pos) {
+            flip_bit(a, s.ga.bits, pos);
+            flip_bit(b, s.ga.bits, pos);
         }
     }
 }
 
 fn mutate(s: &GaSettings, g: &mut Genome, rng: &mut ChaCha8Rng) {
-    let len = s.bits as usize * N_WEIGHTS;
+    let len = s.ga.bits as usize * N_WEIGHTS;
     for pos in 0..len {
-        if rng.random::<f64>() < s.mutation {
-            flip_bit(g, s.bits, pos);
+        if rng.random::<f64>() < s.mutation_rate {
+            flip_bit(g, s.ga.bits, pos);
         }
     }
 }
@@ -552,7 +541,7 @@ mod tests {
     fn encode_inverts_decode() {
         for gray in [false, true] {
             let mut s = settings();
-            s.gray = gray;
+            s.ga.gray = gray;
             let g: Genome = (0..15).map(|i| s.gene(i * 4000 + 7)).collect();
             assert_eq!(s.encode(&s.decode(&g)), g);
         }
@@ -571,7 +560,7 @@ mod tests {
         assert_eq!(s.decode_gene(0), 1.0);
         assert!((s.decode_gene(s.max_gene()) / 1e15 - 1.0).abs() < 1e-12);
         let mut lin = s.clone();
-        lin.encoding = Encoding::Linear;
+        lin.ga.encoding = Encoding::Linear;
         // The paper's linear encoding: the lower half of the genes is already ≥ 5e14.
         assert!(lin.decode_gene(s.max_gene() / 2) > 4.9e14);
     }
@@ -604,9 +593,9 @@ mod tests {
     #[test]
     fn memetic_search_beats_the_plain_ga_on_a_bounded_optimum() {
         let mut plain = settings();
-        plain.memetic = false;
+        plain.ga.memetic = false;
         let mut memetic = settings();
-        memetic.memetic = true;
+        memetic.ga.memetic = true;
         let run = |s: GaSettings| {
             let mut st = GaState::new(s, &[]);
             while !st.finished() {

@@ -365,8 +365,7 @@ fn cmd_resume(
                 ck.state.history.len()
             );
         }
-        ck.state.settings.generations = g;
-        ck.state.settings.budget = (ck.state.settings.population * g) as u64;
+        ck.state.settings.set_generations(g);
     }
     if !dir.join(run::CONFIG).exists() {
         std::fs::write(dir.join(run::CONFIG), &ck.config_toml)?;
@@ -401,9 +400,9 @@ fn session(
     let s = &ck.state.settings;
     eprintln!(
         "hmas run: {} × {} generations, seed {}, {} evaluator on the {} road, {}; writing {}",
-        s.population,
-        s.generations,
-        s.seed,
+        s.ga.population,
+        s.ga.generations,
+        s.ga.seed,
         cfg.evaluator.kind.name(),
         cfg.evaluator.scenario.name(),
         be.describe(),

@@ -207,10 +207,10 @@ pub fn run_report(r: &RunSummary) -> String {
     let mut md = String::from("# hmas run report\n\n");
     md.push_str(&format!(
         "- seed {}, population {}, {} generations run of {}, {} evaluations (budget {})\n",
-        s.seed,
-        s.population,
+        s.ga.seed,
+        s.ga.population,
         r.state.history.len(),
-        s.generations,
+        s.ga.generations,
         r.state.evaluations,
         s.budget
     ));

@@ -115,7 +115,7 @@ fn best_json(state: &GaState, d: &Design) -> serde_json::Value {
         "controls": hmas::model::CONTROL_NAMES.to_vec(),
         "generation": state.generation,
         "evaluations": state.evaluations,
-        "seed": state.settings.seed,
+        "seed": state.settings.ga.seed,
     })
 }
 
@@ -154,7 +154,7 @@ pub fn drive(
 ) -> Result<End> {
     let started = Instant::now();
     let base_elapsed = ck.state.elapsed_s;
-    let total = ck.state.settings.generations;
+    let total = ck.state.settings.ga.generations;
     let tty = std::io::stderr().is_terminal();
     let bar = if tty {
         let pb = indicatif::ProgressBar::new(total as u64);
