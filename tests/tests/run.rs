@@ -218,3 +218,39 @@ fn damaged_checkpoints_are_refused_and_left_alone() {
     let o = hmas(&["run", "--out", dir.to_str().unwrap()]);
     assert!(!o.status.success() && stderr(&o).contains("hmas resume"));
 }
+
+#[test]
+fn ctrl_c_keeps_the_last_generation_and_resumes_identically() {
+    let base = temp_dir("ctrlc");
+    let reference = run_to(&base.join("ref"), "0", &MEDIUM);
+    let dir = base.join("int");
+    let mut child = spawn_run(&dir, "2");
+    let t0 = Instant::now();
+    while generations_done(&dir) < 4 && t0.elapsed() < Duration::from_secs(60) {
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .unwrap();
+    let status = child.wait().unwrap();
+    assert_eq!(status.code(), Some(130), "interrupted runs exit with 130");
+    // No worker process of this run is left behind.
+    std::thread::sleep(Duration::from_millis(300));
+    let needle = dir.join("config.toml").to_string_lossy().into_owned();
+    let left: Vec<String> = std::fs::read_dir("/proc")
+        .unwrap()
+        .filter_map(|e| std::fs::read(e.ok()?.path().join("cmdline")).ok())
+        .map(|c| String::from_utf8_lossy(&c).replace('\0', " "))
+        .filter(|c| c.contains("hmas-worker") && c.contains(&needle))
+        .collect();
+    assert!(left.is_empty(), "workers left: {left:?}");
+    let done = generations_done(&dir);
+    assert!((4..40).contains(&done), "{done}");
+    let o = hmas(&["resume", dir.to_str().unwrap(), "--workers", "2"]);
+    assert!(o.status.success(), "resume failed: {}", stderr(&o));
+    assert_eq!(
+        std::fs::read_to_string(dir.join("best.json")).unwrap(),
+        reference
+    );
+}
