@@ -68,8 +68,9 @@ pub fn compare(
     let mut columns = Vec::new();
     for (k, gain) in gains(cfg, &ev.plant, &bryson, weights, &ev)? {
         let poles = Stationary::poles(&crate::closed_loop::ClosedLoop::new(&ev.plant, &gain))?;
-        if poles.iter().any(|p| p.0 >= 0.0) {
-            return Err(EvalError::Response(crate::linalg::LinalgError::NotFinite));
+        let max_re = poles.iter().map(|p| p.0).fold(f64::NEG_INFINITY, f64::max);
+        if max_re >= 0.0 {
+            return Err(EvalError::Unstable(max_re));
         }
         let mut rms = ev.rms_for_gain(&gain, Some(&poles))?;
         for j in 0..N_OUT {

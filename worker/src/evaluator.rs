@@ -92,6 +92,8 @@ pub enum EvalError {
     Care(#[from] CareError),
     #[error("closed-loop response: {0}")]
     Response(#[from] LinalgError),
+    #[error("the closed loop is unstable (max Re of its poles {0:.3e}): no stationary RMS exists")]
+    Unstable(f64),
 }
 
 /// The RMS calculator behind an evaluator.

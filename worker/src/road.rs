@@ -272,14 +272,12 @@ mod tests {
             .iter()
             .map(|&x| spec.coherence(x / spec.v) * spec.g_q(x))
             .collect();
-        let mut worst: f64 = 0.0;
         let mut lo = 0.5f64;
         while lo < 50.0 {
             let hi = (lo * 10f64.powf(1.0 / 3.0)).min(50.0);
             let model = band_average(&f, &model_psd, lo, hi);
             for (name, p) in [("q1", &p11), ("q2", &p22)] {
                 let got = band_average(&f, p, lo, hi);
-                worst = worst.max((got / model - 1.0).abs());
                 assert!(
                     (got / model - 1.0).abs() < 0.04,
                     "PSD {name} in [{lo:.2},{hi:.2}] Hz: {got} vs {model}"
@@ -294,7 +292,6 @@ mod tests {
             );
             lo = hi;
         }
-        assert!(worst > 0.0);
         // Where the tracks are coherent (0.1–0.5 Hz, γ from 0.9 to 0.5) the coherency matches too.
         let mut lo = 0.1f64;
         while lo < 0.5 {

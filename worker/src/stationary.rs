@@ -24,14 +24,6 @@ pub struct Stationary {
     pub points_per_decade: usize,
 }
 
-/// Frequency responses of the outputs to the left and right tracks on a grid (for plots).
-#[derive(Debug, Clone)]
-pub struct Psd {
-    pub freqs: Vec<f64>,
-    /// psd[j][i]: one-sided PSD of closed-loop output j at freqs[i].
-    pub psd: Vec<Vec<f64>>,
-}
-
 impl Stationary {
     /// Panel breakpoints for a closed loop with the given poles: a logarithmic set, plus
     /// f_d + σ·{0, ±1, ±3, ±8} around each lightly damped pole (σ = |Re λ|/2π is the
@@ -93,31 +85,9 @@ impl Stationary {
         (nodes, weights)
     }
 
-    /// A plotting grid: the quadrature nodes.
-    pub fn grid(&self, poles: &[(f64, f64)]) -> Vec<f64> {
-        self.quadrature(poles).0
-    }
-
-    /// Poles of a closed loop (for its grid).
+    /// Poles of a closed loop (for its quadrature panels).
     pub fn poles(cl: &ClosedLoop) -> Result<Vec<(f64, f64)>, LinalgError> {
         Ok(real_schur(&to_colmajor(cl.a.as_ref()), N_X)?.eigenvalues())
-    }
-
-    /// PSD of every output on the grid of the given poles.
-    pub fn psd(&self, cl: &ClosedLoop, poles: &[(f64, f64)]) -> Psd {
-        let freqs = self.grid(poles);
-        let resp = Response::new(cl, self.spectrum.delay());
-        let mut psd: Vec<Vec<f64>> = (0..N_OUT_CL)
-            .map(|_| Vec::with_capacity(freqs.len()))
-            .collect();
-        let mut buf = Workspace::new();
-        for &f in &freqs {
-            let p = resp.output_psd(f, &self.spectrum, &mut buf);
-            for j in 0..N_OUT_CL {
-                psd[j].push(p[j]);
-            }
-        }
-        Psd { freqs, psd }
     }
 
     /// Stationary RMS of the 11 indices and 4 forces. `poles` are those of `cl` if known.
