@@ -164,6 +164,9 @@ pub struct GaState {
     pub ls: Option<(Genome, f64)>,
     /// How many individuals of the initial population were seeded.
     pub seeded: usize,
+    /// Cache entries added by the step in progress (to undo an interrupted step).
+    #[serde(skip)]
+    pub journal: Vec<Genome>,
     /// Wall time spent in earlier sessions of this run, s (not part of the result).
     pub elapsed_s: f64,
 }
@@ -192,6 +195,7 @@ impl GaState {
             best: None,
             ls: None,
             seeded: seeds.len().min(population_size),
+            journal: Vec::new(),
             elapsed_s: 0.0,
         }
     }
@@ -236,6 +240,7 @@ impl GaState {
             self.evaluations += todo.len() as u64;
             for (g, o) in todo.into_iter().zip(out) {
                 self.consider_best(&g, &o);
+                self.journal.push(g.clone());
                 self.cache.insert(g, o);
             }
         }
@@ -254,7 +259,47 @@ impl GaState {
 
     /// Runs one step: generation 0 evaluates the initial population; every later call breeds
     /// and evaluates one generation (and the memetic step when due). Pure apart from `eval`.
+    ///
+    /// A step is a transaction: if evaluation fails (an interrupt), the state is left exactly as
+    /// before the call — random numbers drawn, evaluations counted and cache entries added by the
+    /// partial step are all undone — so a checkpoint of it resumes bit for bit.
     pub fn step(
+        &mut self,
+        eval: &mut dyn BatchEvaluator,
+        elapsed_s: f64,
+    ) -> Result<(), BatchError> {
+        let saved = (
+            self.generation,
+            self.rng.clone(),
+            self.population.clone(),
+            self.fitness.clone(),
+            self.evaluations,
+            self.history.len(),
+            self.best.clone(),
+            self.ls.clone(),
+        );
+        self.journal.clear();
+        let result = self.step_inner(eval, elapsed_s);
+        if result.is_err() {
+            (
+                self.generation,
+                self.rng,
+                self.population,
+                self.fitness,
+                self.evaluations,
+                _,
+                self.best,
+                self.ls,
+            ) = saved;
+            self.history.truncate(saved.5);
+            for g in self.journal.drain(..) {
+                self.cache.remove(&g);
+            }
+        }
+        result
+    }
+
+    fn step_inner(
         &mut self,
         eval: &mut dyn BatchEvaluator,
         elapsed_s: f64,
@@ -545,6 +590,51 @@ mod tests {
             let g: Genome = (0..15).map(|i| s.gene(i * 4000 + 7)).collect();
             assert_eq!(s.encode(&s.decode(&g)), g);
         }
+    }
+
+    /// Fails the n-th batch it sees, like an interrupt in the middle of a generation.
+    struct FailAt(usize, usize);
+    impl BatchEvaluator for FailAt {
+        fn evaluate_batch(&mut self, g: u32, w: &[WeightSet]) -> Result<Vec<Outcome>, BatchError> {
+            self.1 += 1;
+            if self.1 == self.0 {
+                return Err(BatchError::Interrupted);
+            }
+            Sphere.evaluate_batch(g, w)
+        }
+        fn describe(&self) -> String {
+            "fail".into()
+        }
+    }
+
+    #[test]
+    fn an_interrupted_step_changes_nothing() {
+        let s = settings();
+        let mut a = GaState::new(s.clone(), &[]);
+        for _ in 0..12 {
+            a.step(&mut Sphere, 0.0).unwrap();
+        }
+        // Interrupt the memetic step of generation 20 after some of its batches have succeeded.
+        let mut b = a.clone();
+        let mut failing = FailAt(12, 0);
+        let mut interrupted = false;
+        while !b.finished() {
+            let before = bincode::serde::encode_to_vec(&b, bincode::config::standard()).unwrap();
+            let cache_len = b.cache.len();
+            if b.step(&mut failing, 0.0).is_err() {
+                let after = bincode::serde::encode_to_vec(&b, bincode::config::standard()).unwrap();
+                assert_eq!(before, after, "state changed by an interrupted step");
+                assert_eq!(b.cache.len(), cache_len);
+                interrupted = true;
+            }
+        }
+        assert!(interrupted);
+        while !a.finished() {
+            a.step(&mut Sphere, 0.0).unwrap();
+        }
+        assert_eq!(a.best.as_ref().unwrap().0, b.best.as_ref().unwrap().0);
+        assert_eq!(a.evaluations, b.evaluations);
+        assert_eq!(a.history, b.history);
     }
 
     #[test]

@@ -185,12 +185,9 @@ pub fn drive(
             return Ok(End::Interrupted);
         }
         let elapsed = base_elapsed + started.elapsed().as_secs_f64();
-        // A step is a transaction: an interrupted one has already drawn random numbers and may
-        // have run part of a memetic search, so it works on a copy that only replaces the state
-        // when the generation is complete; `ck` always holds the last complete generation.
-        let mut next = ck.state.clone();
-        match next.step(eval, elapsed) {
-            Ok(()) => ck.state = next,
+        // `step` is a transaction: after an interrupt `ck` still holds the last complete generation.
+        match ck.state.step(eval, elapsed) {
+            Ok(()) => {}
             Err(crate::batch::BatchError::Interrupted) => return Ok(End::Interrupted),
             Err(e) => {
                 return Err(anyhow!(
