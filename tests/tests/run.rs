@@ -77,6 +77,18 @@ fn generations_done(dir: &Path) -> usize {
 
 const MEDIUM: [&str; 4] = ["--population", "30", "--generations", "40"];
 
+/// Waits until `dir` has `gens` finished generations, then sends `signal` to the process.
+fn signal_after(child: &std::process::Child, dir: &Path, gens: usize, signal: &str) {
+    let t0 = Instant::now();
+    while generations_done(dir) < gens && t0.elapsed() < Duration::from_secs(60) {
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    Command::new("kill")
+        .args([signal, &child.id().to_string()])
+        .status()
+        .unwrap();
+}
+
 /// `hmas run` of the MEDIUM size in the background.
 fn spawn_run(dir: &Path, workers: &str) -> std::process::Child {
     Command::new(bin("hmas"))
@@ -126,14 +138,7 @@ fn killed_coordinator_resumes_to_the_same_result() {
     let reference = run_to(&base.join("ref"), "0", &MEDIUM);
     let dir = base.join("kill");
     let mut child = spawn_run(&dir, "1");
-    let t0 = Instant::now();
-    while generations_done(&dir) < 5 && t0.elapsed() < Duration::from_secs(60) {
-        std::thread::sleep(Duration::from_millis(2));
-    }
-    Command::new("kill")
-        .args(["-9", &child.id().to_string()])
-        .status()
-        .unwrap();
+    signal_after(&child, &dir, 5, "-9");
     let _ = child.wait();
     let done = generations_done(&dir);
     assert!((5..40).contains(&done), "killed after {done} generations");
@@ -225,14 +230,7 @@ fn ctrl_c_keeps_the_last_generation_and_resumes_identically() {
     let reference = run_to(&base.join("ref"), "0", &MEDIUM);
     let dir = base.join("int");
     let mut child = spawn_run(&dir, "2");
-    let t0 = Instant::now();
-    while generations_done(&dir) < 4 && t0.elapsed() < Duration::from_secs(60) {
-        std::thread::sleep(Duration::from_millis(2));
-    }
-    Command::new("kill")
-        .args(["-INT", &child.id().to_string()])
-        .status()
-        .unwrap();
+    signal_after(&child, &dir, 4, "-INT");
     let status = child.wait().unwrap();
     assert_eq!(status.code(), Some(130), "interrupted runs exit with 130");
     // No worker process of this run is left behind.

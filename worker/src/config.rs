@@ -259,8 +259,7 @@ impl Config {
     /// SHA-256 of the parts that define the fitness (everything but `[ga]`): a worker and a
     /// coordinator must agree on it, whatever GA settings the coordinator uses.
     pub fn model_hash(&self) -> [u8; 32] {
-        let mut c = self.clone();
-        c.ga = Config::default().ga;
+        let c = self;
         let json = serde_json::to_vec(&(
             &c.vehicle,
             &c.motor,

@@ -200,7 +200,8 @@ mod tests {
                 "beta {beta}: {fh} vs {lin}"
             );
         }
-        // And the residual is second order in e at e_dyn = 0 (linearisation is exact to O(e²)).
+        // At e_dyn = 0 the residual is what the linearisation leaves out: the e² term vanishes
+        // by symmetry (∫ sin³α = 0), so it grows as e³ — doubling e multiplies it by 8.
         let mut m0 = m.clone();
         m0.e_dyn = 0.0;
         let u0 = Umf::new(&m0);
@@ -208,6 +209,6 @@ mod tests {
         let r1 = u0.residual(&f, 1e-5, 0.0).abs();
         let r2 = u0.residual(&f, 2e-5, 0.0).abs();
         assert!(r1 < 1e-3 * u0.k_e() * 1e-5, "{r1}");
-        assert!(r2 > 2.0 * r1 || r2 < 1e-9, "{r1} {r2}");
+        assert!(r1 > 0.0 && (r2 / r1 - 8.0).abs() < 0.1, "{r1} {r2}");
     }
 }

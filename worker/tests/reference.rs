@@ -5,7 +5,6 @@
 #![allow(clippy::needless_range_loop)]
 
 use faer::Mat;
-use hmas::closed_loop::ClosedLoop;
 use hmas::config::{Config, EvaluatorKind, ScenarioKind};
 use hmas::control::{bryson_weights, skyhook_gain, LqrDesign, Weights};
 use hmas::evaluator::Evaluator;
@@ -229,6 +228,5 @@ fn time_domain_agrees_with_stationary() {
                 100.0 * e
             );
         }
-        let _ = ClosedLoop::new(&st.plant, &k);
     }
 }
