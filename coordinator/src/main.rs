@@ -12,6 +12,7 @@ use hmas_coordinator::checkpoint::{self, Checkpoint};
 use hmas_coordinator::export::{self, Design, Format};
 use hmas_coordinator::ga::{GaSettings, GaState};
 use hmas_coordinator::pool::{Pool, PoolConfig};
+use hmas_coordinator::remote::RemoteConfig;
 use hmas_coordinator::{report, run};
 use std::path::{Path, PathBuf};
 
@@ -63,9 +64,8 @@ enum Cmd {
     Run {
         #[arg(long)]
         config: Option<PathBuf>,
-        /// Worker processes (iceoryx2); 0 = in-process threads. Default: the number of cores.
-        #[arg(long)]
-        workers: Option<usize>,
+        #[command(flatten)]
+        exec: Exec,
         /// Run directory (default runs/seed-<seed>-<unix time>).
         #[arg(long)]
         out: Option<PathBuf>,
@@ -75,19 +75,14 @@ enum Cmd {
         population: Option<usize>,
         #[arg(long)]
         generations: Option<usize>,
-        /// Seconds before a silent worker counts as hung.
-        #[arg(long, default_value_t = 30.0)]
-        eval_timeout: f64,
     },
     /// Continue (or extend with --generations) a checkpointed run.
     Resume {
         dir: PathBuf,
         #[arg(long)]
         generations: Option<usize>,
-        #[arg(long)]
-        workers: Option<usize>,
-        #[arg(long, default_value_t = 30.0)]
-        eval_timeout: f64,
+        #[command(flatten)]
+        exec: Exec,
     },
     /// Time histories and PSDs of the compared controllers (SVG + PNG), and GA convergence.
     Plot {
@@ -124,6 +119,29 @@ enum Cmd {
     },
 }
 
+/// Where evaluations run: in-process, local worker processes, remote workers over NATS.
+#[derive(Clone, clap::Args)]
+struct Exec {
+    /// Local worker processes (iceoryx2). 0 = in-process threads, or remote workers only with
+    /// --nats. Default: the number of cores.
+    #[arg(long)]
+    workers: Option<usize>,
+    /// Seconds before a worker that holds work without answering counts as hung.
+    #[arg(long, default_value_t = 30.0)]
+    eval_timeout: f64,
+    /// Also let remote workers (`hmas-worker --nats URL`) join through this NATS server.
+    #[arg(long, value_name = "URL", env = "HMAS_NATS_URL")]
+    nats: Option<String>,
+    /// Subject prefix of this run on the NATS server (distinct for concurrent runs).
+    #[arg(long, default_value = hmas_proto::nats::DEFAULT_SUBJECT, requires = "nats")]
+    nats_subject: String,
+    /// Seconds without a heartbeat after which a remote worker is lost.
+    #[arg(long, default_value_t = 3.0, requires = "nats")]
+    heartbeat_timeout: f64,
+    #[command(flatten)]
+    auth: hmas_proto::nats::NatsAuth,
+}
+
 #[derive(Clone, Copy, clap::ValueEnum)]
 enum Scenario {
     Random,
@@ -137,6 +155,8 @@ enum Kind {
 }
 
 fn main() {
+    // iceoryx2 warns once per process that no config file exists; IOX2_LOG_LEVEL overrides.
+    iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
     let cli = Cli::parse();
     if let Err(e) = run(cli) {
         eprintln!("hmas: error: {e:#}");
@@ -146,17 +166,8 @@ fn main() {
 
 fn run(cli: Cli) -> Result<()> {
     match cli.cmd {
-        None => run(Cli {
-            cmd: Some(Cmd::Run {
-                config: None,
-                workers: None,
-                out: None,
-                seed: None,
-                population: None,
-                generations: None,
-                eval_timeout: 30.0,
-            }),
-        }),
+        // No subcommand = `hmas run` with its defaults (and the environment's HMAS_NATS_*).
+        None => run(Cli::parse_from(["hmas", "run"])),
         Some(Cmd::Config) => {
             print!("{DEFAULT_CONFIG}");
             Ok(())
@@ -183,12 +194,11 @@ fn run(cli: Cli) -> Result<()> {
         Some(Cmd::Care { input, json }) => cmd_care(&input, json),
         Some(Cmd::Run {
             config,
-            workers,
+            exec,
             out,
             seed,
             population,
             generations,
-            eval_timeout,
         }) => {
             let mut cfg = load_config(config.as_deref())?;
             if let Some(s) = seed {
@@ -208,14 +218,13 @@ fn run(cli: Cli) -> Result<()> {
                     .unwrap_or(0);
                 PathBuf::from(format!("runs/seed-{}-{t}", cfg.ga.seed))
             });
-            cmd_run(cfg, &dir, workers, eval_timeout)
+            cmd_run(cfg, &dir, &exec)
         }
         Some(Cmd::Resume {
             dir,
             generations,
-            workers,
-            eval_timeout,
-        }) => cmd_resume(&dir, generations, workers, eval_timeout),
+            exec,
+        }) => cmd_resume(&dir, generations, &exec),
         Some(Cmd::Plot {
             config,
             scenario,
@@ -272,21 +281,37 @@ fn default_workers() -> usize {
         .unwrap_or(1)
 }
 
-/// The evaluation backend: in-process threads (0) or an iceoryx2 pool of worker processes.
+/// The evaluation backend: in-process threads (0), or the pool of local iceoryx2 worker
+/// processes, with remote NATS workers when `--nats` is given.
 fn backend(
     cfg: &Config,
     dir: &Path,
     evaluator: std::sync::Arc<Evaluator>,
-    workers: usize,
-    eval_timeout: f64,
+    exec: &Exec,
     interrupt: &std::sync::Arc<std::sync::atomic::AtomicBool>,
 ) -> Result<Box<dyn BatchEvaluator>> {
-    if workers == 0 {
+    let workers = exec.workers.unwrap_or_else(default_workers);
+    if workers == 0 && exec.nats.is_none() {
         return Ok(Box::new(InProcess::new(evaluator, default_workers())));
     }
+    let secs = |s: f64, what: &str| {
+        std::time::Duration::try_from_secs_f64(s)
+            .ok()
+            .filter(|d| !d.is_zero())
+            .ok_or_else(|| anyhow!("--{what} must be a positive number of seconds, got {s}"))
+    };
+    let remote = match &exec.nats {
+        Some(url) => Some(RemoteConfig {
+            subject: exec.nats_subject.clone(),
+            lost_after: secs(exec.heartbeat_timeout, "heartbeat-timeout")?,
+            ..RemoteConfig::new(url.clone(), exec.auth.clone(), cfg.to_toml_string())
+        }),
+        None => None,
+    };
     let opts = PoolConfig {
-        eval_timeout: std::time::Duration::from_secs_f64(eval_timeout),
+        eval_timeout: secs(exec.eval_timeout, "eval-timeout")?,
         worker_log_dir: Some(dir.to_path_buf()),
+        remote,
         ..PoolConfig::default()
     };
     let pool =
@@ -321,7 +346,7 @@ fn interrupt_flag() -> std::sync::Arc<std::sync::atomic::AtomicBool> {
     flag
 }
 
-fn cmd_run(cfg: Config, dir: &Path, workers: Option<usize>, eval_timeout: f64) -> Result<()> {
+fn cmd_run(cfg: Config, dir: &Path, exec: &Exec) -> Result<()> {
     if dir.join(run::CHECKPOINT).exists() {
         bail!(
             "{} already holds a run: continue it with `hmas resume {}` or choose another --out",
@@ -343,15 +368,10 @@ fn cmd_run(cfg: Config, dir: &Path, workers: Option<usize>, eval_timeout: f64) -
         model_hash: cfg.model_hash(),
         state,
     };
-    session(cfg, dir, ck, workers, eval_timeout)
+    session(cfg, dir, ck, exec)
 }
 
-fn cmd_resume(
-    dir: &Path,
-    generations: Option<usize>,
-    workers: Option<usize>,
-    eval_timeout: f64,
-) -> Result<()> {
+fn cmd_resume(dir: &Path, generations: Option<usize>, exec: &Exec) -> Result<()> {
     let (mut ck, cfg) = run::load(dir)?;
     let dir = if dir.is_dir() {
         dir.to_path_buf()
@@ -376,27 +396,13 @@ fn cmd_resume(
         ck.state.history.len(),
         ck.state.evaluations
     );
-    session(cfg, &dir, ck, workers, eval_timeout)
+    session(cfg, &dir, ck, exec)
 }
 
-fn session(
-    cfg: Config,
-    dir: &Path,
-    mut ck: Checkpoint,
-    workers: Option<usize>,
-    eval_timeout: f64,
-) -> Result<()> {
+fn session(cfg: Config, dir: &Path, mut ck: Checkpoint, exec: &Exec) -> Result<()> {
     let interrupt = interrupt_flag();
     let evaluator = std::sync::Arc::new(Evaluator::from_config(&cfg).map_err(|e| anyhow!("{e}"))?);
-    let workers = workers.unwrap_or_else(default_workers);
-    let mut be = backend(
-        &cfg,
-        dir,
-        evaluator.clone(),
-        workers,
-        eval_timeout,
-        &interrupt,
-    )?;
+    let mut be = backend(&cfg, dir, evaluator.clone(), exec, &interrupt)?;
     let s = &ck.state.settings;
     eprintln!(
         "hmas run: {} × {} generations, seed {}, {} evaluator on the {} road, {}; writing {}",

@@ -1,5 +1,8 @@
-//! The local iceoryx2 worker pool: `hmas-worker` processes fed through per-worker
-//! request-response services, behind [`BatchEvaluator`].
+//! The worker pool behind [`BatchEvaluator`]: local `hmas-worker` processes fed through
+//! per-worker iceoryx2 request-response services, plus (with [`PoolConfig::remote`]) remote
+//! worker hosts that join over NATS (`crate::remote`). One scheduler serves both: the same
+//! queue, the same in-flight bounds, the same re-dispatch and counting rules, so the GA cannot
+//! tell where a result was computed.
 //!
 //! Services of one run (`<p>` = `<root>/<pid>-<n>-<nanos>`, see [`hmas_proto::services`]):
 //! `<p>/coord` (event, workers -> coordinator), `<p>/hello` (request-response `Hello -> Welcome`,
@@ -12,6 +15,10 @@
 //! is killed, its stale iceoryx2 resources removed and a new one spawned; its unfinished
 //! candidates are dispatched again. A candidate that killed its worker `max_attempts` times is
 //! reported as `Outcome::failed(ResponseFailed)` (`status::WORKER_LOST` on the wire).
+//!
+//! Remote workers come and go: one that fails the handshake is refused and logged (the run goes
+//! on); one whose heartbeat stops (`RemoteConfig::lost_after`) or that holds work without an
+//! answer for `eval_timeout` is dropped and its candidates are dispatched again.
 
 use core::time::Duration;
 use std::collections::VecDeque;
@@ -37,6 +44,7 @@ use iceoryx2::service::port_factory::event::PortFactory as EventFactory;
 use iceoryx2::service::port_factory::request_response::PortFactory as RrFactory;
 
 use crate::batch::{BatchError, BatchEvaluator, WeightSet};
+use crate::remote::{Hub, HubCommand, HubEvent, RemoteConfig};
 
 /// Name of the worker executable.
 pub const WORKER_BIN_NAME: &str = "hmas-worker";
@@ -157,6 +165,8 @@ pub struct PoolConfig {
     /// If set, worker stdout/stderr go to `<dir>/worker-<id>.log` (appended across respawns);
     /// otherwise they are inherited.
     pub worker_log_dir: Option<PathBuf>,
+    /// Also accept remote workers over NATS. With it, `workers` may be 0 (remote only).
+    pub remote: Option<RemoteConfig>,
 }
 
 impl PoolConfig {
@@ -181,6 +191,7 @@ impl Default for PoolConfig {
             max_failed_starts: 3,
             service_root: "hmas".to_owned(),
             worker_log_dir: None,
+            remote: None,
         }
     }
 }
@@ -206,6 +217,9 @@ pub enum PoolError {
     InvalidConfig(String),
     #[error("iceoryx2: {0}")]
     Ipc(String),
+    /// The NATS side (connection, authentication, the hub thread).
+    #[error("remote workers: {0}")]
+    Remote(String),
     /// The pool was shut down.
     #[error("pool is shut down")]
     ShutDown,
@@ -246,6 +260,10 @@ pub struct PoolStats {
     pub lost_candidates: u64,
     /// Dead iceoryx2 nodes whose resources this pool removed.
     pub dead_nodes_cleaned: u64,
+    /// Remote workers that joined, were refused (handshake), or were lost (heartbeat, timeout).
+    pub remote_joined: u64,
+    pub remote_refused: u64,
+    pub remote_lost: u64,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -276,6 +294,16 @@ struct Slot {
     _wake_service: EventFactory<ipc::Service>,
 }
 
+/// A remote worker host, scheduled like a local slot.
+struct Remote {
+    id: u32,
+    threads: usize,
+    capacity: usize,
+    /// (candidate index, sent at), oldest first.
+    in_flight: Vec<(u32, Instant)>,
+    progress_at: Instant,
+}
+
 struct Batch {
     generation: u32,
     weights: Vec<[f64; N_WEIGHTS]>,
@@ -283,6 +311,54 @@ struct Batch {
     queue: VecDeque<u32>,
     attempts: Vec<u32>,
     remaining: usize,
+}
+
+impl Batch {
+    /// Return a lost worker's unfinished candidates to the front of the queue, oldest first.
+    /// The first `running` of them were being evaluated and count an attempt; a candidate out of
+    /// attempts gets `status::WORKER_LOST` instead.
+    fn give_back(
+        &mut self,
+        indices: &[u32],
+        running: usize,
+        max_attempts: u32,
+        run_id: u64,
+        stats: &mut PoolStats,
+    ) {
+        for (k, &index) in indices.iter().enumerate().rev() {
+            let idx = index as usize;
+            if self.results[idx].is_some() {
+                continue;
+            }
+            if k < running {
+                self.attempts[idx] += 1;
+            }
+            if self.attempts[idx] >= max_attempts {
+                self.results[idx] = Some(Outcome::worker_lost(run_id, self.generation, index));
+                self.remaining -= 1;
+                stats.lost_candidates += 1;
+            } else {
+                self.queue.push_front(index);
+                stats.redispatched += 1;
+            }
+        }
+    }
+
+    /// Record an answer; `false` if it is stale, duplicate or does not match its request.
+    fn accept(&mut self, run_id: u64, answer: Outcome, index: u32) -> bool {
+        let idx = index as usize;
+        let matches = answer.run_id == run_id
+            && answer.generation == self.generation
+            && answer.index == index
+            && idx < self.results.len();
+        if matches && self.results[idx].is_none() {
+            self.results[idx] = Some(answer);
+            self.remaining -= 1;
+            true
+        } else {
+            false
+        }
+    }
 }
 
 /// A pool of worker processes. Not `Send`: keep it on the thread that created it.
@@ -298,6 +374,10 @@ pub struct Pool {
     round_trips: Vec<Duration>,
     shut_down: bool,
     interrupt: Arc<AtomicBool>,
+    hub: Option<Hub>,
+    remotes: Vec<Remote>,
+    /// When the pool last had no worker at all (remote-only, nobody joined yet), for the log.
+    idle_since: Option<Instant>,
     // ports, then services, then the node
     hello_server: HelloServer,
     listener: Listener<ipc::Service>,
@@ -319,9 +399,14 @@ impl Pool {
         config_hash: [u8; 32],
         cfg: PoolConfig,
     ) -> Result<Self, PoolError> {
-        if cfg.workers == 0 || cfg.max_in_flight == 0 || cfg.max_attempts == 0 {
+        if (cfg.workers == 0 && cfg.remote.is_none())
+            || cfg.max_in_flight == 0
+            || cfg.max_attempts == 0
+        {
             return Err(PoolError::InvalidConfig(
-                "workers, max_in_flight and max_attempts must be >= 1".into(),
+                "workers (unless remote workers are enabled), max_in_flight and max_attempts \
+                 must be >= 1"
+                    .into(),
             ));
         }
         let workers = u32::try_from(cfg.workers)
@@ -348,10 +433,11 @@ impl Pool {
             .map_err(ipc("create node"))?;
         let name = |s: String| services::service_name(&s).map_err(PoolError::Ipc);
 
+        // One more notifier than workers: the NATS thread's.
         let coord_service = services::coord_events(
             &node,
             &name(services::coord_events_name(&prefix))?,
-            cfg.workers,
+            cfg.workers + 1,
         )
         .create()
         .map_err(ipc("create coordinator event service"))?;
@@ -405,6 +491,15 @@ impl Pool {
             });
         }
 
+        let hub = match &cfg.remote {
+            Some(r) => Some(Hub::start(
+                r.clone(),
+                config_hash,
+                run_id,
+                services::coord_events_name(&prefix),
+            )?),
+            None => None,
+        };
         let mut pool = Self {
             cfg,
             worker,
@@ -417,6 +512,9 @@ impl Pool {
             round_trips: Vec::new(),
             shut_down: false,
             interrupt: Arc::new(AtomicBool::new(false)),
+            hub,
+            remotes: Vec::new(),
+            idle_since: None,
             hello_server,
             listener,
             _hello_service: hello_service,
@@ -442,9 +540,14 @@ impl Pool {
         Self::new(worker, config_hash, PoolConfig { workers, ..opts })
     }
 
-    /// Number of worker slots.
+    /// Number of local worker slots.
     pub fn workers(&self) -> usize {
         self.slots.len()
+    }
+
+    /// Ids of the remote workers currently in the run.
+    pub fn remote_workers(&self) -> Vec<u32> {
+        self.remotes.iter().map(|r| r.id).collect()
     }
 
     /// Service prefix of this run (`<root>/<pid>-<n>-<nanos>`).
@@ -503,6 +606,10 @@ impl Pool {
         self.shut_down = true;
         for slot in &mut self.slots {
             slot.in_flight.clear();
+        }
+        self.remotes.clear();
+        if let Some(hub) = self.hub.as_mut() {
+            hub.shutdown(self.cfg.shutdown_timeout);
         }
         let deadline = Instant::now() + self.cfg.shutdown_timeout;
         loop {
@@ -595,23 +702,14 @@ impl Pool {
         let in_flight = std::mem::take(&mut self.slots[i].in_flight);
         if let Some(b) = batch {
             // The worker evaluates in arrival order: only the oldest candidate was running.
-            for (k, f) in in_flight.into_iter().enumerate().rev() {
-                let idx = f.index as usize;
-                if b.results[idx].is_some() {
-                    continue;
-                }
-                if k == 0 {
-                    b.attempts[idx] += 1;
-                }
-                if b.attempts[idx] >= self.cfg.max_attempts {
-                    b.results[idx] = Some(Outcome::worker_lost(self.run_id, b.generation, f.index));
-                    b.remaining -= 1;
-                    self.stats.lost_candidates += 1;
-                } else {
-                    b.queue.push_front(f.index);
-                    self.stats.redispatched += 1;
-                }
-            }
+            let indices: Vec<u32> = in_flight.iter().map(|f| f.index).collect();
+            b.give_back(
+                &indices,
+                1,
+                self.cfg.max_attempts,
+                self.run_id,
+                &mut self.stats,
+            );
         }
         let slot = &mut self.slots[i];
         if let Some(mut child) = slot.child.take() {
@@ -772,17 +870,11 @@ impl Pool {
                 let f = slot.in_flight.remove(k);
                 slot.progress_at = now;
                 self.round_trips.push(now.duration_since(f.sent_at));
-                let idx = f.index as usize;
-                let matches = answer.run_id == self.run_id
-                    && answer.generation == b.generation
-                    && answer.index == f.index;
-                if matches && b.results[idx].is_none() {
-                    b.results[idx] = Some(answer);
-                    b.remaining -= 1;
+                if b.accept(self.run_id, answer, f.index) {
                     self.completed.fetch_add(1, Ordering::Relaxed);
                 } else {
                     self.stats.ignored_answers += 1;
-                    if b.results[idx].is_none() {
+                    if b.results[f.index as usize].is_none() {
                         b.queue.push_front(f.index);
                     }
                 }
@@ -845,6 +937,39 @@ impl Pool {
                     }
                 }
             }
+            if let Some(hub) = &self.hub {
+                for r in &mut self.remotes {
+                    if r.in_flight.len() >= r.capacity {
+                        continue;
+                    }
+                    let index = loop {
+                        match b.queue.pop_front() {
+                            None => break 'rounds,
+                            Some(ix) if b.results[ix as usize].is_some() => {}
+                            Some(ix) => break ix,
+                        }
+                    };
+                    let candidate = Candidate {
+                        run_id: self.run_id,
+                        generation: b.generation,
+                        index,
+                        weights: b.weights[index as usize],
+                    };
+                    if let Err(e) = hub.send(HubCommand::Work {
+                        id: r.id,
+                        candidate,
+                    }) {
+                        b.queue.push_front(index);
+                        return Err(e);
+                    }
+                    let now = Instant::now();
+                    if r.in_flight.is_empty() {
+                        r.progress_at = now;
+                    }
+                    r.in_flight.push((index, now));
+                    sent_any = true;
+                }
+            }
             if !sent_any {
                 break;
             }
@@ -869,6 +994,12 @@ impl Pool {
                 SlotState::Starting { since, .. } => Some(since + self.cfg.startup_timeout),
                 _ => None,
             })
+            .chain(
+                self.remotes
+                    .iter()
+                    .filter(|r| !r.in_flight.is_empty())
+                    .map(|r| r.progress_at + self.cfg.eval_timeout),
+            )
             .map(|t| t.saturating_duration_since(now))
             .fold(TICK, Duration::min)
     }
@@ -886,12 +1017,140 @@ impl Pool {
             self.handle_hellos()?;
             self.collect(b);
             self.check_children(Some(b))?;
+            self.handle_remote(Some(b))?;
             if b.remaining == 0 {
                 return Ok(());
             }
             self.dispatch(b)?;
             self.wait(self.next_timeout())?;
         }
+    }
+
+    // ---------------------------------------------------------------- remote workers
+
+    /// Joins, departures and answers of remote workers; evicts those that hold work without
+    /// an answer for `eval_timeout`. Between batches (`batch == None`) answers are stale.
+    fn handle_remote(&mut self, mut batch: Option<&mut Batch>) -> Result<(), PoolError> {
+        let Some(hub) = &self.hub else {
+            return Ok(());
+        };
+        let prefetch = self.cfg.remote.as_ref().map_or(1, |r| r.prefetch.max(1));
+        let now = Instant::now();
+        while let Some(event) = hub.try_event() {
+            match event {
+                HubEvent::Joined {
+                    id,
+                    threads,
+                    host,
+                    pid,
+                } => {
+                    let threads = threads as usize;
+                    self.stats.remote_joined += 1;
+                    eprintln!(
+                        "hmas: remote worker {id} joined: {host} pid {pid}, {threads} thread(s)"
+                    );
+                    self.remotes.push(Remote {
+                        id,
+                        threads,
+                        capacity: threads * prefetch,
+                        in_flight: Vec::new(),
+                        progress_at: now,
+                    });
+                }
+                HubEvent::Refused { host, pid, reason } => {
+                    self.stats.remote_refused += 1;
+                    eprintln!("hmas: refused remote worker {host} pid {pid}: {reason}");
+                }
+                HubEvent::Left { id, reason } => {
+                    if let Some(k) = self.remotes.iter().position(|r| r.id == id) {
+                        let r = self.remotes.remove(k);
+                        self.stats.remote_lost += 1;
+                        eprintln!(
+                            "hmas: remote worker {id} lost ({reason}); {} candidate(s) go to others",
+                            r.in_flight.len()
+                        );
+                        if let Some(b) = batch.as_deref_mut() {
+                            let indices: Vec<u32> = r.in_flight.iter().map(|f| f.0).collect();
+                            b.give_back(
+                                &indices,
+                                r.threads,
+                                self.cfg.max_attempts,
+                                self.run_id,
+                                &mut self.stats,
+                            );
+                        }
+                    }
+                }
+                HubEvent::Result(answer) => {
+                    let answer = *answer;
+                    let sent_at = self
+                        .remotes
+                        .iter_mut()
+                        .find(|r| r.id == answer.worker_id)
+                        .and_then(|r| {
+                            let k = r.in_flight.iter().position(|f| f.0 == answer.index)?;
+                            r.progress_at = now;
+                            Some(r.in_flight.remove(k).1)
+                        });
+                    if let Some(t) = sent_at {
+                        self.round_trips.push(now.duration_since(t));
+                    }
+                    let accepted = batch
+                        .as_deref_mut()
+                        .is_some_and(|b| b.accept(self.run_id, answer, answer.index));
+                    if accepted {
+                        self.completed.fetch_add(1, Ordering::Relaxed);
+                    } else {
+                        self.stats.ignored_answers += 1;
+                    }
+                }
+                HubEvent::Failed(why) => return Err(PoolError::Remote(why)),
+            }
+        }
+        let hung: Vec<usize> = self
+            .remotes
+            .iter()
+            .enumerate()
+            .filter(|(_, r)| {
+                !r.in_flight.is_empty() && now.duration_since(r.progress_at) > self.cfg.eval_timeout
+            })
+            .map(|(k, _)| k)
+            .collect();
+        for k in hung.into_iter().rev() {
+            let r = self.remotes.remove(k);
+            self.stats.timeouts += 1;
+            self.stats.remote_lost += 1;
+            eprintln!(
+                "hmas: remote worker {} evicted: no answer for {:?}",
+                r.id, self.cfg.eval_timeout
+            );
+            hub.send(HubCommand::Evict { id: r.id })?;
+            if let Some(b) = batch.as_deref_mut() {
+                let indices: Vec<u32> = r.in_flight.iter().map(|f| f.0).collect();
+                b.give_back(
+                    &indices,
+                    r.threads,
+                    self.cfg.max_attempts,
+                    self.run_id,
+                    &mut self.stats,
+                );
+            }
+        }
+        // Remote only and nobody there: say what to start, now and then.
+        if self.slots.is_empty() && self.remotes.is_empty() && batch.is_some() {
+            let since = *self.idle_since.get_or_insert(now);
+            if now.duration_since(since) >= Duration::from_secs(10) {
+                eprintln!(
+                    "hmas: waiting for remote workers: start `hmas-worker --nats {} --subject {}` \
+                     on a worker host",
+                    hub.url_shown, hub.subject
+                );
+                self.idle_since = Some(now);
+            }
+        } else {
+            self.idle_since = None;
+        }
+        Ok(())
     }
 
     /// Evaluate one generation and return the wire outcomes (with `worker_id`, `eval_ns`), in
@@ -909,6 +1168,9 @@ impl Pool {
         // Leftovers of a batch that ended in an error: cancel them (drop = cancel).
         for slot in &mut self.slots {
             slot.in_flight.clear();
+        }
+        for r in &mut self.remotes {
+            r.in_flight.clear();
         }
         self.round_trips.clear();
         self.completed.store(0, Ordering::Relaxed);
@@ -939,11 +1201,18 @@ impl BatchEvaluator for Pool {
     }
 
     fn describe(&self) -> String {
-        format!(
+        let local = format!(
             "iceoryx2 pool, {} worker process(es), {} in flight each",
             self.slots.len(),
             self.cfg.max_in_flight
-        )
+        );
+        match &self.hub {
+            Some(h) => format!(
+                "{local}, plus remote workers over NATS at {} (subject {})",
+                h.url_shown, h.subject
+            ),
+            None => local,
+        }
     }
 }
 

@@ -12,6 +12,7 @@
 
 use iceoryx2::prelude::*;
 
+pub mod nats;
 pub mod services;
 
 /// Bump whenever any type of this crate changes layout or meaning.
@@ -41,7 +42,7 @@ pub mod status {
 
 /// One weight set to evaluate (coordinator -> worker request).
 #[repr(C)]
-#[derive(ZeroCopySend, Debug, Clone, Copy, PartialEq)]
+#[derive(ZeroCopySend, Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 #[type_name("hmas::proto::Candidate.v1")]
 pub struct Candidate {
     pub run_id: u64,
@@ -52,7 +53,7 @@ pub struct Candidate {
 
 /// Result of one evaluation (worker -> coordinator response).
 #[repr(C)]
-#[derive(ZeroCopySend, Debug, Clone, Copy, PartialEq)]
+#[derive(ZeroCopySend, Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 #[type_name("hmas::proto::Outcome.v1")]
 pub struct Outcome {
     pub run_id: u64,
@@ -222,18 +223,31 @@ pub fn parse_hash(s: &str) -> Option<[u8; 32]> {
 /// Check a worker's hello against the coordinator's expectation; `Err` carries a message that
 /// names both sides.
 pub fn check_hello(hello: &Hello, expected_hash: &[u8; 32]) -> Result<(), String> {
+    check_peer(
+        hello.protocol_version,
+        Some(&hello.config_hash),
+        expected_hash,
+    )
+}
+
+/// The handshake rule of every transport: same protocol version and, when the worker brings a
+/// config of its own (`Some`), the same model hash.
+pub fn check_peer(
+    protocol_version: u32,
+    config_hash: Option<&[u8; 32]>,
+    expected_hash: &[u8; 32],
+) -> Result<(), String> {
     let mut problems = Vec::new();
-    if hello.protocol_version != PROTOCOL_VERSION {
+    if protocol_version != PROTOCOL_VERSION {
         problems.push(format!(
-            "protocol version mismatch: coordinator {PROTOCOL_VERSION}, worker {}",
-            hello.protocol_version
+            "protocol version mismatch: coordinator {PROTOCOL_VERSION}, worker {protocol_version}"
         ));
     }
-    if hello.config_hash != *expected_hash {
+    if let Some(h) = config_hash.filter(|h| *h != expected_hash) {
         problems.push(format!(
             "config hash mismatch: coordinator {}, worker {}",
             hex(expected_hash),
-            hex(&hello.config_hash)
+            hex(h)
         ));
     }
     if problems.is_empty() {

@@ -24,6 +24,8 @@ pub mod coord_event {
     pub const READY: EventId = EventId::new(3);
     /// Emitted by iceoryx2 when a dead worker's notifier was cleaned up.
     pub const NOTIFIER_DEAD: EventId = EventId::new(4);
+    /// The coordinator's NATS thread has news from remote workers.
+    pub const REMOTE: EventId = EventId::new(5);
 }
 
 /// Events on `<prefix>/worker/<id>/wake` (coordinator -> one worker).

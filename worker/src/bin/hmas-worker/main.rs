@@ -1,13 +1,19 @@
-//! `hmas-worker`: one evaluation process of the iceoryx2 worker pool.
+//! `hmas-worker`: one evaluation process, local (iceoryx2) or remote (NATS).
 //!
-//! Started by the coordinator's pool (`hmas_coordinator::pool`) as
+//! Remote: `hmas-worker --nats URL [--threads T] [--config FILE]` joins the run that a coordinator
+//! started with `hmas run --nats URL` (see `remote.rs`).
+//!
+//! Local: started by the coordinator's pool (`hmas_coordinator::pool`) as
 //! `hmas-worker --config FILE` with `HMAS_IPC_PREFIX` / `HMAS_IPC_WORKER_ID` in its environment
 //! (or `--prefix` / `--worker-id`). It loads the config, builds the evaluator once, presents
 //! `PROTOCOL_VERSION` and the config's model hash to the coordinator, then answers candidates
 //! until told to stop, orphaned, or sent SIGINT/SIGTERM.
 //!
-//! Exit codes: 0 stopped normally, 1 iceoryx2 failure, 2 bad arguments / config,
-//! 3 refused by the coordinator (version or config mismatch), 4 handshake timeout.
+//! Exit codes: 0 stopped normally, 1 iceoryx2 / NATS failure, 2 bad arguments / config,
+//! 3 refused by the coordinator (version or config mismatch), 4 handshake timeout,
+//! 5 cannot connect or authenticate to NATS.
+
+mod remote;
 
 use core::time::Duration;
 use std::path::PathBuf;
@@ -32,12 +38,29 @@ const HANDSHAKE_TIMEOUT: Duration = Duration::from_secs(10);
 #[command(
     name = "hmas-worker",
     version,
-    about = "hmas evaluation worker (started by the coordinator's iceoryx2 pool)"
+    about = "hmas evaluation worker: local (started by the coordinator's iceoryx2 pool) or remote \
+             (--nats URL)"
 )]
 struct Args {
-    /// Configuration file (TOML); its model hash must match the coordinator's.
+    /// Configuration file (TOML); its model hash must match the coordinator's. Required for a
+    /// local worker; a remote worker without one uses the coordinator's.
     #[arg(long, value_name = "FILE")]
-    config: PathBuf,
+    config: Option<PathBuf>,
+    /// Join a run as a remote worker through this NATS server (nats://host:4222; a
+    /// comma-separated list for a cluster).
+    #[arg(long, value_name = "URL", env = "HMAS_NATS_URL")]
+    nats: Option<String>,
+    /// Subject prefix of the run (the coordinator's --nats-subject).
+    #[arg(long, default_value = hmas_proto::nats::DEFAULT_SUBJECT, requires = "nats")]
+    subject: String,
+    /// Evaluation threads of a remote worker [default: the number of cores].
+    #[arg(long, requires = "nats")]
+    threads: Option<usize>,
+    /// Exit after one run instead of waiting for the next.
+    #[arg(long, requires = "nats")]
+    once: bool,
+    #[command(flatten)]
+    auth: hmas_proto::nats::NatsAuth,
     /// iceoryx2 service prefix of the run [default: $HMAS_IPC_PREFIX].
     #[arg(long)]
     prefix: Option<String>,
@@ -91,6 +114,13 @@ fn main() -> ExitCode {
     // iceoryx2 warns once per process that no config file exists; IOX2_LOG_LEVEL overrides.
     set_log_level_from_env_or(LogLevel::Error);
     let args = Args::parse();
+    if let Some(url) = args.nats.clone() {
+        return remote_main(args, url);
+    }
+    let Some(config_path) = args.config.clone() else {
+        eprintln!("hmas-worker: --config FILE is required for a local worker (or pass --nats URL)");
+        return ExitCode::from(2);
+    };
     let prefix = match args
         .prefix
         .or_else(|| std::env::var(services::ENV_PREFIX).ok())
@@ -121,7 +151,7 @@ fn main() -> ExitCode {
             }
         },
     };
-    let config = match Config::load(&args.config) {
+    let config = match Config::load(&config_path) {
         Ok(c) => c,
         Err(e) => {
             eprintln!("hmas-worker {worker_id}: {e}");
@@ -133,7 +163,7 @@ fn main() -> ExitCode {
         Err(e) => {
             eprintln!(
                 "hmas-worker {worker_id}: cannot build the evaluator from {}: {e}",
-                args.config.display()
+                config_path.display()
             );
             return ExitCode::from(2);
         }
@@ -149,6 +179,37 @@ fn main() -> ExitCode {
         Err(e) => {
             eprintln!("hmas-worker {worker_id}: {e}");
             e.exit_code()
+        }
+    }
+}
+
+fn remote_main(args: Args, url: String) -> ExitCode {
+    let config = match args.config.as_deref().map(Config::load).transpose() {
+        Ok(c) => c,
+        Err(e) => {
+            eprintln!("hmas-worker: {e}");
+            return ExitCode::from(2);
+        }
+    };
+    let threads = args.threads.unwrap_or_else(|| {
+        std::thread::available_parallelism()
+            .map(|n| n.get())
+            .unwrap_or(1)
+    });
+    let opts = remote::RemoteOptions {
+        url,
+        subject: args.subject,
+        threads,
+        once: args.once,
+        config,
+        protocol_version: remote::protocol_version(args.protocol_version),
+        auth: args.auth,
+    };
+    match remote::run(opts) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("hmas-worker: {e}");
+            ExitCode::from(e.exit_code())
         }
     }
 }

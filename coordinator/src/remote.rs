@@ -1,0 +1,460 @@
+//! Remote workers over NATS, as seen by the pool's scheduler.
+//!
+//! A hub thread owns the NATS connection (async-nats on a single-threaded tokio runtime). It
+//! answers registrations (the same handshake as the local pool: protocol version and model hash)
+//! and heartbeats, forwards candidates to the worker the scheduler chose, and reports joins,
+//! departures and results as [`HubEvent`]s. Every event also wakes the scheduler through the
+//! pool's own iceoryx2 event service, so the scheduler keeps one blocking wait for local and
+//! remote answers alike. The scheduling itself (who gets what, re-dispatch, timeouts, counting)
+//! stays in `pool.rs`: remote workers are slots like the local ones.
+
+use std::collections::BTreeMap;
+use std::sync::mpsc;
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+use futures_util::StreamExt;
+use hmas_proto::nats::{self, Heartbeat, HeartbeatAck, NatsAuth, Register, Registered, Stop};
+use hmas_proto::services::{self, coord_event};
+use hmas_proto::{check_peer, Candidate, Outcome, PROTOCOL_VERSION};
+use iceoryx2::prelude::*;
+
+use crate::pool::PoolError;
+
+/// Ids of remote workers start here (local slots are 0..N), so logs and `Outcome::worker_id`
+/// tell them apart.
+pub const REMOTE_ID_BASE: u32 = 1_000;
+
+/// Where and how remote workers join a run.
+#[derive(Clone)]
+pub struct RemoteConfig {
+    /// NATS server URL(s), comma-separated.
+    pub url: String,
+    /// Subject prefix of the run (`hmas-worker --subject`).
+    pub subject: String,
+    pub auth: NatsAuth,
+    /// Heartbeat period asked of the workers.
+    pub heartbeat: Duration,
+    /// A worker silent for this long is lost: its candidates go to others.
+    pub lost_after: Duration,
+    /// Candidates queued at a remote worker per evaluation thread (covers the network latency).
+    pub prefetch: usize,
+    /// The run's config, sent to workers that have none of their own.
+    pub config_toml: String,
+}
+
+impl RemoteConfig {
+    pub fn new(url: impl Into<String>, auth: NatsAuth, config_toml: String) -> Self {
+        Self {
+            url: url.into(),
+            subject: nats::DEFAULT_SUBJECT.to_owned(),
+            auth,
+            heartbeat: Duration::from_millis(500),
+            lost_after: Duration::from_secs(3),
+            prefetch: 2,
+            config_toml,
+        }
+    }
+}
+
+impl core::fmt::Debug for RemoteConfig {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.debug_struct("RemoteConfig")
+            .field("url", &nats::redact_url(&self.url))
+            .field("subject", &self.subject)
+            .field("auth", &self.auth)
+            .field("heartbeat", &self.heartbeat)
+            .field("lost_after", &self.lost_after)
+            .field("prefetch", &self.prefetch)
+            .finish_non_exhaustive()
+    }
+}
+
+/// What the hub tells the scheduler.
+#[derive(Debug)]
+pub(crate) enum HubEvent {
+    Joined {
+        id: u32,
+        threads: u32,
+        host: String,
+        pid: u32,
+    },
+    Refused {
+        host: String,
+        pid: u32,
+        reason: String,
+    },
+    Left {
+        id: u32,
+        reason: String,
+    },
+    Result(Box<Outcome>),
+    /// The hub cannot go on (connection lost for good, ...).
+    Failed(String),
+}
+
+/// What the scheduler tells the hub.
+#[derive(Debug)]
+pub(crate) enum HubCommand {
+    Work {
+        id: u32,
+        candidate: Candidate,
+    },
+    /// Forget a worker (hung): its next heartbeat is answered "unknown".
+    Evict {
+        id: u32,
+    },
+    Shutdown,
+}
+
+pub(crate) struct Hub {
+    commands: tokio::sync::mpsc::UnboundedSender<HubCommand>,
+    events: mpsc::Receiver<HubEvent>,
+    thread: Option<JoinHandle<()>>,
+    pub(crate) url_shown: String,
+    pub(crate) subject: String,
+}
+
+impl Hub {
+    /// Connect, subscribe and start answering; returns once the hub is listening.
+    /// `wake_service` is the pool's coordinator event service.
+    pub(crate) fn start(
+        cfg: RemoteConfig,
+        config_hash: [u8; 32],
+        run_id: u64,
+        wake_service: String,
+    ) -> Result<Self, PoolError> {
+        let (cmd_tx, cmd_rx) = tokio::sync::mpsc::unbounded_channel();
+        let (ev_tx, ev_rx) = mpsc::channel();
+        let (ready_tx, ready_rx) = mpsc::channel();
+        let url_shown = nats::redact_url(&cfg.url);
+        let subject = cfg.subject.clone();
+        let thread = std::thread::Builder::new()
+            .name("hmas-nats".into())
+            .spawn(move || {
+                let wake = match Wake::new(&wake_service) {
+                    Ok(w) => w,
+                    Err(e) => {
+                        let _ = ready_tx.send(Err(e));
+                        return;
+                    }
+                };
+                let rt = match tokio::runtime::Builder::new_current_thread()
+                    .enable_all()
+                    .build()
+                {
+                    Ok(rt) => rt,
+                    Err(e) => {
+                        let _ = ready_tx.send(Err(format!("tokio runtime: {e}")));
+                        return;
+                    }
+                };
+                let hub = HubTask {
+                    cfg,
+                    config_hash,
+                    run_id,
+                    events: ev_tx,
+                    wake,
+                    workers: BTreeMap::new(),
+                    next_id: REMOTE_ID_BASE,
+                };
+                rt.block_on(hub.run(cmd_rx, ready_tx));
+            })
+            .map_err(|e| PoolError::Remote(format!("cannot start the NATS thread: {e}")))?;
+        match ready_rx.recv_timeout(Duration::from_secs(20)) {
+            Ok(Ok(())) => Ok(Self {
+                commands: cmd_tx,
+                events: ev_rx,
+                thread: Some(thread),
+                url_shown,
+                subject,
+            }),
+            Ok(Err(e)) => {
+                let _ = thread.join();
+                Err(PoolError::Remote(e))
+            }
+            Err(_) => Err(PoolError::Remote(format!(
+                "no connection to NATS at {url_shown} after 20 s"
+            ))),
+        }
+    }
+
+    pub(crate) fn send(&self, cmd: HubCommand) -> Result<(), PoolError> {
+        self.commands
+            .send(cmd)
+            .map_err(|_| PoolError::Remote("the NATS thread has stopped".into()))
+    }
+
+    pub(crate) fn try_event(&self) -> Option<HubEvent> {
+        match self.events.try_recv() {
+            Ok(e) => Some(e),
+            Err(mpsc::TryRecvError::Empty) => None,
+            Err(mpsc::TryRecvError::Disconnected) => {
+                Some(HubEvent::Failed("the NATS thread has stopped".into()))
+            }
+        }
+    }
+
+    /// Tell the workers the run is over, then stop the thread (waits up to `timeout`).
+    pub(crate) fn shutdown(&mut self, timeout: Duration) {
+        let _ = self.commands.send(HubCommand::Shutdown);
+        if let Some(t) = self.thread.take() {
+            let deadline = Instant::now() + timeout;
+            while !t.is_finished() && Instant::now() < deadline {
+                std::thread::sleep(Duration::from_millis(5));
+            }
+            if t.is_finished() {
+                let _ = t.join();
+            }
+        }
+    }
+}
+
+impl Drop for Hub {
+    fn drop(&mut self) {
+        self.shutdown(Duration::from_secs(2));
+    }
+}
+
+/// The hub thread's own notifier on the pool's event service (iceoryx2 ports stay on the
+/// thread that made them).
+struct Wake {
+    notifier: iceoryx2::port::notifier::Notifier<ipc::Service>,
+    _service: iceoryx2::service::port_factory::event::PortFactory<ipc::Service>,
+    _node: Node<ipc::Service>,
+}
+
+impl Wake {
+    fn new(service: &str) -> Result<Self, String> {
+        let node = NodeBuilder::new()
+            .name(&NodeName::new("hmas-coordinator-nats").map_err(|e| format!("{e:?}"))?)
+            .signal_handling_mode(SignalHandlingMode::Disabled)
+            .create::<ipc::Service>()
+            .map_err(|e| format!("iceoryx2 node for the NATS thread: {e:?}"))?;
+        let svc = node
+            .service_builder(&services::service_name(service)?)
+            .event()
+            .open()
+            .map_err(|e| format!("open {service}: {e:?}"))?;
+        let notifier = svc
+            .notifier_builder()
+            .create()
+            .map_err(|e| format!("notifier on {service}: {e:?}"))?;
+        Ok(Self {
+            notifier,
+            _service: svc,
+            _node: node,
+        })
+    }
+
+    fn wake(&self) {
+        let _ = self
+            .notifier
+            .notify_with_custom_event_id(coord_event::REMOTE);
+    }
+}
+
+struct Member {
+    subject: String,
+    last_seen: Instant,
+}
+
+struct HubTask {
+    cfg: RemoteConfig,
+    config_hash: [u8; 32],
+    run_id: u64,
+    events: mpsc::Sender<HubEvent>,
+    wake: Wake,
+    workers: BTreeMap<u32, Member>,
+    next_id: u32,
+}
+
+impl HubTask {
+    fn emit(&self, e: HubEvent) {
+        let _ = self.events.send(e);
+        self.wake.wake();
+    }
+
+    async fn run(
+        mut self,
+        mut commands: tokio::sync::mpsc::UnboundedReceiver<HubCommand>,
+        ready: mpsc::Sender<Result<(), String>>,
+    ) {
+        let shown = nats::redact_url(&self.cfg.url);
+        let connect = async {
+            let o = self
+                .cfg
+                .auth
+                .connect_options("hmas-coordinator", nats::url_has_user(&self.cfg.url))?;
+            let client = o
+                .connect(self.cfg.url.as_str())
+                .await
+                .map_err(|e| format!("cannot connect to NATS at {shown}: {e}"))?;
+            let p = &self.cfg.subject;
+            let sub = |s: String| {
+                let client = client.clone();
+                async move {
+                    client
+                        .subscribe(s.clone())
+                        .await
+                        .map_err(|e| format!("subscribe {s}: {e}"))
+                }
+            };
+            let register = sub(nats::register_subject(p)).await?;
+            let heartbeat = sub(nats::heartbeat_subject(p)).await?;
+            let results = sub(nats::result_subject(p, self.run_id)).await?;
+            client
+                .flush()
+                .await
+                .map_err(|e| format!("flush to {shown}: {e}"))?;
+            Ok::<_, String>((client, register, heartbeat, results))
+        };
+        let (client, mut register, mut heartbeat, mut results) = match connect.await {
+            Ok(v) => {
+                let _ = ready.send(Ok(()));
+                v
+            }
+            Err(e) => {
+                let _ = ready.send(Err(e));
+                return;
+            }
+        };
+        let reply_to = nats::result_subject(&self.cfg.subject, self.run_id);
+        let mut tick =
+            tokio::time::interval((self.cfg.heartbeat / 2).max(Duration::from_millis(10)));
+        tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+        loop {
+            tokio::select! {
+                m = register.next() => match m {
+                    Some(m) => self.on_register(&client, m).await,
+                    None => break self.emit(HubEvent::Failed("registration subscription closed".into())),
+                },
+                m = heartbeat.next() => match m {
+                    Some(m) => self.on_heartbeat(&client, m).await,
+                    None => break self.emit(HubEvent::Failed("heartbeat subscription closed".into())),
+                },
+                m = results.next() => match m {
+                    Some(m) => match nats::decode_outcome(&m.payload) {
+                        Ok(o) => self.emit(HubEvent::Result(Box::new(o))),
+                        Err(e) => eprintln!("hmas: ignoring a malformed remote answer: {e}"),
+                    },
+                    None => break self.emit(HubEvent::Failed("result subscription closed".into())),
+                },
+                c = commands.recv() => match c {
+                    Some(HubCommand::Work { id, candidate }) => {
+                        // A worker removed meanwhile: the scheduler gets (or got) its `Left`.
+                        if let Some(w) = self.workers.get(&id) {
+                            let sent = client
+                                .publish_with_reply(
+                                    w.subject.clone(),
+                                    reply_to.clone(),
+                                    nats::encode_candidate(&candidate).into(),
+                                )
+                                .await;
+                            if let Err(e) = sent {
+                                self.workers.remove(&id);
+                                self.emit(HubEvent::Left { id, reason: format!("publish failed: {e}") });
+                            }
+                        }
+                    }
+                    Some(HubCommand::Evict { id }) => {
+                        self.workers.remove(&id);
+                    }
+                    Some(HubCommand::Shutdown) | None => {
+                        let stop = nats::encode_json(&Stop { run_id: self.run_id });
+                        let _ = client.publish(nats::stop_subject(&self.cfg.subject), stop.into()).await;
+                        let _ = tokio::time::timeout(Duration::from_secs(1), client.flush()).await;
+                        break;
+                    }
+                },
+                _ = tick.tick() => {
+                    let now = Instant::now();
+                    let lost: Vec<u32> = self
+                        .workers
+                        .iter()
+                        .filter(|(_, w)| now.duration_since(w.last_seen) > self.cfg.lost_after)
+                        .map(|(id, _)| *id)
+                        .collect();
+                    for id in lost {
+                        self.workers.remove(&id);
+                        let reason = format!("no heartbeat for {:?}", self.cfg.lost_after);
+                        self.emit(HubEvent::Left { id, reason });
+                    }
+                }
+            }
+        }
+    }
+
+    async fn on_register(&mut self, client: &async_nats::Client, m: async_nats::Message) {
+        let Some(reply) = m.reply else { return };
+        let reg: Register = match nats::decode_json(&m.payload, "registration") {
+            Ok(r) => r,
+            Err(e) => {
+                eprintln!("hmas: ignoring a malformed registration: {e}");
+                return;
+            }
+        };
+        let verdict = check_peer(
+            reg.protocol_version,
+            reg.config_hash.as_ref(),
+            &self.config_hash,
+        );
+        let id = self.next_id;
+        let answer = Registered {
+            accepted: verdict.is_ok(),
+            reason: verdict.clone().err().unwrap_or_default(),
+            protocol_version: PROTOCOL_VERSION,
+            config_hash: self.config_hash,
+            run_id: self.run_id,
+            worker_id: if verdict.is_ok() { id } else { u32::MAX },
+            config_toml: if verdict.is_ok() && reg.config_hash.is_none() {
+                self.cfg.config_toml.clone()
+            } else {
+                String::new()
+            },
+            heartbeat_ms: u64::try_from(self.cfg.heartbeat.as_millis()).unwrap_or(u64::MAX),
+        };
+        match verdict {
+            Ok(()) => {
+                self.next_id += 1;
+                self.workers.insert(
+                    id,
+                    Member {
+                        subject: reg.work_subject.clone(),
+                        last_seen: Instant::now(),
+                    },
+                );
+                self.emit(HubEvent::Joined {
+                    id,
+                    threads: reg.threads.max(1),
+                    host: reg.host.clone(),
+                    pid: reg.pid,
+                });
+            }
+            Err(reason) => self.emit(HubEvent::Refused {
+                host: reg.host.clone(),
+                pid: reg.pid,
+                reason,
+            }),
+        }
+        let _ = client
+            .publish(reply, nats::encode_json(&answer).into())
+            .await;
+    }
+
+    async fn on_heartbeat(&mut self, client: &async_nats::Client, m: async_nats::Message) {
+        let Some(reply) = m.reply else { return };
+        let known = match nats::decode_json::<Heartbeat>(&m.payload, "heartbeat") {
+            Ok(b) if b.run_id == self.run_id => match self.workers.get_mut(&b.worker_id) {
+                Some(w) => {
+                    w.last_seen = Instant::now();
+                    true
+                }
+                None => false,
+            },
+            _ => false,
+        };
+        let ack = nats::encode_json(&HeartbeatAck { known });
+        let _ = client.publish(reply, ack.into()).await;
+    }
+}
