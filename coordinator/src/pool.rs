@@ -376,6 +376,8 @@ pub struct Pool {
     interrupt: Arc<AtomicBool>,
     hub: Option<Hub>,
     remotes: Vec<Remote>,
+    /// Accepted answers per worker id (local slots and remote workers), for the final log.
+    answered_by: std::collections::BTreeMap<u32, u64>,
     /// When the pool last had no worker at all (remote-only, nobody joined yet), for the log.
     idle_since: Option<Instant>,
     // ports, then services, then the node
@@ -514,6 +516,7 @@ impl Pool {
             interrupt: Arc::new(AtomicBool::new(false)),
             hub,
             remotes: Vec::new(),
+            answered_by: std::collections::BTreeMap::new(),
             idle_since: None,
             hello_server,
             listener,
@@ -563,6 +566,12 @@ impl Pool {
         self.stats
     }
 
+    /// Accepted answers per worker id so far (local slot ids, remote ids from
+    /// [`crate::remote::REMOTE_ID_BASE`]).
+    pub fn answered_by(&self) -> &std::collections::BTreeMap<u32, u64> {
+        &self.answered_by
+    }
+
     /// Current process id of each worker slot.
     pub fn worker_pids(&self) -> Vec<Option<u32>> {
         self.slots
@@ -610,6 +619,19 @@ impl Pool {
         self.remotes.clear();
         if let Some(hub) = self.hub.as_mut() {
             hub.shutdown(self.cfg.shutdown_timeout);
+            let by: Vec<String> = self
+                .answered_by
+                .iter()
+                .map(|(id, n)| {
+                    let kind = if *id >= crate::remote::REMOTE_ID_BASE {
+                        "remote"
+                    } else {
+                        "local"
+                    };
+                    format!("{kind} {id}: {n}")
+                })
+                .collect();
+            eprintln!("hmas: evaluations per worker: {}", by.join(", "));
         }
         let deadline = Instant::now() + self.cfg.shutdown_timeout;
         loop {
@@ -872,6 +894,7 @@ impl Pool {
                 self.round_trips.push(now.duration_since(f.sent_at));
                 if b.accept(self.run_id, answer, f.index) {
                     self.completed.fetch_add(1, Ordering::Relaxed);
+                    *self.answered_by.entry(slot.id).or_default() += 1;
                 } else {
                     self.stats.ignored_answers += 1;
                     if b.results[f.index as usize].is_none() {
@@ -1100,6 +1123,7 @@ impl Pool {
                         .is_some_and(|b| b.accept(self.run_id, answer, answer.index));
                     if accepted {
                         self.completed.fetch_add(1, Ordering::Relaxed);
+                        *self.answered_by.entry(answer.worker_id).or_default() += 1;
                     } else {
                         self.stats.ignored_answers += 1;
                     }

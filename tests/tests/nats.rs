@@ -1,0 +1,428 @@
+//! Remote workers over a real nats-server: a coordinator and two `hmas-worker --nats` processes,
+//! each in its own network namespace when the test runs as root (veth pairs on a bridge, the
+//! server on the bridge address), else on loopback. One worker is killed mid-run; the result
+//! must equal a local run bit for bit. Wrong credentials and mismatched workers are refused.
+//!
+//! Needs `nats-server` (Debian package `nats-server`; `.ci/run` installs it).
+
+use hmas_tests::{bin, hmas, stderr, temp_dir};
+use std::net::TcpListener;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+const USER: &str = "hmas-test";
+const PASSWORD: &str = "correct-horse";
+const SMALL: [&str; 4] = ["--population", "24", "--generations", "30"];
+
+fn nats_server_binary() -> PathBuf {
+    for p in ["/usr/sbin/nats-server", "/usr/bin/nats-server"] {
+        if Path::new(p).exists() {
+            return PathBuf::from(p);
+        }
+    }
+    let found = Command::new("sh")
+        .args(["-c", "command -v nats-server"])
+        .output()
+        .ok()
+        .filter(|o| o.status.success())
+        .map(|o| PathBuf::from(String::from_utf8_lossy(&o.stdout).trim()));
+    found.expect("nats-server not found: `apt-get install nats-server` (.ci/run does)")
+}
+
+fn free_port() -> u16 {
+    TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+/// A nats-server with user/password authentication; killed on drop.
+struct NatsServer {
+    child: Child,
+    url: String,
+    log: PathBuf,
+}
+
+impl NatsServer {
+    fn start(dir: &Path, addr: &str) -> Self {
+        let port = free_port();
+        let conf = dir.join("nats.conf");
+        let log = dir.join("nats.log");
+        std::fs::write(
+            &conf,
+            format!(
+                "listen: \"{addr}:{port}\"\nauthorization {{ users = [ {{ user: \"{USER}\", \
+                 password: \"{PASSWORD}\" }} ] }}\n"
+            ),
+        )
+        .unwrap();
+        let child = Command::new(nats_server_binary())
+            .args(["-c", conf.to_str().unwrap(), "-l", log.to_str().unwrap()])
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .expect("start nats-server");
+        let t0 = Instant::now();
+        while std::net::TcpStream::connect((addr, port)).is_err() {
+            assert!(
+                t0.elapsed() < Duration::from_secs(10),
+                "nats-server did not listen on {addr}:{port}"
+            );
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        Self {
+            child,
+            url: format!("nats://{addr}:{port}"),
+            log,
+        }
+    }
+
+    fn log(&self) -> String {
+        std::fs::read_to_string(&self.log).unwrap_or_default()
+    }
+}
+
+impl Drop for NatsServer {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+/// Hosts in their own network namespaces on a bridge in the root namespace; removed on drop.
+struct Hosts {
+    bridge: String,
+    names: Vec<String>,
+    server_ip: String,
+}
+
+fn ip(args: &[&str]) -> bool {
+    Command::new("ip")
+        .args(args)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .status()
+        .is_ok_and(|s| s.success())
+}
+
+impl Hosts {
+    /// `None` when namespaces cannot be made here (not root, no iproute2).
+    fn create(n: usize) -> Option<Self> {
+        // Tests of this file run in parallel in one process: a counter keeps their names apart.
+        static NEXT: std::sync::atomic::AtomicU32 = std::sync::atomic::AtomicU32::new(0);
+        let serial = NEXT.fetch_add(1, std::sync::atomic::Ordering::Relaxed) % 10;
+        let pid = 10 * (std::process::id() % 10_000) + serial;
+        let net = 1 + pid % 250;
+        let bridge = format!("hmbr{pid}");
+        let server_ip = format!("10.213.{net}.1");
+        let mut hosts = Self {
+            bridge: bridge.clone(),
+            names: Vec::new(),
+            server_ip: server_ip.clone(),
+        };
+        if !(ip(&["link", "add", &bridge, "type", "bridge"])
+            && ip(&["addr", "add", &format!("{server_ip}/24"), "dev", &bridge])
+            && ip(&["link", "set", &bridge, "up"]))
+        {
+            return None;
+        }
+        for k in 0..n {
+            let ns = format!("hmas-{pid}-{k}");
+            let (host_if, ns_if) = (format!("hmv{pid}{k}"), format!("hmp{pid}{k}"));
+            let addr = format!("10.213.{net}.{}/24", 10 + k);
+            let ok = ip(&["netns", "add", &ns]) && {
+                hosts.names.push(ns.clone());
+                ip(&[
+                    "link", "add", &host_if, "type", "veth", "peer", "name", &ns_if,
+                ]) && ip(&["link", "set", &ns_if, "netns", &ns])
+                    && ip(&["link", "set", &host_if, "master", &bridge])
+                    && ip(&["link", "set", &host_if, "up"])
+                    && ip(&["-n", &ns, "addr", "add", &addr, "dev", &ns_if])
+                    && ip(&["-n", &ns, "link", "set", &ns_if, "up"])
+                    && ip(&["-n", &ns, "link", "set", "lo", "up"])
+            };
+            if !ok {
+                return None; // drop cleans up what exists
+            }
+        }
+        Some(hosts)
+    }
+
+    /// A command that runs `program` inside host `k`.
+    fn command(&self, k: usize, program: &Path) -> Command {
+        let mut c = Command::new("ip");
+        c.args(["netns", "exec", &self.names[k]]).arg(program);
+        c
+    }
+}
+
+impl Drop for Hosts {
+    fn drop(&mut self) {
+        for ns in &self.names {
+            ip(&["netns", "del", ns]); // takes its veth end (and the pair) with it
+        }
+        ip(&["link", "del", &self.bridge]);
+    }
+}
+
+/// Where the processes of a test run: their own namespaces, or all on loopback.
+struct Net {
+    hosts: Option<Hosts>,
+    server: NatsServer,
+}
+
+impl Net {
+    fn new(dir: &Path, n_hosts: usize) -> Self {
+        let hosts = Hosts::create(n_hosts);
+        let addr = hosts
+            .as_ref()
+            .map_or("127.0.0.1".to_owned(), |h| h.server_ip.clone());
+        eprintln!(
+            "nats test: {}",
+            if hosts.is_some() {
+                "coordinator and workers in their own network namespaces"
+            } else {
+                "network namespaces unavailable (not root?): everything on loopback"
+            }
+        );
+        let server = NatsServer::start(dir, &addr);
+        Self { hosts, server }
+    }
+
+    fn command(&self, host: usize, program: &Path) -> Command {
+        match &self.hosts {
+            Some(h) => h.command(host, program),
+            None => Command::new(program),
+        }
+    }
+
+    fn worker(&self, host: usize, log: &Path, extra: &[&str]) -> Child {
+        self.command(host, &bin("hmas-worker"))
+            .args(["--nats", &self.server.url, "--threads", "1", "--once"])
+            .args(extra)
+            .env("HMAS_NATS_USER", USER)
+            .env("HMAS_NATS_PASSWORD", PASSWORD)
+            .stdout(Stdio::null())
+            .stderr(std::fs::File::create(log).unwrap())
+            .spawn()
+            .expect("start hmas-worker")
+    }
+}
+
+fn generations_done(dir: &Path) -> usize {
+    std::fs::read_to_string(dir.join("history.csv"))
+        .map(|s| s.lines().count().saturating_sub(1))
+        .unwrap_or(0)
+}
+
+fn wait_with_timeout(child: &mut Child, limit: Duration) -> std::process::ExitStatus {
+    let t0 = Instant::now();
+    loop {
+        if let Some(s) = child.try_wait().unwrap() {
+            return s;
+        }
+        if t0.elapsed() > limit {
+            let _ = child.kill();
+            panic!("process did not finish within {limit:?}");
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+}
+
+fn local_reference(base: &Path) -> String {
+    let dir = base.join("ref");
+    let mut args = vec!["run", "--out", dir.to_str().unwrap(), "--workers", "0"];
+    args.extend_from_slice(&SMALL);
+    let o = hmas(&args);
+    assert!(o.status.success(), "reference run: {}", stderr(&o));
+    std::fs::read_to_string(dir.join("best.json")).unwrap()
+}
+
+#[test]
+fn remote_workers_over_nats_match_a_local_run_after_one_is_killed() {
+    let base = temp_dir("nats-remote");
+    let reference = local_reference(&base);
+    let net = Net::new(&base, 3);
+    let mut w1 = net.worker(1, &base.join("w1.log"), &[]);
+    let mut w2 = net.worker(2, &base.join("w2.log"), &[]);
+    let dir = base.join("remote");
+    let coord_log = base.join("coordinator.log");
+    let mut coord = net
+        .command(0, &bin("hmas"))
+        .args(["run", "--out", dir.to_str().unwrap(), "--workers", "0"])
+        .args(["--nats", &net.server.url, "--heartbeat-timeout", "1"])
+        .args(SMALL)
+        .env("HMAS_NATS_USER", USER)
+        .env("HMAS_NATS_PASSWORD", PASSWORD)
+        .stdout(Stdio::null())
+        .stderr(std::fs::File::create(&coord_log).unwrap())
+        .spawn()
+        .unwrap();
+    // Kill worker 1 once the run is under way.
+    let t0 = Instant::now();
+    while generations_done(&dir) < 4 {
+        assert!(
+            t0.elapsed() < Duration::from_secs(60),
+            "no progress: {}",
+            std::fs::read_to_string(&coord_log).unwrap_or_default()
+        );
+        assert!(coord.try_wait().unwrap().is_none(), "run ended too early");
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    w1.kill().unwrap();
+    let _ = w1.wait();
+    let status = wait_with_timeout(&mut coord, Duration::from_secs(120));
+    let log = std::fs::read_to_string(&coord_log).unwrap();
+    assert!(status.success(), "coordinator failed: {log}");
+    assert_eq!(log.matches("joined").count(), 2, "{log}");
+    assert!(log.contains("lost (no heartbeat"), "{log}");
+    let best = std::fs::read_to_string(dir.join("best.json")).unwrap();
+    assert_eq!(best, reference, "remote result differs from the local run");
+    // The surviving worker leaves when the run is over (`--once`).
+    let s2 = wait_with_timeout(&mut w2, Duration::from_secs(20));
+    assert!(s2.success());
+    let w2_log = std::fs::read_to_string(base.join("w2.log")).unwrap();
+    assert!(w2_log.contains("the run is over"), "{w2_log}");
+}
+
+fn worker_output(net: &Net, envs: &[(&str, &str)], extra: &[&str]) -> Output {
+    worker_spawn(net, envs, extra).wait_with_output().unwrap()
+}
+
+fn worker_spawn(net: &Net, envs: &[(&str, &str)], extra: &[&str]) -> Child {
+    let mut c = net.command(1, &bin("hmas-worker"));
+    c.args(["--nats", &net.server.url, "--once"]).args(extra);
+    for (k, v) in envs {
+        c.env(k, v);
+    }
+    c.env_remove("HMAS_NATS_TOKEN");
+    c.stdin(Stdio::null());
+    c.stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap()
+}
+
+#[test]
+fn wrong_credentials_are_refused_and_logged() {
+    let base = temp_dir("nats-auth");
+    let net = Net::new(&base, 2);
+    let wrong = worker_output(
+        &net,
+        &[("HMAS_NATS_USER", USER), ("HMAS_NATS_PASSWORD", "guess")],
+        &[],
+    );
+    assert_eq!(wrong.status.code(), Some(5), "{}", stderr(&wrong));
+    assert!(
+        stderr(&wrong).contains("authorization violation"),
+        "{}",
+        stderr(&wrong)
+    );
+    assert!(
+        !stderr(&wrong).contains("guess"),
+        "the password is never printed"
+    );
+    let t0 = Instant::now();
+    while !net.server.log().contains("authentication error") {
+        assert!(
+            t0.elapsed() < Duration::from_secs(5),
+            "not in the server log: {}",
+            net.server.log()
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    // No credentials at all: refused before connecting, with what to set.
+    let none = worker_output(&net, &[], &[]);
+    assert_eq!(none.status.code(), Some(5));
+    assert!(
+        stderr(&none).contains("HMAS_NATS_PASSWORD"),
+        "{}",
+        stderr(&none)
+    );
+    // Explicitly unauthenticated is the user's choice, and this server still says no.
+    let anon = worker_output(&net, &[], &["--nats-no-auth"]);
+    assert_eq!(anon.status.code(), Some(5), "{}", stderr(&anon));
+    // The coordinator with a wrong password fails at once and names the server.
+    let o = net
+        .command(0, &bin("hmas"))
+        .args(["run", "--workers", "0", "--nats", &net.server.url])
+        .args(["--out", base.join("r").to_str().unwrap()])
+        .env("HMAS_NATS_USER", USER)
+        .env("HMAS_NATS_PASSWORD", "guess")
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    let e = stderr(&o);
+    assert!(
+        e.contains("authorization violation") && e.contains(&net.server.url),
+        "{e}"
+    );
+}
+
+#[test]
+fn mismatched_remote_workers_are_refused_and_the_run_goes_on() {
+    let base = temp_dir("nats-mismatch");
+    let reference = local_reference(&base);
+    let net = Net::new(&base, 3);
+    // A worker whose own config differs (another sprung mass) and one of another protocol.
+    let other = base.join("other.toml");
+    let o = hmas(&["config"]);
+    let text = String::from_utf8(o.stdout).unwrap();
+    let line = text
+        .lines()
+        .find(|l| l.trim_start().starts_with("m_s "))
+        .expect("m_s in the default config");
+    std::fs::write(&other, text.replacen(line, "m_s = 1234.5", 1)).unwrap();
+    // All workers wait for a coordinator first, so each is answered while the run is on.
+    let envs = [("HMAS_NATS_USER", USER), ("HMAS_NATS_PASSWORD", PASSWORD)];
+    let bad_config = worker_spawn(&net, &envs, &["--config", other.to_str().unwrap()]);
+    let bad_proto = worker_spawn(&net, &envs, &["--protocol-version", "99"]);
+    let mut good = net.worker(2, &base.join("good.log"), &[]);
+    std::thread::sleep(Duration::from_millis(300));
+    let dir = base.join("mixed");
+    let coord_log = base.join("coordinator.log");
+    // One local worker plus remote ones: the good remote worker shares the work.
+    let mut coord = net
+        .command(0, &bin("hmas"))
+        .args(["run", "--out", dir.to_str().unwrap(), "--workers", "1"])
+        .args(["--nats", &net.server.url])
+        .args(SMALL)
+        .env("HMAS_NATS_USER", USER)
+        .env("HMAS_NATS_PASSWORD", PASSWORD)
+        .stdout(Stdio::null())
+        .stderr(std::fs::File::create(&coord_log).unwrap())
+        .spawn()
+        .unwrap();
+    let bad_config = bad_config.wait_with_output().unwrap();
+    assert_eq!(bad_config.status.code(), Some(3), "{}", stderr(&bad_config));
+    assert!(
+        stderr(&bad_config).contains("config hash mismatch"),
+        "{}",
+        stderr(&bad_config)
+    );
+    let bad_proto = bad_proto.wait_with_output().unwrap();
+    assert_eq!(bad_proto.status.code(), Some(3), "{}", stderr(&bad_proto));
+    assert!(stderr(&bad_proto).contains("protocol version mismatch: coordinator 1, worker 99"));
+    let status = wait_with_timeout(&mut coord, Duration::from_secs(120));
+    let log = std::fs::read_to_string(&coord_log).unwrap();
+    assert!(status.success(), "{log}");
+    assert_eq!(log.matches("refused remote worker").count(), 2, "{log}");
+    let best = std::fs::read_to_string(dir.join("best.json")).unwrap();
+    assert_eq!(best, reference, "local + remote differs from in-process");
+    let _ = wait_with_timeout(&mut good, Duration::from_secs(20));
+    // The summary names both kinds of worker with a share of the evaluations.
+    let summary = log
+        .lines()
+        .find(|l| l.contains("evaluations per worker"))
+        .unwrap_or_else(|| panic!("{log}"));
+    assert!(summary.contains("local 0:"), "{summary}");
+    let remote: u64 = summary
+        .split("remote 1000: ")
+        .nth(1)
+        .and_then(|s| s.split(',').next())
+        .and_then(|s| s.trim().parse().ok())
+        .unwrap_or_else(|| panic!("no remote share: {summary}"));
+    assert!(remote > 0, "{summary}");
+}
