@@ -286,6 +286,7 @@ impl HubTask {
                 .cfg
                 .auth
                 .connect_options("hmas-coordinator", nats::url_has_user(&self.cfg.url))?;
+            let (o, errors) = nats::server_errors(o);
             let client = o
                 .connect(self.cfg.url.as_str())
                 .await
@@ -307,9 +308,9 @@ impl HubTask {
                 .flush()
                 .await
                 .map_err(|e| format!("flush to {shown}: {e}"))?;
-            Ok::<_, String>((client, register, heartbeat, results))
+            Ok::<_, String>((client, register, heartbeat, results, errors))
         };
-        let (client, mut register, mut heartbeat, mut results) = match connect.await {
+        let (client, mut register, mut heartbeat, mut results, mut errors) = match connect.await {
             Ok(v) => {
                 let _ = ready.send(Ok(()));
                 v
@@ -325,6 +326,13 @@ impl HubTask {
         tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
         loop {
             tokio::select! {
+                Some(e) = errors.recv() => {
+                    let e = nats::explain_server_error(&e, "coordinator");
+                    if e.contains("denied") {
+                        break self.emit(HubEvent::Failed(e));
+                    }
+                    eprintln!("hmas: {e}");
+                }
                 m = register.next() => match m {
                     Some(m) => self.on_register(&client, m).await,
                     None => break self.emit(HubEvent::Failed("registration subscription closed".into())),

@@ -276,6 +276,39 @@ impl NatsAuth {
     }
 }
 
+/// Server errors that the client library reports only as events (a denied subscribe or publish
+/// is not an error of the call): they arrive on the returned channel, so a process with the
+/// wrong role fails loudly instead of waiting forever.
+pub fn server_errors(
+    o: async_nats::ConnectOptions,
+) -> (
+    async_nats::ConnectOptions,
+    tokio::sync::mpsc::UnboundedReceiver<String>,
+) {
+    let (tx, rx) = tokio::sync::mpsc::unbounded_channel();
+    let o = o.event_callback(move |event| {
+        let tx = tx.clone();
+        async move {
+            if let async_nats::Event::ServerError(e) = event {
+                let _ = tx.send(e.to_string());
+            }
+        }
+    });
+    (o, rx)
+}
+
+/// What a server error means for an operator.
+pub fn explain_server_error(e: &str, role: &str) -> String {
+    if e.to_ascii_lowercase().contains("permissions violation") {
+        format!(
+            "the NATS server denied a subject to this {role}: {e}; use the {role}'s credentials \
+             and a subject prefix that the server's permissions allow (deploy/nats/nats-server.conf)"
+        )
+    } else {
+        format!("NATS server error: {e}")
+    }
+}
+
 /// Whether a NATS URL (or comma-separated list) carries `user[:password]@`.
 pub fn url_has_user(url: &str) -> bool {
     url.split(',').any(|u| {

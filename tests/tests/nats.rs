@@ -11,8 +11,9 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
-const USER: &str = "hmas-test";
-const PASSWORD: &str = "correct-horse";
+// The users of deploy/nats/nats-server.conf; their passwords are given to the server here.
+const COORDINATOR: (&str, &str) = ("coordinator", "correct-horse-coordinator");
+const WORKER: (&str, &str) = ("worker", "correct-horse-worker");
 const SMALL: [&str; 4] = ["--population", "24", "--generations", "30"];
 
 fn nats_server_binary() -> PathBuf {
@@ -38,7 +39,12 @@ fn free_port() -> u16 {
         .port()
 }
 
-/// A nats-server with user/password authentication; killed on drop.
+/// The operators' NATS configuration, used as shipped: authentication and per-role permissions.
+fn deploy_config() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/nats/nats-server.conf")
+}
+
+/// A nats-server running deploy/nats/nats-server.conf on `addr`; killed on drop.
 struct NatsServer {
     child: Child,
     url: String,
@@ -48,18 +54,20 @@ struct NatsServer {
 impl NatsServer {
     fn start(dir: &Path, addr: &str) -> Self {
         let port = free_port();
-        let conf = dir.join("nats.conf");
         let log = dir.join("nats.log");
-        std::fs::write(
-            &conf,
-            format!(
-                "listen: \"{addr}:{port}\"\nauthorization {{ users = [ {{ user: \"{USER}\", \
-                 password: \"{PASSWORD}\" }} ] }}\n"
-            ),
-        )
-        .unwrap();
         let child = Command::new(nats_server_binary())
-            .args(["-c", conf.to_str().unwrap(), "-l", log.to_str().unwrap()])
+            .arg("-c")
+            .arg(deploy_config())
+            .args([
+                "-a",
+                addr,
+                "-p",
+                &port.to_string(),
+                "-l",
+                log.to_str().unwrap(),
+            ])
+            .env("HMAS_COORDINATOR_PASSWORD", COORDINATOR.1)
+            .env("HMAS_WORKER_PASSWORD", WORKER.1)
             .stdout(Stdio::null())
             .stderr(Stdio::null())
             .spawn()
@@ -202,8 +210,8 @@ impl Net {
         self.command(host, &bin("hmas-worker"))
             .args(["--nats", &self.server.url, "--threads", "1", "--once"])
             .args(extra)
-            .env("HMAS_NATS_USER", USER)
-            .env("HMAS_NATS_PASSWORD", PASSWORD)
+            .env("HMAS_NATS_USER", WORKER.0)
+            .env("HMAS_NATS_PASSWORD", WORKER.1)
             .stdout(Stdio::null())
             .stderr(std::fs::File::create(log).unwrap())
             .spawn()
@@ -254,8 +262,8 @@ fn remote_workers_over_nats_match_a_local_run_after_one_is_killed() {
         .args(["run", "--out", dir.to_str().unwrap(), "--workers", "0"])
         .args(["--nats", &net.server.url, "--heartbeat-timeout", "1"])
         .args(SMALL)
-        .env("HMAS_NATS_USER", USER)
-        .env("HMAS_NATS_PASSWORD", PASSWORD)
+        .env("HMAS_NATS_USER", COORDINATOR.0)
+        .env("HMAS_NATS_PASSWORD", COORDINATOR.1)
         .stdout(Stdio::null())
         .stderr(std::fs::File::create(&coord_log).unwrap())
         .spawn()
@@ -311,7 +319,10 @@ fn wrong_credentials_are_refused_and_logged() {
     let net = Net::new(&base, 2);
     let wrong = worker_output(
         &net,
-        &[("HMAS_NATS_USER", USER), ("HMAS_NATS_PASSWORD", "guess")],
+        &[
+            ("HMAS_NATS_USER", WORKER.0),
+            ("HMAS_NATS_PASSWORD", "guess"),
+        ],
         &[],
     );
     assert_eq!(wrong.status.code(), Some(5), "{}", stderr(&wrong));
@@ -344,12 +355,24 @@ fn wrong_credentials_are_refused_and_logged() {
     // Explicitly unauthenticated is the user's choice, and this server still says no.
     let anon = worker_output(&net, &[], &["--nats-no-auth"]);
     assert_eq!(anon.status.code(), Some(5), "{}", stderr(&anon));
+    // Right password, wrong role: the server's permissions stop a worker account from acting as
+    // the coordinator, and the coordinator says why instead of waiting forever.
+    let o = net
+        .command(0, &bin("hmas"))
+        .args(["run", "--workers", "0", "--nats", &net.server.url])
+        .args(["--out", base.join("role").to_str().unwrap()])
+        .env("HMAS_NATS_USER", WORKER.0)
+        .env("HMAS_NATS_PASSWORD", WORKER.1)
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    assert!(stderr(&o).contains("denied a subject"), "{}", stderr(&o));
     // The coordinator with a wrong password fails at once and names the server.
     let o = net
         .command(0, &bin("hmas"))
         .args(["run", "--workers", "0", "--nats", &net.server.url])
         .args(["--out", base.join("r").to_str().unwrap()])
-        .env("HMAS_NATS_USER", USER)
+        .env("HMAS_NATS_USER", COORDINATOR.0)
         .env("HMAS_NATS_PASSWORD", "guess")
         .output()
         .unwrap();
@@ -376,7 +399,10 @@ fn mismatched_remote_workers_are_refused_and_the_run_goes_on() {
         .expect("m_s in the default config");
     std::fs::write(&other, text.replacen(line, "m_s = 1234.5", 1)).unwrap();
     // All workers wait for a coordinator first, so each is answered while the run is on.
-    let envs = [("HMAS_NATS_USER", USER), ("HMAS_NATS_PASSWORD", PASSWORD)];
+    let envs = [
+        ("HMAS_NATS_USER", WORKER.0),
+        ("HMAS_NATS_PASSWORD", WORKER.1),
+    ];
     let bad_config = worker_spawn(&net, &envs, &["--config", other.to_str().unwrap()]);
     let bad_proto = worker_spawn(&net, &envs, &["--protocol-version", "99"]);
     let mut good = net.worker(2, &base.join("good.log"), &[]);
@@ -389,8 +415,8 @@ fn mismatched_remote_workers_are_refused_and_the_run_goes_on() {
         .args(["run", "--out", dir.to_str().unwrap(), "--workers", "1"])
         .args(["--nats", &net.server.url])
         .args(SMALL)
-        .env("HMAS_NATS_USER", USER)
-        .env("HMAS_NATS_PASSWORD", PASSWORD)
+        .env("HMAS_NATS_USER", COORDINATOR.0)
+        .env("HMAS_NATS_PASSWORD", COORDINATOR.1)
         .stdout(Stdio::null())
         .stderr(std::fs::File::create(&coord_log).unwrap())
         .spawn()

@@ -100,6 +100,7 @@ async fn serve(opts: RemoteOptions) -> Result<(), RemoteError> {
             nats::url_has_user(&opts.url),
         )
         .map_err(RemoteError::Connect)?;
+    let (connect, mut errors) = nats::server_errors(connect);
     let client = connect
         .connect(opts.url.as_str())
         .await
@@ -148,7 +149,7 @@ async fn serve(opts: RemoteOptions) -> Result<(), RemoteError> {
             host: host.clone(),
             pid: std::process::id(),
         };
-        let reg = register_until_answered(&client, &opts.subject, &register).await?;
+        let reg = register_until_answered(&client, &opts.subject, &register, &mut errors).await?;
         if !reg.accepted {
             return Err(RemoteError::Refused(format!(
                 "{} (worker: protocol {}, config {}; coordinator: protocol {}, config {})",
@@ -173,8 +174,7 @@ async fn serve(opts: RemoteOptions) -> Result<(), RemoteError> {
             &client,
             &opts,
             &reg,
-            &mut work,
-            &mut stop_sub,
+            (&mut work, &mut stop_sub, &mut errors),
             &threads,
             evaluator,
         )
@@ -213,9 +213,17 @@ async fn register_until_answered(
     client: &async_nats::Client,
     subject: &str,
     register: &Register,
+    errors: &mut tokio::sync::mpsc::UnboundedReceiver<String>,
 ) -> Result<Registered, RemoteError> {
     let mut logged = false;
     loop {
+        while let Ok(e) = errors.try_recv() {
+            let e = nats::explain_server_error(&e, "worker");
+            if e.contains("denied") {
+                return Err(RemoteError::Connect(e));
+            }
+            eprintln!("hmas-worker: {e}");
+        }
         match client
             .request(
                 nats::register_subject(subject),
@@ -252,8 +260,11 @@ async fn serve_run(
     client: &async_nats::Client,
     opts: &RemoteOptions,
     reg: &Registered,
-    work: &mut async_nats::Subscriber,
-    stop_sub: &mut async_nats::Subscriber,
+    (work, stop_sub, errors): (
+        &mut async_nats::Subscriber,
+        &mut async_nats::Subscriber,
+        &mut tokio::sync::mpsc::UnboundedReceiver<String>,
+    ),
     threads: &rayon::ThreadPool,
     evaluator: Arc<Evaluator>,
 ) -> Result<Leave, RemoteError> {
@@ -271,6 +282,13 @@ async fn serve_run(
     ));
     let leave = loop {
         tokio::select! {
+            Some(e) = errors.recv() => {
+                let e = nats::explain_server_error(&e, "worker");
+                if e.contains("denied") {
+                    break Err(RemoteError::Connect(e));
+                }
+                eprintln!("hmas-worker: {e}");
+            }
             m = work.next() => {
                 let Some(m) = m else {
                     break Err(RemoteError::Nats("work subscription closed".into()));
