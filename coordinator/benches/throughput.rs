@@ -1,13 +1,19 @@
 //! Evaluations per second through each backend of the GA's `BatchEvaluator`, on the real
 //! fitness (CARE + stationary RMS) and the same 1 200 log-uniform weight sets in batches of 100:
-//! in-process threads vs the iceoryx2 pool with 1 and 2 worker processes.
+//! in-process threads vs the iceoryx2 pool with 1 and 2 worker processes vs 1 and 2 remote
+//! workers over a NATS server on loopback (when `nats-server` is installed). Then the
+//! per-candidate round-trip overhead of each transport in strict ping-pong (one candidate in
+//! flight): mean of (send-to-answer time − evaluation time inside the worker).
 //! Run: `cargo build --release && cargo bench -p hmas-coordinator --bench throughput`.
 
 use hmas::config::{Config, DEFAULT_CONFIG};
 use hmas::evaluator::Evaluator;
 use hmas_coordinator::batch::{BatchEvaluator, InProcess, WeightSet};
-use hmas_coordinator::pool::{Pool, PoolConfig};
+use hmas_coordinator::pool::{worker_binary, Pool, PoolConfig};
+use hmas_coordinator::remote::RemoteConfig;
+use hmas_proto::nats::NatsAuth;
 use rand::{RngExt, SeedableRng};
+use std::process::{Child, Command, Stdio};
 use std::sync::Arc;
 use std::time::Instant;
 
@@ -20,6 +26,98 @@ fn rate(be: &mut dyn BatchEvaluator, sets: &[WeightSet]) -> f64 {
         assert_eq!(out.len(), chunk.len());
     }
     sets.len() as f64 / t.elapsed().as_secs_f64()
+}
+
+const TOKEN: &str = "bench-token";
+
+/// nats-server on a free loopback port with token authentication, if installed.
+fn nats_server() -> Option<(Child, String)> {
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .ok()?
+        .local_addr()
+        .ok()?
+        .port();
+    let child = Command::new("nats-server")
+        .args(["-a", "127.0.0.1", "-p", &port.to_string(), "--auth", TOKEN])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .ok()?;
+    let t0 = Instant::now();
+    while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
+        if t0.elapsed().as_secs() > 5 {
+            return None;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    Some((child, format!("nats://127.0.0.1:{port}")))
+}
+
+fn token() -> NatsAuth {
+    NatsAuth {
+        token: Some(TOKEN.into()),
+        ..NatsAuth::default()
+    }
+}
+
+/// `n` remote workers with one thread each, and a pool that uses only them.
+fn remote_pool(
+    url: &str,
+    n: usize,
+    prefetch: usize,
+    cfg_toml: &str,
+    hash: [u8; 32],
+) -> (Pool, Vec<Child>) {
+    let workers: Vec<Child> = (0..n)
+        .map(|_| {
+            Command::new(worker_binary().unwrap())
+                .args(["--nats", url, "--threads", "1", "--once"])
+                .env("HMAS_NATS_TOKEN", TOKEN)
+                .stdout(Stdio::null())
+                .stderr(Stdio::null())
+                .spawn()
+                .unwrap()
+        })
+        .collect();
+    let remote = RemoteConfig {
+        prefetch,
+        ..RemoteConfig::new(url, token(), cfg_toml.to_owned())
+    };
+    let mut pool = Pool::new(
+        hmas_coordinator::pool::WorkerCommand::new("/bin/false"),
+        hash,
+        PoolConfig {
+            workers: 0,
+            remote: Some(remote),
+            ..PoolConfig::default()
+        },
+    )
+    .unwrap();
+    // Wait until all have joined: one tiny batch per check.
+    let t0 = Instant::now();
+    let probe = [[1.0e3; 15]];
+    while pool.remote_workers().len() < n {
+        assert!(t0.elapsed().as_secs() < 20, "remote workers did not join");
+        pool.evaluate_batch_wire(u32::MAX, &probe).unwrap();
+    }
+    (pool, workers)
+}
+
+/// Mean transport overhead per candidate in ping-pong: round trip minus evaluation time.
+fn overhead_us(pool: &mut Pool, sets: &[WeightSet]) -> (f64, f64) {
+    let mut rt = 0.0;
+    let mut eval = 0.0;
+    for (g, chunk) in sets.chunks(100).enumerate() {
+        let out = pool.evaluate_batch_wire(g as u32 + 1, chunk).unwrap();
+        eval += out.iter().map(|o| o.eval_ns as f64 * 1e-3).sum::<f64>();
+        rt += pool
+            .last_batch_round_trips()
+            .iter()
+            .map(|d| d.as_secs_f64() * 1e6)
+            .sum::<f64>();
+    }
+    let n = sets.len() as f64;
+    ((rt - eval) / n, rt / n)
 }
 
 fn main() {
@@ -47,6 +145,23 @@ fn main() {
             .expect("pool (build the worker first: cargo build --release)");
         rows.push((pool.describe(), rate(&mut pool, &sets)));
     }
+    let nats = nats_server();
+    let cfg_toml = cfg.to_toml_string();
+    if let Some((_, url)) = &nats {
+        for n in [1, 2] {
+            let (mut pool, mut kids) = remote_pool(url, n, 2, &cfg_toml, cfg.model_hash());
+            rows.push((
+                format!("NATS, {n} remote worker(s) × 1 thread, 2 queued per thread"),
+                rate(&mut pool, &sets),
+            ));
+            pool.shutdown();
+            kids.iter_mut().for_each(|k| {
+                let _ = k.wait();
+            });
+        }
+    } else {
+        eprintln!("nats-server not found: NATS rows skipped (apt-get install nats-server)");
+    }
     println!("| backend | evaluations/s |");
     println!("|---|---|");
     for (name, r) in &rows {
@@ -61,5 +176,42 @@ fn main() {
         "pool scaling, 2 workers vs 1: {:.2}×",
         rows[3].1 / rows[2].1
     );
+    if rows.len() >= 6 {
+        println!(
+            "NATS vs iceoryx2: 1 worker {:.2}×, 2 workers {:.2}×",
+            rows[4].1 / rows[2].1,
+            rows[5].1 / rows[3].1
+        );
+    }
+    println!();
+    println!(
+        "| transport, one candidate in flight | mean round trip (µs) | of which transport (µs) |"
+    );
+    println!("|---|---|---|");
+    let ping = &sets[..600];
+    let mut pool = Pool::spawn(
+        &cfg_path,
+        cfg.model_hash(),
+        1,
+        PoolConfig {
+            max_in_flight: 1,
+            ..PoolConfig::default()
+        },
+    )
+    .unwrap();
+    let (o, r) = overhead_us(&mut pool, ping);
+    println!("| iceoryx2, 1 local worker | {r:.0} | {o:.0} |");
+    drop(pool);
+    if let Some((mut server, url)) = nats {
+        let (mut pool, mut kids) = remote_pool(&url, 1, 1, &cfg_toml, cfg.model_hash());
+        let (o, r) = overhead_us(&mut pool, ping);
+        println!("| NATS (loopback), 1 remote worker | {r:.0} | {o:.0} |");
+        pool.shutdown();
+        kids.iter_mut().for_each(|k| {
+            let _ = k.wait();
+        });
+        let _ = server.kill();
+        let _ = server.wait();
+    }
     let _ = std::fs::remove_dir_all(&dir);
 }
