@@ -814,8 +814,13 @@ impl Pool {
             };
             match (slot.state, exited) {
                 (SlotState::Stopped, _) => {}
-                (SlotState::Ready, Some(_status)) => {
+                (SlotState::Ready, Some(status)) => {
                     self.stats.deaths += 1;
+                    eprintln!(
+                        "hmas: worker {} died ({status}); restarting it, {} candidate(s) go again",
+                        slot.id,
+                        slot.in_flight.len()
+                    );
                     self.restart(i, batch.as_deref_mut(), None)?;
                 }
                 (SlotState::Starting { .. }, Some(status)) => {
@@ -841,6 +846,13 @@ impl Pool {
                         && now.duration_since(slot.progress_at) > self.cfg.eval_timeout
                     {
                         self.stats.timeouts += 1;
+                        eprintln!(
+                            "hmas: worker {} hung (no answer for {:?}); restarting it, {} \
+                             candidate(s) go again",
+                            slot.id,
+                            self.cfg.eval_timeout,
+                            slot.in_flight.len()
+                        );
                         self.restart(i, batch.as_deref_mut(), None)?;
                     }
                 }

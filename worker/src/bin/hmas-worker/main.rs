@@ -70,6 +70,9 @@ struct Args {
     /// Protocol version announced in the hello (tests of the refusal only).
     #[arg(long, hide = true)]
     protocol_version: Option<u32>,
+    /// Stop answering (hang) after this many evaluations (tests of the hung-worker handling only).
+    #[arg(long, hide = true)]
+    hang_after: Option<u64>,
 }
 
 /// Why [`run_worker`] returned an error.
@@ -172,13 +175,26 @@ fn main() -> ExitCode {
     if let Some(v) = args.protocol_version {
         hello.protocol_version = v;
     }
+    let mut done = 0u64;
     match run_worker(&prefix, worker_id, hello, |c| {
+        hang_if_asked(args.hang_after, done);
+        done += 1;
         to_wire(&evaluator.evaluate(&c.weights))
     }) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("hmas-worker {worker_id}: {e}");
             e.exit_code()
+        }
+    }
+}
+
+/// `--hang-after N`: block forever once N evaluations are done (the process stays alive and, for
+/// a remote worker, keeps heartbeating: only the evaluation timeout can catch it).
+pub(crate) fn hang_if_asked(hang_after: Option<u64>, done: u64) {
+    if hang_after.is_some_and(|n| done >= n) {
+        loop {
+            std::thread::sleep(Duration::from_secs(3600));
         }
     }
 }
@@ -203,6 +219,7 @@ fn remote_main(args: Args, url: String) -> ExitCode {
         once: args.once,
         config,
         protocol_version: remote::protocol_version(args.protocol_version),
+        hang_after: args.hang_after,
         auth: args.auth,
     };
     match remote::run(opts) {

@@ -4,7 +4,7 @@
 //! Subjects and messages: `hmas_proto::nats`. No iceoryx2 here: a remote host shares no memory
 //! with its coordinator.
 
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
@@ -27,6 +27,8 @@ pub struct RemoteOptions {
     pub config: Option<Config>,
     pub protocol_version: u32,
     pub auth: NatsAuth,
+    /// Tests only: hang after this many evaluations.
+    pub hang_after: Option<u64>,
 }
 
 #[derive(Debug)]
@@ -269,6 +271,7 @@ async fn serve_run(
     evaluator: Arc<Evaluator>,
 ) -> Result<Leave, RemoteError> {
     let (tx, mut results) = tokio::sync::mpsc::unbounded_channel();
+    let done = Arc::new(AtomicU64::new(0));
     // Cleared when the run ends, so queued candidates of a finished run are skipped, not computed.
     let live = Arc::new(AtomicBool::new(true));
     let mut heartbeat = tokio::spawn(heartbeats(
@@ -302,10 +305,12 @@ async fn serve_run(
                     }
                 };
                 let (tx, ev, live, worker_id) = (tx.clone(), Arc::clone(&evaluator), Arc::clone(&live), reg.worker_id);
+                let (done, hang_after) = (Arc::clone(&done), opts.hang_after);
                 threads.spawn(move || {
                     if !live.load(Ordering::Relaxed) {
                         return;
                     }
+                    crate::hang_if_asked(hang_after, done.fetch_add(1, Ordering::Relaxed));
                     let t0 = Instant::now();
                     let mut out = to_wire(&ev.evaluate(&c.weights));
                     out.eval_ns = u64::try_from(t0.elapsed().as_nanos()).unwrap_or(u64::MAX);
