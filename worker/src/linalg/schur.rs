@@ -121,6 +121,22 @@ fn nrm2(x: &[f64]) -> f64 {
     scale * sum.sqrt()
 }
 
+/// `sqrt(a² + b²)` without overflow or harmful underflow: the plain formula when both
+/// magnitudes lie where their squares are exact enough and finite (the usual case, several
+/// times cheaper than libm's `hypot`), `hypot` otherwise. Within one ulp of `hypot`.
+#[inline]
+fn safe_hypot(a: f64, b: f64) -> f64 {
+    // 2^-500 and 2^500: squares (if not zero) and their sum neither underflow nor overflow.
+    const LO: f64 = 3.054936363499605e-151;
+    const HI: f64 = 3.273390607896142e150;
+    let ok = |v: f64| v < HI && (v > LO || v == 0.0);
+    if ok(a.abs()) && ok(b.abs()) {
+        (a * a + b * b).sqrt()
+    } else {
+        a.hypot(b)
+    }
+}
+
 /// Port of `dlarfg`: generates an elementary reflector
 /// `H = I - tau [1; v] [1; v]ᵀ` with `H [alpha; x] = [beta; 0]`.
 /// `x` is overwritten by `v`; returns `(beta, tau)`. Rescales tiny vectors
@@ -134,7 +150,7 @@ fn larfg(alpha: f64, x: &mut [f64]) -> (f64, f64) {
         return (alpha, 0.0);
     }
     let mut alpha = alpha;
-    let mut beta = -sign(alpha.hypot(xnorm), alpha);
+    let mut beta = -sign(safe_hypot(alpha, xnorm), alpha);
     let safmin = SAFMIN / EPS_HALF;
     let rsafmn = 1.0 / safmin;
     let mut knt = 0;
@@ -149,7 +165,7 @@ fn larfg(alpha: f64, x: &mut [f64]) -> (f64, f64) {
             }
         }
         xnorm = nrm2(x);
-        beta = -sign(alpha.hypot(xnorm), alpha);
+        beta = -sign(safe_hypot(alpha, xnorm), alpha);
     }
     let tau = (beta - alpha) / beta;
     let scal = 1.0 / (alpha - beta);
@@ -231,9 +247,41 @@ fn larfx_left(m: &mut [f64], ld: usize, r0: usize, c0: usize, ncols: usize, v: &
     }
     for j in c0..c0 + ncols {
         let col = &mut m[j * ld + r0..j * ld + r0 + v.len()];
-        let s: f64 = col.iter().zip(v).map(|(a, b)| a * b).sum();
-        let s = s * tau;
-        col.iter_mut().zip(v).for_each(|(a, b)| *a -= s * b);
+        let s = dot(col, v) * tau;
+        axpy(-s, v, col);
+    }
+}
+
+/// `xᵀ y` with four interleaved partial sums (vectorisable; a fixed summation order, so the
+/// result is deterministic). `y` must be at least as long as `x`.
+#[inline]
+pub(crate) fn dot(x: &[f64], y: &[f64]) -> f64 {
+    let len = x.len();
+    let y = &y[..len];
+    let mut acc = [0.0f64; 4];
+    let body = len - len % 4;
+    let mut i = 0;
+    while i < body {
+        acc[0] += x[i] * y[i];
+        acc[1] += x[i + 1] * y[i + 1];
+        acc[2] += x[i + 2] * y[i + 2];
+        acc[3] += x[i + 3] * y[i + 3];
+        i += 4;
+    }
+    let mut s = (acc[0] + acc[2]) + (acc[1] + acc[3]);
+    for k in body..len {
+        s += x[k] * y[k];
+    }
+    s
+}
+
+/// `y ← y + alpha x` over `x.len()` entries.
+#[inline]
+pub(crate) fn axpy(alpha: f64, x: &[f64], y: &mut [f64]) {
+    let len = x.len();
+    let y = &mut y[..len];
+    for i in 0..len {
+        y[i] += alpha * x[i];
     }
 }
 
@@ -289,11 +337,19 @@ fn two_cols(m: &mut [f64], ld: usize, k: usize, nrows: usize) -> (&mut [f64], &m
 /// If `a.len() != n * n` (a programming error; [`real_schur`] checks this
 /// and returns an error instead).
 pub fn hessenberg(a: &[f64], n: usize) -> (Vec<f64>, Vec<f64>) {
+    hessenberg_impl(a, n, true)
+}
+
+/// [`hessenberg`]; with `want_q = false` the returned `Q` is empty (not formed).
+fn hessenberg_impl(a: &[f64], n: usize, want_q: bool) -> (Vec<f64>, Vec<f64>) {
     assert_eq!(a.len(), n * n, "hessenberg: a.len() must be n*n");
     let mut h = a.to_vec();
-    let mut q = vec![0.0; n * n];
-    for i in 0..n {
-        q[i + i * n] = 1.0;
+    let mut q = Vec::new();
+    if want_q {
+        q = vec![0.0; n * n];
+        for i in 0..n {
+            q[i + i * n] = 1.0;
+        }
     }
     if n < 3 {
         return (h, q);
@@ -321,13 +377,10 @@ pub fn hessenberg(a: &[f64], n: usize) -> (Vec<f64>, Vec<f64>) {
         // Right: H(0..n, i+1..n) ← H (I − tau v vᵀ); w = H v via column axpys.
         w.iter_mut().for_each(|x| *x = 0.0);
         for (k, &vk) in v.iter().enumerate() {
-            let col = &h[(i + 1 + k) * n..(i + 2 + k) * n];
-            w.iter_mut().zip(col).for_each(|(wi, c)| *wi += vk * c);
+            axpy(vk, &h[(i + 1 + k) * n..(i + 2 + k) * n], &mut w);
         }
         for (k, &vk) in v.iter().enumerate() {
-            let f = tau * vk;
-            let col = &mut h[(i + 1 + k) * n..(i + 2 + k) * n];
-            col.iter_mut().zip(&w).for_each(|(c, wi)| *c -= f * wi);
+            axpy(-(tau * vk), &w, &mut h[(i + 1 + k) * n..(i + 2 + k) * n]);
         }
         // Left: H(i+1..n, i+1..n) ← (I − tau v vᵀ) H.
         larfx_left(&mut h, n, i + 1, i + 1, m, v, tau);
@@ -336,7 +389,7 @@ pub fn hessenberg(a: &[f64], n: usize) -> (Vec<f64>, Vec<f64>) {
     // reflector only touches the trailing block it acts on.
     for i in (0..n - 2).rev() {
         let tau = taus[i];
-        if tau == 0.0 {
+        if tau == 0.0 || !want_q {
             continue;
         }
         let m = n - i - 1;
@@ -544,7 +597,11 @@ fn standardize_block(t: &mut [f64], z: &mut [f64], n: usize, j: usize) {
 /// (bottom-based) iterations without deflation, the underflow-safe
 /// `H(K,K-1)*(1-T1)` update and the iteration budget `30*max(10,NH)` per
 /// deflation.
-fn lahqr(n: usize, h: &mut [f64], z: &mut [f64]) -> Result<(), usize> {
+///
+/// With `want = false` (LAPACK's WANTT = WANTZ = false) only the eigenvalues are wanted: the
+/// transformations are applied to the active block alone, `z` is not referenced, and on success
+/// only the diagonal blocks of `h` are meaningful (2×2 blocks standardised).
+fn lahqr(n: usize, h: &mut [f64], z: &mut [f64], want: bool) -> Result<(), usize> {
     const DAT1: f64 = 3.0 / 4.0;
     const DAT2: f64 = -0.4375;
     const KEXSH: usize = 10;
@@ -608,6 +665,9 @@ fn lahqr(n: usize, h: &mut [f64], z: &mut [f64]) -> Result<(), usize> {
                 // H(L,L-1) is negligible.
                 h[idx(l, l - 1)] = 0.0;
             }
+            // Rows/columns the transformations act on: all of H for the Schur form,
+            // the active block alone for eigenvalues only.
+            let (i1, i2) = if want { (0, n - 1) } else { (l, i) };
             // Exit if a submatrix of order 1 or 2 has split off.
             if l + 1 >= i {
                 converged = true;
@@ -734,32 +794,36 @@ fn lahqr(n: usize, h: &mut [f64], z: &mut [f64]) -> Result<(), usize> {
                 if nr == 3 {
                     let v3 = v[2];
                     let t3 = t1 * v3;
-                    // Apply G from the left to rows k..k+2, columns k..n.
-                    for col in h.chunks_exact_mut(n).skip(k) {
+                    // Apply G from the left to rows k..k+2, columns k..=i2.
+                    for col in h.chunks_exact_mut(n).take(i2 + 1).skip(k) {
                         let c = &mut col[k..k + 3];
                         let sum = c[0] + v2 * c[1] + v3 * c[2];
                         c[0] -= sum * t1;
                         c[1] -= sum * t2;
                         c[2] -= sum * t3;
                     }
-                    // Apply G from the right to columns k..k+2, rows 0..=min(k+3,i).
+                    // Apply G from the right to columns k..k+2, rows i1..=min(k+3,i).
                     let rows = (k + 3).min(i) + 1;
                     let (a, b, c) = three_cols(h, n, k, rows);
-                    refl3(a, b, c, v2, v3, t1, t2, t3);
-                    // Accumulate into Z.
-                    let (a, b, c) = three_cols(z, n, k, n);
-                    refl3(a, b, c, v2, v3, t1, t2, t3);
+                    refl3(&mut a[i1..], &mut b[i1..], &mut c[i1..], v2, v3, t1, t2, t3);
+                    if want {
+                        // Accumulate into Z.
+                        let (a, b, c) = three_cols(z, n, k, n);
+                        refl3(a, b, c, v2, v3, t1, t2, t3);
+                    }
                 } else if nr == 2 {
-                    for col in h.chunks_exact_mut(n).skip(k) {
+                    for col in h.chunks_exact_mut(n).take(i2 + 1).skip(k) {
                         let c = &mut col[k..k + 2];
                         let sum = c[0] + v2 * c[1];
                         c[0] -= sum * t1;
                         c[1] -= sum * t2;
                     }
                     let (a, b) = two_cols(h, n, k, i + 1);
-                    refl2(a, b, v2, t1, t2);
-                    let (a, b) = two_cols(z, n, k, n);
-                    refl2(a, b, v2, t1, t2);
+                    refl2(&mut a[i1..], &mut b[i1..], v2, t1, t2);
+                    if want {
+                        let (a, b) = two_cols(z, n, k, n);
+                        refl2(a, b, v2, t1, t2);
+                    }
                 }
             }
         }
@@ -769,7 +833,21 @@ fn lahqr(n: usize, h: &mut [f64], z: &mut [f64]) -> Result<(), usize> {
         if l + 1 == i {
             // A pair has converged: standardise the 2×2 block (dlanv2) and
             // apply the rotation to the rest of H and to Z.
-            standardize_block(h, z, n, i - 1);
+            if want {
+                standardize_block(h, z, n, i - 1);
+            } else {
+                let j = i - 1;
+                let r = lanv2(
+                    h[idx(j, j)],
+                    h[idx(j, j + 1)],
+                    h[idx(j + 1, j)],
+                    h[idx(i, i)],
+                );
+                h[idx(j, j)] = r.a;
+                h[idx(j, j + 1)] = r.b;
+                h[idx(j + 1, j)] = r.c;
+                h[idx(i, i)] = r.d;
+            }
         }
         // Reset the deflation counter and continue with the leading block.
         kdefl = 0;
@@ -785,21 +863,25 @@ fn lahqr(n: usize, h: &mut [f64], z: &mut [f64]) -> Result<(), usize> {
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
 fn refl3(a: &mut [f64], b: &mut [f64], c: &mut [f64], v2: f64, v3: f64, t1: f64, t2: f64, t3: f64) {
-    for ((x, y), w) in a.iter_mut().zip(b.iter_mut()).zip(c.iter_mut()) {
-        let sum = *x + v2 * *y + v3 * *w;
-        *x -= sum * t1;
-        *y -= sum * t2;
-        *w -= sum * t3;
+    let len = a.len();
+    let (b, c) = (&mut b[..len], &mut c[..len]);
+    for r in 0..len {
+        let sum = a[r] + v2 * b[r] + v3 * c[r];
+        a[r] -= sum * t1;
+        b[r] -= sum * t2;
+        c[r] -= sum * t3;
     }
 }
 
 /// Two-element counterpart of [`refl3`].
 #[inline(always)]
 fn refl2(a: &mut [f64], b: &mut [f64], v2: f64, t1: f64, t2: f64) {
-    for (x, y) in a.iter_mut().zip(b.iter_mut()) {
-        let sum = *x + v2 * *y;
-        *x -= sum * t1;
-        *y -= sum * t2;
+    let len = a.len();
+    let b = &mut b[..len];
+    for r in 0..len {
+        let sum = a[r] + v2 * b[r];
+        a[r] -= sum * t1;
+        b[r] -= sum * t2;
     }
 }
 
@@ -1354,7 +1436,7 @@ pub fn real_schur(a: &[f64], n: usize) -> Result<RealSchur, SchurError> {
         }
         None => hessenberg(a, n),
     };
-    lahqr(n, &mut h, &mut z).map_err(|index| SchurError::NoConvergence { index })?;
+    lahqr(n, &mut h, &mut z, true).map_err(|index| SchurError::NoConvergence { index })?;
     if let Some(cs) = cscale {
         rescale_schur(&mut h, &mut z, n, anrm / cs);
     }
@@ -1362,6 +1444,57 @@ pub fn real_schur(a: &[f64], n: usize) -> Result<RealSchur, SchurError> {
         return Err(SchurError::NotFinite);
     }
     Ok(RealSchur { n, t: h, z })
+}
+
+/// Eigenvalues `(re, im)` of the column-major `n × n` matrix `a`, in the
+/// diagonal order of its real Schur form, without forming the Schur form:
+/// `dgees`-style scaling, Householder Hessenberg reduction without `Q`, and
+/// `dlahqr` with WANTT = WANTZ = false (the transformations act on the active
+/// block only), about a third of the work of [`real_schur`]. The eigenvalues
+/// are backward stable like those of [`real_schur`] but not bitwise equal to
+/// them. Errors as for [`real_schur`].
+pub fn eigenvalues_only(a: &[f64], n: usize) -> Result<Vec<(f64, f64)>, SchurError> {
+    if n == 0 {
+        return Err(SchurError::Empty);
+    }
+    if a.len() != n * n {
+        return Err(SchurError::DimensionMismatch {
+            expected: n * n,
+            got: a.len(),
+        });
+    }
+    if a.iter().any(|v| !v.is_finite()) {
+        return Err(SchurError::NotFinite);
+    }
+    let anrm = a.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    let cscale = dgees_scale_target(anrm);
+    let (mut h, _) = match cscale {
+        Some(cs) => {
+            let f = cs / anrm;
+            let scaled: Vec<f64> = a.iter().map(|v| v * f).collect();
+            hessenberg_impl(&scaled, n, false)
+        }
+        None => hessenberg_impl(a, n, false),
+    };
+    lahqr(n, &mut h, &mut [], false).map_err(|index| SchurError::NoConvergence { index })?;
+    let undo = cscale.map_or(1.0, |cs| anrm / cs);
+    let mut out = Vec::with_capacity(n);
+    let mut k = 0;
+    while k < n {
+        if k + 1 < n && h[k + 1 + k * n] != 0.0 {
+            let (re, im) = block_eig(&h, n, k);
+            out.push((re * undo, im * undo));
+            out.push((re * undo, -im * undo));
+            k += 2;
+        } else {
+            out.push((h[k + k * n] * undo, 0.0));
+            k += 1;
+        }
+    }
+    if out.iter().any(|e| !e.0.is_finite() || !e.1.is_finite()) {
+        return Err(SchurError::NotFinite);
+    }
+    Ok(out)
 }
 
 impl RealSchur {
@@ -1548,4 +1681,220 @@ fn block_eig(t: &[f64], n: usize, k: usize) -> (f64, f64) {
         (-(p * p + b * c)).max(0.0).sqrt()
     };
     (0.5 * (a + d), im)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn lcg(seed: &mut u64) -> f64 {
+        *seed = seed
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        ((*seed >> 11) as f64 / (1u64 << 53) as f64) - 0.5
+    }
+
+    /// Random, graded, nearly defective, Hamiltonian-like and badly scaled test matrices.
+    fn test_matrices() -> Vec<(String, usize, Vec<f64>)> {
+        let mut s = 11u64;
+        let mut out = Vec::new();
+        for n in [1usize, 2, 3, 4, 7, 12, 22, 31, 44] {
+            let a: Vec<f64> = (0..n * n).map(|_| lcg(&mut s)).collect();
+            out.push((format!("random {n}"), n, a));
+            // Graded over 12 decades.
+            let g: Vec<f64> = (0..n * n)
+                .map(|k| {
+                    lcg(&mut s) * 10f64.powf(12.0 * ((k % n) as f64 - (k / n) as f64) / n as f64)
+                })
+                .collect();
+            out.push((format!("graded {n}"), n, g));
+            // A Jordan-like block plus a tiny perturbation (close eigenvalues).
+            let j: Vec<f64> = (0..n * n)
+                .map(|k| {
+                    let (r, c) = (k % n, k / n);
+                    (if c == r + 1 {
+                        1.0
+                    } else if r == c {
+                        -0.5
+                    } else {
+                        0.0
+                    }) + 1e-10 * lcg(&mut s)
+                })
+                .collect();
+            out.push((format!("jordan {n}"), n, j));
+            for scale in [1e-160, 1e160] {
+                let t: Vec<f64> = (0..n * n).map(|_| scale * lcg(&mut s)).collect();
+                out.push((format!("scaled {scale:e} {n}"), n, t));
+            }
+        }
+        // Hamiltonian [[A, -G], [-Q, -Aᵀ]] of order 44 with stiff A.
+        let n = 22;
+        let a: Vec<f64> = (0..n * n)
+            .map(|k| lcg(&mut s) * if k % (n + 1) == 0 { 1e3 } else { 1.0 })
+            .collect();
+        let mut h = vec![0.0; 4 * n * n];
+        for j in 0..n {
+            for i in 0..n {
+                h[i + j * 2 * n] = a[i + j * n];
+                h[(i + n) + (j + n) * 2 * n] = -a[j + i * n];
+                let gq = if i == j { 1.0 } else { 0.0 };
+                h[i + (j + n) * 2 * n] = -gq;
+                h[(i + n) + j * 2 * n] = -1e4 * gq;
+            }
+        }
+        out.push(("hamiltonian 44".into(), 2 * n, h));
+        out
+    }
+
+    fn max_abs(v: &[f64]) -> f64 {
+        v.iter().fold(0.0f64, |m, x| m.max(x.abs()))
+    }
+
+    #[test]
+    fn real_schur_is_an_orthogonal_similarity() {
+        for (name, n, a) in test_matrices() {
+            let s = real_schur(&a, n).unwrap_or_else(|e| panic!("{name}: {e}"));
+            let (t, z) = (&s.t, &s.z);
+            // Zᵀ Z = I.
+            let mut worst: f64 = 0.0;
+            for i in 0..n {
+                for j in 0..n {
+                    let d: f64 = (0..n).map(|k| z[k + i * n] * z[k + j * n]).sum();
+                    worst = worst.max((d - if i == j { 1.0 } else { 0.0 }).abs());
+                }
+            }
+            assert!(
+                worst < 1e-13 * n.max(1) as f64,
+                "{name}: orthogonality {worst:e}"
+            );
+            // Z T Zᵀ = A.
+            let mut zt = vec![0.0; n * n];
+            for j in 0..n {
+                for k in 0..n {
+                    for i in 0..n {
+                        zt[i + j * n] += z[i + k * n] * t[k + j * n];
+                    }
+                }
+            }
+            let mut err: f64 = 0.0;
+            for j in 0..n {
+                for i in 0..n {
+                    let v: f64 = (0..n).map(|k| zt[i + k * n] * z[j + k * n]).sum();
+                    err = err.max((v - a[i + j * n]).abs());
+                }
+            }
+            let scale = max_abs(&a).max(f64::MIN_POSITIVE);
+            assert!(
+                err <= 1e-13 * n as f64 * scale,
+                "{name}: backward error {:e}",
+                err / scale
+            );
+            // Quasi-triangular with standardised 2×2 blocks.
+            for j in 0..n {
+                for i in j + 2..n {
+                    assert_eq!(t[i + j * n], 0.0, "{name}: T({i},{j})");
+                }
+            }
+            for k in 0..n.saturating_sub(1) {
+                if t[k + 1 + k * n] != 0.0 {
+                    assert_eq!(t[k + k * n], t[k + 1 + (k + 1) * n], "{name}: block {k}");
+                    assert!(
+                        t[k + (k + 1) * n] * t[k + 1 + k * n] < 0.0,
+                        "{name}: block {k}"
+                    );
+                    if k + 2 < n {
+                        assert_eq!(t[k + 2 + (k + 1) * n], 0.0, "{name}: adjacent blocks");
+                    }
+                }
+            }
+        }
+    }
+
+    /// Greedy matching of two eigenvalue lists; the largest distance relative to `scale`.
+    fn eig_distance(a: &[(f64, f64)], b: &[(f64, f64)], scale: f64) -> f64 {
+        assert_eq!(a.len(), b.len());
+        let mut used = vec![false; b.len()];
+        let mut worst: f64 = 0.0;
+        for x in a {
+            let (k, d) = b
+                .iter()
+                .enumerate()
+                .filter(|(k, _)| !used[*k])
+                .map(|(k, y)| (k, (x.0 - y.0).hypot(x.1 - y.1)))
+                .fold(
+                    (usize::MAX, f64::INFINITY),
+                    |m, c| if c.1 < m.1 { c } else { m },
+                );
+            used[k] = true;
+            worst = worst.max(d / scale);
+        }
+        worst
+    }
+
+    #[test]
+    fn eigenvalues_only_agree_with_the_schur_form() {
+        for (name, n, a) in test_matrices() {
+            let full = real_schur(&a, n).unwrap().eigenvalues();
+            let only = eigenvalues_only(&a, n).unwrap_or_else(|e| panic!("{name}: {e}"));
+            let scale = max_abs(&a).max(f64::MIN_POSITIVE) * n as f64;
+            // Eigenvalues are only as well determined as their condition allows: the Jordan
+            // block's cluster spreads like (1e-10)^(1/n); the others agree to rounding.
+            let tol = if name.starts_with("jordan") {
+                1e-1
+            } else {
+                1e-11
+            };
+            let d = eig_distance(&full, &only, scale);
+            assert!(d < tol, "{name}: eigenvalues differ by {d:e}");
+            // Conjugate pairs are adjacent, (re, +im) first.
+            let mut k = 0;
+            while k < n {
+                if only[k].1 != 0.0 {
+                    assert!(
+                        only[k].1 > 0.0 && only[k + 1] == (only[k].0, -only[k].1),
+                        "{name}"
+                    );
+                    k += 2;
+                } else {
+                    k += 1;
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn eigenvalues_only_rejects_bad_input() {
+        assert_eq!(eigenvalues_only(&[], 0), Err(SchurError::Empty));
+        assert_eq!(
+            eigenvalues_only(&[1.0; 3], 2),
+            Err(SchurError::DimensionMismatch {
+                expected: 4,
+                got: 3
+            })
+        );
+        assert_eq!(
+            eigenvalues_only(&[1.0, f64::NAN, 0.0, 1.0], 2),
+            Err(SchurError::NotFinite)
+        );
+    }
+
+    #[test]
+    fn safe_hypot_matches_hypot() {
+        let mut s = 5u64;
+        for _ in 0..10_000 {
+            let e1 = (lcg(&mut s) * 1300.0) as i32;
+            let e2 = (lcg(&mut s) * 1300.0) as i32;
+            let a = lcg(&mut s) * 2f64.powi(e1);
+            let b = lcg(&mut s) * 2f64.powi(e2);
+            let (h, r) = (safe_hypot(a, b), a.hypot(b));
+            assert!(
+                (h - r).abs() <= 2.0 * f64::EPSILON * r,
+                "{a:e} {b:e}: {h:e} vs {r:e}"
+            );
+        }
+        assert_eq!(safe_hypot(0.0, 0.0), 0.0);
+        assert_eq!(safe_hypot(3.0, 4.0), 5.0);
+        assert!(safe_hypot(f64::NAN, 1.0).is_nan());
+        assert_eq!(safe_hypot(f64::INFINITY, 1.0), f64::INFINITY);
+    }
 }

@@ -1,0 +1,42 @@
+//! Runs the benchmark's CARE solve (22 states, 4 inputs, Bryson weights) a given number of
+//! times, for instruction-count profiling: `valgrind --tool=callgrind target/release/examples/care_profile 20`.
+
+use hmas::compare::bryson_for;
+use hmas::config::{Config, EvaluatorKind, ScenarioKind};
+use hmas::evaluator::Evaluator;
+use std::hint::black_box;
+
+fn main() {
+    let reps: usize = std::env::args()
+        .nth(1)
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(20);
+    if std::env::var_os("CARE_SEQ").is_some() {
+        faer::set_global_parallelism(faer::Par::Seq);
+    }
+    let cfg = Config::default();
+    let st = Evaluator::new(&cfg, EvaluatorKind::Stationary, ScenarioKind::Random).unwrap();
+    let w = bryson_for(&cfg).unwrap();
+    let (q, r, n) = st.design.weighting(&w);
+    let plant = &st.plant;
+    let t0 = std::time::Instant::now();
+    let mut steps = 0;
+    let mut res = 0.0;
+    for _ in 0..reps {
+        let s = hmas::riccati::care(
+            black_box(plant.a.as_ref()),
+            plant.b_u.as_ref(),
+            q.as_ref(),
+            r.as_ref(),
+            Some(n.as_ref()),
+        )
+        .unwrap();
+        steps = s.newton_steps;
+        res = s.residual;
+    }
+    let dt = t0.elapsed();
+    println!(
+        "{reps} solves, {:.1} µs each; newton steps {steps}, residual {res:.3e}",
+        dt.as_secs_f64() * 1e6 / reps as f64
+    );
+}
