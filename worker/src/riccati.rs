@@ -14,9 +14,9 @@
 //! 5. The relative residual is measured in the original (A, B, Q, R, N); closed-loop stability,
 //!    symmetry and finiteness are checked. Any failure is a typed error, never a panic.
 
-use crate::linalg::schur::real_schur;
-use crate::linalg::{all_finite, fro, from_colmajor, lyap, symmetrize, to_colmajor, LinalgError};
-use faer::linalg::solvers::{DenseSolveCore, Solve};
+use crate::linalg::dense::{axpy, dot, mul, mul_nt, mul_tn, Cm};
+use crate::linalg::schur::{eigenvalues_only, real_schur};
+use crate::linalg::{all_finite, fro, lyap, symmetrize, LinalgError};
 use faer::{Mat, MatRef, Side};
 
 /// A stabilising solution and its checks.
@@ -139,27 +139,34 @@ pub fn care_with(
             return Err(CareError::NotFinite(name));
         }
     }
-    let zero_n = Mat::<f64>::zeros(n, m);
-    let nc = n_cross.unwrap_or(zero_n.as_ref());
-    if !all_finite(nc) {
-        return Err(CareError::NotFinite("N"));
+    if let Some(nc) = n_cross {
+        if !all_finite(nc) {
+            return Err(CareError::NotFinite("N"));
+        }
     }
     let q = symmetric_copy("Q", q)?;
     let r = symmetric_copy("R", r)?;
     check_r(&r)?;
+    // Everything below works on small column-major matrices with plain loops: at this size
+    // (n = 22, m = 4) the generic faer calls cost more in allocation and dispatch than in flops.
+    let a = Cm::from_ref(a);
+    let b = Cm::from_ref(b);
+    let nc = n_cross.map_or_else(|| Cm::zeros(n, m), Cm::from_ref);
+    let q = Cm::from_ref(q.as_ref());
 
     // 1. Cholesky of R and elimination of R and N.
-    let llt = r
-        .llt(Side::Lower)
-        .map_err(|_| CareError::RNotPositiveDefinite(0.0))?;
-    let l = llt.L().to_owned();
+    let l = Cm::from_ref(
+        r.llt(Side::Lower)
+            .map_err(|_| CareError::RNotPositiveDefinite(0.0))?
+            .L(),
+    );
     // B̂ = B L⁻ᵀ  ⇔  L B̂ᵀ = Bᵀ.
-    let bh = solve_lower(&l, b.transpose()).transpose().to_owned();
-    let nh = solve_lower(&l, nc.transpose()).transpose().to_owned();
-    let ah = a - &bh * nh.transpose();
-    let g = &bh * bh.transpose();
-    let mut qh = &q - &nh * nh.transpose();
-    symmetrize(&mut qh);
+    let bh = solve_lower(&l, &b.t()).t();
+    let nh = solve_lower(&l, &nc.t()).t();
+    let ah = a.sub(&mul_nt(&bh, &nh));
+    let g = mul_nt(&bh, &bh);
+    let mut qh = q.sub(&mul_nt(&nh, &nh));
+    qh.symmetrize();
 
     // 2. Balancing: x = D x̂; Â ← D⁻¹ Â D, G ← D⁻¹ G D⁻¹, Q̂ ← D Q̂ D.
     let d = if opt.balance {
@@ -167,18 +174,22 @@ pub fn care_with(
     } else {
         vec![1.0; n]
     };
-    let as_ = Mat::from_fn(n, n, |i, j| ah[(i, j)] * d[j] / d[i]);
-    let gs = Mat::from_fn(n, n, |i, j| g[(i, j)] / (d[i] * d[j]));
-    let qs = Mat::from_fn(n, n, |i, j| qh[(i, j)] * d[i] * d[j]);
+    let as_ = Cm::from_fn(n, n, |i, j| ah[(i, j)] * d[j] / d[i]);
+    let gs = Cm::from_fn(n, n, |i, j| g[(i, j)] / (d[i] * d[j]));
+    let qs = Cm::from_fn(n, n, |i, j| qh[(i, j)] * d[i] * d[j]);
 
     // 3. Hamiltonian Schur solve, back in the original coordinates: X = D⁻¹ X̂ D⁻¹.
     let xs = hamiltonian_solution(&as_, &gs, &qs)?;
-    let mut x = Mat::from_fn(n, n, |i, j| xs[(i, j)] / (d[i] * d[j]));
-    symmetrize(&mut x);
-    let gain = |x: &Mat<f64>| llt.solve(b.transpose() * x + nc.transpose());
+    let mut x = Cm::from_fn(n, n, |i, j| xs[(i, j)] / (d[i] * d[j]));
+    x.symmetrize();
+    let gain = |x: &Cm| {
+        // K = R⁻¹ (Bᵀ X + Nᵀ) = L⁻ᵀ L⁻¹ (Bᵀ X + Nᵀ).
+        let rhs = mul_tn(&b, x).add(&nc.t());
+        solve_upper_t(&l, &solve_lower(&l, &rhs))
+    };
     let mut k = gain(&x);
-    let mut res = residual_matrix(a, b, q.as_ref(), nc, &x, &k);
-    let mut rel = relative(a, q.as_ref(), &x, b, nc, &k, &res);
+    let mut res = Residual::new(&a, &b, &q, &nc, &x, &k);
+    let mut rel = res.relative();
 
     // 4. Newton–Kleinman with line search. The residual is formed from the original data (no
     //    cancellation in Q − N R⁻¹ Nᵀ), the Lyapunov equation is solved in the balanced
@@ -190,26 +201,29 @@ pub fn care_with(
         if !(rel > 1e-15) || (it > 0 && rel < 1e-13) {
             break;
         }
-        let acl = a - b * &k;
-        let acl_s = Mat::from_fn(n, n, |i, j| acl[(i, j)] * d[j] / d[i]);
-        let sch = real_schur(&to_colmajor(acl_s.as_ref()), n)?;
+        let acl = a.sub(&mul(&b, &k));
+        let acl_s = Cm::from_fn(n, n, |i, j| acl[(i, j)] * d[j] / d[i]);
+        let sch = real_schur(&acl_s.v, n)?;
         if sch.eigenvalues().iter().any(|e| e.0 >= 0.0) {
             break; // Newton–Kleinman needs a stabilising iterate
         }
-        let neg_res_s = Mat::from_fn(n, n, |i, j| -res[(i, j)] * d[i] * d[j]);
-        let delta_s = match lyap::lyapunov(&sch, neg_res_s.as_ref()) {
-            Ok(dx) => dx,
-            Err(_) => break,
-        };
-        let delta = Mat::from_fn(n, n, |i, j| delta_s[(i, j)] / (d[i] * d[j]));
-        let bd = bh.transpose() * &delta; // B̂ᵀ Δ, so Δ G Δ = (B̂ᵀΔ)ᵀ (B̂ᵀΔ)
-        let v = bd.transpose() * &bd;
-        let t = line_search(&res, &v);
-        let mut x_new = &x + &delta * t;
-        symmetrize(&mut x_new);
+        let mut delta = Cm::from_fn(n, n, |i, j| -res.res[(i, j)] * d[i] * d[j]);
+        if lyap::lyapunov_in_place(&sch, &mut delta.v).is_err() {
+            break;
+        }
+        for j in 0..n {
+            for i in 0..n {
+                delta[(i, j)] /= d[i] * d[j];
+            }
+        }
+        let bd = mul_tn(&bh, &delta); // B̂ᵀ Δ, so Δ G Δ = (B̂ᵀΔ)ᵀ (B̂ᵀΔ)
+        let v = mul_tn(&bd, &bd);
+        let t = line_search(&res.res, &v);
+        let mut x_new = Cm::from_fn(n, n, |i, j| x[(i, j)] + delta[(i, j)] * t);
+        x_new.symmetrize();
         let k_new = gain(&x_new);
-        let res_new = residual_matrix(a, b, q.as_ref(), nc, &x_new, &k_new);
-        let rel_new = relative(a, q.as_ref(), &x_new, b, nc, &k_new, &res_new);
+        let res_new = Residual::new(&a, &b, &q, &nc, &x_new, &k_new);
+        let rel_new = res_new.relative();
         if !(rel_new < rel) {
             break;
         }
@@ -219,21 +233,21 @@ pub fn care_with(
         res = res_new;
         rel = rel_new;
     }
-    if !all_finite(x.as_ref()) {
+    if !x.all_finite() {
         return Err(CareError::NotFinite("X"));
     }
-    if !all_finite(k.as_ref()) {
+    if !k.all_finite() {
         return Err(CareError::NotFinite("K"));
     }
     // 5. Checks in the original data.
-    let acl = a - b * &k;
-    let poles = real_schur(&to_colmajor(acl.as_ref()), n)?.eigenvalues();
+    let acl = a.sub(&mul(&b, &k));
+    let poles = eigenvalues_only(&acl.v, n)?;
     let max_re = poles.iter().map(|p| p.0).fold(f64::NEG_INFINITY, f64::max);
     if max_re >= 0.0 {
         return Err(CareError::Unstable(max_re));
     }
     let residual = rel;
-    let floor = rounding_floor(a, b, q.as_ref(), nc, &x, &k);
+    let floor = rounding_floor(&a, &b, &q, &nc, &x, &k, res.den);
     // The residual cannot be evaluated below its rounding floor in float64: a solution at
     // that floor is as accurate as the data allow.
     let tol = opt.tolerance.max(100.0 * floor);
@@ -241,8 +255,8 @@ pub fn care_with(
         return Err(CareError::Residual(residual, tol));
     }
     Ok(CareSolution {
-        x,
-        k,
+        x: x.to_mat(),
+        k: k.to_mat(),
         closed_loop_poles: poles,
         residual,
         residual_floor: floor,
@@ -339,9 +353,9 @@ fn check_r(r: &Mat<f64>) -> Result<(), CareError> {
 }
 
 /// Solves L Y = B for lower-triangular L.
-fn solve_lower(l: &Mat<f64>, b: MatRef<'_, f64>) -> Mat<f64> {
-    let (m, c) = (l.nrows(), b.ncols());
-    let mut y = b.to_owned();
+fn solve_lower(l: &Cm, b: &Cm) -> Cm {
+    let (m, c) = (l.r, b.c);
+    let mut y = b.clone();
     for col in 0..c {
         for i in 0..m {
             let mut s = y[(i, col)];
@@ -354,24 +368,42 @@ fn solve_lower(l: &Mat<f64>, b: MatRef<'_, f64>) -> Mat<f64> {
     y
 }
 
+/// Solves Lᵀ Y = B for lower-triangular L.
+fn solve_upper_t(l: &Cm, b: &Cm) -> Cm {
+    let (m, c) = (l.r, b.c);
+    let mut y = b.clone();
+    for col in 0..c {
+        for i in (0..m).rev() {
+            let mut s = y[(i, col)];
+            for k in i + 1..m {
+                s -= l[(k, i)] * y[(k, col)];
+            }
+            y[(i, col)] = s / l[(i, i)];
+        }
+    }
+    y
+}
+
 /// Symplectic diagonal balancing (powers of two) of H = [[Â, −G], [−Q̂, −Âᵀ]]: scaling d_i
 /// by f multiplies Â's column i and Q̂'s row/column i by f and divides Â's row i and G's
 /// row/column i by f; iterate until the two sides balance (Parlett–Reinsch, Benner 2001).
-fn symplectic_balance(a: &Mat<f64>, g: &Mat<f64>, q: &Mat<f64>) -> Vec<f64> {
-    let n = a.nrows();
+fn symplectic_balance(a: &Cm, g: &Cm, q: &Cm) -> Vec<f64> {
+    let n = a.r;
     let mut d = vec![1.0f64; n];
     for _sweep in 0..60 {
         let mut changed = false;
         for i in 0..n {
             let mut c = 0.0; // scales with f
             let mut r = 0.0; // scales with 1/f
+            let di = d[i];
             for j in 0..n {
+                let dj = d[j];
                 if j != i {
-                    c += (a[(j, i)] * d[i] / d[j]).abs();
-                    r += (a[(i, j)] * d[j] / d[i]).abs();
+                    c += (a[(j, i)] * di / dj).abs();
+                    r += (a[(i, j)] * dj / di).abs();
                 }
-                c += (q[(j, i)] * d[i] * d[j]).abs();
-                r += (g[(i, j)] / (d[i] * d[j])).abs();
+                c += (q[(j, i)] * di * dj).abs();
+                r += (g[(i, j)] / (di * dj)).abs();
             }
             if c == 0.0 || r == 0.0 || !c.is_finite() || !r.is_finite() {
                 continue;
@@ -395,18 +427,18 @@ fn symplectic_balance(a: &Mat<f64>, g: &Mat<f64>, q: &Mat<f64>) -> Vec<f64> {
 }
 
 /// X = U₂₁ U₁₁⁻¹ from the ordered real Schur form of the Hamiltonian.
-fn hamiltonian_solution(a: &Mat<f64>, g: &Mat<f64>, q: &Mat<f64>) -> Result<Mat<f64>, CareError> {
-    let n = a.nrows();
+fn hamiltonian_solution(a: &Cm, g: &Cm, q: &Cm) -> Result<Cm, CareError> {
+    let n = a.r;
     let nn = 2 * n;
-    let h = Mat::from_fn(nn, nn, |i, j| match (i < n, j < n) {
+    let h = Cm::from_fn(nn, nn, |i, j| match (i < n, j < n) {
         (true, true) => a[(i, j)],
         (true, false) => -g[(i, j - n)],
         (false, true) => -q[(i - n, j)],
         (false, false) => -a[(j - n, i - n)],
     });
-    let mut sch = real_schur(&to_colmajor(h.as_ref()), nn)?;
+    let mut sch = real_schur(&h.v, nn)?;
     let ev = sch.eigenvalues();
-    let hnorm = fro(h.as_ref());
+    let hnorm = h.fro();
     let min_re = ev.iter().map(|e| e.0.abs()).fold(f64::INFINITY, f64::min);
     let stable = ev.iter().filter(|e| e.0 < 0.0).count();
     if stable != n || min_re <= 1e2 * nn as f64 * f64::EPSILON * hnorm {
@@ -424,78 +456,149 @@ fn hamiltonian_solution(a: &Mat<f64>, g: &Mat<f64>, q: &Mat<f64>) -> Result<Mat<
             min_re,
         });
     }
-    let z = from_colmajor(&sch.z, nn, nn);
-    let u11 = z.as_ref().submatrix(0, 0, n, n).to_owned();
-    let u21 = z.as_ref().submatrix(n, 0, n, n).to_owned();
-    let lu = u11.partial_piv_lu();
+    let z = &sch.z;
+    let u11 = Cm::from_fn(n, n, |i, j| z[i + j * nn]);
+    let u21 = Cm::from_fn(n, n, |i, j| z[(i + n) + j * nn]);
+    let lu = Lu::new(&u11);
     let inv = lu.inverse();
-    let rcond = 1.0 / (norm1(&u11) * norm1(&inv));
-    if !(rcond > 1e3 * f64::EPSILON) || !all_finite(inv.as_ref()) {
+    let rcond = 1.0 / (u11.norm1() * inv.norm1());
+    if !(rcond > 1e3 * f64::EPSILON) || !inv.all_finite() {
         let rcond = if rcond.is_finite() { rcond } else { 0.0 };
         return Err(CareError::NotStabilizable(rcond));
     }
     // X U₁₁ = U₂₁  ⇔  U₁₁ᵀ Xᵀ = U₂₁ᵀ.
-    let xt = lu.solve_transpose(u21.transpose());
-    let mut x = xt.transpose().to_owned();
-    symmetrize(&mut x);
-    if !all_finite(x.as_ref()) {
+    let mut x = lu.solve_transpose(&u21.t()).t();
+    x.symmetrize();
+    if !x.all_finite() {
         return Err(CareError::NotFinite("X"));
     }
     Ok(x)
 }
 
-/// 1-norm; NaN if any entry is NaN (so a singular inverse cannot pass a condition check).
-fn norm1(m: &Mat<f64>) -> f64 {
-    let mut best = 0.0f64;
-    for j in 0..m.ncols() {
-        let s: f64 = (0..m.nrows()).map(|i| m[(i, j)].abs()).sum();
-        if s.is_nan() {
-            return f64::NAN;
+/// LU factorisation with partial pivoting, P A = L U (L unit lower, both stored in `lu`).
+struct Lu {
+    lu: Cm,
+    perm: Vec<usize>,
+}
+
+impl Lu {
+    fn new(a: &Cm) -> Lu {
+        let n = a.r;
+        let mut lu = a.clone();
+        let mut perm: Vec<usize> = (0..n).collect();
+        for k in 0..n {
+            let mut p = k;
+            let mut best = lu[(k, k)].abs();
+            for i in k + 1..n {
+                if lu[(i, k)].abs() > best {
+                    best = lu[(i, k)].abs();
+                    p = i;
+                }
+            }
+            if p != k {
+                perm.swap(p, k);
+                for j in 0..n {
+                    let t = lu[(p, j)];
+                    lu[(p, j)] = lu[(k, j)];
+                    lu[(k, j)] = t;
+                }
+            }
+            let piv = lu[(k, k)];
+            if piv == 0.0 {
+                continue; // singular: the inverse becomes non-finite and is rejected
+            }
+            for i in k + 1..n {
+                lu[(i, k)] /= piv;
+            }
+            for j in k + 1..n {
+                let f = lu[(k, j)];
+                if f != 0.0 {
+                    let (head, tail) = lu.v.split_at_mut(j * n);
+                    let lcol = &head[k * n + k + 1..k * n + n];
+                    axpy(-f, lcol, &mut tail[k + 1..n]);
+                }
+            }
         }
-        best = best.max(s);
+        Lu { lu, perm }
     }
-    best
+
+    /// A⁻¹, column by column from A A⁻¹ = I.
+    fn inverse(&self) -> Cm {
+        let n = self.lu.r;
+        let mut e = Cm::zeros(n, n);
+        for (i, &p) in self.perm.iter().enumerate() {
+            e[(i, p)] = 1.0; // P I
+        }
+        for c in 0..n {
+            let col = &mut e.v[c * n..(c + 1) * n];
+            // L y = P e_c, then U x = y.
+            for k in 0..n {
+                let yk = col[k];
+                for i in k + 1..n {
+                    col[i] -= self.lu[(i, k)] * yk;
+                }
+            }
+            for k in (0..n).rev() {
+                col[k] /= self.lu[(k, k)];
+                let xk = col[k];
+                for i in 0..k {
+                    col[i] -= self.lu[(i, k)] * xk;
+                }
+            }
+        }
+        e
+    }
+
+    /// Solves Aᵀ Y = B: Uᵀ Lᵀ P Y = B.
+    fn solve_transpose(&self, b: &Cm) -> Cm {
+        let n = self.lu.r;
+        let mut y = Cm::zeros(n, b.c);
+        let mut w = vec![0.0; n];
+        for c in 0..b.c {
+            w.copy_from_slice(&b.v[c * n..(c + 1) * n]);
+            // Uᵀ w' = w (forward).
+            for i in 0..n {
+                let s = w[i] - dot(&self.lu.v[i * n..i * n + i], &w[..i]);
+                w[i] = s / self.lu[(i, i)];
+            }
+            // Lᵀ w'' = w' (backward, unit diagonal).
+            for i in (0..n).rev() {
+                let s = dot(&self.lu.v[i * n + i + 1..(i + 1) * n], &w[i + 1..]);
+                w[i] -= s;
+            }
+            // Y = Pᵀ w''.
+            for (i, &p) in self.perm.iter().enumerate() {
+                y[(p, c)] = w[i];
+            }
+        }
+        y
+    }
 }
 
-/// Res(X) = AᵀX + XA − (XB + N) K + Q with K = R⁻¹(BᵀX + Nᵀ), symmetrised.
-fn residual_matrix(
-    a: MatRef<'_, f64>,
-    b: MatRef<'_, f64>,
-    q: MatRef<'_, f64>,
-    nc: MatRef<'_, f64>,
-    x: &Mat<f64>,
-    k: &Mat<f64>,
-) -> Mat<f64> {
-    let ax = a.transpose() * x;
-    let quad = (x * b + nc) * k;
-    let mut r = &ax + ax.transpose() - &quad + q;
-    symmetrize(&mut r);
-    r
+/// Res(X) = AᵀX + XA − (XB + N) K + Q (symmetrised) and the denominator of the relative
+/// residual of NOTES.md, ‖Q‖ + 2‖AᵀX‖ + ‖(XB+N)K‖, from one evaluation of AᵀX and (XB+N)K.
+struct Residual {
+    res: Cm,
+    den: f64,
 }
 
-/// The relative residual of NOTES.md: ‖Res‖ / (‖Q‖ + 2‖AᵀX‖ + ‖(XB+N)K‖).
-fn relative(
-    a: MatRef<'_, f64>,
-    q: MatRef<'_, f64>,
-    x: &Mat<f64>,
-    b: MatRef<'_, f64>,
-    nc: MatRef<'_, f64>,
-    k: &Mat<f64>,
-    res: &Mat<f64>,
-) -> f64 {
-    fro(res.as_ref()) / denominator(a, q, x, b, nc, k)
-}
+impl Residual {
+    fn new(a: &Cm, b: &Cm, q: &Cm, nc: &Cm, x: &Cm, k: &Cm) -> Residual {
+        let n = a.r;
+        let ax = mul_tn(a, x);
+        let quad = mul(&mul(x, b).add(nc), k);
+        let mut res = Cm::from_fn(n, n, |i, j| {
+            ax[(i, j)] + ax[(j, i)] - quad[(i, j)] + q[(i, j)]
+        });
+        res.symmetrize();
+        let den = (q.fro() + 2.0 * ax.fro() + quad.fro()).max(f64::MIN_POSITIVE);
+        Residual { res, den }
+    }
 
-fn denominator(
-    a: MatRef<'_, f64>,
-    q: MatRef<'_, f64>,
-    x: &Mat<f64>,
-    b: MatRef<'_, f64>,
-    nc: MatRef<'_, f64>,
-    k: &Mat<f64>,
-) -> f64 {
-    let den = fro(q) + 2.0 * fro((a.transpose() * x).as_ref()) + fro(((x * b + nc) * k).as_ref());
-    den.max(f64::MIN_POSITIVE)
+    /// ‖Res‖_F / denominator.
+    fn relative(&self) -> f64 {
+        self.res.fro() / self.den
+    }
 }
 
 /// The relative residual of NOTES.md in the original data, for a given X and K.
@@ -507,39 +610,37 @@ pub fn original_residual(
     x: &Mat<f64>,
     k: &Mat<f64>,
 ) -> f64 {
-    let res = residual_matrix(a, b, q, nc, x, k);
-    relative(a, q, x, b, nc, k, &res)
-}
-
-fn abs_mat(m: MatRef<'_, f64>) -> Mat<f64> {
-    Mat::from_fn(m.nrows(), m.ncols(), |i, j| m[(i, j)].abs())
+    let (a, b, q, nc) = (
+        Cm::from_ref(a),
+        Cm::from_ref(b),
+        Cm::from_ref(q),
+        Cm::from_ref(nc),
+    );
+    let (x, k) = (Cm::from_ref(x.as_ref()), Cm::from_ref(k.as_ref()));
+    Residual::new(&a, &b, &q, &nc, &x, &k).relative()
 }
 
 /// eps ‖2|Aᵀ||X| + 2|X||B||K| + |N||K| + |Q|‖_F / denominator.
-fn rounding_floor(
-    a: MatRef<'_, f64>,
-    b: MatRef<'_, f64>,
-    q: MatRef<'_, f64>,
-    nc: MatRef<'_, f64>,
-    x: &Mat<f64>,
-    k: &Mat<f64>,
-) -> f64 {
-    let (aa, ab, an, aq) = (abs_mat(a), abs_mat(b), abs_mat(nc), abs_mat(q));
-    let (ax, ak) = (abs_mat(x.as_ref()), abs_mat(k.as_ref()));
-    let m = aa.transpose() * &ax * 2.0 + &ax * &ab * &ak * 2.0 + &an * &ak + aq;
-    f64::EPSILON * fro(m.as_ref()) / denominator(a, q, x, b, nc, k)
+fn rounding_floor(a: &Cm, b: &Cm, q: &Cm, nc: &Cm, x: &Cm, k: &Cm, den: f64) -> f64 {
+    let (aa, ab, an, aq) = (a.abs(), b.abs(), nc.abs(), q.abs());
+    let (ax, ak) = (x.abs(), k.abs());
+    let t1 = mul_tn(&aa, &ax);
+    let t2 = mul(&mul(&ax, &ab), &ak);
+    let t3 = mul(&an, &ak);
+    let n = a.r;
+    let m = Cm::from_fn(n, n, |i, j| {
+        t1[(i, j)] * 2.0 + t2[(i, j)] * 2.0 + t3[(i, j)] + aq[(i, j)]
+    });
+    f64::EPSILON * m.fro() / den
 }
 
 /// Benner–Byers: t minimising ‖(1−t) F − t² V‖²_F on [0, 2].
-fn line_search(f: &Mat<f64>, v: &Mat<f64>) -> f64 {
-    let n = f.nrows();
+fn line_search(f: &Cm, v: &Cm) -> f64 {
     let (mut alpha, mut beta, mut gamma) = (0.0, 0.0, 0.0);
-    for j in 0..n {
-        for i in 0..n {
-            alpha += f[(i, j)] * f[(i, j)];
-            beta += f[(i, j)] * v[(i, j)];
-            gamma += v[(i, j)] * v[(i, j)];
-        }
+    for (fi, vi) in f.v.iter().zip(&v.v) {
+        alpha += fi * fi;
+        beta += fi * vi;
+        gamma += vi * vi;
     }
     let obj =
         |t: f64| alpha * (1.0 - t).powi(2) - 2.0 * beta * (1.0 - t) * t * t + gamma * t.powi(4);

@@ -3,6 +3,7 @@
 //! The quasi-triangular equation Tᵀ Y + Y T = Zᵀ F Z is solved block by block (LAPACK dtrsyl
 //! is the model), each 1×1/2×2 block pair a Kronecker system of order ≤ 4.
 
+use super::dense::{mul, mul_nt, mul_tn, Cm};
 use super::schur::RealSchur;
 use super::{from_colmajor, to_colmajor, LinalgError};
 use faer::{Mat, MatRef};
@@ -125,6 +126,27 @@ fn solve_small(
         y[perm[k]] = z[k];
     }
     Ok(y)
+}
+
+/// Solves Aᵀ X + X A = F given the real Schur form of A, in place of the column-major F
+/// (n×n): F ← Zᵀ F Z, the quasi-triangular solve, F ← Z Y Zᵀ.
+pub fn lyapunov_in_place(schur: &RealSchur, f: &mut [f64]) -> Result<(), LinalgError> {
+    let n = schur.n;
+    let z = Cm {
+        r: n,
+        c: n,
+        v: schur.z.clone(),
+    };
+    let fm = Cm {
+        r: n,
+        c: n,
+        v: f.to_vec(),
+    };
+    let mut ft = mul_tn(&z, &mul(&fm, &z));
+    solve_quasi_triangular(&schur.t, n, &mut ft.v)?;
+    let y = mul_nt(&mul(&z, &ft), &z);
+    f.copy_from_slice(&y.v);
+    Ok(())
 }
 
 /// Solves Aᵀ X + X A = F given the real Schur form of A.

@@ -2,6 +2,7 @@
 //! form (`schur`), quasi-triangular Sylvester/Lyapunov solves (`lyap`) and the matrix
 //! exponential (`expm`). Small helpers for faer matrices live here too.
 
+pub mod dense;
 pub mod expm;
 pub mod lyap;
 pub mod schur;

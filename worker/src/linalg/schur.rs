@@ -25,6 +25,8 @@
 //! deflation), so there are no infinite loops either.
 #![allow(clippy::needless_range_loop)]
 
+use super::dense::{axpy, dot};
+
 /// `dlamch('P')`: relative machine precision times the base (2^-52).
 const ULP: f64 = f64::EPSILON;
 /// `dlamch('E')`: unit roundoff (2^-53).
@@ -249,39 +251,6 @@ fn larfx_left(m: &mut [f64], ld: usize, r0: usize, c0: usize, ncols: usize, v: &
         let col = &mut m[j * ld + r0..j * ld + r0 + v.len()];
         let s = dot(col, v) * tau;
         axpy(-s, v, col);
-    }
-}
-
-/// `xᵀ y` with four interleaved partial sums (vectorisable; a fixed summation order, so the
-/// result is deterministic). `y` must be at least as long as `x`.
-#[inline]
-pub(crate) fn dot(x: &[f64], y: &[f64]) -> f64 {
-    let len = x.len();
-    let y = &y[..len];
-    let mut acc = [0.0f64; 4];
-    let body = len - len % 4;
-    let mut i = 0;
-    while i < body {
-        acc[0] += x[i] * y[i];
-        acc[1] += x[i + 1] * y[i + 1];
-        acc[2] += x[i + 2] * y[i + 2];
-        acc[3] += x[i + 3] * y[i + 3];
-        i += 4;
-    }
-    let mut s = (acc[0] + acc[2]) + (acc[1] + acc[3]);
-    for k in body..len {
-        s += x[k] * y[k];
-    }
-    s
-}
-
-/// `y ← y + alpha x` over `x.len()` entries.
-#[inline]
-pub(crate) fn axpy(alpha: f64, x: &[f64], y: &mut [f64]) {
-    let len = x.len();
-    let y = &mut y[..len];
-    for i in 0..len {
-        y[i] += alpha * x[i];
     }
 }
 
