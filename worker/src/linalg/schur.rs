@@ -147,6 +147,22 @@ fn larfg(alpha: f64, x: &mut [f64]) -> (f64, f64) {
     if x.is_empty() {
         return (alpha, 0.0);
     }
+    // Fast path (the usual case): ‖(alpha, x)‖ from one square root when neither the sum of
+    // squares nor alpha² can overflow or underflow; otherwise LAPACK's scaled computation.
+    {
+        const SAFE_LO: f64 = f64::MIN_POSITIVE / f64::EPSILON * 64.0;
+        const HI: f64 = 3.273390607896142e150; // 2^500
+        const LO: f64 = 3.054936363499605e-151; // 2^-500
+        let ssq = dot(x, x);
+        let aa = alpha.abs();
+        if (SAFE_LO..HI).contains(&ssq) && aa < HI && (aa > LO || aa == 0.0) {
+            let beta = -sign((alpha * alpha + ssq).sqrt(), alpha);
+            let tau = (beta - alpha) / beta;
+            let scal = 1.0 / (alpha - beta);
+            x.iter_mut().for_each(|v| *v *= scal);
+            return (beta, tau);
+        }
+    }
     let mut xnorm = nrm2(x);
     if xnorm == 0.0 {
         return (alpha, 0.0);
