@@ -3,7 +3,7 @@
 //! The quasi-triangular equation Tᵀ Y + Y T = Zᵀ F Z is solved block by block (LAPACK dtrsyl
 //! is the model), each 1×1/2×2 block pair a Kronecker system of order ≤ 4.
 
-use super::dense::{mul, mul_nt, mul_tn, Cm};
+use super::dense::{dot, mul, mul_nt, mul_tn, Cm};
 use super::schur::RealSchur;
 use super::{from_colmajor, to_colmajor, LinalgError};
 use faer::{Mat, MatRef};
@@ -74,6 +74,56 @@ pub fn solve_quasi_triangular(t: &[f64], n: usize, f: &mut [f64]) -> Result<(), 
     Ok(())
 }
 
+/// [`solve_quasi_triangular`] for symmetric F (Y is then symmetric): only the blocks on and
+/// above the diagonal are solved, each mirrored at once, so that both sums of the right-hand
+/// side run over contiguous columns. About half the work; Y is exactly symmetric.
+pub fn solve_quasi_triangular_sym(t: &[f64], n: usize, f: &mut [f64]) -> Result<(), LinalgError> {
+    let bl = blocks(t, n);
+    let tt = |i: usize, j: usize| t[i + j * n];
+    let scale = t
+        .iter()
+        .fold(0.0f64, |m, v| m.max(v.abs()))
+        .max(f64::MIN_POSITIVE);
+    for (kb, &(k0, p)) in bl.iter().enumerate() {
+        for &(l0, q) in &bl[kb..] {
+            // rhs = F_kl − Σ_{i<k0} T_{i,k}ᵀ Y_{i,l} − Σ_{j<l0} Y_{k,j} T_{j,l}, with
+            // Y_{k,j} = Y_{j,k}ᵀ read from column k (solved or mirrored already).
+            let mut rhs = [0.0f64; 4];
+            for a in 0..p {
+                for b in 0..q {
+                    let (r, c) = (k0 + a, l0 + b);
+                    let s = f[r + c * n]
+                        - dot(&t[r * n..r * n + k0], &f[c * n..c * n + k0])
+                        - dot(&f[r * n..r * n + l0], &t[c * n..c * n + l0]);
+                    rhs[a + b * p] = s;
+                }
+            }
+            let m = p * q;
+            let mut mat = [[0.0f64; 4]; 4];
+            for b in 0..q {
+                for a in 0..p {
+                    let row = a + b * p;
+                    for a2 in 0..p {
+                        mat[row][a2 + b * p] += tt(k0 + a2, k0 + a);
+                    }
+                    for b2 in 0..q {
+                        mat[row][a + b2 * p] += tt(l0 + b2, l0 + b);
+                    }
+                }
+            }
+            let y = solve_small(&mut mat, &mut rhs, m, scale)?;
+            for a in 0..p {
+                for b in 0..q {
+                    let v = y[a + b * p];
+                    f[(k0 + a) + (l0 + b) * n] = v;
+                    f[(l0 + b) + (k0 + a) * n] = v;
+                }
+            }
+        }
+    }
+    Ok(())
+}
+
 /// Gaussian elimination with complete pivoting on an m×m system (m ≤ 4).
 fn solve_small(
     mat: &mut [[f64; 4]; 4],
@@ -128,8 +178,8 @@ fn solve_small(
     Ok(y)
 }
 
-/// Solves Aᵀ X + X A = F given the real Schur form of A, in place of the column-major F
-/// (n×n): F ← Zᵀ F Z, the quasi-triangular solve, F ← Z Y Zᵀ.
+/// Solves Aᵀ X + X A = F for symmetric F given the real Schur form of A, in place of the
+/// column-major F (n×n): F ← Zᵀ F Z, the symmetric quasi-triangular solve, F ← Z Y Zᵀ (symmetrised).
 pub fn lyapunov_in_place(schur: &RealSchur, f: &mut [f64]) -> Result<(), LinalgError> {
     let n = schur.n;
     let z = Cm {
@@ -143,8 +193,10 @@ pub fn lyapunov_in_place(schur: &RealSchur, f: &mut [f64]) -> Result<(), LinalgE
         v: f.to_vec(),
     };
     let mut ft = mul_tn(&z, &mul(&fm, &z));
-    solve_quasi_triangular(&schur.t, n, &mut ft.v)?;
-    let y = mul_nt(&mul(&z, &ft), &z);
+    ft.symmetrize();
+    solve_quasi_triangular_sym(&schur.t, n, &mut ft.v)?;
+    let mut y = mul_nt(&mul(&z, &ft), &z);
+    y.symmetrize();
     f.copy_from_slice(&y.v);
     Ok(())
 }
@@ -191,6 +243,38 @@ mod tests {
             );
             let asym = (&x - x.transpose()).norm_l2();
             assert!(asym < 1e-12 * x.norm_l2(), "n={n}");
+        }
+    }
+
+    #[test]
+    fn symmetric_solver_matches_the_general_one() {
+        let mut s = 17u64;
+        for n in [1usize, 2, 3, 6, 13, 22] {
+            // Stable, with complex pairs (rotation blocks) and a wide spread of rates.
+            let a = Mat::from_fn(n, n, |i, j| {
+                lcg(&mut s)
+                    + if i == j {
+                        -(1.0 + i as f64).powi(3)
+                    } else if j == i + 1 && i % 3 == 0 {
+                        5.0 * (1.0 + i as f64)
+                    } else if i == j + 1 && j % 3 == 0 {
+                        -5.0 * (1.0 + j as f64)
+                    } else {
+                        0.0
+                    }
+            });
+            let q = Mat::from_fn(n, n, |_, _| lcg(&mut s));
+            let q = &q + q.transpose();
+            let sch = real_schur(&to_colmajor(a.as_ref()), n).unwrap();
+            let general = lyapunov(&sch, q.as_ref()).unwrap();
+            let mut fv = to_colmajor(q.as_ref());
+            lyapunov_in_place(&sch, &mut fv).unwrap();
+            let sym = from_colmajor(&fv, n, n);
+            let e = (&sym - &general).norm_l2();
+            assert!(e < 1e-13 * general.norm_l2().max(1.0), "n={n}: {e:e}");
+            assert_eq!(sym, sym.transpose(), "n={n}: exactly symmetric");
+            let r = a.transpose() * &sym + &sym * &a - &q;
+            assert!(r.norm_l2() < 1e-12 * q.norm_l2(), "n={n}: {}", r.norm_l2());
         }
     }
 
