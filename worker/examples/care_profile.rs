@@ -19,24 +19,33 @@ fn main() {
     let w = bryson_for(&cfg).unwrap();
     let (q, r, n) = st.design.weighting(&w);
     let plant = &st.plant;
-    let t0 = std::time::Instant::now();
+    // Batches of 50 solves: the median and the fastest batch (the VM is noisy).
     let mut steps = 0;
     let mut res = 0.0;
-    for _ in 0..reps {
-        let s = hmas::riccati::care(
-            black_box(plant.a.as_ref()),
-            plant.b_u.as_ref(),
-            q.as_ref(),
-            r.as_ref(),
-            Some(n.as_ref()),
-        )
-        .unwrap();
-        steps = s.newton_steps;
-        res = s.residual;
+    let mut batches = Vec::new();
+    let mut done = 0;
+    while done < reps {
+        let len = 50.min(reps - done);
+        let t0 = std::time::Instant::now();
+        for _ in 0..len {
+            let s = hmas::riccati::care(
+                black_box(plant.a.as_ref()),
+                plant.b_u.as_ref(),
+                q.as_ref(),
+                r.as_ref(),
+                Some(n.as_ref()),
+            )
+            .unwrap();
+            steps = s.newton_steps;
+            res = s.residual;
+        }
+        batches.push(t0.elapsed().as_secs_f64() * 1e6 / len as f64);
+        done += len;
     }
-    let dt = t0.elapsed();
+    batches.sort_by(|a, b| a.total_cmp(b));
     println!(
-        "{reps} solves, {:.1} µs each; newton steps {steps}, residual {res:.3e}",
-        dt.as_secs_f64() * 1e6 / reps as f64
+        "{reps} solves: median {:.1} µs, fastest batch {:.1} µs; newton steps {steps}, residual {res:.3e}",
+        batches[batches.len() / 2],
+        batches[0]
     );
 }
