@@ -452,3 +452,36 @@ fn mismatched_remote_workers_are_refused_and_the_run_goes_on() {
         .unwrap_or_else(|| panic!("no remote share: {summary}"));
     assert!(remote > 0, "{summary}");
 }
+
+#[test]
+fn hung_remote_worker_is_evicted_and_changes_nothing() {
+    let base = temp_dir("nats-hung");
+    let reference = local_reference(&base);
+    let net = Net::new(&base, 3);
+    // Worker 1 keeps heartbeating but stops answering after 30 evaluations.
+    let mut hung = net.worker(1, &base.join("hung.log"), &["--hang-after", "30"]);
+    let mut good = net.worker(2, &base.join("good.log"), &[]);
+    let dir = base.join("remote");
+    let o = net
+        .command(0, &bin("hmas"))
+        .args(["run", "--out", dir.to_str().unwrap(), "--workers", "0"])
+        .args(["--nats", &net.server.url, "--eval-timeout", "1"])
+        .args(SMALL)
+        .env("HMAS_NATS_USER", COORDINATOR.0)
+        .env("HMAS_NATS_PASSWORD", COORDINATOR.1)
+        .output()
+        .unwrap();
+    let log = stderr(&o);
+    assert!(o.status.success(), "{log}");
+    assert_eq!(log.matches("evicted: no answer for 1s").count(), 1, "{log}");
+    assert_eq!(
+        std::fs::read_to_string(dir.join("best.json")).unwrap(),
+        reference
+    );
+    // The evicted worker learns it from its next heartbeat and leaves (`--once`).
+    let s = wait_with_timeout(&mut hung, Duration::from_secs(20));
+    assert!(s.success());
+    let hung_log = std::fs::read_to_string(base.join("hung.log")).unwrap();
+    assert!(hung_log.contains("dropped this worker"), "{hung_log}");
+    let _ = wait_with_timeout(&mut good, Duration::from_secs(20));
+}

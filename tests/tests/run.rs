@@ -252,3 +252,44 @@ fn ctrl_c_keeps_the_last_generation_and_resumes_identically() {
         reference
     );
 }
+
+#[test]
+fn hung_worker_is_replaced_and_changes_nothing() {
+    use std::os::unix::fs::PermissionsExt;
+    let base = temp_dir("hung");
+    let reference = run_to(&base.join("ref"), "0", &MEDIUM);
+    // The first start of worker 0 hangs (alive, silent) after 40 evaluations; its replacement
+    // and worker 1 behave.
+    let script = base.join("hmas-worker-hangs-once");
+    std::fs::write(
+        &script,
+        format!(
+            "#!/bin/sh\nif [ \"$HMAS_IPC_WORKER_ID\" = 0 ] && mkdir '{}' 2>/dev/null; then\n  \
+             exec '{}' \"$@\" --hang-after 40\nfi\nexec '{}' \"$@\"\n",
+            base.join("hung-once").display(),
+            bin("hmas-worker").display(),
+            bin("hmas-worker").display()
+        ),
+    )
+    .unwrap();
+    std::fs::set_permissions(&script, std::fs::Permissions::from_mode(0o755)).unwrap();
+    let dir = base.join("run");
+    let o = Command::new(bin("hmas"))
+        .args(["run", "--out", dir.to_str().unwrap(), "--workers", "2"])
+        .args(["--eval-timeout", "1"])
+        .args(MEDIUM)
+        .env("HMAS_WORKER_BIN", &script)
+        .output()
+        .unwrap();
+    let err = stderr(&o);
+    assert!(o.status.success(), "{err}");
+    assert!(
+        base.join("hung-once").exists(),
+        "the hanging worker never started"
+    );
+    assert_eq!(err.matches("hung (no answer for 1s)").count(), 1, "{err}");
+    assert_eq!(
+        std::fs::read_to_string(dir.join("best.json")).unwrap(),
+        reference
+    );
+}
