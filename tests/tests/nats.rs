@@ -51,11 +51,82 @@ struct NatsServer {
     log: PathBuf,
 }
 
+/// A test CA and a server certificate for `ip` (ECDSA P-256, two days), made with openssl.
+/// Returns the CA file clients must trust and the server's certificate and key.
+fn make_certs(dir: &Path, ip: &str) -> (PathBuf, PathBuf, PathBuf) {
+    let run = |args: &[&str]| {
+        let o = Command::new("openssl")
+            .args(args)
+            .current_dir(dir)
+            .output()
+            .expect("openssl (Debian package openssl)");
+        assert!(o.status.success(), "openssl {args:?}: {}", stderr(&o));
+    };
+    let ec = [
+        "-newkey",
+        "ec",
+        "-pkeyopt",
+        "ec_paramgen_curve:prime256v1",
+        "-nodes",
+    ];
+    let mut ca = vec!["req", "-x509"];
+    ca.extend_from_slice(&ec);
+    ca.extend_from_slice(&["-keyout", "ca.key", "-out", "ca.pem", "-days", "2"]);
+    ca.extend_from_slice(&["-subj", "/CN=hmas test CA"]);
+    run(&ca);
+    let mut csr = vec!["req"];
+    csr.extend_from_slice(&ec);
+    csr.extend_from_slice(&[
+        "-keyout",
+        "server.key",
+        "-out",
+        "server.csr",
+        "-subj",
+        "/CN=nats",
+    ]);
+    run(&csr);
+    std::fs::write(
+        dir.join("server.ext"),
+        format!("subjectAltName=IP:{ip}\nbasicConstraints=CA:FALSE\nextendedKeyUsage=serverAuth\n"),
+    )
+    .unwrap();
+    run(&[
+        "x509",
+        "-req",
+        "-in",
+        "server.csr",
+        "-CA",
+        "ca.pem",
+        "-CAkey",
+        "ca.key",
+        "-CAcreateserial",
+        "-out",
+        "server.pem",
+        "-days",
+        "2",
+        "-extfile",
+        "server.ext",
+    ]);
+    (
+        dir.join("ca.pem"),
+        dir.join("server.pem"),
+        dir.join("server.key"),
+    )
+}
+
 impl NatsServer {
-    fn start(dir: &Path, addr: &str) -> Self {
+    /// `tls`: the server's certificate and key; clients then need the CA.
+    fn start(dir: &Path, addr: &str, tls: Option<(&Path, &Path)>) -> Self {
         let port = free_port();
         let log = dir.join("nats.log");
-        let child = Command::new(nats_server_binary())
+        let mut cmd = Command::new(nats_server_binary());
+        if let Some((cert, key)) = tls {
+            cmd.args(["--tls", "--tlscert"])
+                .arg(cert)
+                .arg("--tlskey")
+                .arg(key);
+        }
+        let child = cmd
             .arg("-c")
             .arg(deploy_config())
             .args([
@@ -179,10 +250,16 @@ impl Drop for Hosts {
 struct Net {
     hosts: Option<Hosts>,
     server: NatsServer,
+    /// The CA file when the server speaks TLS.
+    ca: Option<PathBuf>,
 }
 
 impl Net {
     fn new(dir: &Path, n_hosts: usize) -> Self {
+        Self::with_tls(dir, n_hosts, false)
+    }
+
+    fn with_tls(dir: &Path, n_hosts: usize, tls: bool) -> Self {
         let hosts = Hosts::create(n_hosts);
         let addr = hosts
             .as_ref()
@@ -195,8 +272,17 @@ impl Net {
                 "network namespaces unavailable (not root?): everything on loopback"
             }
         );
-        let server = NatsServer::start(dir, &addr);
-        Self { hosts, server }
+        let certs = tls.then(|| make_certs(dir, &addr));
+        let server = NatsServer::start(
+            dir,
+            &addr,
+            certs.as_ref().map(|(_, c, k)| (c.as_path(), k.as_path())),
+        );
+        Self {
+            hosts,
+            server,
+            ca: certs.map(|(ca, _, _)| ca),
+        }
     }
 
     fn command(&self, host: usize, program: &Path) -> Command {
@@ -484,4 +570,53 @@ fn hung_remote_worker_is_evicted_and_changes_nothing() {
     let hung_log = std::fs::read_to_string(base.join("hung.log")).unwrap();
     assert!(hung_log.contains("dropped this worker"), "{hung_log}");
     let _ = wait_with_timeout(&mut good, Duration::from_secs(20));
+}
+
+#[test]
+fn tls_is_used_where_configured() {
+    let base = temp_dir("nats-tls");
+    let tiny = ["--population", "8", "--generations", "3"];
+    let dir = base.join("ref");
+    let mut args = vec!["run", "--out", dir.to_str().unwrap(), "--workers", "0"];
+    args.extend_from_slice(&tiny);
+    let o = hmas(&args);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let reference = std::fs::read_to_string(dir.join("best.json")).unwrap();
+    let net = Net::with_tls(&base, 2, true);
+    let ca = net.ca.clone().unwrap();
+    let ca = ca.to_str().unwrap();
+    // Without the CA the server's certificate is not trusted.
+    let untrusted = worker_output(
+        &net,
+        &[
+            ("HMAS_NATS_USER", WORKER.0),
+            ("HMAS_NATS_PASSWORD", WORKER.1),
+        ],
+        &[],
+    );
+    assert_eq!(untrusted.status.code(), Some(5), "{}", stderr(&untrusted));
+    assert!(
+        stderr(&untrusted).contains("certificate"),
+        "{}",
+        stderr(&untrusted)
+    );
+    // With it, a worker and the coordinator run over TLS.
+    let mut w = net.worker(1, &base.join("w.log"), &["--nats-tls-ca", ca]);
+    let run = base.join("tls");
+    let o = net
+        .command(0, &bin("hmas"))
+        .args(["run", "--out", run.to_str().unwrap(), "--workers", "0"])
+        .args(["--nats", &net.server.url, "--nats-tls-ca", ca])
+        .args(tiny)
+        .env("HMAS_NATS_USER", COORDINATOR.0)
+        .env("HMAS_NATS_PASSWORD", COORDINATOR.1)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stderr(&o).contains("remote worker 1000 joined"));
+    assert_eq!(
+        std::fs::read_to_string(run.join("best.json")).unwrap(),
+        reference
+    );
+    let _ = wait_with_timeout(&mut w, Duration::from_secs(20));
 }
