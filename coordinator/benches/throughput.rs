@@ -124,6 +124,9 @@ fn main() {
     if std::env::args().any(|a| a == "--list") {
         return;
     }
+    // As in `hmas` and `hmas-worker`: parallel across candidates, sequential inside one.
+    faer::set_global_parallelism(faer::Par::Seq);
+    iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
     let cfg = Config::default();
     let ev = Arc::new(Evaluator::from_config(&cfg).unwrap());
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);

@@ -157,6 +157,8 @@ enum Kind {
 fn main() {
     // iceoryx2 warns once per process that no config file exists; IOX2_LOG_LEVEL overrides.
     iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
+    // Candidates are evaluated side by side; faer must not split small products across threads.
+    faer::set_global_parallelism(faer::Par::Seq);
     let cli = Cli::parse();
     if let Err(e) = run(cli) {
         eprintln!("hmas: error: {e:#}");

@@ -116,6 +116,9 @@ fn ipc<E: core::fmt::Debug>(what: &'static str) -> impl FnOnce(E) -> WorkerError
 fn main() -> ExitCode {
     // iceoryx2 warns once per process that no config file exists; IOX2_LOG_LEVEL overrides.
     set_log_level_from_env_or(LogLevel::Error);
+    // Parallelism comes from evaluating candidates side by side (one per worker process or
+    // thread); faer splitting a 22×22 product across threads only adds context switches.
+    faer::set_global_parallelism(faer::Par::Seq);
     let args = Args::parse();
     if let Some(url) = args.nats.clone() {
         return remote_main(args, url);
