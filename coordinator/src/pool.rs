@@ -344,6 +344,22 @@ impl Batch {
         }
     }
 
+    /// The next queued candidate that still needs a result (one answered meanwhile, possible
+    /// after a re-dispatch, is skipped).
+    fn next_candidate(&mut self, run_id: u64) -> Option<Candidate> {
+        loop {
+            let index = self.queue.pop_front()?;
+            if self.results[index as usize].is_none() {
+                return Some(Candidate {
+                    run_id,
+                    generation: self.generation,
+                    index,
+                    weights: self.weights[index as usize],
+                });
+            }
+        }
+    }
+
     /// Record an answer; `false` if it is stale, duplicate or does not match its request.
     fn accept(&mut self, run_id: u64, answer: Outcome, index: u32) -> bool {
         let idx = index as usize;
@@ -927,20 +943,10 @@ impl Pool {
                 if slot.state != SlotState::Ready || slot.in_flight.len() >= max {
                     continue;
                 }
-                // skip candidates answered meanwhile (possible after a re-dispatch)
-                let index = loop {
-                    match b.queue.pop_front() {
-                        None => break 'rounds,
-                        Some(ix) if b.results[ix as usize].is_some() => {}
-                        Some(ix) => break ix,
-                    }
+                let Some(candidate) = b.next_candidate(self.run_id) else {
+                    break 'rounds;
                 };
-                let candidate = Candidate {
-                    run_id: self.run_id,
-                    generation: b.generation,
-                    index,
-                    weights: b.weights[index as usize],
-                };
+                let index = candidate.index;
                 let sent = slot
                     .client
                     .loan_uninit()
@@ -977,19 +983,10 @@ impl Pool {
                     if r.in_flight.len() >= r.capacity {
                         continue;
                     }
-                    let index = loop {
-                        match b.queue.pop_front() {
-                            None => break 'rounds,
-                            Some(ix) if b.results[ix as usize].is_some() => {}
-                            Some(ix) => break ix,
-                        }
+                    let Some(candidate) = b.next_candidate(self.run_id) else {
+                        break 'rounds;
                     };
-                    let candidate = Candidate {
-                        run_id: self.run_id,
-                        generation: b.generation,
-                        index,
-                        weights: b.weights[index as usize],
-                    };
+                    let index = candidate.index;
                     if let Err(e) = hub.send(HubCommand::Work {
                         id: r.id,
                         candidate,

@@ -292,6 +292,16 @@ impl Net {
         }
     }
 
+    /// `hmas <args> --nats URL` in host 0 with the coordinator's credentials.
+    fn coordinator(&self, args: &[&str]) -> Command {
+        let mut c = self.command(0, &bin("hmas"));
+        c.args(args)
+            .args(["--nats", &self.server.url])
+            .env("HMAS_NATS_USER", COORDINATOR.0)
+            .env("HMAS_NATS_PASSWORD", COORDINATOR.1);
+        c
+    }
+
     fn worker(&self, host: usize, log: &Path, extra: &[&str]) -> Child {
         self.command(host, &bin("hmas-worker"))
             .args(["--nats", &self.server.url, "--threads", "1", "--once"])
@@ -344,12 +354,9 @@ fn remote_workers_over_nats_match_a_local_run_after_one_is_killed() {
     let dir = base.join("remote");
     let coord_log = base.join("coordinator.log");
     let mut coord = net
-        .command(0, &bin("hmas"))
-        .args(["run", "--out", dir.to_str().unwrap(), "--workers", "0"])
-        .args(["--nats", &net.server.url, "--heartbeat-timeout", "1"])
+        .coordinator(&["run", "--out", dir.to_str().unwrap(), "--workers", "0"])
+        .args(["--heartbeat-timeout", "1"])
         .args(SMALL)
-        .env("HMAS_NATS_USER", COORDINATOR.0)
-        .env("HMAS_NATS_PASSWORD", COORDINATOR.1)
         .stdout(Stdio::null())
         .stderr(std::fs::File::create(&coord_log).unwrap())
         .spawn()
@@ -444,8 +451,7 @@ fn wrong_credentials_are_refused_and_logged() {
     // Right password, wrong role: the server's permissions stop a worker account from acting as
     // the coordinator, and the coordinator says why instead of waiting forever.
     let o = net
-        .command(0, &bin("hmas"))
-        .args(["run", "--workers", "0", "--nats", &net.server.url])
+        .coordinator(&["run", "--workers", "0"])
         .args(["--out", base.join("role").to_str().unwrap()])
         .env("HMAS_NATS_USER", WORKER.0)
         .env("HMAS_NATS_PASSWORD", WORKER.1)
@@ -455,8 +461,7 @@ fn wrong_credentials_are_refused_and_logged() {
     assert!(stderr(&o).contains("denied a subject"), "{}", stderr(&o));
     // The coordinator with a wrong password fails at once and names the server.
     let o = net
-        .command(0, &bin("hmas"))
-        .args(["run", "--workers", "0", "--nats", &net.server.url])
+        .coordinator(&["run", "--workers", "0"])
         .args(["--out", base.join("r").to_str().unwrap()])
         .env("HMAS_NATS_USER", COORDINATOR.0)
         .env("HMAS_NATS_PASSWORD", "guess")
@@ -497,12 +502,8 @@ fn mismatched_remote_workers_are_refused_and_the_run_goes_on() {
     let coord_log = base.join("coordinator.log");
     // One local worker plus remote ones: the good remote worker shares the work.
     let mut coord = net
-        .command(0, &bin("hmas"))
-        .args(["run", "--out", dir.to_str().unwrap(), "--workers", "1"])
-        .args(["--nats", &net.server.url])
+        .coordinator(&["run", "--out", dir.to_str().unwrap(), "--workers", "1"])
         .args(SMALL)
-        .env("HMAS_NATS_USER", COORDINATOR.0)
-        .env("HMAS_NATS_PASSWORD", COORDINATOR.1)
         .stdout(Stdio::null())
         .stderr(std::fs::File::create(&coord_log).unwrap())
         .spawn()
@@ -549,12 +550,9 @@ fn hung_remote_worker_is_evicted_and_changes_nothing() {
     let mut good = net.worker(2, &base.join("good.log"), &[]);
     let dir = base.join("remote");
     let o = net
-        .command(0, &bin("hmas"))
-        .args(["run", "--out", dir.to_str().unwrap(), "--workers", "0"])
-        .args(["--nats", &net.server.url, "--eval-timeout", "1"])
+        .coordinator(&["run", "--out", dir.to_str().unwrap(), "--workers", "0"])
+        .args(["--eval-timeout", "1"])
         .args(SMALL)
-        .env("HMAS_NATS_USER", COORDINATOR.0)
-        .env("HMAS_NATS_PASSWORD", COORDINATOR.1)
         .output()
         .unwrap();
     let log = stderr(&o);
@@ -604,12 +602,9 @@ fn tls_is_used_where_configured() {
     let mut w = net.worker(1, &base.join("w.log"), &["--nats-tls-ca", ca]);
     let run = base.join("tls");
     let o = net
-        .command(0, &bin("hmas"))
-        .args(["run", "--out", run.to_str().unwrap(), "--workers", "0"])
-        .args(["--nats", &net.server.url, "--nats-tls-ca", ca])
+        .coordinator(&["run", "--out", run.to_str().unwrap(), "--workers", "0"])
+        .args(["--nats-tls-ca", ca])
         .args(tiny)
-        .env("HMAS_NATS_USER", COORDINATOR.0)
-        .env("HMAS_NATS_PASSWORD", COORDINATOR.1)
         .output()
         .unwrap();
     assert!(o.status.success(), "{}", stderr(&o));
