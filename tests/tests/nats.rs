@@ -278,10 +278,50 @@ impl Net {
             &addr,
             certs.as_ref().map(|(_, c, k)| (c.as_path(), k.as_path())),
         );
-        Self {
+        let net = Self {
             hosts,
             server,
             ca: certs.map(|(ca, _, _)| ca),
+        };
+        net.wait_until_reachable(n_hosts);
+        net
+    }
+
+    /// Every host reaches the server (a fresh veth may need a moment before it carries traffic);
+    /// if one never does, say what the network looks like.
+    fn wait_until_reachable(&self, n_hosts: usize) {
+        let Some(hosts) = &self.hosts else { return };
+        let target = self
+            .server
+            .url
+            .trim_start_matches("nats://")
+            .replace(':', "/");
+        for k in 0..n_hosts {
+            let t0 = Instant::now();
+            loop {
+                let ok = hosts
+                    .command(k, Path::new("/bin/bash"))
+                    .args(["-c", &format!("exec 3<>/dev/tcp/{target}")])
+                    .stderr(Stdio::null())
+                    .status()
+                    .is_ok_and(|s| s.success());
+                if ok {
+                    break;
+                }
+                if t0.elapsed() > Duration::from_secs(10) {
+                    let show = |args: &[&str]| {
+                        let o = Command::new("ip").args(args).output().unwrap();
+                        String::from_utf8_lossy(&o.stdout).into_owned()
+                    };
+                    panic!(
+                        "host {k} ({}) cannot reach {target}:\n{}\n{}",
+                        hosts.names[k],
+                        show(&["-br", "addr"]),
+                        show(&["-n", &hosts.names[k], "-br", "addr"])
+                    );
+                }
+                std::thread::sleep(Duration::from_millis(50));
+            }
         }
     }
 
@@ -355,7 +395,7 @@ fn remote_workers_over_nats_match_a_local_run_after_one_is_killed() {
     let coord_log = base.join("coordinator.log");
     let mut coord = net
         .coordinator(&["run", "--out", dir.to_str().unwrap(), "--workers", "0"])
-        .args(["--heartbeat-timeout", "1"])
+        .args(["--heartbeat-timeout", "2"])
         .args(SMALL)
         .stdout(Stdio::null())
         .stderr(std::fs::File::create(&coord_log).unwrap())
@@ -369,7 +409,12 @@ fn remote_workers_over_nats_match_a_local_run_after_one_is_killed() {
             "no progress: {}",
             std::fs::read_to_string(&coord_log).unwrap_or_default()
         );
-        assert!(coord.try_wait().unwrap().is_none(), "run ended too early");
+        if let Some(status) = coord.try_wait().unwrap() {
+            panic!(
+                "run ended ({status}) before generation 4: {}",
+                std::fs::read_to_string(&coord_log).unwrap_or_default()
+            );
+        }
         std::thread::sleep(Duration::from_millis(5));
     }
     w1.kill().unwrap();
@@ -551,13 +596,13 @@ fn hung_remote_worker_is_evicted_and_changes_nothing() {
     let dir = base.join("remote");
     let o = net
         .coordinator(&["run", "--out", dir.to_str().unwrap(), "--workers", "0"])
-        .args(["--eval-timeout", "1"])
+        .args(["--eval-timeout", "2"])
         .args(SMALL)
         .output()
         .unwrap();
     let log = stderr(&o);
     assert!(o.status.success(), "{log}");
-    assert_eq!(log.matches("evicted: no answer for 1s").count(), 1, "{log}");
+    assert_eq!(log.matches("evicted: no answer for 2s").count(), 1, "{log}");
     assert_eq!(
         std::fs::read_to_string(dir.join("best.json")).unwrap(),
         reference
