@@ -360,6 +360,18 @@ impl Batch {
         }
     }
 
+    /// [`Batch::give_back`] for a lost remote worker: up to `threads` of its candidates ran.
+    fn give_back_remote(
+        &mut self,
+        r: &Remote,
+        max_attempts: u32,
+        run_id: u64,
+        stats: &mut PoolStats,
+    ) {
+        let indices: Vec<u32> = r.in_flight.iter().map(|f| f.0).collect();
+        self.give_back(&indices, r.threads, max_attempts, run_id, stats);
+    }
+
     /// Record an answer; `false` if it is stale, duplicate or does not match its request.
     fn accept(&mut self, run_id: u64, answer: Outcome, index: u32) -> bool {
         let idx = index as usize;
@@ -1102,10 +1114,8 @@ impl Pool {
                             r.in_flight.len()
                         );
                         if let Some(b) = batch.as_deref_mut() {
-                            let indices: Vec<u32> = r.in_flight.iter().map(|f| f.0).collect();
-                            b.give_back(
-                                &indices,
-                                r.threads,
+                            b.give_back_remote(
+                                &r,
                                 self.cfg.max_attempts,
                                 self.run_id,
                                 &mut self.stats,
@@ -1159,14 +1169,7 @@ impl Pool {
             );
             hub.send(HubCommand::Evict { id: r.id })?;
             if let Some(b) = batch.as_deref_mut() {
-                let indices: Vec<u32> = r.in_flight.iter().map(|f| f.0).collect();
-                b.give_back(
-                    &indices,
-                    r.threads,
-                    self.cfg.max_attempts,
-                    self.run_id,
-                    &mut self.stats,
-                );
+                b.give_back_remote(&r, self.cfg.max_attempts, self.run_id, &mut self.stats);
             }
         }
         // Remote only and nobody there: say what to start, now and then.

@@ -51,18 +51,7 @@ pub fn solve_quasi_triangular(t: &[f64], n: usize, f: &mut [f64]) -> Result<(), 
             }
             // Kronecker system (I_q ⊗ T_kkᵀ + T_llᵀ ⊗ I_p) vec(Y) = vec(rhs), order p·q.
             let m = p * q;
-            let mut mat = [[0.0f64; 4]; 4];
-            for b in 0..q {
-                for a in 0..p {
-                    let row = a + b * p;
-                    for a2 in 0..p {
-                        mat[row][a2 + b * p] += tt(k0 + a2, k0 + a);
-                    }
-                    for b2 in 0..q {
-                        mat[row][a + b2 * p] += tt(l0 + b2, l0 + b);
-                    }
-                }
-            }
+            let mut mat = kron_block(&tt, k0, l0, p, q);
             let y = solve_small(&mut mat, &mut rhs, m, scale)?;
             for a in 0..p {
                 for b in 0..q {
@@ -99,18 +88,7 @@ pub fn solve_quasi_triangular_sym(t: &[f64], n: usize, f: &mut [f64]) -> Result<
                 }
             }
             let m = p * q;
-            let mut mat = [[0.0f64; 4]; 4];
-            for b in 0..q {
-                for a in 0..p {
-                    let row = a + b * p;
-                    for a2 in 0..p {
-                        mat[row][a2 + b * p] += tt(k0 + a2, k0 + a);
-                    }
-                    for b2 in 0..q {
-                        mat[row][a + b2 * p] += tt(l0 + b2, l0 + b);
-                    }
-                }
-            }
+            let mut mat = kron_block(&tt, k0, l0, p, q);
             let y = solve_small(&mut mat, &mut rhs, m, scale)?;
             for a in 0..p {
                 for b in 0..q {
@@ -210,6 +188,30 @@ pub fn lyapunov(schur: &RealSchur, f: MatRef<'_, f64>) -> Result<Mat<f64>, Linal
     solve_quasi_triangular(&schur.t, n, &mut fv)?;
     let y = from_colmajor(&fv, n, n);
     Ok(&z * y * z.transpose())
+}
+
+/// The p·q × p·q matrix (I_q ⊗ T_kkᵀ + T_llᵀ ⊗ I_p) of one block of a Bartels–Stewart sweep
+/// (p, q ≤ 2), with `tt(i, j)` = T[i, j].
+fn kron_block(
+    tt: &impl Fn(usize, usize) -> f64,
+    k0: usize,
+    l0: usize,
+    p: usize,
+    q: usize,
+) -> [[f64; 4]; 4] {
+    let mut mat = [[0.0f64; 4]; 4];
+    for b in 0..q {
+        for a in 0..p {
+            let row = a + b * p;
+            for a2 in 0..p {
+                mat[row][a2 + b * p] += tt(k0 + a2, k0 + a);
+            }
+            for b2 in 0..q {
+                mat[row][a + b2 * p] += tt(l0 + b2, l0 + b);
+            }
+        }
+    }
+    mat
 }
 
 #[cfg(test)]
