@@ -326,13 +326,10 @@ impl HubTask {
         tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
         loop {
             tokio::select! {
-                Some(e) = errors.recv() => {
-                    let e = nats::explain_server_error(&e, "coordinator");
-                    if e.contains("denied") {
-                        break self.emit(HubEvent::Failed(e));
-                    }
-                    eprintln!("hmas: {e}");
-                }
+                Some(e) = errors.recv() => match nats::classify_server_error(&e, "coordinator") {
+                    Ok(warning) => eprintln!("hmas: {warning}"),
+                    Err(fatal) => break self.emit(HubEvent::Failed(fatal)),
+                },
                 m = register.next() => match m {
                     Some(m) => self.on_register(&client, m).await,
                     None => break self.emit(HubEvent::Failed("registration subscription closed".into())),

@@ -297,15 +297,16 @@ pub fn server_errors(
     (o, rx)
 }
 
-/// What a server error means for an operator.
-pub fn explain_server_error(e: &str, role: &str) -> String {
+/// What a server error means for an operator: `Err` (fatal) for a denied subject, which this
+/// process will never be allowed, `Ok` with a message to log for anything else.
+pub fn classify_server_error(e: &str, role: &str) -> Result<String, String> {
     if e.to_ascii_lowercase().contains("permissions violation") {
-        format!(
+        Err(format!(
             "the NATS server denied a subject to this {role}: {e}; use the {role}'s credentials \
              and a subject prefix that the server's permissions allow (deploy/nats/nats-server.conf)"
-        )
+        ))
     } else {
-        format!("NATS server error: {e}")
+        Ok(format!("NATS server error: {e}"))
     }
 }
 

@@ -232,12 +232,7 @@ pub fn mul_nt(a: &Cm, b: &Cm) -> Cm {
 mod tests {
     use super::*;
 
-    fn lcg(seed: &mut u64) -> f64 {
-        *seed = seed
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
-        ((*seed >> 11) as f64 / (1u64 << 53) as f64) - 0.5
-    }
+    use crate::linalg::test_rng::lcg;
 
     #[test]
     fn products_match_faer() {

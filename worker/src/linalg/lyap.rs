@@ -24,14 +24,18 @@ pub fn blocks(t: &[f64], n: usize) -> Vec<(usize, usize)> {
     out
 }
 
+/// Size of T that the small solves measure their pivots against.
+fn pivot_scale(t: &[f64]) -> f64 {
+    t.iter()
+        .fold(0.0f64, |m, v| m.max(v.abs()))
+        .max(f64::MIN_POSITIVE)
+}
+
 /// Solves Tᵀ Y + Y T = F for quasi-upper-triangular T (column-major), in place of F.
 pub fn solve_quasi_triangular(t: &[f64], n: usize, f: &mut [f64]) -> Result<(), LinalgError> {
     let bl = blocks(t, n);
     let tt = |i: usize, j: usize| t[i + j * n];
-    let scale = t
-        .iter()
-        .fold(0.0f64, |m, v| m.max(v.abs()))
-        .max(f64::MIN_POSITIVE);
+    let scale = pivot_scale(t);
     for &(k0, p) in &bl {
         for &(l0, q) in &bl {
             // rhs = F_kl − Σ_{i<k0} T_{i,k}ᵀ Y_{i,l} − Σ_{j<l0} Y_{k,j} T_{j,l}
@@ -69,10 +73,7 @@ pub fn solve_quasi_triangular(t: &[f64], n: usize, f: &mut [f64]) -> Result<(), 
 pub fn solve_quasi_triangular_sym(t: &[f64], n: usize, f: &mut [f64]) -> Result<(), LinalgError> {
     let bl = blocks(t, n);
     let tt = |i: usize, j: usize| t[i + j * n];
-    let scale = t
-        .iter()
-        .fold(0.0f64, |m, v| m.max(v.abs()))
-        .max(f64::MIN_POSITIVE);
+    let scale = pivot_scale(t);
     for (kb, &(k0, p)) in bl.iter().enumerate() {
         for &(l0, q) in &bl[kb..] {
             // rhs = F_kl − Σ_{i<k0} T_{i,k}ᵀ Y_{i,l} − Σ_{j<l0} Y_{k,j} T_{j,l}, with
@@ -219,12 +220,7 @@ mod tests {
     use super::*;
     use crate::linalg::schur::real_schur;
 
-    fn lcg(seed: &mut u64) -> f64 {
-        *seed = seed
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
-        ((*seed >> 11) as f64 / (1u64 << 53) as f64) - 0.5
-    }
+    use crate::linalg::test_rng::lcg;
 
     #[test]
     fn lyapunov_residual_on_random_stable_matrices() {

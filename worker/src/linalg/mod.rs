@@ -7,6 +7,17 @@ pub mod expm;
 pub mod lyap;
 pub mod schur;
 
+/// The test matrices' entries: a fixed LCG in [-0.5, 0.5), so every test sees the same data.
+#[cfg(test)]
+pub(crate) mod test_rng {
+    pub fn lcg(seed: &mut u64) -> f64 {
+        *seed = seed
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        ((*seed >> 11) as f64 / (1u64 << 53) as f64) - 0.5
+    }
+}
+
 use faer::{Mat, MatRef};
 
 /// A failed dense decomposition.

@@ -1399,19 +1399,7 @@ fn trexc_up(t: &mut [f64], z: &mut [f64], n: usize, ifst: usize, ilst: usize) ->
 /// [`SchurError::NotFinite`] for NaN/Inf input,
 /// [`SchurError::NoConvergence`] if the QR iteration budget is exhausted.
 pub fn real_schur(a: &[f64], n: usize) -> Result<RealSchur, SchurError> {
-    if n == 0 {
-        return Err(SchurError::Empty);
-    }
-    if a.len() != n * n {
-        return Err(SchurError::DimensionMismatch {
-            expected: n * n,
-            got: a.len(),
-        });
-    }
-    if a.iter().any(|v| !v.is_finite()) {
-        return Err(SchurError::NotFinite);
-    }
-    let anrm = a.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    let anrm = checked_max_abs(a, n)?;
     let cscale = dgees_scale_target(anrm);
     let (mut h, mut z) = match cscale {
         Some(cs) => {
@@ -1431,14 +1419,8 @@ pub fn real_schur(a: &[f64], n: usize) -> Result<RealSchur, SchurError> {
     Ok(RealSchur { n, t: h, z })
 }
 
-/// Eigenvalues `(re, im)` of the column-major `n × n` matrix `a`, in the
-/// diagonal order of its real Schur form, without forming the Schur form:
-/// `dgees`-style scaling, Householder Hessenberg reduction without `Q`, and
-/// `dlahqr` with WANTT = WANTZ = false (the transformations act on the active
-/// block only), about a third of the work of [`real_schur`]. The eigenvalues
-/// are backward stable like those of [`real_schur`] but not bitwise equal to
-/// them. Errors as for [`real_schur`].
-pub fn eigenvalues_only(a: &[f64], n: usize) -> Result<Vec<(f64, f64)>, SchurError> {
+/// The input checks of [`real_schur`] and [`eigenvalues_only`]; returns max |a_ij|.
+fn checked_max_abs(a: &[f64], n: usize) -> Result<f64, SchurError> {
     if n == 0 {
         return Err(SchurError::Empty);
     }
@@ -1451,7 +1433,18 @@ pub fn eigenvalues_only(a: &[f64], n: usize) -> Result<Vec<(f64, f64)>, SchurErr
     if a.iter().any(|v| !v.is_finite()) {
         return Err(SchurError::NotFinite);
     }
-    let anrm = a.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    Ok(a.iter().fold(0.0f64, |m, v| m.max(v.abs())))
+}
+
+/// Eigenvalues `(re, im)` of the column-major `n × n` matrix `a`, in the
+/// diagonal order of its real Schur form, without forming the Schur form:
+/// `dgees`-style scaling, Householder Hessenberg reduction without `Q`, and
+/// `dlahqr` with WANTT = WANTZ = false (the transformations act on the active
+/// block only), about a third of the work of [`real_schur`]. The eigenvalues
+/// are backward stable like those of [`real_schur`] but not bitwise equal to
+/// them. Errors as for [`real_schur`].
+pub fn eigenvalues_only(a: &[f64], n: usize) -> Result<Vec<(f64, f64)>, SchurError> {
+    let anrm = checked_max_abs(a, n)?;
     let cscale = dgees_scale_target(anrm);
     let (mut h, _) = match cscale {
         Some(cs) => {
@@ -1672,12 +1665,7 @@ fn block_eig(t: &[f64], n: usize, k: usize) -> (f64, f64) {
 mod tests {
     use super::*;
 
-    fn lcg(seed: &mut u64) -> f64 {
-        *seed = seed
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
-        ((*seed >> 11) as f64 / (1u64 << 53) as f64) - 0.5
-    }
+    use crate::linalg::test_rng::lcg;
 
     /// Random, graded, nearly defective, Hamiltonian-like and badly scaled test matrices.
     fn test_matrices() -> Vec<(String, usize, Vec<f64>)> {

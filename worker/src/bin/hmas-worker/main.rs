@@ -221,7 +221,7 @@ fn remote_main(args: Args, url: String) -> ExitCode {
         threads,
         once: args.once,
         config,
-        protocol_version: remote::protocol_version(args.protocol_version),
+        protocol_version: args.protocol_version.unwrap_or(PROTOCOL_VERSION),
         hang_after: args.hang_after,
         auth: args.auth,
     };

@@ -12,8 +12,8 @@ use futures_util::StreamExt;
 use hmas::config::Config;
 use hmas::evaluator::Evaluator;
 use hmas::wire::to_wire;
+use hmas_proto::hex;
 use hmas_proto::nats::{self, Heartbeat, HeartbeatAck, NatsAuth, Register, Registered, Stop};
-use hmas_proto::{hex, PROTOCOL_VERSION};
 
 /// Heartbeats in a row without an answer after which the coordinator counts as gone.
 const COORDINATOR_MISSES: u32 = 6;
@@ -220,11 +220,9 @@ async fn register_until_answered(
     let mut logged = false;
     loop {
         while let Ok(e) = errors.try_recv() {
-            let e = nats::explain_server_error(&e, "worker");
-            if e.contains("denied") {
-                return Err(RemoteError::Connect(e));
-            }
-            eprintln!("hmas-worker: {e}");
+            let warning =
+                nats::classify_server_error(&e, "worker").map_err(RemoteError::Connect)?;
+            eprintln!("hmas-worker: {warning}");
         }
         match client
             .request(
@@ -285,13 +283,10 @@ async fn serve_run(
     ));
     let leave = loop {
         tokio::select! {
-            Some(e) = errors.recv() => {
-                let e = nats::explain_server_error(&e, "worker");
-                if e.contains("denied") {
-                    break Err(RemoteError::Connect(e));
-                }
-                eprintln!("hmas-worker: {e}");
-            }
+            Some(e) = errors.recv() => match nats::classify_server_error(&e, "worker") {
+                Ok(warning) => eprintln!("hmas-worker: {warning}"),
+                Err(fatal) => break Err(RemoteError::Connect(fatal)),
+            },
             m = work.next() => {
                 let Some(m) = m else {
                     break Err(RemoteError::Nats("work subscription closed".into()));
@@ -376,9 +371,4 @@ async fn heartbeats(
             return Leave::CoordinatorGone;
         }
     }
-}
-
-/// The protocol version this build speaks (overridable for refusal tests).
-pub fn protocol_version(overridden: Option<u32>) -> u32 {
-    overridden.unwrap_or(PROTOCOL_VERSION)
 }
