@@ -15,7 +15,7 @@ use serde_json::json;
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::Arc;
+use std::sync::{Arc, Condvar, Mutex};
 use std::time::Instant;
 
 pub const CHECKPOINT: &str = "checkpoint.bin";
@@ -144,13 +144,102 @@ pub fn persist(dir: &Path, ck: &Checkpoint, ev: &Evaluator) -> Result<()> {
     Ok(())
 }
 
-/// Runs generations until the state is finished or `interrupt` is raised.
+/// Runs generations until the state is finished or `interrupt` is raised. The run directory's
+/// files are written by a background thread (see [`Persister`]); every generation is on disk
+/// when this returns.
 pub fn drive(
     dir: &Path,
     ck: &mut Checkpoint,
     eval: &mut dyn BatchEvaluator,
     ev: &Evaluator,
     interrupt: &Arc<AtomicBool>,
+) -> Result<End> {
+    let persister = Persister::default();
+    std::thread::scope(|scope| {
+        scope.spawn(|| persister.serve(dir, ev));
+        let end = generations(dir, ck, eval, interrupt, &persister);
+        let written = persister.finish();
+        let end = end?;
+        written?;
+        Ok(end)
+    })
+}
+
+/// Writes the run directory's files off the GA's thread, so that the next generation's
+/// evaluations overlap the last one's encoding and fsyncs (5–20 ms per generation here, a fifth
+/// of a default run's wall time when done in line). Only the newest state matters: one still
+/// waiting when a newer one arrives is replaced. Rename-based writes keep every file whole, so
+/// a crash leaves the last state that was written.
+#[derive(Default)]
+pub struct Persister {
+    slot: Mutex<Slot>,
+    wake: Condvar,
+}
+
+#[derive(Default)]
+struct Slot {
+    pending: Option<Box<Checkpoint>>,
+    busy: bool,
+    closed: bool,
+    error: Option<String>,
+}
+
+impl Persister {
+    /// Queues a state to be written; fails if an earlier write failed.
+    pub fn submit(&self, ck: &Checkpoint) -> Result<()> {
+        let mut slot = self.slot.lock().expect("persister lock");
+        if let Some(e) = &slot.error {
+            return Err(anyhow!("{e}"));
+        }
+        slot.pending = Some(Box::new(ck.clone()));
+        self.wake.notify_all();
+        Ok(())
+    }
+
+    /// Waits until the newest queued state is written, stops the writer and reports the first
+    /// error.
+    pub fn finish(&self) -> Result<()> {
+        let mut slot = self.slot.lock().expect("persister lock");
+        slot.closed = true;
+        self.wake.notify_all();
+        while slot.busy || slot.pending.is_some() {
+            slot = self.wake.wait(slot).expect("persister lock");
+        }
+        match &slot.error {
+            Some(e) => Err(anyhow!("{e}")),
+            None => Ok(()),
+        }
+    }
+
+    /// The writer loop; returns once `finish` was called and everything queued is written.
+    pub fn serve(&self, dir: &Path, ev: &Evaluator) {
+        let mut slot = self.slot.lock().expect("persister lock");
+        loop {
+            if let Some(ck) = slot.pending.take() {
+                slot.busy = true;
+                drop(slot);
+                let r = persist(dir, &ck, ev);
+                slot = self.slot.lock().expect("persister lock");
+                slot.busy = false;
+                if let Err(e) = r {
+                    slot.error.get_or_insert(format!("{e:#}"));
+                }
+                self.wake.notify_all();
+            } else if slot.closed {
+                return;
+            } else {
+                slot = self.wake.wait(slot).expect("persister lock");
+            }
+        }
+    }
+}
+
+fn generations(
+    dir: &Path,
+    ck: &mut Checkpoint,
+    eval: &mut dyn BatchEvaluator,
+    interrupt: &Arc<AtomicBool>,
+    persister: &Persister,
 ) -> Result<End> {
     let started = Instant::now();
     let base_elapsed = ck.state.elapsed_s;
@@ -197,7 +286,7 @@ pub fn drive(
             }
         }
         ck.state.elapsed_s = base_elapsed + started.elapsed().as_secs_f64();
-        persist(dir, ck, ev)?;
+        persister.submit(ck)?;
         let row = ck.state.history.last().expect("row");
         let rate = (ck.state.evaluations - evals_at_start) as f64
             / started.elapsed().as_secs_f64().max(1e-9);

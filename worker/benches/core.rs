@@ -30,15 +30,11 @@ fn benches(c: &mut Criterion) {
         })
     });
     let cl = ClosedLoop::new(plant, &sol.k);
-    c.bench_function("stationary RMS (one closed loop, poles known)", |b| {
-        b.iter(|| {
-            st.response
-                .rms(black_box(&cl), Some(&sol.closed_loop_poles))
-                .unwrap()
-        })
+    c.bench_function("stationary RMS (one closed loop)", |b| {
+        b.iter(|| st.response.rms(black_box(&cl)).unwrap())
     });
     c.bench_function("time-domain RMS (20 s at 1 ms)", |b| {
-        b.iter(|| td.response.rms(black_box(&cl), None).unwrap())
+        b.iter(|| td.response.rms(black_box(&cl)).unwrap())
     });
     c.bench_function("fitness evaluate (CARE + stationary)", |b| {
         b.iter(|| st.evaluate(black_box(&w)))

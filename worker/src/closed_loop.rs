@@ -3,6 +3,8 @@
 //!
 //!   ẋ = (A − B_u K) x + B_ω ω,   [y; u] = [C − D_u K; −K] x + [D_ω; 0] ω.
 
+use crate::linalg::schur::eigenvalues_only;
+use crate::linalg::{to_colmajor, LinalgError};
 use crate::model::{Plant, N_U, N_W, N_X, N_Y};
 use faer::Mat;
 
@@ -61,5 +63,10 @@ impl ClosedLoop {
             d,
             k: k.clone(),
         }
+    }
+
+    /// Eigenvalues of A − B_u K, `(re, im)`.
+    pub fn poles(&self) -> Result<Vec<(f64, f64)>, LinalgError> {
+        Ok(eigenvalues_only(&to_colmajor(self.a.as_ref()), N_X)?)
     }
 }

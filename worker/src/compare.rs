@@ -6,7 +6,6 @@ use crate::config::{Config, EvaluatorKind, ScenarioKind, N_OUT};
 use crate::control::{bryson_weights, passive_gain, skyhook_gain, ControllerKind, Weights};
 use crate::evaluator::{EvalError, Evaluator};
 use crate::model::Plant;
-use crate::stationary::Stationary;
 use faer::Mat;
 
 /// One controller's column.
@@ -67,12 +66,12 @@ pub fn compare(
     let excited = excited(&ev.passive);
     let mut columns = Vec::new();
     for (k, gain) in gains(cfg, &ev.plant, &bryson, weights, &ev)? {
-        let poles = Stationary::poles(&crate::closed_loop::ClosedLoop::new(&ev.plant, &gain))?;
+        let poles = crate::closed_loop::ClosedLoop::new(&ev.plant, &gain).poles()?;
         let max_re = poles.iter().map(|p| p.0).fold(f64::NEG_INFINITY, f64::max);
         if max_re >= 0.0 {
             return Err(EvalError::Unstable(max_re));
         }
-        let mut rms = ev.rms_for_gain(&gain, Some(&poles))?;
+        let mut rms = ev.rms_for_gain(&gain)?;
         for j in 0..N_OUT {
             if !excited[j] {
                 rms.y[j] = 0.0;

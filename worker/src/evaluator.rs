@@ -147,10 +147,10 @@ impl Response {
         }
     }
 
-    /// RMS of a closed loop; `poles` are its poles when already known.
-    pub fn rms(&self, cl: &ClosedLoop, poles: Option<&[(f64, f64)]>) -> Result<Rms, LinalgError> {
+    /// RMS of a closed loop.
+    pub fn rms(&self, cl: &ClosedLoop) -> Result<Rms, LinalgError> {
         match self {
-            Response::Stationary(s) => s.rms(cl, poles),
+            Response::Stationary(s) => s.rms(cl),
             Response::Time(t) => t.rms(cl),
         }
     }
@@ -181,7 +181,7 @@ impl Evaluator {
         let plant = Plant::from_config(cfg)?;
         let design = LqrDesign::new(&plant);
         let response = Response::new(cfg, kind, scenario)?;
-        let passive = response.rms(&ClosedLoop::new(&plant, &passive_gain()), None)?;
+        let passive = response.rms(&ClosedLoop::new(&plant, &passive_gain()))?;
         Ok(Evaluator {
             plant,
             design,
@@ -197,12 +197,8 @@ impl Evaluator {
     }
 
     /// RMS of the closed loop under gain K.
-    pub fn rms_for_gain(
-        &self,
-        k: &Mat<f64>,
-        poles: Option<&[(f64, f64)]>,
-    ) -> Result<Rms, LinalgError> {
-        self.response.rms(&ClosedLoop::new(&self.plant, k), poles)
+    pub fn rms_for_gain(&self, k: &Mat<f64>) -> Result<Rms, LinalgError> {
+        self.response.rms(&ClosedLoop::new(&self.plant, k))
     }
 
     /// The fitness of one weight set. Never panics; failures are a status.
@@ -214,7 +210,7 @@ impl Evaluator {
             Ok(s) => s,
             Err(_) => return Outcome::failed(Status::CareFailed),
         };
-        match self.rms_for_gain(&sol.k, Some(&sol.closed_loop_poles)) {
+        match self.rms_for_gain(&sol.k) {
             Ok(rms) => self.score(&rms),
             Err(_) => Outcome::failed(Status::ResponseFailed),
         }

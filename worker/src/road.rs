@@ -26,6 +26,9 @@ pub struct RoadSpectrum {
     pub v: f64,
     /// Track width d (T_w of Eq. 14), m.
     pub track: f64,
+    /// d^a / n_c of Eq. 14, m (derived from `track`, `coh_a`, `coh_n_c` by `from_config`: the
+    /// coherence is evaluated at every node of every stationary integral, and pow is slow).
+    pub coh_scale: f64,
     /// Wheelbase l_f + l_r, m.
     pub wheelbase: f64,
     pub coh_a: f64,
@@ -48,6 +51,7 @@ impl RoadSpectrum {
             coh_w: c.w,
             coh_p: c.p,
             coh_n_c: c.n_c,
+            coh_scale: cfg.vehicle.d.powf(c.a) / c.n_c,
         }
     }
 
@@ -74,13 +78,34 @@ impl RoadSpectrum {
 
     /// Real coherency of the left and right tracks at spatial frequency n (Eq. 14).
     pub fn coherence(&self, n: f64) -> f64 {
-        let x = n * self.track.powf(self.coh_a) / self.coh_n_c;
-        (1.0 + x.powf(self.coh_w)).powf(-self.coh_p)
+        let x = n * self.coh_scale;
+        let xw = if self.coh_w == 2.0 {
+            x * x
+        } else {
+            x.powf(self.coh_w)
+        };
+        inv_pow(1.0 + xw, self.coh_p)
     }
 
     /// Rear-axle delay τ = wheelbase / v, s.
     pub fn delay(&self) -> f64 {
         self.wheelbase / self.v
+    }
+}
+
+/// b^−p for b ≥ 1; a half-integer p (the default 3.5) by multiplications and one square root.
+fn inv_pow(b: f64, p: f64) -> f64 {
+    let twice = 2.0 * p;
+    if twice.fract() == 0.0 && (0.0..=32.0).contains(&twice) {
+        let whole = b.powi((p.floor()) as i32);
+        let v = if twice as i32 % 2 == 1 {
+            whole * b.sqrt()
+        } else {
+            whole
+        };
+        1.0 / v
+    } else {
+        b.powf(-p)
     }
 }
 
@@ -233,6 +258,26 @@ mod tests {
 
     fn spectrum() -> RoadSpectrum {
         RoadSpectrum::from_config(&Config::default(), 20.0)
+    }
+
+    /// The fast coherence (cached d^a/n_c, x² for W = 2, half-integer p without pow) is Eq. 14.
+    #[test]
+    fn coherence_is_eq_14() {
+        let mut spec = spectrum();
+        for (w, p) in [(2.0, 3.5), (2.0, 3.0), (1.7, 3.5), (2.0, 0.5), (2.5, 2.2)] {
+            spec.coh_w = w;
+            spec.coh_p = p;
+            for i in 0..200 {
+                let n = 1e-3 * 10f64.powf(i as f64 / 40.0);
+                let x = n * spec.track.powf(spec.coh_a) / spec.coh_n_c;
+                let want = (1.0 + x.powf(w)).powf(-p);
+                let got = spec.coherence(n);
+                assert!(
+                    (got - want).abs() <= 1e-14 * want,
+                    "W={w} p={p} n={n}: {got} vs {want}"
+                );
+            }
+        }
     }
 
     /// Welch estimates of PSD and coherency, averaged over thirty 400 s realisations (a single

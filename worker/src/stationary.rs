@@ -3,17 +3,16 @@
 //!
 //! The left and right tracks drive the front wheels directly and the rear wheels delayed by τ,
 //! so each track enters through b_L(ω) = b_1 + b_3 e^{−jωτ} (and likewise right), and
-//! S = G_q(f) [[1, γ], [γ, 1]] on (left, right). A_cl is reduced once to Hessenberg form, so
-//! each frequency costs one O(n²) Hessenberg solve. The integral is Gauss–Legendre on panels
+//! S = G_q(f) [[1, γ], [γ, 1]] on (left, right). A_cl is reduced once to real Schur form, so
+//! each frequency costs one O(n²) quasi-triangular back substitution. The integral is Gauss–Legendre on panels
 //! in ln f: logarithmic panels plus panels scaled to the half-width of every lightly damped
 //! pole; the tyre-load feedthrough beyond f_max is added in closed form.
 
 use crate::closed_loop::{ClosedLoop, Rms, N_OUT_CL};
-use crate::linalg::schur::{hessenberg, real_schur};
+use crate::linalg::schur::{real_schur, RealSchur};
 use crate::linalg::{from_colmajor, to_colmajor, LinalgError};
 use crate::model::N_X;
 use crate::road::RoadSpectrum;
-use rustfft::num_complex::Complex64 as C64;
 use std::f64::consts::PI;
 
 #[derive(Debug, Clone)]
@@ -85,32 +84,24 @@ impl Stationary {
         (nodes, weights)
     }
 
-    /// Poles of a closed loop (for its quadrature panels).
-    pub fn poles(cl: &ClosedLoop) -> Result<Vec<(f64, f64)>, LinalgError> {
-        Ok(real_schur(&to_colmajor(cl.a.as_ref()), N_X)?.eigenvalues())
-    }
-
-    /// Stationary RMS of the 11 indices and 4 forces. `poles` are those of `cl` if known.
-    pub fn rms(&self, cl: &ClosedLoop, poles: Option<&[(f64, f64)]>) -> Result<Rms, LinalgError> {
-        let owned;
-        let poles = match poles {
-            Some(p) => p,
-            None => {
-                owned = Self::poles(cl)?;
-                &owned
-            }
-        };
-        let (nodes, weights) = self.quadrature(poles);
-        let resp = Response::new(cl, self.spectrum.delay());
-        let mut buf = Workspace::new();
+    /// Stationary RMS of the 11 indices and 4 forces; an unstable closed loop has none.
+    pub fn rms(&self, cl: &ClosedLoop) -> Result<Rms, LinalgError> {
+        let sch = real_schur(&to_colmajor(cl.a.as_ref()), N_X)?;
+        let poles = sch.eigenvalues();
+        let max_re = poles.iter().map(|p| p.0).fold(f64::NEG_INFINITY, f64::max);
+        if !(max_re < 0.0) {
+            return Err(LinalgError::Unstable(max_re));
+        }
+        let (nodes, weights) = self.quadrature(&poles);
+        let resp = Response::new(cl, &sch, self.spectrum.delay());
         let mut ms = [0.0f64; N_OUT_CL];
         // Below f_min the PSD is flat (road) or vanishing (accelerations): a rectangle.
-        let head = resp.output_psd(self.f_min, &self.spectrum, &mut buf);
+        let head = resp.output_psd(self.f_min, &self.spectrum);
         for j in 0..N_OUT_CL {
             ms[j] += head[j] * self.f_min;
         }
         for (f, w) in nodes.iter().zip(&weights) {
-            let p = resp.output_psd(*f, &self.spectrum, &mut buf);
+            let p = resp.output_psd(*f, &self.spectrum);
             for j in 0..N_OUT_CL {
                 ms[j] += w * p[j];
             }
@@ -153,113 +144,135 @@ const GAUSS_W: [f64; GAUSS_ORDER] = [
     0.101_228_536_290_376_26,
 ];
 
-/// The closed loop in Hessenberg coordinates: A = Q H Qᵀ, with Qᵀ b and C Q precomputed.
+/// The closed loop in real Schur coordinates: A = Z T Zᵀ with T quasi-upper-triangular, Zᵀ b and
+/// C Z precomputed. (sI − T) needs no elimination, only a back substitution with real
+/// coefficients; the two tracks' real and imaginary parts travel together as the four lanes of
+/// one `[f64; 4]` (left re, left im, right re, right im), which the compiler vectorises.
 struct Response {
-    h: Vec<f64>,
-    qb: [[f64; N_X]; 4],
-    cq: Vec<[f64; N_X]>,
+    /// T, column-major.
+    t: Vec<f64>,
+    /// Diagonal blocks (first row, size 1 or 2), bottom to top.
+    blocks: Vec<(usize, usize)>,
+    /// Zᵀ b_i of the four wheel inputs.
+    zb: [[f64; N_X]; 4],
+    /// C Z by state: `cz[r][j]` is output j's coefficient on Schur coordinate r.
+    cz: Vec<[f64; N_OUT_CL]>,
     d: Vec<[f64; 4]>,
     tau: f64,
 }
 
-struct Workspace {
-    m: Vec<C64>,
-}
-
-impl Workspace {
-    fn new() -> Self {
-        Workspace {
-            m: vec![C64::new(0.0, 0.0); N_X * N_X],
-        }
-    }
-}
-
 impl Response {
-    fn new(cl: &ClosedLoop, tau: f64) -> Self {
-        let (h, q) = hessenberg(&to_colmajor(cl.a.as_ref()), N_X);
-        let qm = from_colmajor(&q, N_X, N_X);
-        let qb_m = qm.transpose() * &cl.b;
-        let cq_m = &cl.c * &qm;
-        let qb = std::array::from_fn(|i| std::array::from_fn(|r| qb_m[(r, i)]));
-        let cq = (0..N_OUT_CL)
-            .map(|j| std::array::from_fn(|c| cq_m[(j, c)]))
+    fn new(cl: &ClosedLoop, sch: &RealSchur, tau: f64) -> Self {
+        let n = N_X;
+        let z = from_colmajor(&sch.z, n, n);
+        let zb_m = z.transpose() * &cl.b;
+        let cz_m = &cl.c * &z;
+        let zb = std::array::from_fn(|i| std::array::from_fn(|r| zb_m[(r, i)]));
+        let cz = (0..n)
+            .map(|r| std::array::from_fn(|j| cz_m[(j, r)]))
             .collect();
         let d = (0..N_OUT_CL)
             .map(|j| std::array::from_fn(|i| cl.d[(j, i)]))
             .collect();
-        Response { h, qb, cq, d, tau }
+        let t = sch.t.clone();
+        let mut blocks = Vec::new();
+        let mut k = 0;
+        while k < n {
+            let size = if k + 1 < n && t[k + 1 + k * n] != 0.0 {
+                2
+            } else {
+                1
+            };
+            blocks.push((k, size));
+            k += size;
+        }
+        blocks.reverse();
+        Response {
+            t,
+            blocks,
+            zb,
+            cz,
+            d,
+            tau,
+        }
     }
 
     /// One-sided PSD of every output at frequency f.
-    fn output_psd(&self, f: f64, spec: &RoadSpectrum, ws: &mut Workspace) -> [f64; N_OUT_CL] {
+    fn output_psd(&self, f: f64, spec: &RoadSpectrum) -> [f64; N_OUT_CL] {
         let n = N_X;
         let w = 2.0 * PI * f;
-        let s = C64::new(0.0, w);
-        let delay = C64::from_polar(1.0, -w * self.tau);
+        // e^{−jωτ} = dc + j ds.
+        let (sin, dc) = (w * self.tau).sin_cos();
+        let ds = -sin;
         // Right-hand sides: left track (q1 + q3 delayed), right track (q2 + q4 delayed).
-        let mut rl = [C64::new(0.0, 0.0); N_X];
-        let mut rr = [C64::new(0.0, 0.0); N_X];
-        for r in 0..n {
-            rl[r] = self.qb[0][r] + delay * self.qb[2][r];
-            rr[r] = self.qb[1][r] + delay * self.qb[3][r];
+        let mut x = [[0.0f64; 4]; N_X];
+        for (r, xr) in x.iter_mut().enumerate() {
+            let (b1, b2, b3, b4) = (self.zb[0][r], self.zb[1][r], self.zb[2][r], self.zb[3][r]);
+            *xr = [b1 + dc * b3, ds * b3, b2 + dc * b4, ds * b4];
         }
-        // M = sI − H (upper Hessenberg), row-major copy into the workspace.
-        let m = &mut ws.m;
-        for i in 0..n {
-            let j0 = i.saturating_sub(1);
-            for j in 0..j0 {
-                m[i * n + j] = C64::new(0.0, 0.0);
-            }
-            for j in j0..n {
-                m[i * n + j] = C64::new(-self.h[i + j * n], 0.0);
-            }
-            m[i * n + i] += s;
-        }
-        // Gaussian elimination with adjacent-row partial pivoting.
-        for k in 0..n - 1 {
-            let below = m[(k + 1) * n + k];
-            if below.norm_sqr() > m[k * n + k].norm_sqr() {
-                for j in k..n {
-                    m.swap(k * n + j, (k + 1) * n + j);
+        // (jωI − T) x = r, bottom block first; a solved block moves T[0..k, block] x_block
+        // to the right-hand sides above it.
+        let t = &self.t;
+        for &(k, size) in &self.blocks {
+            if size == 1 {
+                // x_k = r_k / (jω − t) = r_k (−t − jω) / (t² + ω²).
+                let tk = t[k + k * n];
+                let den = 1.0 / (tk * tk + w * w);
+                let (pr, pi) = (-tk * den, -w * den);
+                let r = x[k];
+                x[k] = [
+                    r[0] * pr - r[1] * pi,
+                    r[0] * pi + r[1] * pr,
+                    r[2] * pr - r[3] * pi,
+                    r[2] * pi + r[3] * pr,
+                ];
+            } else {
+                // [[s − a, −b], [−c, s − d]] [x_k; x_k1] = [r_k; r_k1] by Cramer's rule.
+                let (a, c) = (t[k + k * n], t[k + 1 + k * n]);
+                let (b, d) = (t[k + (k + 1) * n], t[k + 1 + (k + 1) * n]);
+                // det = (s − a)(s − d) − bc = (ad − bc − ω²) − jω(a + d); 1/det = (p, q).
+                let (dr, di) = (a * d - b * c - w * w, -w * (a + d));
+                let m = 1.0 / (dr * dr + di * di);
+                let (p, q) = (dr * m, -di * m);
+                let (r0, r1) = (x[k], x[k + 1]);
+                for lane in [0, 2] {
+                    let (u0, v0, u1, v1) = (r0[lane], r0[lane + 1], r1[lane], r1[lane + 1]);
+                    // n0 = (s − d) r0 + b r1, n1 = c r0 + (s − a) r1, with s = jω.
+                    let (n0r, n0i) = (-d * u0 - w * v0 + b * u1, w * u0 - d * v0 + b * v1);
+                    let (n1r, n1i) = (c * u0 - a * u1 - w * v1, c * v0 + w * u1 - a * v1);
+                    x[k][lane] = n0r * p - n0i * q;
+                    x[k][lane + 1] = n0r * q + n0i * p;
+                    x[k + 1][lane] = n1r * p - n1i * q;
+                    x[k + 1][lane + 1] = n1r * q + n1i * p;
                 }
-                rl.swap(k, k + 1);
-                rr.swap(k, k + 1);
             }
-            let piv = m[k * n + k];
-            let l = m[(k + 1) * n + k] / piv;
-            if l != C64::new(0.0, 0.0) {
-                for j in k..n {
-                    let v = m[k * n + j];
-                    m[(k + 1) * n + j] -= l * v;
+            for col in k..k + size {
+                let xc = x[col];
+                let tc = &t[col * n..col * n + k];
+                for (xi, &tik) in x[..k].iter_mut().zip(tc) {
+                    for l in 0..4 {
+                        xi[l] += tik * xc[l];
+                    }
                 }
-                rl[k + 1] -= l * rl[k];
-                rr[k + 1] -= l * rr[k];
             }
         }
-        for k in (0..n).rev() {
-            let (mut sl, mut sr) = (rl[k], rr[k]);
-            for j in k + 1..n {
-                sl -= m[k * n + j] * rl[j];
-                sr -= m[k * n + j] * rr[j];
+        // y_j = Σ_r cz[r][j] x_r + D_j (q1 + q3 delayed, q2 + q4 delayed).
+        let mut y = [[0.0f64; 4]; N_OUT_CL];
+        for (yj, d) in y.iter_mut().zip(&self.d) {
+            *yj = [d[0] + dc * d[2], ds * d[2], d[1] + dc * d[3], ds * d[3]];
+        }
+        for (cr, xr) in self.cz.iter().zip(&x) {
+            for (yj, &c) in y.iter_mut().zip(cr) {
+                for l in 0..4 {
+                    yj[l] += c * xr[l];
+                }
             }
-            let inv = m[k * n + k].inv();
-            rl[k] = sl * inv;
-            rr[k] = sr * inv;
         }
         let g = spec.g_q(f);
         let coh = spec.coherence(f / spec.v);
-        let mut out = [0.0; N_OUT_CL];
-        for (j, o) in out.iter_mut().enumerate() {
-            let c = &self.cq[j];
-            let d = &self.d[j];
-            let mut hl = C64::new(d[0], 0.0) + delay * d[2];
-            let mut hr = C64::new(d[1], 0.0) + delay * d[3];
-            for r in 0..n {
-                hl += rl[r] * c[r];
-                hr += rr[r] * c[r];
-            }
-            *o = g * (hl.norm_sqr() + hr.norm_sqr() + 2.0 * coh * (hl * hr.conj()).re);
-        }
-        out
+        std::array::from_fn(|j| {
+            let [lr, li, rr, ri] = y[j];
+            g * (lr * lr + li * li + rr * rr + ri * ri + 2.0 * coh * (lr * rr + li * ri))
+        })
     }
 }

@@ -108,7 +108,7 @@ fn stationary_rms_matches_the_independent_integration() {
                 sol.k
             }
         };
-        let rms = ev.rms_for_gain(&k, None).unwrap();
+        let rms = ev.rms_for_gain(&k).unwrap();
         let want = vec_f(&case["rms"]);
         for j in 0..11 {
             let e = (rms.y[j] / want[j] - 1.0).abs();
@@ -216,8 +216,8 @@ fn time_domain_agrees_with_stationary() {
     let w = bryson_weights(&st.passive.y, cfg.control.u_ref);
     let k_lqr = st.lqr(&w).unwrap().k;
     for (name, k) in [("passive", Mat::zeros(4, 22)), ("lqr_bryson", k_lqr)] {
-        let a = st.rms_for_gain(&k, None).unwrap();
-        let b = td.rms_for_gain(&k, None).unwrap();
+        let a = st.rms_for_gain(&k).unwrap();
+        let b = td.rms_for_gain(&k).unwrap();
         for j in 0..11 {
             let e = (b.y[j] / a.y[j] - 1.0).abs();
             assert!(

@@ -31,6 +31,10 @@ pub enum LinalgError {
     SwapRejected,
     #[error("the Sylvester/Lyapunov equation is singular (eigenvalues λ_i + λ_j ≈ 0)")]
     SingularSylvester,
+    #[error(
+        "the closed loop is unstable (max Re of its poles {0:.3e}): it has no stationary response"
+    )]
+    Unstable(f64),
 }
 
 impl From<schur::SchurError> for LinalgError {

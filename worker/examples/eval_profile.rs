@@ -1,0 +1,152 @@
+//! Splits the fitness call into its CARE and stationary parts over a fixed set of candidates
+//! (the best known design, Bryson's, and log-uniform draws from the weight box), for profiling:
+//! `cargo run --release -p hmas-worker --example eval_profile [N]`.
+//! `DUMP=1` prints every candidate's H (to compare two builds), `PPD=n` overrides the
+//! stationary grid density, `BEST=1` prints the best design's RMS, and `BANDS=1` the stationary
+//! quadrature error of the best design per frequency band against a 100× denser grid.
+
+use hmas::closed_loop::ClosedLoop;
+use hmas::compare::bryson_for;
+use hmas::config::{Config, EvaluatorKind, ScenarioKind, N_WEIGHTS};
+use hmas::evaluator::{Evaluator, Response};
+use std::time::Instant;
+
+fn main() {
+    faer::set_global_parallelism(faer::Par::Seq);
+    let n: usize = std::env::args()
+        .nth(1)
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(200);
+    let mut cfg = Config::default();
+    if let Some(p) = std::env::var("PPD").ok().and_then(|s| s.parse().ok()) {
+        cfg.evaluator.points_per_decade = p;
+    }
+    let st = Evaluator::new(&cfg, EvaluatorKind::Stationary, ScenarioKind::Random).unwrap();
+    let best = [
+        1.784616795655157,
+        983276521973671.4,
+        991603006234688.4,
+        475883417998053.06,
+        473132557035911.8,
+        1.0,
+        1.0,
+        1.0,
+        1.0005271668489235,
+        1.6120188191666818,
+        54318877.873701535,
+        74.16893086624219,
+        74.52156842255583,
+        22.361858577219877,
+        22.244315348334343,
+    ];
+    if std::env::var_os("BANDS").is_some() {
+        let sol = st.lqr(&best).unwrap();
+        let cl = ClosedLoop::new(&st.plant, &sol.k);
+        let Response::Stationary(base) = &st.response else {
+            unreachable!()
+        };
+        let poles = cl.poles().unwrap();
+        for (fa, fb) in [
+            (0.01, 0.1),
+            (0.1, 1.0),
+            (1.0, 3.0),
+            (3.0, 10.0),
+            (10.0, 30.0),
+            (30.0, 100.0),
+            (100.0, 1000.0),
+        ] {
+            let mk = |ppd| hmas::stationary::Stationary {
+                f_min: fa,
+                f_max: fb,
+                points_per_decade: ppd,
+                ..base.clone()
+            };
+            let a = mk(24).rms(&cl).unwrap();
+            let b = mk(2400).rms(&cl).unwrap();
+            let (na, nb) = (
+                mk(24).quadrature(&poles).0.len(),
+                mk(2400).quadrature(&poles).0.len(),
+            );
+            let err: Vec<String> = (0..11)
+                .map(|j| {
+                    format!(
+                        "{:.0e}",
+                        (a.y[j] * a.y[j] - b.y[j] * b.y[j]) / (st.passive.y[j] * st.passive.y[j])
+                    )
+                })
+                .collect();
+            println!(
+                "{fa:>6}-{fb:<6} nodes {na:>4} (ref {nb:>5}): {}",
+                err.join(" ")
+            );
+        }
+        let mut p: Vec<_> = poles
+            .iter()
+            .filter(|p| p.1 >= 0.0)
+            .map(|p| (p.1 / std::f64::consts::TAU, -p.0 / std::f64::consts::TAU))
+            .collect();
+        p.sort_by(|a, b| a.0.total_cmp(&b.0));
+        for (fd, s) in p {
+            println!("pole f_d {fd:.3} Hz sigma {s:.3} Hz");
+        }
+        return;
+    }
+    if std::env::var_os("BEST").is_some() {
+        let sol = st.lqr(&best).unwrap();
+        let r = st
+            .response
+            .rms(&ClosedLoop::new(&st.plant, &sol.k))
+            .unwrap();
+        let o = st.score(&r);
+        println!("H {:.12} passive {:?}", o.h, st.passive.y);
+        println!("rms {:?}", r.y);
+        return;
+    }
+    let mut cands = vec![best, bryson_for(&cfg).unwrap()];
+    let mut s: u64 = 0x9E37_79B9_7F4A_7C15;
+    while cands.len() < n {
+        let w: [f64; N_WEIGHTS] = std::array::from_fn(|_| {
+            s = s
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            10f64.powf(15.0 * ((s >> 11) as f64 / (1u64 << 53) as f64))
+        });
+        cands.push(w);
+    }
+    let (mut t_care, mut t_st, mut nodes, mut ok, mut h_sum) = (0.0, 0.0, 0usize, 0usize, 0.0);
+    let dump = std::env::var_os("DUMP").is_some();
+    let reps = if dump { 1 } else { 5 };
+    for _ in 0..reps {
+        for w in &cands {
+            let t0 = Instant::now();
+            let sol = match st.lqr(w) {
+                Ok(s) => s,
+                Err(_) => continue,
+            };
+            let t1 = Instant::now();
+            let cl = ClosedLoop::new(&st.plant, &sol.k);
+            let r = st.response.rms(&cl);
+            let t2 = Instant::now();
+            t_care += (t1 - t0).as_secs_f64();
+            t_st += (t2 - t1).as_secs_f64();
+            if let (Ok(r), Response::Stationary(sp)) = (r, &st.response) {
+                ok += 1;
+                nodes += sp.quadrature(&sol.closed_loop_poles).0.len();
+                let h = st.score(&r).h;
+                h_sum += h;
+                if dump {
+                    println!("{h:.17e}");
+                }
+            }
+        }
+    }
+    let k = ok as f64;
+    println!(
+        "{} candidates x {reps}: CARE {:.1} µs, stationary {:.1} µs, {:.0} nodes/candidate; mean H {:.9}",
+        cands.len(),
+        t_care / k * 1e6,
+        t_st / k * 1e6,
+        nodes as f64 / k,
+        h_sum / k
+    );
+}
