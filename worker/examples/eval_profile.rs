@@ -113,6 +113,74 @@ fn main() {
         });
         cands.push(w);
     }
+    if std::env::var_os("NEWTON").is_some() {
+        // What the Newton–Kleinman refinement changes: residual before/after, K and H.
+        let mut rows = Vec::new();
+        for w in &cands {
+            let (q, r, nn) = st.design.weighting(w);
+            let run = |max_newton| {
+                hmas::riccati::care_with(
+                    st.plant.a.as_ref(),
+                    st.plant.b_u.as_ref(),
+                    q.as_ref(),
+                    r.as_ref(),
+                    Some(nn.as_ref()),
+                    hmas::riccati::CareOptions {
+                        max_newton,
+                        tolerance: 1.0,
+                        refine_above_floor: 0.0,
+                        ..Default::default()
+                    },
+                )
+            };
+            let (Ok(s0), Ok(s1)) = (run(0), run(3)) else {
+                continue;
+            };
+            let dk = (&s1.k - &s0.k).norm_l2() / s1.k.norm_l2();
+            let h = |k: &faer::Mat<f64>| {
+                st.rms_for_gain(k)
+                    .map(|r| st.score(&r).h)
+                    .unwrap_or(f64::NAN)
+            };
+            let (h0, h1) = (h(&s0.k), h(&s1.k));
+            rows.push((
+                s0.residual / s0.residual_floor,
+                s1.residual / s1.residual_floor,
+                dk,
+                (h0 - h1).abs() / h1,
+                s1.newton_steps,
+            ));
+        }
+        rows.sort_by(|a, b| b.0.total_cmp(&a.0));
+        for r in rows.iter().take(12) {
+            println!(
+                "res0/floor {:9.2e}  res1/floor {:9.2e}  dK {:9.2e}  dH {:9.2e}  steps {}",
+                r.0, r.1, r.2, r.3, r.4
+            );
+        }
+        for (lo, hi) in [(0.0, 10.0), (10.0, 30.0), (30.0, 100.0), (100.0, 1000.0)] {
+            let b: Vec<_> = rows.iter().filter(|r| r.0 > lo && r.0 <= hi).collect();
+            let m = |f: fn(&(f64, f64, f64, f64, usize)) -> f64| {
+                b.iter().map(|r| f(r)).fold(0.0, f64::max)
+            };
+            println!(
+                "res0/floor in ({lo}, {hi}]: {} cases, max dK {:.1e}, max dH {:.1e}",
+                b.len(),
+                m(|r| r.2),
+                m(|r| r.3)
+            );
+        }
+        let over = |t: f64| rows.iter().filter(|r| r.0 > t).count();
+        println!(
+            "{} solved; res0 > 10×floor: {}, > 100×floor: {}, > 1000×floor: {}; max dH {:.2e}",
+            rows.len(),
+            over(10.0),
+            over(100.0),
+            over(1000.0),
+            rows.iter().map(|r| r.3).fold(0.0, f64::max)
+        );
+        return;
+    }
     let (mut t_care, mut t_st, mut nodes, mut ok, mut h_sum) = (0.0, 0.0, 0usize, 0usize, 0.0);
     let dump = std::env::var_os("DUMP").is_some();
     let reps = if dump { 1 } else { 5 };
