@@ -315,3 +315,50 @@ fn generations(
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::ga::GaSettings;
+
+    fn sample() -> (Checkpoint, Evaluator) {
+        let cfg = Config::default();
+        let ck = Checkpoint {
+            config_toml: cfg.to_toml_string(),
+            model_hash: cfg.model_hash(),
+            state: GaState::new(GaSettings::from_config(&cfg), &[]),
+        };
+        (ck, Evaluator::from_config(&cfg).unwrap())
+    }
+
+    /// The newest submitted state is on disk when `finish` returns; a state that cannot be
+    /// written is reported by `finish` (and by the next `submit`), not lost silently.
+    #[test]
+    fn persister_writes_the_newest_state_and_reports_failures() {
+        let (mut ck, ev) = sample();
+        let dir = std::env::temp_dir().join(format!("hmas-persister-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = Persister::default();
+        std::thread::scope(|s| {
+            s.spawn(|| p.serve(&dir, &ev));
+            for g in 0..5 {
+                ck.state.generation = g;
+                p.submit(&ck).unwrap();
+            }
+            p.finish().unwrap();
+        });
+        let back = checkpoint::read(&dir.join(CHECKPOINT)).unwrap();
+        assert_eq!(back.state.generation, 4);
+        std::fs::remove_dir_all(&dir).unwrap();
+
+        let gone = dir.join("does-not-exist");
+        let p = Persister::default();
+        std::thread::scope(|s| {
+            s.spawn(|| p.serve(&gone, &ev));
+            p.submit(&ck).unwrap();
+            let e = p.finish().unwrap_err().to_string();
+            assert!(e.contains("writing checkpoint"), "{e}");
+            assert!(p.submit(&ck).is_err());
+        });
+    }
+}

@@ -3,7 +3,7 @@
 
 use crate::config::{N_OUT, N_WEIGHTS};
 use crate::model::{Plant, N_U, N_X};
-use crate::riccati::{care, CareError, CareSolution};
+use crate::riccati::{care_with, CareError, CareOptions, CareSolution};
 use faer::Mat;
 
 /// The 15 LQR weights: p_1..p_11 on the outputs y, then s_1..s_4 on the controls.
@@ -83,13 +83,18 @@ impl LqrDesign {
 
     /// K = lqr(A, B_u, Q_c, R_c, N_c), checked.
     pub fn solve(&self, w: &Weights) -> Result<CareSolution, CareError> {
+        self.solve_with(w, CareOptions::default())
+    }
+
+    pub fn solve_with(&self, w: &Weights, opt: CareOptions) -> Result<CareSolution, CareError> {
         let (q, r, n) = self.weighting(w);
-        care(
+        care_with(
             self.a.as_ref(),
             self.b.as_ref(),
             q.as_ref(),
             r.as_ref(),
             Some(n.as_ref()),
+            opt,
         )
     }
 }

@@ -9,7 +9,7 @@ use crate::config::{Config, ConfigError, EvaluatorKind, Fitness, Penalty, Scenar
 use crate::control::{passive_gain, LqrDesign, Weights};
 use crate::linalg::LinalgError;
 use crate::model::{Plant, N_U};
-use crate::riccati::{CareError, CareSolution};
+use crate::riccati::{CareError, CareOptions, CareSolution};
 use crate::road::{steps_for, Bump, RandomRoad, RoadSpectrum};
 use crate::stationary::Stationary;
 use crate::timedomain::{Start, TimeDomain};
@@ -206,12 +206,20 @@ impl Evaluator {
         if !w.iter().all(|x| x.is_finite() && *x > 0.0) {
             return Outcome::failed(Status::CareFailed);
         }
-        let sol = match self.lqr(w) {
+        // The stationary response computes the closed loop's Schur form and refuses an unstable
+        // one, so the Riccati solver's own eigenvalue check would be the same work twice.
+        let opt = CareOptions {
+            check_poles: !matches!(self.response, Response::Stationary(_)),
+            ..CareOptions::default()
+        };
+        let sol = match self.design.solve_with(w, opt) {
             Ok(s) => s,
             Err(_) => return Outcome::failed(Status::CareFailed),
         };
         match self.rms_for_gain(&sol.k) {
             Ok(rms) => self.score(&rms),
+            // A non-stabilising K is the Riccati solve's failure, whoever detected it.
+            Err(LinalgError::Unstable(_)) => Outcome::failed(Status::CareFailed),
             Err(_) => Outcome::failed(Status::ResponseFailed),
         }
     }

@@ -104,6 +104,10 @@ pub struct CareOptions {
     pub refine_above_floor: f64,
     /// Symplectic diagonal balancing of the Hamiltonian.
     pub balance: bool,
+    /// Compute the closed-loop poles and reject a non-stabilising K. Only a caller that checks
+    /// the stability of A − BK itself (the stationary evaluator, from its Schur form) turns
+    /// this off; `closed_loop_poles` is then empty.
+    pub check_poles: bool,
 }
 
 impl Default for CareOptions {
@@ -113,6 +117,7 @@ impl Default for CareOptions {
             max_newton: 3,
             refine_above_floor: 100.0,
             balance: true,
+            check_poles: true,
         }
     }
 }
@@ -248,11 +253,14 @@ pub fn care_with(
         return Err(CareError::NotFinite("K"));
     }
     // 5. Checks in the original data.
-    let acl = a.sub(&mul(&b, &k));
-    let poles = eigenvalues_only(&acl.v, n)?;
-    let max_re = poles.iter().map(|p| p.0).fold(f64::NEG_INFINITY, f64::max);
-    if max_re >= 0.0 {
-        return Err(CareError::Unstable(max_re));
+    let mut poles = Vec::new();
+    if opt.check_poles {
+        let acl = a.sub(&mul(&b, &k));
+        poles = eigenvalues_only(&acl.v, n)?;
+        let max_re = poles.iter().map(|p| p.0).fold(f64::NEG_INFINITY, f64::max);
+        if max_re >= 0.0 {
+            return Err(CareError::Unstable(max_re));
+        }
     }
     let residual = rel;
     if steps > 0 {

@@ -276,3 +276,52 @@ impl Response {
         })
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use crate::closed_loop::ClosedLoop;
+    use crate::config::{Config, EvaluatorKind, ScenarioKind};
+    use crate::control::skyhook_gain;
+    use crate::evaluator::{Evaluator, Status};
+    use crate::linalg::LinalgError;
+
+    /// Positive velocity feedback (a "negative skyhook") destabilises the body: the stationary
+    /// response refuses it instead of integrating a frequency response that has no meaning.
+    #[test]
+    fn an_unstable_closed_loop_has_no_stationary_rms() {
+        let cfg = Config::default();
+        let ev = Evaluator::new(&cfg, EvaluatorKind::Stationary, ScenarioKind::Random).unwrap();
+        let k = skyhook_gain(&ev.plant, -2.0e4);
+        let cl = ClosedLoop::new(&ev.plant, &k);
+        let max_re = cl
+            .poles()
+            .unwrap()
+            .iter()
+            .map(|p| p.0)
+            .fold(f64::MIN, f64::max);
+        assert!(max_re > 0.0, "the test gain must destabilise: {max_re}");
+        match ev.rms_for_gain(&k) {
+            Err(LinalgError::Unstable(re)) => assert!((re - max_re).abs() <= 1e-9 * max_re.abs()),
+            other => panic!("expected Unstable, got {other:?}"),
+        }
+    }
+
+    /// The fitness call skips the Riccati solver's pole check (the stationary response does it)
+    /// and must give exactly what the fully checked path gives.
+    #[test]
+    fn evaluate_equals_the_checked_path() {
+        let cfg = Config::default();
+        let ev = Evaluator::new(&cfg, EvaluatorKind::Stationary, ScenarioKind::Random).unwrap();
+        let mut w = crate::compare::bryson_for(&cfg).unwrap();
+        for scale in [1.0, 1e3, 1e-2] {
+            w[0] *= scale;
+            let o = ev.evaluate(&w);
+            assert_eq!(o.status, Status::Ok);
+            let sol = ev.lqr(&w).unwrap();
+            assert!(sol.closed_loop_poles.iter().all(|p| p.0 < 0.0));
+            let checked = ev.score(&ev.rms_for_gain(&sol.k).unwrap());
+            assert_eq!(o.h.to_bits(), checked.h.to_bits());
+            assert_eq!(o.fitness.to_bits(), checked.fitness.to_bits());
+        }
+    }
+}
