@@ -20,6 +20,7 @@ use rand::{Rng, RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
+use std::sync::Arc;
 
 /// One individual: 15 genes, each an integer of `bits` bits (Gray-coded if configured).
 pub type Genome = Vec<u64>;
@@ -156,7 +157,10 @@ pub struct GaState {
     pub rng: ChaCha8Rng,
     pub population: Vec<Genome>,
     pub fitness: Vec<f64>,
-    pub cache: BTreeMap<Genome, Outcome>,
+    /// Shared with the background checkpoint writer: handing it the state is then O(1) instead
+    /// of a copy of 20 000 entries on the GA's critical path, and `Arc::make_mut` copies only
+    /// if the writer still holds the previous generation when the next outcome arrives.
+    pub cache: Arc<BTreeMap<Genome, Outcome>>,
     pub evaluations: u64,
     pub history: Vec<HistoryRow>,
     pub best: Option<(Genome, Outcome)>,
@@ -189,7 +193,7 @@ impl GaState {
             rng,
             population,
             fitness: Vec::new(),
-            cache: BTreeMap::new(),
+            cache: Arc::new(BTreeMap::new()),
             evaluations: 0,
             history: Vec::new(),
             best: None,
@@ -241,7 +245,7 @@ impl GaState {
             for (g, o) in todo.into_iter().zip(out) {
                 self.consider_best(&g, &o);
                 self.journal.push(g.clone());
-                self.cache.insert(g, o);
+                Arc::make_mut(&mut self.cache).insert(g, o);
             }
         }
         Ok(genomes.iter().map(|g| self.cache[g]).collect())
@@ -293,7 +297,7 @@ impl GaState {
             ) = saved;
             self.history.truncate(saved.5);
             for g in self.journal.drain(..) {
-                self.cache.remove(&g);
+                Arc::make_mut(&mut self.cache).remove(&g);
             }
         }
         result
