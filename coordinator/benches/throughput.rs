@@ -103,6 +103,21 @@ fn remote_pool(
     (pool, workers)
 }
 
+/// Share of the wall time a pool spends evaluating (Σ evaluation time measured inside the
+/// workers / wall time / workers) and the mean evaluation time inside a worker: tells whether a
+/// pool's overhead is idle time or slower evaluations.
+fn busy(pool: &mut Pool, sets: &[WeightSet], workers: usize) -> (f64, f64) {
+    pool.evaluate_batch_wire(0, &sets[..100]).unwrap();
+    let t = Instant::now();
+    let mut eval = 0.0;
+    for (g, chunk) in sets.chunks(100).enumerate() {
+        let out = pool.evaluate_batch_wire(g as u32 + 1, chunk).unwrap();
+        eval += out.iter().map(|o| o.eval_ns as f64 * 1e-9).sum::<f64>();
+    }
+    let wall = t.elapsed().as_secs_f64();
+    (eval / wall / workers as f64, eval / sets.len() as f64 * 1e6)
+}
+
 /// Mean transport overhead per candidate in ping-pong: round trip minus evaluation time.
 fn overhead_us(pool: &mut Pool, sets: &[WeightSet]) -> (f64, f64) {
     let mut rt = 0.0;
@@ -143,10 +158,23 @@ fn main() {
         let mut be = InProcess::new(ev.clone(), threads);
         rows.push((be.describe(), rate(&mut be, &sets)));
     }
+    let mut busy_rows = Vec::new();
+    let mut paired = Vec::new();
     for workers in [1, 2] {
         let mut pool = Pool::spawn(&cfg_path, cfg.model_hash(), workers, PoolConfig::default())
             .expect("pool (build the worker first: cargo build --release)");
         rows.push((pool.describe(), rate(&mut pool, &sets)));
+        busy_rows.push((workers, busy(&mut pool, &sets, workers)));
+        if workers == 1 {
+            // This VM's speed drifts by 10–30 % between one table row and the next, so the
+            // overhead is also measured in alternating rounds on the same 600 candidates.
+            let mut inproc = InProcess::new(ev.clone(), 1);
+            for _ in 0..5 {
+                let a = rate(&mut inproc, &sets[..600]);
+                let b = rate(&mut pool, &sets[..600]);
+                paired.push(a / b - 1.0);
+            }
+        }
     }
     let nats = nats_server();
     let cfg_toml = cfg.to_toml_string();
@@ -179,6 +207,23 @@ fn main() {
         "pool scaling, 2 workers vs 1: {:.2}×",
         rows[3].1 / rows[2].1
     );
+    paired.sort_by(f64::total_cmp);
+    println!(
+        "pool overhead in 5 alternating rounds (1 thread vs 1 worker, 600 candidates each): median {:+.1} %; all: {}",
+        100.0 * paired[paired.len() / 2],
+        paired
+            .iter()
+            .map(|r| format!("{:+.1} %", 100.0 * r))
+            .collect::<Vec<_>>()
+            .join(", ")
+    );
+    for (w, (share, mean_us)) in &busy_rows {
+        println!(
+            "{w} pool worker(s): evaluating {:.1} % of the wall time, {mean_us:.0} µs per evaluation inside the worker (in-process, 1 thread: {:.0} µs per evaluation all in)",
+            100.0 * share,
+            1e6 / rows[0].1
+        );
+    }
     if rows.len() >= 6 {
         println!(
             "NATS vs iceoryx2: 1 worker {:.2}×, 2 workers {:.2}×",
