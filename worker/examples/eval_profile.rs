@@ -21,7 +21,11 @@ fn main() {
     if let Some(p) = std::env::var("PPD").ok().and_then(|s| s.parse().ok()) {
         cfg.evaluator.points_per_decade = p;
     }
-    let st = Evaluator::new(&cfg, EvaluatorKind::Stationary, ScenarioKind::Random).unwrap();
+    let filon_env: Option<f64> = std::env::var("FILON").ok().and_then(|s| s.parse().ok());
+    let mut st = Evaluator::new(&cfg, EvaluatorKind::Stationary, ScenarioKind::Random).unwrap();
+    if let (Some(t), Response::Stationary(s)) = (filon_env, &mut st.response) {
+        s.filon_above = t;
+    }
     let best = [
         1.784616795655157,
         983276521973671.4,
@@ -55,17 +59,19 @@ fn main() {
             (30.0, 100.0),
             (100.0, 1000.0),
         ] {
-            let mk = |ppd| hmas::stationary::Stationary {
+            // The reference: 100× the nodes, every panel plain Gauss–Legendre (no Filon rule).
+            let mk = |ppd, filon_above| hmas::stationary::Stationary {
                 f_min: fa,
                 f_max: fb,
                 points_per_decade: ppd,
+                filon_above,
                 ..base.clone()
             };
-            let a = mk(24).rms(&cl).unwrap();
-            let b = mk(2400).rms(&cl).unwrap();
+            let a = mk(24, base.filon_above).rms(&cl).unwrap();
+            let b = mk(2400, f64::INFINITY).rms(&cl).unwrap();
             let (na, nb) = (
-                mk(24).quadrature(&poles).0.len(),
-                mk(2400).quadrature(&poles).0.len(),
+                mk(24, base.filon_above).quadrature(&poles).len(),
+                mk(2400, f64::INFINITY).quadrature(&poles).len(),
             );
             let err: Vec<String> = (0..11)
                 .map(|j| {
@@ -199,7 +205,7 @@ fn main() {
             t_st += (t2 - t1).as_secs_f64();
             if let (Ok(r), Response::Stationary(sp)) = (r, &st.response) {
                 ok += 1;
-                nodes += sp.quadrature(&sol.closed_loop_poles).0.len();
+                nodes += sp.quadrature(&sol.closed_loop_poles).len();
                 let h = st.score(&r).h;
                 h_sum += h;
                 if dump {

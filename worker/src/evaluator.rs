@@ -119,6 +119,7 @@ impl Response {
                     f_min: e.f_min,
                     f_max: e.f_max,
                     points_per_decade: e.points_per_decade,
+                    filon_above: crate::stationary::FILON_ABOVE,
                 }))
             }
             (EvaluatorKind::Stationary, ScenarioKind::Bump) => Err(ConfigError(

@@ -21,6 +21,36 @@ pub struct Stationary {
     pub f_min: f64,
     pub f_max: f64,
     pub points_per_decade: usize,
+    /// A panel whose half-width spans more than this phase of the rear delay, κh with
+    /// κ = 2πτ, is integrated by Filon's rule (see [`Quadrature`]); `f64::INFINITY` turns
+    /// that off (only for checks against a dense grid).
+    pub filon_above: f64,
+}
+
+/// Default of [`Stationary::filon_above`]: a panel wider than ≈ 0.6 periods of e^{jωτ}.
+pub const FILON_ABOVE: f64 = 2.0;
+
+/// Nodes of the stationary integral. On a panel narrow against the rear-axle delay's period
+/// 1/τ the whole PSD is smooth and Gauss–Legendre in ln f integrates it (`plain`). On a wider
+/// panel (above ≈ 10 Hz with the default grid) the PSD carries the cross terms of front and
+/// rear wheels, 2 Re(e^{jκf} C(f)) with κ = 2πτ, which oscillate faster than the nodes resolve;
+/// there the PSD is split into its smooth part g·S (Gauss–Legendre in f) and g·C, integrated
+/// against e^{jκf} exactly for its degree-7 interpolant (Filon's rule, complex weights).
+#[derive(Debug, Clone, Default)]
+pub struct Quadrature {
+    /// (f, weight) of the plain nodes.
+    pub plain: Vec<(f64, f64)>,
+    /// (f, weight of g·S, complex weight (re, im) of g·C against e^{jκf}) of the Filon nodes.
+    pub filon: Vec<(f64, f64, (f64, f64))>,
+}
+
+impl Quadrature {
+    pub fn len(&self) -> usize {
+        self.plain.len() + self.filon.len()
+    }
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
 }
 
 impl Stationary {
@@ -67,21 +97,36 @@ impl Stationary {
         f
     }
 
-    /// Quadrature nodes and weights in f for ∫ P(f) df: Gauss–Legendre on each panel in u = ln f.
-    pub fn quadrature(&self, poles: &[(f64, f64)]) -> (Vec<f64>, Vec<f64>) {
+    /// Quadrature nodes and weights in f for ∫ P(f) df (see [`Quadrature`]).
+    pub fn quadrature(&self, poles: &[(f64, f64)]) -> Quadrature {
         let bp = self.breakpoints(poles);
-        let mut nodes = Vec::with_capacity(bp.len() * GAUSS_ORDER);
-        let mut weights = Vec::with_capacity(bp.len() * GAUSS_ORDER);
+        let kappa = 2.0 * PI * self.spectrum.delay();
+        let mut q = Quadrature::default();
         for w in bp.windows(2) {
-            let (ua, ub) = (w[0].ln(), w[1].ln());
-            let (mid, half) = (0.5 * (ua + ub), 0.5 * (ub - ua));
-            for (x, wt) in GAUSS_X.iter().zip(GAUSS_W.iter()) {
-                let f = (mid + half * x).exp();
-                nodes.push(f);
-                weights.push(wt * half * f);
+            let (a, b) = (w[0], w[1]);
+            let (c, h) = (0.5 * (a + b), 0.5 * (b - a));
+            if kappa * h > self.filon_above {
+                let filon = filon_weights(kappa * h);
+                // e^{jκf} = e^{jκc} e^{jκh x} on f = c + h x.
+                let (sin, cos) = (kappa * c).sin_cos();
+                for k in 0..GAUSS_ORDER {
+                    let (wr, wi) = filon[k];
+                    q.filon.push((
+                        c + h * GAUSS_X[k],
+                        h * GAUSS_W[k],
+                        (h * (wr * cos - wi * sin), h * (wr * sin + wi * cos)),
+                    ));
+                }
+            } else {
+                let (ua, ub) = (a.ln(), b.ln());
+                let (mid, half) = (0.5 * (ua + ub), 0.5 * (ub - ua));
+                for (x, wt) in GAUSS_X.iter().zip(GAUSS_W.iter()) {
+                    let f = (mid + half * x).exp();
+                    q.plain.push((f, wt * half * f));
+                }
             }
         }
-        (nodes, weights)
+        q
     }
 
     /// Stationary RMS of the 11 indices and 4 forces; an unstable closed loop has none.
@@ -92,7 +137,7 @@ impl Stationary {
         if !(max_re < 0.0) {
             return Err(LinalgError::Unstable(max_re));
         }
-        let (nodes, weights) = self.quadrature(&poles);
+        let quad = self.quadrature(&poles);
         let resp = Response::new(cl, &sch, self.spectrum.delay());
         let mut ms = [0.0f64; N_OUT_CL];
         // Below f_min the PSD is flat (road) or vanishing (accelerations): a rectangle.
@@ -100,10 +145,16 @@ impl Stationary {
         for j in 0..N_OUT_CL {
             ms[j] += head[j] * self.f_min;
         }
-        for (f, w) in nodes.iter().zip(&weights) {
-            let p = resp.output_psd(*f, &self.spectrum);
+        for &(f, w) in &quad.plain {
+            let p = resp.output_psd(f, &self.spectrum);
             for j in 0..N_OUT_CL {
                 ms[j] += w * p[j];
+            }
+        }
+        for &(f, w, (wr, wi)) in &quad.filon {
+            let (smooth, cross) = resp.split_psd(f, &self.spectrum);
+            for j in 0..N_OUT_CL {
+                ms[j] += w * smooth[j] + 2.0 * (wr * cross[j].0 - wi * cross[j].1);
             }
         }
         // Tail beyond f_max: only direct feedthrough of the road survives (|H| → |D|); the
@@ -197,19 +248,10 @@ impl Response {
         }
     }
 
-    /// One-sided PSD of every output at frequency f.
-    fn output_psd(&self, f: f64, spec: &RoadSpectrum) -> [f64; N_OUT_CL] {
+    /// C Z (jωI − T)⁻¹ r for the two complex right-hand sides packed in the lanes of `x`
+    /// (the direct feedthrough is the caller's).
+    fn respond(&self, w: f64, mut x: [[f64; 4]; N_X]) -> [[f64; 4]; N_OUT_CL] {
         let n = N_X;
-        let w = 2.0 * PI * f;
-        // e^{−jωτ} = dc + j ds.
-        let (sin, dc) = (w * self.tau).sin_cos();
-        let ds = -sin;
-        // Right-hand sides: left track (q1 + q3 delayed), right track (q2 + q4 delayed).
-        let mut x = [[0.0f64; 4]; N_X];
-        for (r, xr) in x.iter_mut().enumerate() {
-            let (b1, b2, b3, b4) = (self.zb[0][r], self.zb[1][r], self.zb[2][r], self.zb[3][r]);
-            *xr = [b1 + dc * b3, ds * b3, b2 + dc * b4, ds * b4];
-        }
         // (jωI − T) x = r, bottom block first; a solved block moves T[0..k, block] x_block
         // to the right-hand sides above it.
         let t = &self.t;
@@ -256,17 +298,35 @@ impl Response {
                 }
             }
         }
-        // y_j = Σ_r cz[r][j] x_r + D_j (q1 + q3 delayed, q2 + q4 delayed).
         let mut y = [[0.0f64; 4]; N_OUT_CL];
-        for (yj, d) in y.iter_mut().zip(&self.d) {
-            *yj = [d[0] + dc * d[2], ds * d[2], d[1] + dc * d[3], ds * d[3]];
-        }
         for (cr, xr) in self.cz.iter().zip(&x) {
             for (yj, &c) in y.iter_mut().zip(cr) {
                 for l in 0..4 {
                     yj[l] += c * xr[l];
                 }
             }
+        }
+        y
+    }
+
+    /// One-sided PSD of every output at frequency f.
+    fn output_psd(&self, f: f64, spec: &RoadSpectrum) -> [f64; N_OUT_CL] {
+        let w = 2.0 * PI * f;
+        // e^{−jωτ} = dc + j ds.
+        let (sin, dc) = (w * self.tau).sin_cos();
+        let ds = -sin;
+        // Right-hand sides: left track (q1 + q3 delayed), right track (q2 + q4 delayed).
+        let x: [[f64; 4]; N_X] = std::array::from_fn(|r| {
+            let (b1, b2, b3, b4) = (self.zb[0][r], self.zb[1][r], self.zb[2][r], self.zb[3][r]);
+            [b1 + dc * b3, ds * b3, b2 + dc * b4, ds * b4]
+        });
+        let mut y = self.respond(w, x);
+        // y_j += D_j (q1 + q3 delayed, q2 + q4 delayed).
+        for (yj, d) in y.iter_mut().zip(&self.d) {
+            yj[0] += d[0] + dc * d[2];
+            yj[1] += ds * d[2];
+            yj[2] += d[1] + dc * d[3];
+            yj[3] += ds * d[3];
         }
         let g = spec.g_q(f);
         let coh = spec.coherence(f / spec.v);
@@ -275,6 +335,115 @@ impl Response {
             g * (lr * lr + li * li + rr * rr + ri * ri + 2.0 * coh * (lr * rr + li * ri))
         })
     }
+
+    /// The PSD at f split as g·S + 2 Re(e^{jωτ} g·C): S and C from the four wheels' responses
+    /// H_1..H_4, S = Σ|H_i|² + 2γ Re(H_1 H_2* + H_3 H_4*), C = H_1 H_3* + H_2 H_4* +
+    /// γ (H_1 H_4* + H_2 H_3*). Returns g·S and g·C (re, im).
+    fn split_psd(&self, f: f64, spec: &RoadSpectrum) -> ([f64; N_OUT_CL], [(f64, f64); N_OUT_CL]) {
+        let w = 2.0 * PI * f;
+        let front: [[f64; 4]; N_X] =
+            std::array::from_fn(|r| [self.zb[0][r], 0.0, self.zb[1][r], 0.0]);
+        let rear: [[f64; 4]; N_X] =
+            std::array::from_fn(|r| [self.zb[2][r], 0.0, self.zb[3][r], 0.0]);
+        let yf = self.respond(w, front);
+        let yr = self.respond(w, rear);
+        let g = spec.g_q(f);
+        let coh = spec.coherence(f / spec.v);
+        let mut smooth = [0.0; N_OUT_CL];
+        let mut cross = [(0.0, 0.0); N_OUT_CL];
+        for j in 0..N_OUT_CL {
+            let d = &self.d[j];
+            let (h1r, h1i, h2r, h2i) = (yf[j][0] + d[0], yf[j][1], yf[j][2] + d[1], yf[j][3]);
+            let (h3r, h3i, h4r, h4i) = (yr[j][0] + d[2], yr[j][1], yr[j][2] + d[3], yr[j][3]);
+            // a b* = (ar br + ai bi) + j (ai br − ar bi).
+            let dot = |ar: f64, ai: f64, br: f64, bi: f64| (ar * br + ai * bi, ai * br - ar * bi);
+            let s = h1r * h1r
+                + h1i * h1i
+                + h2r * h2r
+                + h2i * h2i
+                + h3r * h3r
+                + h3i * h3i
+                + h4r * h4r
+                + h4i * h4i
+                + 2.0 * coh * (dot(h1r, h1i, h2r, h2i).0 + dot(h3r, h3i, h4r, h4i).0);
+            let c13 = dot(h1r, h1i, h3r, h3i);
+            let c24 = dot(h2r, h2i, h4r, h4i);
+            let c14 = dot(h1r, h1i, h4r, h4i);
+            let c23 = dot(h2r, h2i, h3r, h3i);
+            smooth[j] = g * s;
+            cross[j] = (
+                g * (c13.0 + c24.0 + coh * (c14.0 + c23.0)),
+                g * (c13.1 + c24.1 + coh * (c14.1 + c23.1)),
+            );
+        }
+        (smooth, cross)
+    }
+}
+
+/// ∫_{−1}^{1} ℓ_k(x) e^{jθx} dx for the Lagrange basis ℓ_k of the Gauss–Legendre nodes, θ > 1:
+/// the moments I_m = ∫ x^m e^{jθx} dx by the upward recurrence I_m = [x^m e^{jθx}/(jθ)]₋₁¹ −
+/// (m/(jθ)) I_{m−1} (stable for θ > 1 at m ≤ 7: the error grows by m!/θ^m at most), then
+/// the basis' monomial coefficients.
+fn filon_weights(theta: f64) -> [(f64, f64); GAUSS_ORDER] {
+    let (s, c) = theta.sin_cos();
+    // e^{jθ} = c + js, e^{−jθ} = c − js; 1/(jθ) = −j/θ.
+    let mut moments = [(0.0f64, 0.0f64); GAUSS_ORDER];
+    // I_0 = 2 sin θ / θ.
+    moments[0] = (2.0 * s / theta, 0.0);
+    for m in 1..GAUSS_ORDER {
+        // [x^m e^{jθx}]₋₁¹ = e^{jθ} − (−1)^m e^{−jθ}.
+        let (br, bi) = if m % 2 == 0 {
+            (0.0, 2.0 * s)
+        } else {
+            (2.0 * c, 0.0)
+        };
+        // (B − m I_{m−1}) / (jθ) = −j (B − m I_{m−1}) / θ.
+        let (pr, pi) = (
+            br - m as f64 * moments[m - 1].0,
+            bi - m as f64 * moments[m - 1].1,
+        );
+        moments[m] = (pi / theta, -pr / theta);
+    }
+    let coef = lagrange_monomials();
+    std::array::from_fn(|k| {
+        let mut acc = (0.0, 0.0);
+        for m in 0..GAUSS_ORDER {
+            acc.0 += coef[k][m] * moments[m].0;
+            acc.1 += coef[k][m] * moments[m].1;
+        }
+        acc
+    })
+}
+
+/// Monomial coefficients of the Lagrange basis polynomials of the Gauss–Legendre nodes:
+/// ℓ_k(x) = Σ_m coef[k][m] x^m (solved once from the Vandermonde system; cond ≈ 1e3).
+fn lagrange_monomials() -> &'static [[f64; GAUSS_ORDER]; GAUSS_ORDER] {
+    static COEF: std::sync::OnceLock<[[f64; GAUSS_ORDER]; GAUSS_ORDER]> =
+        std::sync::OnceLock::new();
+    COEF.get_or_init(|| {
+        let mut out = [[0.0; GAUSS_ORDER]; GAUSS_ORDER];
+        for (k, row) in out.iter_mut().enumerate() {
+            // ℓ_k = Π_{i≠k} (x − x_i)/(x_k − x_i), expanded.
+            let mut poly = vec![1.0f64];
+            let mut den = 1.0;
+            for (i, &xi) in GAUSS_X.iter().enumerate() {
+                if i == k {
+                    continue;
+                }
+                let mut next = vec![0.0; poly.len() + 1];
+                for (d, &p) in poly.iter().enumerate() {
+                    next[d + 1] += p;
+                    next[d] -= xi * p;
+                }
+                poly = next;
+                den *= GAUSS_X[k] - xi;
+            }
+            for (m, v) in poly.iter().enumerate() {
+                row[m] = v / den;
+            }
+        }
+        out
+    })
 }
 
 #[cfg(test)]
@@ -284,6 +453,110 @@ mod tests {
     use crate::control::skyhook_gain;
     use crate::evaluator::{Evaluator, Status};
     use crate::linalg::LinalgError;
+
+    /// Filon's weights integrate ℓ_k(x) e^{jθx} exactly: against a 2 000-point composite
+    /// Gauss–Legendre rule, for a polynomial of degree 7 times the oscillation.
+    #[test]
+    fn filon_weights_are_exact_for_degree_7() {
+        let p = |x: f64| 0.3 - x + 2.0 * x.powi(3) - 0.7 * x.powi(5) + 0.25 * x.powi(7);
+        for theta in [1.5, 2.0, 5.0, 17.0, 150.0] {
+            let w = super::filon_weights(theta);
+            let (mut fr, mut fi) = (0.0, 0.0);
+            for k in 0..super::GAUSS_ORDER {
+                let v = p(super::GAUSS_X[k]);
+                fr += w[k].0 * v;
+                fi += w[k].1 * v;
+            }
+            let (mut rr, mut ri) = (0.0, 0.0);
+            let panels = 250;
+            for i in 0..panels {
+                let (a, b) = (
+                    -1.0 + 2.0 * i as f64 / panels as f64,
+                    -1.0 + 2.0 * (i + 1) as f64 / panels as f64,
+                );
+                for k in 0..super::GAUSS_ORDER {
+                    let x = 0.5 * (a + b) + 0.5 * (b - a) * super::GAUSS_X[k];
+                    let wt = 0.5 * (b - a) * super::GAUSS_W[k];
+                    rr += wt * p(x) * (theta * x).cos();
+                    ri += wt * p(x) * (theta * x).sin();
+                }
+            }
+            assert!(
+                (fr - rr).abs() < 1e-12 && (fi - ri).abs() < 1e-12,
+                "θ={theta}: ({fr}, {fi}) vs ({rr}, {ri})"
+            );
+        }
+    }
+
+    /// The default grid (24 points per decade, Filon's rule on panels wide against the rear
+    /// delay's period) against 100× the nodes with plain Gauss–Legendre everywhere: the
+    /// Bryson LQR and the best design known within 1e-7 of every mean square, and at least 100×
+    /// closer than the same grid without Filon panels (which missed 1.5e-5 and 5e-4 on z̈_s).
+    /// (Not covered: a design with weights at both ends of the box, 1e15 on e and θ̈ and 10
+    /// elsewhere, has a pole below f_min, which the flat rectangle under f_min misses by 5 % on
+    /// e_1, and an 87 Hz resonance narrower than 0.005 Hz: z̈_s 1.2e-6 off, plain 1.4e-4.)
+    #[test]
+    fn default_grid_matches_a_dense_plain_grid() {
+        let cfg = Config::default();
+        let ev = Evaluator::new(&cfg, EvaluatorKind::Stationary, ScenarioKind::Random).unwrap();
+        let crate::evaluator::Response::Stationary(base) = &ev.response else {
+            unreachable!()
+        };
+        let dense = super::Stationary {
+            points_per_decade: 2400,
+            filon_above: f64::INFINITY,
+            ..base.clone()
+        };
+        let plain = super::Stationary {
+            filon_above: f64::INFINITY,
+            ..base.clone()
+        };
+        let bryson = crate::compare::bryson_for(&cfg).unwrap();
+        let best = [
+            1.784616795655157,
+            983276521973671.4,
+            991603006234688.4,
+            475883417998053.06,
+            473132557035911.8,
+            1.0,
+            1.0,
+            1.0,
+            1.0005271668489235,
+            1.6120188191666818,
+            54318877.873701535,
+            74.16893086624219,
+            74.52156842255583,
+            22.361858577219877,
+            22.244315348334343,
+        ];
+        for (name, w, tol) in [("bryson", bryson, 1e-7), ("best", best, 1e-7)] {
+            let k = ev.lqr(&w).unwrap().k;
+            let cl = ClosedLoop::new(&ev.plant, &k);
+            let (a, b, c) = (
+                base.rms(&cl).unwrap(),
+                dense.rms(&cl).unwrap(),
+                plain.rms(&cl).unwrap(),
+            );
+            let err = |x: f64, r: f64| (x * x - r * r).abs() / (r * r);
+            let mut worst = (0.0f64, 0.0f64);
+            for j in 0..a.y.len() {
+                let e = err(a.y[j], b.y[j]);
+                assert!(
+                    e < tol,
+                    "{name} index {j}: {} vs {} ({e:e})",
+                    a.y[j],
+                    b.y[j]
+                );
+                worst = (worst.0.max(e), worst.1.max(err(c.y[j], b.y[j])));
+            }
+            assert!(
+                worst.1 > 100.0 * worst.0,
+                "{name}: Filon {:e}, plain {:e}",
+                worst.0,
+                worst.1
+            );
+        }
+    }
 
     /// Positive velocity feedback (a "negative skyhook") destabilises the body: the stationary
     /// response refuses it instead of integrating a frequency response that has no meaning.
