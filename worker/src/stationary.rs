@@ -4,9 +4,11 @@
 //! The left and right tracks drive the front wheels directly and the rear wheels delayed by τ,
 //! so each track enters through b_L(ω) = b_1 + b_3 e^{−jωτ} (and likewise right), and
 //! S = G_q(f) [[1, γ], [γ, 1]] on (left, right). A_cl is reduced once to real Schur form, so
-//! each frequency costs one O(n²) quasi-triangular back substitution. The integral is Gauss–Legendre on panels
-//! in ln f: logarithmic panels plus panels scaled to the half-width of every lightly damped
-//! pole; the tyre-load feedthrough beyond f_max is added in closed form.
+//! each frequency costs one O(n²) quasi-triangular back substitution. The integral runs over
+//! logarithmic panels plus panels scaled to the half-width of every lightly damped pole:
+//! Gauss–Legendre in ln f where a panel is narrow against the delay's period 1/τ, Filon's rule
+//! for the front/rear cross terms where it is not (see [`Quadrature`]); the tyre-load
+//! feedthrough beyond f_max is added in closed form.
 
 use crate::closed_loop::{ClosedLoop, Rms, N_OUT_CL};
 use crate::linalg::schur::{real_schur, RealSchur};
