@@ -56,16 +56,31 @@ impl Quadrature {
 }
 
 impl Stationary {
-    /// Panel breakpoints for a closed loop with the given poles: a logarithmic set, plus
-    /// f_d + σ·{0, ±1, ±3, ±8} around each lightly damped pole (σ = |Re λ|/2π is the
-    /// half-width of its resonance), poles at nearly the same place sharing one set.
+    /// Where the grid starts: f_min, or a decade below the slowest pole if that is lower.
+    /// Below the start the PSD is taken as flat (a rectangle), which holds only well below
+    /// every pole: a design with a pole at 1e-3 Hz would otherwise lose 5 % of an index.
+    pub fn lower_limit(&self, poles: &[(f64, f64)]) -> f64 {
+        let slowest = poles
+            .iter()
+            .map(|&(re, im)| re.hypot(im) / (2.0 * PI))
+            .fold(f64::INFINITY, f64::min);
+        self.f_min.min(0.1 * slowest).max(1e-6 * self.f_min)
+    }
+
+    /// Panel breakpoints for a closed loop with the given poles: a logarithmic set from
+    /// [`Self::lower_limit`], plus f_d + σ·{0, ±1, ±3, ±8} around each lightly damped pole
+    /// (σ = |Re λ|/2π is the half-width of its resonance), continued geometrically (×2.5)
+    /// while the offset is below f_d/4 — a very sharp resonance's tails are then graded into
+    /// the logarithmic panels instead of sitting near a wide panel's edge. Poles at nearly the
+    /// same place share one set.
     pub fn breakpoints(&self, poles: &[(f64, f64)]) -> Vec<f64> {
-        let decades = (self.f_max / self.f_min).log10();
+        let f_lo = self.lower_limit(poles);
+        let decades = (self.f_max / f_lo).log10();
         let panels = ((decades * self.points_per_decade as f64) / GAUSS_ORDER as f64)
             .ceil()
             .max(1.0) as usize;
         let mut f: Vec<f64> = (0..=panels)
-            .map(|i| self.f_min * 10f64.powf(decades * i as f64 / panels as f64))
+            .map(|i| f_lo * 10f64.powf(decades * i as f64 / panels as f64))
             .collect();
         let mut res: Vec<(f64, f64)> = poles
             .iter()
@@ -87,10 +102,17 @@ impl Stationary {
             }
         }
         for (fd, sigma) in groups {
-            for c in [-8.0, -3.0, -1.0, 0.0, 1.0, 3.0, 8.0] {
-                let x = fd + c * sigma;
-                if x > self.f_min && x < self.f_max {
-                    f.push(x);
+            let mut offsets = vec![0.0, 1.0, 3.0, 8.0];
+            let mut c: f64 = 20.0;
+            while c * sigma < 0.25 * fd {
+                offsets.push(c);
+                c *= 2.5;
+            }
+            for c in offsets {
+                for x in [fd - c * sigma, fd + c * sigma] {
+                    if x > f_lo && x < self.f_max {
+                        f.push(x);
+                    }
                 }
             }
         }
@@ -143,9 +165,10 @@ impl Stationary {
         let resp = Response::new(cl, &sch, self.spectrum.delay());
         let mut ms = [0.0f64; N_OUT_CL];
         // Below f_min the PSD is flat (road) or vanishing (accelerations): a rectangle.
-        let head = resp.output_psd(self.f_min, &self.spectrum);
+        let f_lo = self.lower_limit(&poles);
+        let head = resp.output_psd(f_lo, &self.spectrum);
         for j in 0..N_OUT_CL {
-            ms[j] += head[j] * self.f_min;
+            ms[j] += head[j] * f_lo;
         }
         for &(f, w) in &quad.plain {
             let p = resp.output_psd(f, &self.spectrum);
@@ -494,9 +517,6 @@ mod tests {
     /// delay's period) against 100× the nodes with plain Gauss–Legendre everywhere: the
     /// Bryson LQR and the best design known within 1e-7 of every mean square, and at least 100×
     /// closer than the same grid without Filon panels (which missed 1.5e-5 and 5e-4 on z̈_s).
-    /// (Not covered: a design with weights at both ends of the box, 1e15 on e and θ̈ and 10
-    /// elsewhere, has a pole below f_min, which the flat rectangle under f_min misses by 5 % on
-    /// e_1, and an 87 Hz resonance narrower than 0.005 Hz: z̈_s 1.2e-6 off, plain 1.4e-4.)
     #[test]
     fn default_grid_matches_a_dense_plain_grid() {
         let cfg = Config::default();
@@ -557,6 +577,44 @@ mod tests {
                 worst.0,
                 worst.1
             );
+        }
+    }
+
+    /// A design with weights at both ends of the box (1e15 on e and θ̈, 10 elsewhere) has a pole
+    /// far below f_min and an 87 Hz resonance narrower than 0.005 Hz. Against a dense plain
+    /// grid from 1e-6 Hz, every index within 1e-6 (before the lower limit and the graded
+    /// breakpoints: e_1 off by 5 %, z̈_s by 1.2e-6).
+    #[test]
+    fn slow_poles_and_sharp_resonances_are_integrated() {
+        let cfg = Config::default();
+        let ev = Evaluator::new(&cfg, EvaluatorKind::Stationary, ScenarioKind::Random).unwrap();
+        let crate::evaluator::Response::Stationary(base) = &ev.response else {
+            unreachable!()
+        };
+        let dense = super::Stationary {
+            f_min: 1e-6,
+            points_per_decade: 2400,
+            filon_above: f64::INFINITY,
+            ..base.clone()
+        };
+        let stiff: [f64; 15] = std::array::from_fn(|i| {
+            if [1, 2, 3, 4, 10].contains(&i) {
+                1e15
+            } else {
+                10.0
+            }
+        });
+        let k = ev.lqr(&stiff).unwrap().k;
+        let cl = ClosedLoop::new(&ev.plant, &k);
+        let poles = cl.poles().unwrap();
+        assert!(
+            base.lower_limit(&poles) < 0.1 * base.f_min,
+            "the test needs a slow pole"
+        );
+        let (a, b) = (base.rms(&cl).unwrap(), dense.rms(&cl).unwrap());
+        for j in 0..a.y.len() {
+            let e = (a.y[j] * a.y[j] - b.y[j] * b.y[j]).abs() / (b.y[j] * b.y[j]);
+            assert!(e < 1e-6, "index {j}: {} vs {} ({e:e})", a.y[j], b.y[j]);
         }
     }
 
