@@ -26,23 +26,7 @@ fn main() {
     if let (Some(t), Response::Stationary(s)) = (filon_env, &mut st.response) {
         s.filon_above = t;
     }
-    let best = [
-        1.784616795655157,
-        983276521973671.4,
-        991603006234688.4,
-        475883417998053.06,
-        473132557035911.8,
-        1.0,
-        1.0,
-        1.0,
-        1.0005271668489235,
-        1.6120188191666818,
-        54318877.873701535,
-        74.16893086624219,
-        74.52156842255583,
-        22.361858577219877,
-        22.244315348334343,
-    ];
+    let best = hmas::control::REFERENCE_DESIGN;
     if std::env::var_os("BANDS").is_some() {
         let sol = st.lqr(&best).unwrap();
         let cl = ClosedLoop::new(&st.plant, &sol.k);

@@ -9,6 +9,26 @@ use faer::Mat;
 /// The 15 LQR weights: p_1..p_11 on the outputs y, then s_1..s_4 on the controls.
 pub type Weights = [f64; N_WEIGHTS];
 
+/// A realistic optimum for tests and profiling: the default GA's seed-1 result of session 2
+/// (H ≈ 9.694, several weights on the box bounds, z̈_s at its 1.2 cap).
+pub const REFERENCE_DESIGN: Weights = [
+    1.784616795655157,
+    983276521973671.4,
+    991603006234688.4,
+    475883417998053.06,
+    473132557035911.8,
+    1.0,
+    1.0,
+    1.0,
+    1.0005271668489235,
+    1.6120188191666818,
+    54318877.873701535,
+    74.16893086624219,
+    74.52156842255583,
+    22.361858577219877,
+    22.244315348334343,
+];
+
 /// The controllers compared in the paper's tables.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum ControllerKind {

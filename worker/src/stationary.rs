@@ -479,6 +479,17 @@ mod tests {
     use crate::evaluator::{Evaluator, Status};
     use crate::linalg::LinalgError;
 
+    /// The default config, its stationary evaluator and that evaluator's integrator.
+    fn defaults() -> (Config, Evaluator, super::Stationary) {
+        let cfg = Config::default();
+        let ev = Evaluator::new(&cfg, EvaluatorKind::Stationary, ScenarioKind::Random).unwrap();
+        let crate::evaluator::Response::Stationary(base) = &ev.response else {
+            unreachable!()
+        };
+        let base = base.clone();
+        (cfg, ev, base)
+    }
+
     /// Filon's weights integrate ℓ_k(x) e^{jθx} exactly: against a 2 000-point composite
     /// Gauss–Legendre rule, for a polynomial of degree 7 times the oscillation.
     #[test]
@@ -519,11 +530,8 @@ mod tests {
     /// closer than the same grid without Filon panels (which missed 1.5e-5 and 5e-4 on z̈_s).
     #[test]
     fn default_grid_matches_a_dense_plain_grid() {
-        let cfg = Config::default();
-        let ev = Evaluator::new(&cfg, EvaluatorKind::Stationary, ScenarioKind::Random).unwrap();
-        let crate::evaluator::Response::Stationary(base) = &ev.response else {
-            unreachable!()
-        };
+        let (cfg, ev, base) = defaults();
+        let base = &base;
         let dense = super::Stationary {
             points_per_decade: 2400,
             filon_above: f64::INFINITY,
@@ -534,23 +542,7 @@ mod tests {
             ..base.clone()
         };
         let bryson = crate::compare::bryson_for(&cfg).unwrap();
-        let best = [
-            1.784616795655157,
-            983276521973671.4,
-            991603006234688.4,
-            475883417998053.06,
-            473132557035911.8,
-            1.0,
-            1.0,
-            1.0,
-            1.0005271668489235,
-            1.6120188191666818,
-            54318877.873701535,
-            74.16893086624219,
-            74.52156842255583,
-            22.361858577219877,
-            22.244315348334343,
-        ];
+        let best = crate::control::REFERENCE_DESIGN;
         for (name, w, tol) in [("bryson", bryson, 1e-7), ("best", best, 1e-7)] {
             let k = ev.lqr(&w).unwrap().k;
             let cl = ClosedLoop::new(&ev.plant, &k);
@@ -586,11 +578,8 @@ mod tests {
     /// breakpoints: e_1 off by 5 %, z̈_s by 1.2e-6).
     #[test]
     fn slow_poles_and_sharp_resonances_are_integrated() {
-        let cfg = Config::default();
-        let ev = Evaluator::new(&cfg, EvaluatorKind::Stationary, ScenarioKind::Random).unwrap();
-        let crate::evaluator::Response::Stationary(base) = &ev.response else {
-            unreachable!()
-        };
+        let (_, ev, base) = defaults();
+        let base = &base;
         let dense = super::Stationary {
             f_min: 1e-6,
             points_per_decade: 2400,
