@@ -1,9 +1,11 @@
 //! Splits the fitness call into its CARE and stationary parts over a fixed set of candidates
-//! (the best known design, Bryson's, and log-uniform draws from the weight box), for profiling:
-//! `cargo run --release -p hmas-worker --example eval_profile [N]`.
-//! `DUMP=1` prints every candidate's H (to compare two builds), `PPD=n` overrides the
-//! stationary grid density, `BEST=1` prints the best design's RMS, and `BANDS=1` the stationary
-//! quadrature error of the best design per frequency band against a 100× denser grid.
+//! (`control::REFERENCE_DESIGN`, Bryson's, and log-uniform draws from the weight box), for
+//! profiling: `cargo run --release -p hmas-worker --example eval_profile [N]`.
+//! `DUMP=1` prints every candidate's H (to compare two builds); `PPD=n` overrides the
+//! stationary grid density; `FILON=θ` the Filon threshold (timing only: the passive reference
+//! keeps the default, so H is then not comparable); `BEST=1` prints the reference design's
+//! RMS; `BANDS=1` its stationary quadrature error per frequency band against a 100× denser
+//! plain grid; `NEWTON=1` what the Newton–Kleinman refinement changes (residual, K, H).
 
 use hmas::closed_loop::ClosedLoop;
 use hmas::compare::bryson_for;

@@ -40,6 +40,8 @@ pub const FILON_ABOVE: f64 = 2.0;
 /// against e^{jκf} exactly for its degree-7 interpolant (Filon's rule, complex weights).
 #[derive(Debug, Clone, Default)]
 pub struct Quadrature {
+    /// Where the grid starts ([`Stationary::lower_limit`]); below it the PSD counts as flat.
+    pub start: f64,
     /// (f, weight) of the plain nodes.
     pub plain: Vec<(f64, f64)>,
     /// (f, weight of g·S, complex weight (re, im) of g·C against e^{jκf}) of the Filon nodes.
@@ -125,7 +127,10 @@ impl Stationary {
     pub fn quadrature(&self, poles: &[(f64, f64)]) -> Quadrature {
         let bp = self.breakpoints(poles);
         let kappa = 2.0 * PI * self.spectrum.delay();
-        let mut q = Quadrature::default();
+        let mut q = Quadrature {
+            start: bp[0],
+            ..Quadrature::default()
+        };
         for w in bp.windows(2) {
             let (a, b) = (w[0], w[1]);
             let (c, h) = (0.5 * (a + b), 0.5 * (b - a));
@@ -164,11 +169,10 @@ impl Stationary {
         let quad = self.quadrature(&poles);
         let resp = Response::new(cl, &sch, self.spectrum.delay());
         let mut ms = [0.0f64; N_OUT_CL];
-        // Below f_min the PSD is flat (road) or vanishing (accelerations): a rectangle.
-        let f_lo = self.lower_limit(&poles);
-        let head = resp.output_psd(f_lo, &self.spectrum);
+        // Below the grid's start the PSD is flat (road) or vanishing (accelerations): a rectangle.
+        let head = resp.output_psd(quad.start, &self.spectrum);
         for j in 0..N_OUT_CL {
-            ms[j] += head[j] * f_lo;
+            ms[j] += head[j] * quad.start;
         }
         for &(f, w) in &quad.plain {
             let p = resp.output_psd(f, &self.spectrum);
