@@ -167,11 +167,18 @@ fn main() {
         busy_rows.push((workers, busy(&mut pool, &sets, workers)));
         if workers == 1 {
             // This VM's speed drifts by 10–30 % between one table row and the next, so the
-            // overhead is also measured in alternating rounds on the same 600 candidates.
+            // overhead is also measured in 12 short paired rounds on the same 400 candidates,
+            // in ABBA order (in-process first in even rounds, pool first in odd ones) so that a
+            // steady drift cancels; the median of the ratios is the figure to quote.
             let mut inproc = InProcess::new(ev.clone(), 1);
-            for _ in 0..5 {
-                let a = rate(&mut inproc, &sets[..600]);
-                let b = rate(&mut pool, &sets[..600]);
+            for round in 0..12 {
+                let (a, b) = if round % 2 == 0 {
+                    let a = rate(&mut inproc, &sets[..400]);
+                    (a, rate(&mut pool, &sets[..400]))
+                } else {
+                    let b = rate(&mut pool, &sets[..400]);
+                    (rate(&mut inproc, &sets[..400]), b)
+                };
                 paired.push(a / b - 1.0);
             }
         }
@@ -208,14 +215,15 @@ fn main() {
         rows[3].1 / rows[2].1
     );
     paired.sort_by(f64::total_cmp);
+    let q = |f: f64| 100.0 * paired[((paired.len() - 1) as f64 * f).round() as usize];
     println!(
-        "pool overhead in 5 alternating rounds (1 thread vs 1 worker, 600 candidates each): median {:+.1} %; all: {}",
-        100.0 * paired[paired.len() / 2],
-        paired
-            .iter()
-            .map(|r| format!("{:+.1} %", 100.0 * r))
-            .collect::<Vec<_>>()
-            .join(", ")
+        "pool overhead in {} paired ABBA rounds (1 thread vs 1 worker, 400 candidates each): median {:+.1} %, quartiles {:+.1} … {:+.1} %, range {:+.1} … {:+.1} %",
+        paired.len(),
+        q(0.5),
+        q(0.25),
+        q(0.75),
+        q(0.0),
+        q(1.0)
     );
     for (w, (share, mean_us)) in &busy_rows {
         println!(
