@@ -639,6 +639,7 @@ fn cmd_care(input: &Path, json: bool) -> Result<()> {
             "residual": sol.residual,
             "closed_loop_poles": report::poles_json(&sol.closed_loop_poles),
             "newton_steps": sol.newton_steps,
+            "route": sol.route.name(),
         });
         println!("{}", serde_json::to_string_pretty(&doc)?);
     } else {
@@ -654,8 +655,10 @@ fn cmd_care(input: &Path, json: bool) -> Result<()> {
         show("X", &sol.x);
         show("K", &sol.k);
         println!(
-            "relative residual: {:.3e}  (Newton–Kleinman steps: {})",
-            sol.residual, sol.newton_steps
+            "relative residual: {:.3e}  ({} route, Newton–Kleinman steps: {})",
+            sol.residual,
+            sol.route.name(),
+            sol.newton_steps
         );
         println!("closed-loop poles (A − BK):");
         for (re, im) in &sol.closed_loop_poles {

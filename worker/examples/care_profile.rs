@@ -21,6 +21,7 @@ fn main() {
     let plant = &st.plant;
     // Batches of 50 solves: the median and the fastest batch (the VM is noisy).
     let mut steps = 0;
+    let mut dsteps = 0;
     let mut res = 0.0;
     let mut batches = Vec::new();
     let mut done = 0;
@@ -37,6 +38,7 @@ fn main() {
             )
             .unwrap();
             steps = s.newton_steps;
+            dsteps = s.doubling_steps;
             res = s.residual;
         }
         batches.push(t0.elapsed().as_secs_f64() * 1e6 / len as f64);
@@ -44,7 +46,7 @@ fn main() {
     }
     batches.sort_by(|a, b| a.total_cmp(b));
     println!(
-        "{reps} solves: median {:.1} µs, fastest batch {:.1} µs; newton steps {steps}, residual {res:.3e}",
+        "{reps} solves: median {:.1} µs, fastest batch {:.1} µs; doubling steps {dsteps}, newton steps {steps}, residual {res:.3e}",
         batches[batches.len() / 2],
         batches[0]
     );

@@ -2,19 +2,28 @@
 //!
 //!   Aᵀ X + X A − (X B + N) R⁻¹ (Bᵀ X + Nᵀ) + Q = 0,   K = R⁻¹ (Bᵀ X + Nᵀ).
 //!
-//! Route (Laub's Hamiltonian Schur method, made robust for weights spanning 15 decades):
+//! Route (made robust for weights spanning 15 decades):
 //! 1. Cholesky R = L Lᵀ removes R and the cross term: Â = A − B̂ N̂ᵀ, G = B̂ B̂ᵀ, Q̂ = Q − N̂ N̂ᵀ
 //!    with B̂ = B L⁻ᵀ, N̂ = N L⁻ᵀ.
 //! 2. Symplectic diagonal balancing (a state scaling x = D x̂ by powers of two) so that the
 //!    Hamiltonian's rows and columns have comparable norms; without it this model's weight box
 //!    fails almost everywhere.
-//! 3. Real Schur form of the Hamiltonian with the n stable eigenvalues reordered first; exactly n
-//!    must be stable, and U₁₁ of the stable basis must be well conditioned; X = U₂₁ U₁₁⁻¹.
+//! 3. The structure-preserving doubling algorithm (SDA) on the n×n blocks: products and one
+//!    Gauss–Jordan inverse per step, 10–20 steps, several times faster than a 2n×2n QR
+//!    iteration. Accepted only if it converged with E_k → 0 and its residual is below 1e-10;
+//!    otherwise (about 2 % of the weight box, and every case near the imaginary axis) Laub's
+//!    Hamiltonian Schur method: real Schur form with the n stable eigenvalues reordered first;
+//!    exactly n must be stable, and U₁₁ of the stable basis must be well conditioned;
+//!    X = U₂₁ U₁₁⁻¹. The typed errors come from this route.
 //! 4. Newton–Kleinman steps with the Benner–Byers exact line search polish X to rounding.
 //! 5. The relative residual is measured in the original (A, B, Q, R, N); closed-loop stability,
 //!    symmetry and finiteness are checked. Any failure is a typed error, never a panic.
+//!
+//! Results are bitwise reproducible across machines: the products and the inverse use wider
+//! vectors where the CPU has them, but with the same roundings in the same order (see
+//! `linalg::dense`).
 
-use crate::linalg::dense::{axpy, dot, mul, mul_nt, mul_tn, Cm};
+use crate::linalg::dense::{axpy, dot, gauss_jordan_inverse, gemm_acc, mul, mul_nt, mul_tn, Cm};
 use crate::linalg::schur::{eigenvalues_only, real_schur};
 use crate::linalg::{all_finite, fro, lyap, symmetrize, LinalgError};
 use faer::{Mat, MatRef, Side};
@@ -33,8 +42,31 @@ pub struct CareSolution {
     /// What float64 rounding of X alone makes of that residual:
     /// eps ‖2|Aᵀ||X| + 2|X||B||K| + |N||K| + |Q|‖_F over the same denominator.
     pub residual_floor: f64,
-    /// Newton–Kleinman steps taken after the Schur solve.
+    /// Newton–Kleinman steps taken after the doubling or Schur solve.
     pub newton_steps: usize,
+    /// Which method gave the solution before the Newton–Kleinman steps.
+    pub route: CareRoute,
+    /// Doubling steps taken (also when the doubling result was then rejected).
+    pub doubling_steps: usize,
+}
+
+/// The method behind a [`CareSolution`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum CareRoute {
+    /// Structure-preserving doubling (the fast route).
+    Doubling,
+    /// Hamiltonian real Schur form (the fallback, and the only route with
+    /// `CareOptions::doubling = false`).
+    Schur,
+}
+
+impl CareRoute {
+    pub fn name(self) -> &'static str {
+        match self {
+            CareRoute::Doubling => "doubling",
+            CareRoute::Schur => "schur",
+        }
+    }
 }
 
 /// Why no stabilising solution was returned.
@@ -108,6 +140,8 @@ pub struct CareOptions {
     /// the stability of A − BK itself (the stationary evaluator, from its Schur form) turns
     /// this off; `closed_loop_poles` is then empty.
     pub check_poles: bool,
+    /// Try the doubling algorithm first (false: the Hamiltonian Schur route only).
+    pub doubling: bool,
 }
 
 impl Default for CareOptions {
@@ -118,6 +152,7 @@ impl Default for CareOptions {
             refine_above_floor: 100.0,
             balance: true,
             check_poles: true,
+            doubling: true,
         }
     }
 }
@@ -189,17 +224,47 @@ pub fn care_with(
     let gs = Cm::from_fn(n, n, |i, j| g[(i, j)] / (d[i] * d[j]));
     let qs = Cm::from_fn(n, n, |i, j| qh[(i, j)] * d[i] * d[j]);
 
-    // 3. Hamiltonian Schur solve, back in the original coordinates: X = D⁻¹ X̂ D⁻¹.
-    let xs = hamiltonian_solution(&as_, &gs, &qs)?;
-    let mut x = Cm::from_fn(n, n, |i, j| xs[(i, j)] / (d[i] * d[j]));
-    x.symmetrize();
+    // 3. Doubling (or, when it does not converge cleanly or its residual is poor, the
+    //    Hamiltonian Schur route), back in the original coordinates: X = D⁻¹ X̂ D⁻¹.
     let gain = |x: &Cm| {
         // K = R⁻¹ (Bᵀ X + Nᵀ) = L⁻ᵀ L⁻¹ (Bᵀ X + Nᵀ).
         let rhs = mul_tn(&b, x).add(&nc.t());
         solve_upper_t(&l, &solve_lower(&l, &rhs))
     };
-    let mut k = gain(&x);
-    let mut res = Residual::new(&a, &b, &q, &nc, &x, &k);
+    let unbalance = |xs: &Cm| {
+        let mut x = Cm::from_fn(n, n, |i, j| xs[(i, j)] / (d[i] * d[j]));
+        x.symmetrize();
+        x
+    };
+    let mut doubling_steps = 0;
+    let doubled = if opt.doubling {
+        doubling_solution(&as_, &gs, &qs, &mut doubling_steps)
+    } else {
+        None
+    };
+    let mut accepted = None;
+    if let Some(xs) = doubled {
+        let x = unbalance(&xs);
+        let k = gain(&x);
+        let res = Residual::new(&a, &b, &q, &nc, &x, &k);
+        if res.relative() <= DOUBLING_ACCEPT {
+            accepted = Some((x, k, res));
+        }
+    }
+    let route = if accepted.is_some() {
+        CareRoute::Doubling
+    } else {
+        CareRoute::Schur
+    };
+    let (mut x, mut k, mut res) = match accepted {
+        Some(t) => t,
+        None => {
+            let x = unbalance(&hamiltonian_solution(&as_, &gs, &qs)?);
+            let k = gain(&x);
+            let res = Residual::new(&a, &b, &q, &nc, &x, &k);
+            (x, k, res)
+        }
+    };
     let mut rel = res.relative();
     let mut floor = rounding_floor(&a, &b, &q, &nc, &x, &k, res.den);
 
@@ -279,6 +344,8 @@ pub fn care_with(
         residual,
         residual_floor: floor,
         newton_steps: steps,
+        route,
+        doubling_steps,
     })
 }
 
@@ -491,6 +558,137 @@ fn hamiltonian_solution(a: &Cm, g: &Cm, q: &Cm) -> Result<Cm, CareError> {
         return Err(CareError::NotFinite("X"));
     }
     Ok(x)
+}
+
+/// The doubling iteration stops when an update changes H by less than this (relative,
+/// Frobenius): the convergence is quadratic, so the next change would be ~1e-18 ...
+const DOUBLING_TOL: f64 = 1e-9;
+/// ... and only once ‖E_k‖_F is below this: E_k → 0 is what makes the limit the stabilising
+/// solution (near the imaginary axis H may stall while E does not vanish). With 1e-6 instead
+/// of 1e-4 every draw of the measurement below took half a step more for the same K.
+const DOUBLING_E: f64 = 1e-4;
+/// A doubling solution whose relative residual in the original data is above this goes to the
+/// Schur route instead (accurate ones are ~1e-15; Newton–Kleinman polishes in between).
+const DOUBLING_ACCEPT: f64 = 1e-10;
+/// The Cayley shift γ = DOUBLING_GAMMA ‖Â‖_F / √n (balanced coordinates). Measured on 300 draws
+/// from the weight box (`cargo run --release -p hmas-worker --example care_routes 300`, with
+/// ‖E‖ < 1e-6 then), factor: mean doubling steps / draws sent to the Schur route /
+/// Newton–Kleinman steps in all / worst K difference to the Schur route: 0.03: 17.4 / 30 / 187 /
+/// 2e-10; 0.1: 16.4 / 6 / 131 / 1e-9; 0.3: 16.1 / 5 / 50 / 1e-9; 1: 16.9 / 3 / 25 / 5e-9 (the
+/// Schur route alone: 137 Newton steps). The Bryson design takes 11 steps at 0.1 and 0.3, 12 at
+/// 1 (10 with ‖E‖ < 1e-4).
+const DOUBLING_GAMMA: f64 = 0.3;
+/// At most this many doubling steps (the weight box needs 10–20).
+const DOUBLING_MAX: usize = 40;
+
+/// The stabilising solution of Âᵀ X + X Â − X G X + Q̂ = 0 by the structure-preserving doubling
+/// algorithm (SDA; Chu, Fan, Lin 2005), in the balanced coordinates, or `None` when it does not
+/// converge cleanly (the caller then uses the Hamiltonian Schur route).
+///
+/// Why: the Schur route spends most of its time in the 44×44 QR iteration, whose bulge-chasing
+/// updates of three rows at a time run far below the machine's arithmetic rate; doubling works
+/// on 22×22 blocks only, in products and one LU per step, at a few times that rate. With the
+/// Cayley transform of shift γ, S_k = [[E_k, 0], [−H_k, I]]⁻¹ [[I, G_k], [0, E_kᵀ]] is the
+/// 2^k-th power of (H − γI)⁻¹(H + γI), and
+///   E₀ = I + 2γ W⁻ᵀ, G₀ = 2γ A_γ⁻¹ G W⁻¹, H₀ = 2γ W⁻¹ Q̂ A_γ⁻¹,
+///   with A_γ = Â − γI, W = A_γᵀ + Q̂ A_γ⁻¹ G;
+///   M = I + G_k H_k,  E_{k+1} = E_k M⁻¹ E_k,  G_{k+1} = G_k + E_k M⁻¹ G_k E_kᵀ,
+///   H_{k+1} = H_k + E_kᵀ H_k M⁻¹ E_k  → X,
+/// quadratically, with E_k → 0, for any γ > 0 when the Hamiltonian has no imaginary-axis
+/// eigenvalues (G_k, H_k stay symmetric positive semidefinite, so M is never singular). Near the
+/// imaginary axis (an uncontrollable or unobservable mode) E_k does not vanish: no convergence
+/// within [`DOUBLING_MAX`] steps, and the Schur route reports the reason.
+fn doubling_solution(a: &Cm, g: &Cm, q: &Cm, steps: &mut usize) -> Option<Cm> {
+    let n = a.r;
+    let gamma = DOUBLING_GAMMA * a.fro() / (n as f64).sqrt();
+    if !(gamma > 0.0 && gamma.is_finite()) {
+        return None;
+    }
+    let eye = Cm::from_fn(n, n, |i, j| if i == j { 1.0 } else { 0.0 });
+    let ag = Cm::from_fn(n, n, |i, j| a[(i, j)] - if i == j { gamma } else { 0.0 });
+    let ainv = inverse(&ag)?;
+    let z1 = mul(&ainv, g); // A_γ⁻¹ G
+    let mut w = ag.t();
+    gemm_acc(&mut w.v, &q.v, n, n, &z1.v, n);
+    let winv = inverse(&w)?;
+    let two_g = 2.0 * gamma;
+    let e = Cm::from_fn(n, n, |i, j| eye[(i, j)] + two_g * winv[(j, i)]);
+    let mut gk = mul(&z1, &winv);
+    let mut hk = mul(&mul(&winv, q), &ainv);
+    gk.v.iter_mut().for_each(|v| *v *= two_g);
+    hk.v.iter_mut().for_each(|v| *v *= two_g);
+    gk.symmetrize();
+    hk.symmetrize();
+    // One set of buffers for all steps (allocation was a tenth of the time).
+    let nn = n * n;
+    let (mut m, mut y1, mut et, mut t) =
+        (vec![0.0; nn], vec![0.0; nn], vec![0.0; nn], vec![0.0; nn]);
+    let (mut h_new, mut y2, mut u, mut g_new) =
+        (vec![0.0; nn], vec![0.0; nn], vec![0.0; nn], vec![0.0; nn]);
+    let mut e_new = vec![0.0; nn];
+    let (mut e, mut gk, mut hk) = (e.v, gk.v, hk.v);
+    let product = |c: &mut Vec<f64>, a: &[f64], b: &[f64]| {
+        c.fill(0.0);
+        gemm_acc(c, a, n, n, b, n);
+    };
+    for step in 1..=DOUBLING_MAX {
+        *steps = step;
+        // M = I + G H, inverted in place.
+        m.copy_from_slice(&eye.v);
+        gemm_acc(&mut m, &gk, n, n, &hk, n);
+        if !gauss_jordan_inverse(&mut m, n, 1e-14) {
+            return None;
+        }
+        product(&mut y1, &m, &e); // M⁻¹ E
+        for j in 0..n {
+            for i in 0..n {
+                et[j + i * n] = e[i + j * n];
+            }
+        }
+        // H + Eᵀ (H M⁻¹ E).
+        product(&mut t, &hk, &y1);
+        h_new.copy_from_slice(&hk);
+        gemm_acc(&mut h_new, &et, n, n, &t, n);
+        symmetrize_square(&mut h_new, n);
+        if !h_new.iter().all(|v| v.is_finite()) {
+            return None;
+        }
+        let diff: f64 = h_new.iter().zip(&hk).map(|(x, y)| (x - y) * (x - y)).sum();
+        let norm: f64 = h_new.iter().map(|x| x * x).sum();
+        let e_norm: f64 = e.iter().map(|x| x * x).sum::<f64>().sqrt();
+        std::mem::swap(&mut hk, &mut h_new);
+        if (diff / norm).sqrt() < DOUBLING_TOL && e_norm < DOUBLING_E {
+            return Some(Cm { r: n, c: n, v: hk });
+        }
+        // G + (E M⁻¹ G) Eᵀ, then E M⁻¹ E.
+        product(&mut y2, &m, &gk);
+        product(&mut u, &e, &y2);
+        g_new.copy_from_slice(&gk);
+        gemm_acc(&mut g_new, &u, n, n, &et, n);
+        symmetrize_square(&mut g_new, n);
+        product(&mut e_new, &e, &y1);
+        std::mem::swap(&mut gk, &mut g_new);
+        std::mem::swap(&mut e, &mut e_new);
+    }
+    None
+}
+
+/// (S + Sᵀ)/2 in place for a column-major n × n buffer.
+fn symmetrize_square(s: &mut [f64], n: usize) {
+    for j in 0..n {
+        for i in 0..j {
+            let v = 0.5 * (s[i + j * n] + s[j + i * n]);
+            s[i + j * n] = v;
+            s[j + i * n] = v;
+        }
+    }
+}
+
+/// A⁻¹ by Gauss–Jordan elimination, or `None` when a pivot is zero, not finite or below 1e-14
+/// of the largest entry of its column block (too ill-conditioned to trust the doubling steps).
+fn inverse(a: &Cm) -> Option<Cm> {
+    let mut inv = a.clone();
+    gauss_jordan_inverse(&mut inv.v, a.r, 1e-14).then_some(inv)
 }
 
 /// LU factorisation with partial pivoting, P A = L U (L unit lower, both stored in `lu`).
@@ -746,5 +944,68 @@ mod tests {
                 .code(),
             "singular_r"
         );
+    }
+
+    #[test]
+    fn doubling_and_schur_routes_agree_on_the_model() {
+        use crate::config::{Config, N_WEIGHTS};
+        use crate::control::{LqrDesign, REFERENCE_DESIGN};
+        use crate::model::Plant;
+        let plant = Plant::from_config(&Config::default()).unwrap();
+        let design = LqrDesign::new(&plant);
+        let bryson = crate::compare::bryson_for(&Config::default()).unwrap();
+        let mut sets = vec![bryson, REFERENCE_DESIGN];
+        let mut seed = 0x5DEECE66Du64;
+        for _ in 0..12 {
+            sets.push(std::array::from_fn::<f64, N_WEIGHTS, _>(|_| {
+                seed = seed
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
+                10f64.powf(15.0 * ((seed >> 11) as f64 / (1u64 << 53) as f64))
+            }));
+        }
+        let mut doubled = 0;
+        for (i, w) in sets.iter().enumerate() {
+            let (q, r, n) = design.weighting(w);
+            let solve = |doubling| {
+                care_with(
+                    plant.a.as_ref(),
+                    plant.b_u.as_ref(),
+                    q.as_ref(),
+                    r.as_ref(),
+                    Some(n.as_ref()),
+                    CareOptions {
+                        doubling,
+                        ..Default::default()
+                    },
+                )
+                .unwrap_or_else(|e| panic!("set {i}: {e}"))
+            };
+            let (fast, schur) = (solve(true), solve(false));
+            assert_eq!(schur.route, CareRoute::Schur);
+            assert_eq!(schur.doubling_steps, 0);
+            if fast.route == CareRoute::Doubling {
+                doubled += 1;
+                assert!(fast.doubling_steps > 0);
+            }
+            let dk = (&fast.k - &schur.k).norm_l2() / schur.k.norm_l2();
+            let dx = (&fast.x - &schur.x).norm_l2() / schur.x.norm_l2();
+            assert!(dk < 1e-8 && dx < 1e-8, "set {i}: K {dk:e}, X {dx:e}");
+            assert!(fast.closed_loop_poles.iter().all(|p| p.0 < 0.0), "set {i}");
+        }
+        // The two reference designs and most random draws go the fast way.
+        assert!(
+            doubled >= 10,
+            "only {doubled} of {} by doubling",
+            sets.len()
+        );
+    }
+
+    #[test]
+    fn scalar_case_by_doubling() {
+        let one = m(&[&[1.0]]);
+        let s = care(one.as_ref(), one.as_ref(), one.as_ref(), one.as_ref(), None).unwrap();
+        assert_eq!(s.route, CareRoute::Doubling);
+        assert!((s.x[(0, 0)] - (1.0 + 2f64.sqrt())).abs() < 1e-14);
     }
 }
