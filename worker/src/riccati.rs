@@ -11,7 +11,7 @@
 //! 3. The structure-preserving doubling algorithm (SDA) on the n×n blocks: products and one
 //!    Gauss–Jordan inverse per step, 10–20 steps, several times faster than a 2n×2n QR
 //!    iteration. Accepted only if it converged with E_k → 0 and its residual is below 1e-10;
-//!    otherwise (about 2 % of the weight box, and every case near the imaginary axis) Laub's
+//!    otherwise (about 2 % of the weight box, and every case on the imaginary axis) Laub's
 //!    Hamiltonian Schur method: real Schur form with the n stable eigenvalues reordered first;
 //!    exactly n must be stable, and U₁₁ of the stable basis must be well conditioned;
 //!    X = U₂₁ U₁₁⁻¹. The typed errors come from this route.
@@ -587,17 +587,22 @@ const DOUBLING_MAX: usize = 40;
 ///
 /// Why: the Schur route spends most of its time in the 44×44 QR iteration, whose bulge-chasing
 /// updates of three rows at a time run far below the machine's arithmetic rate; doubling works
-/// on 22×22 blocks only, in products and one LU per step, at a few times that rate. With the
-/// Cayley transform of shift γ, S_k = [[E_k, 0], [−H_k, I]]⁻¹ [[I, G_k], [0, E_kᵀ]] is the
-/// 2^k-th power of (H − γI)⁻¹(H + γI), and
+/// on 22×22 blocks only, in products and one inverse per step, at a few times that rate. The
+/// Cayley transform of shift γ turns the Hamiltonian into a symplectic pencil in standard form
+/// ([[E₀, 0], [−H₀, I]], [[I, G₀], [0, E₀ᵀ]]); each step squares it (its eigenvalues, the images
+/// (λ+γ)/(λ−γ) of the stable ones inside the unit disc, are squared), and
 ///   E₀ = I + 2γ W⁻ᵀ, G₀ = 2γ A_γ⁻¹ G W⁻¹, H₀ = 2γ W⁻¹ Q̂ A_γ⁻¹,
 ///   with A_γ = Â − γI, W = A_γᵀ + Q̂ A_γ⁻¹ G;
 ///   M = I + G_k H_k,  E_{k+1} = E_k M⁻¹ E_k,  G_{k+1} = G_k + E_k M⁻¹ G_k E_kᵀ,
-///   H_{k+1} = H_k + E_kᵀ H_k M⁻¹ E_k  → X,
-/// quadratically, with E_k → 0, for any γ > 0 when the Hamiltonian has no imaginary-axis
-/// eigenvalues (G_k, H_k stay symmetric positive semidefinite, so M is never singular). Near the
-/// imaginary axis (an uncontrollable or unobservable mode) E_k does not vanish: no convergence
-/// within [`DOUBLING_MAX`] steps, and the Schur route reports the reason.
+///   H_{k+1} = H_k + E_kᵀ H_k M⁻¹ E_k  → X
+/// (H_k here is the doubling iterate, not the Hamiltonian), quadratically, with E_k → 0, for any
+/// γ > 0 when the Hamiltonian has no imaginary-axis eigenvalues. For Q̂ ⪰ 0, G_k and H_k stay
+/// positive semidefinite and M is never singular; otherwise a singular M is refused and the Schur
+/// route takes over. On the imaginary axis (an uncontrollable or unobservable mode) E_k does not
+/// vanish: no convergence within [`DOUBLING_MAX`] steps, and the Schur route reports the reason.
+/// Close to the axis the two routes can differ: doubling converges while
+/// |Re λ| ≳ 1e-11 γ and then returns the stabilising solution, with its small margin, where the
+/// Schur route's margin test (min |Re λ| > 200 n ε ‖Hamiltonian‖) would refuse.
 fn doubling_solution(a: &Cm, g: &Cm, q: &Cm, steps: &mut usize) -> Option<Cm> {
     let n = a.r;
     let gamma = DOUBLING_GAMMA * a.fro() / (n as f64).sqrt();
@@ -636,7 +641,7 @@ fn doubling_solution(a: &Cm, g: &Cm, q: &Cm, steps: &mut usize) -> Option<Cm> {
         // M = I + G H, inverted in place.
         m.copy_from_slice(&eye.v);
         gemm_acc(&mut m, &gk, n, n, &hk, n);
-        if !gauss_jordan_inverse(&mut m, n, 1e-14) {
+        if !gauss_jordan_inverse(&mut m, n, 0.0) {
             return None;
         }
         product(&mut y1, &m, &e); // M⁻¹ E
@@ -657,7 +662,8 @@ fn doubling_solution(a: &Cm, g: &Cm, q: &Cm, steps: &mut usize) -> Option<Cm> {
         let norm: f64 = h_new.iter().map(|x| x * x).sum();
         let e_norm: f64 = e.iter().map(|x| x * x).sum::<f64>().sqrt();
         std::mem::swap(&mut hk, &mut h_new);
-        if (diff / norm).sqrt() < DOUBLING_TOL && e_norm < DOUBLING_E {
+        // (Squared: a zero H, for Q̂ = 0, converges at once instead of giving 0/0.)
+        if diff <= DOUBLING_TOL * DOUBLING_TOL * norm && e_norm < DOUBLING_E {
             return Some(Cm { r: n, c: n, v: hk });
         }
         // G + (E M⁻¹ G) Eᵀ, then E M⁻¹ E.
@@ -684,11 +690,12 @@ fn symmetrize_square(s: &mut [f64], n: usize) {
     }
 }
 
-/// A⁻¹ by Gauss–Jordan elimination, or `None` when a pivot is zero, not finite or below 1e-14
-/// of the largest entry of its column block (too ill-conditioned to trust the doubling steps).
+/// A⁻¹ by Gauss–Jordan elimination, or `None` for a zero or non-finite pivot or result. No
+/// relative pivot threshold: the matrices of the weight box are badly scaled but invertible, and
+/// a doubling result is judged by its residual, not by how it was reached.
 fn inverse(a: &Cm) -> Option<Cm> {
     let mut inv = a.clone();
-    gauss_jordan_inverse(&mut inv.v, a.r, 1e-14).then_some(inv)
+    gauss_jordan_inverse(&mut inv.v, a.r, 0.0).then_some(inv)
 }
 
 /// LU factorisation with partial pivoting, P A = L U (L unit lower, both stored in `lu`).

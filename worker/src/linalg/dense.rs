@@ -209,7 +209,8 @@ pub fn gemm_acc(c: &mut [f64], a: &[f64], m: usize, k: usize, b: &[f64], n: usiz
 }
 
 /// `c += a b` on column-major sub-matrices given by their first element and leading
-/// dimensions: `a[i + p·lda]` (m×k), `b[p + j·ldb]` (k×n), `c[i + j·ldc]` (m×n).
+/// dimensions: `a[i + p·lda]` (m×k), `b[p + j·ldb]` (k×n), `c[i + j·ldc]` (m×n), with
+/// `lda, ldc ≥ m` and `ldb ≥ k` (asserted: overlapping columns would break the tiling).
 ///
 /// Register tiles of up to 8 rows × 4 columns (8 × 8 on the wide path). Every entry still
 /// accumulates its k products in increasing order, one rounded multiply and one rounded add
@@ -227,11 +228,15 @@ pub fn gemm_acc_ld(
     k: usize,
     n: usize,
 ) {
-    if m == 0 || n == 0 {
+    if m == 0 || n == 0 || k == 0 {
         return;
     }
     assert!(
-        k == 0 || (a.len() > (m - 1) + (k - 1) * lda && b.len() > (k - 1) + (n - 1) * ldb),
+        lda >= m && ldb >= k && ldc >= m,
+        "gemm_acc_ld: leading dimensions"
+    );
+    assert!(
+        a.len() > (m - 1) + (k - 1) * lda && b.len() > (k - 1) + (n - 1) * ldb,
         "gemm_acc_ld: operand sizes"
     );
     assert!(
@@ -249,8 +254,9 @@ pub fn gemm_acc_ld(
 
 /// In-place inverse of the column-major `n × n` matrix `a` by Gauss–Jordan elimination with
 /// partial pivoting (every update a full-length column axpy, which is what makes it fast at
-/// n ≈ 20). Returns false, with `a` undefined, when a pivot is not finite or is at most
-/// `rel_pivot` times the largest pivot candidate seen so far (singular or too ill-conditioned).
+/// n ≈ 20). Returns false, with `a` undefined, when an entry is not finite, a pivot is zero,
+/// or a pivot is at most `rel_pivot` times the largest pivot chosen before it (0 disables that
+/// test; it is order- and scale-dependent, a cheap guard only).
 pub fn gauss_jordan_inverse(a: &mut [f64], n: usize, rel_pivot: f64) -> bool {
     assert_eq!(a.len(), n * n, "gauss_jordan_inverse: a.len() must be n*n");
     #[cfg(target_arch = "x86_64")]
@@ -377,6 +383,9 @@ fn gemm_tiles<const NRMAX: usize>(
     // one and stores only its new rows (columns): the overlapped entries are recomputed from
     // already updated values and discarded, the stored ones are computed exactly as by a
     // smaller tile. Smaller tiles only where the matrix itself is smaller than a tile.
+    if k == 0 {
+        return;
+    }
     let mut jpos = 0;
     while let Some((j, nr, jskip)) = next_tile(&mut jpos, n, NRMAX) {
         let bp = &b[j * ldb..];
@@ -504,6 +513,7 @@ mod tests {
             (9, 3, 9),
             (17, 5, 10),
             (8, 0, 8),
+            (9, 0, 3),
         ] {
             let a = Cm::from_fn(r, k, |_, _| {
                 lcg(&mut s) * 10f64.powi((lcg(&mut s) * 20.0) as i32)
@@ -524,9 +534,20 @@ mod tests {
                 |x: &[f64], y: &[f64]| x.iter().zip(y).all(|(p, q)| p.to_bits() == q.to_bits());
             assert!(same(&tiled.v, &plain.v), "{r}×{k}×{c}");
             // Both instruction sets, whichever the dispatcher picks on this machine.
-            let mut narrow = Cm::zeros(r, c);
-            gemm_tiles::<4>(&mut narrow.v, r, &a.v, r, &b.v, k, r, k, c);
-            assert!(same(&narrow.v, &plain.v), "portable {r}×{k}×{c}");
+            // Both tile shapes in portable code on every machine, and the AVX-512 build where
+            // the CPU has it.
+            {
+                type Tiles =
+                    fn(&mut [f64], usize, &[f64], usize, &[f64], usize, usize, usize, usize);
+                for (name, tiles) in [
+                    ("4-column", gemm_tiles::<4> as Tiles),
+                    ("8-column", gemm_tiles::<8> as Tiles),
+                ] {
+                    let mut narrow = Cm::zeros(r, c);
+                    tiles(&mut narrow.v, r, &a.v, r, &b.v, k, r, k, c);
+                    assert!(same(&narrow.v, &plain.v), "portable {name} {r}×{k}×{c}");
+                }
+            }
             #[cfg(target_arch = "x86_64")]
             if simd::wide() {
                 let mut wide = Cm::zeros(r, c);
