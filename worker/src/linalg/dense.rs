@@ -332,7 +332,9 @@ pub(crate) mod simd {
     /// Whether the wide path is available (cached by std after the first call).
     #[inline]
     pub fn wide() -> bool {
-        std::arch::is_x86_feature_detected!("avx512f")
+        static OFF: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+        !*OFF.get_or_init(|| std::env::var_os("HMAS_NO_WIDE").is_some())
+            && std::arch::is_x86_feature_detected!("avx512f")
     }
 
     /// [`super::gauss_jordan_inverse`] compiled for AVX-512.
