@@ -329,7 +329,8 @@ fn gauss_jordan_body(a: &mut [f64], n: usize, rel_pivot: f64) -> bool {
 /// is reproducible across machines whichever path each of them takes.
 #[cfg(target_arch = "x86_64")]
 pub(crate) mod simd {
-    /// Whether the wide path is available (cached by std after the first call).
+    /// Whether the wide path is used: the CPU has AVX-512F and `HMAS_NO_WIDE` is not set (the
+    /// variable forces the portable kernels, to check the bitwise identity on a whole run).
     #[inline]
     pub fn wide() -> bool {
         static OFF: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
