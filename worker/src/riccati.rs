@@ -625,69 +625,60 @@ fn doubling_solution(a: &Cm, g: &Cm, q: &Cm, steps: &mut usize) -> Option<Cm> {
     gk.symmetrize();
     hk.symmetrize();
     // One set of buffers for all steps (allocation was a tenth of the time).
-    let nn = n * n;
-    let (mut m, mut y1, mut et, mut t) =
-        (vec![0.0; nn], vec![0.0; nn], vec![0.0; nn], vec![0.0; nn]);
-    let (mut h_new, mut y2, mut u, mut g_new) =
-        (vec![0.0; nn], vec![0.0; nn], vec![0.0; nn], vec![0.0; nn]);
-    let mut e_new = vec![0.0; nn];
-    let (mut e, mut gk, mut hk) = (e.v, gk.v, hk.v);
-    let product = |c: &mut Vec<f64>, a: &[f64], b: &[f64]| {
-        c.fill(0.0);
-        gemm_acc(c, a, n, n, b, n);
+    let buf = || Cm::zeros(n, n);
+    let (mut m, mut y1, mut et, mut t) = (buf(), buf(), buf(), buf());
+    let (mut h_new, mut y2, mut u, mut g_new, mut e_new) = (buf(), buf(), buf(), buf(), buf());
+    let mut e = e;
+    let product = |c: &mut Cm, a: &Cm, b: &Cm| {
+        c.v.fill(0.0);
+        gemm_acc(&mut c.v, &a.v, n, n, &b.v, n);
     };
     for step in 1..=DOUBLING_MAX {
         *steps = step;
         // M = I + G H, inverted in place.
-        m.copy_from_slice(&eye.v);
-        gemm_acc(&mut m, &gk, n, n, &hk, n);
-        if !gauss_jordan_inverse(&mut m, n, 0.0) {
+        m.v.copy_from_slice(&eye.v);
+        gemm_acc(&mut m.v, &gk.v, n, n, &hk.v, n);
+        if !gauss_jordan_inverse(&mut m.v, n, 0.0) {
             return None;
         }
         product(&mut y1, &m, &e); // M⁻¹ E
         for j in 0..n {
             for i in 0..n {
-                et[j + i * n] = e[i + j * n];
+                et[(j, i)] = e[(i, j)];
             }
         }
         // H + Eᵀ (H M⁻¹ E).
         product(&mut t, &hk, &y1);
-        h_new.copy_from_slice(&hk);
-        gemm_acc(&mut h_new, &et, n, n, &t, n);
-        symmetrize_square(&mut h_new, n);
-        if !h_new.iter().all(|v| v.is_finite()) {
+        h_new.v.copy_from_slice(&hk.v);
+        gemm_acc(&mut h_new.v, &et.v, n, n, &t.v, n);
+        h_new.symmetrize();
+        if !h_new.all_finite() {
             return None;
         }
-        let diff: f64 = h_new.iter().zip(&hk).map(|(x, y)| (x - y) * (x - y)).sum();
-        let norm: f64 = h_new.iter().map(|x| x * x).sum();
-        let e_norm: f64 = e.iter().map(|x| x * x).sum::<f64>().sqrt();
+        let diff: f64 = h_new
+            .v
+            .iter()
+            .zip(&hk.v)
+            .map(|(x, y)| (x - y) * (x - y))
+            .sum();
+        let norm: f64 = h_new.v.iter().map(|x| x * x).sum();
+        let e_norm: f64 = e.v.iter().map(|x| x * x).sum::<f64>().sqrt();
         std::mem::swap(&mut hk, &mut h_new);
         // (Squared: a zero H, for Q̂ = 0, converges at once instead of giving 0/0.)
         if diff <= DOUBLING_TOL * DOUBLING_TOL * norm && e_norm < DOUBLING_E {
-            return Some(Cm { r: n, c: n, v: hk });
+            return Some(hk);
         }
         // G + (E M⁻¹ G) Eᵀ, then E M⁻¹ E.
         product(&mut y2, &m, &gk);
         product(&mut u, &e, &y2);
-        g_new.copy_from_slice(&gk);
-        gemm_acc(&mut g_new, &u, n, n, &et, n);
-        symmetrize_square(&mut g_new, n);
+        g_new.v.copy_from_slice(&gk.v);
+        gemm_acc(&mut g_new.v, &u.v, n, n, &et.v, n);
+        g_new.symmetrize();
         product(&mut e_new, &e, &y1);
         std::mem::swap(&mut gk, &mut g_new);
         std::mem::swap(&mut e, &mut e_new);
     }
     None
-}
-
-/// (S + Sᵀ)/2 in place for a column-major n × n buffer.
-fn symmetrize_square(s: &mut [f64], n: usize) {
-    for j in 0..n {
-        for i in 0..j {
-            let v = 0.5 * (s[i + j * n] + s[j + i * n]);
-            s[i + j * n] = v;
-            s[j + i * n] = v;
-        }
-    }
 }
 
 /// A⁻¹ by Gauss–Jordan elimination, or `None` for a zero or non-finite pivot or result. No
@@ -965,10 +956,7 @@ mod tests {
         let mut seed = 0x5DEECE66Du64;
         for _ in 0..12 {
             sets.push(std::array::from_fn::<f64, N_WEIGHTS, _>(|_| {
-                seed = seed
-                    .wrapping_mul(6364136223846793005)
-                    .wrapping_add(1442695040888963407);
-                10f64.powf(15.0 * ((seed >> 11) as f64 / (1u64 << 53) as f64))
+                10f64.powf(15.0 * (crate::linalg::test_rng::lcg(&mut seed) + 0.5))
             }));
         }
         let mut doubled = 0;
