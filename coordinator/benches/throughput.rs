@@ -4,20 +4,54 @@
 //! workers over a NATS server on loopback (when `nats-server` is installed). Then the
 //! per-candidate round-trip overhead of each transport in strict ping-pong (one candidate in
 //! flight): mean of (send-to-answer time − evaluation time inside the worker).
-//! Run: `cargo build --release && cargo bench -p hmas-coordinator --bench throughput`.
+//! Last, `hmas evaluate --threads 1` (a whole process, JSON in and out) on 2 000 log-uniform
+//! weight sets against the GA's in-process path (one thread) on the same sets.
+//! Run: `cargo bench -p hmas-coordinator --bench throughput`.
 
-use hmas::config::{Config, DEFAULT_CONFIG};
-use hmas::evaluator::Evaluator;
-use hmas_coordinator::batch::{BatchEvaluator, InProcess, WeightSet};
-use hmas_coordinator::pool::{worker_binary, Pool, PoolConfig};
-use hmas_coordinator::remote::RemoteConfig;
-use hmas_proto::nats::NatsAuth;
+use hmas_coordinator::config::{default_text, RunConfig};
+use hmas_coordinator::evaluated::Evaluated;
+use hmas_coordinator::scheduler::{new_run_id, Scheduler, SchedulerConfig};
+use hmas_ga::{BatchEvaluator, WeightSet};
+use hmas_model::evaluator::Evaluator;
+use hmas_transport::inproc::InProcessLink;
+use hmas_transport::ipc::{IpcConfig, IpcLink, WorkerCommand};
+use hmas_transport::link::{Doorbell, Link};
+use hmas_transport::nats::{NatsAuth, NatsLink, RemoteConfig};
 use rand::{RngExt, SeedableRng};
+use std::path::Path;
 use std::process::{Child, Command, Stdio};
 use std::sync::Arc;
 use std::time::Instant;
 
-fn rate(be: &mut dyn BatchEvaluator, sets: &[WeightSet]) -> f64 {
+const HMAS: &str = env!("CARGO_BIN_EXE_hmas");
+
+fn one_link(link: impl FnOnce(Arc<Doorbell>, u64) -> Box<dyn Link>) -> Scheduler {
+    let doorbell = Arc::new(Doorbell::new());
+    let run_id = new_run_id();
+    let l = link(Arc::clone(&doorbell), run_id);
+    Scheduler::new(vec![l], doorbell, run_id, SchedulerConfig::default()).unwrap()
+}
+
+fn in_process(ev: &Arc<Evaluator>, threads: usize) -> Scheduler {
+    one_link(|d, _| Box::new(InProcessLink::new(Arc::clone(ev), threads, d).unwrap()))
+}
+
+fn local(cfg_path: &Path, hash: [u8; 32], workers: usize, max_in_flight: usize) -> Scheduler {
+    one_link(|d, run_id| {
+        let cmd = WorkerCommand::new(HMAS)
+            .arg("worker")
+            .arg("--config")
+            .arg(cfg_path.as_os_str());
+        let ipc = IpcConfig {
+            workers,
+            max_in_flight,
+            ..IpcConfig::default()
+        };
+        Box::new(IpcLink::start(cmd, hash, run_id, ipc, d).unwrap())
+    })
+}
+
+fn rate(be: &mut dyn BatchEvaluator<Evaluated>, sets: &[WeightSet]) -> f64 {
     // Warm-up batch, then the timed ones.
     be.evaluate_batch(0, &sets[..100]).unwrap();
     let t = Instant::now();
@@ -60,18 +94,18 @@ fn token() -> NatsAuth {
     }
 }
 
-/// `n` remote workers with one thread each, and a pool that uses only them.
+/// `n` remote workers with one thread each, and a scheduler that uses only them.
 fn remote_pool(
     url: &str,
     n: usize,
     prefetch: usize,
     cfg_toml: &str,
     hash: [u8; 32],
-) -> (Pool, Vec<Child>) {
+) -> (Scheduler, Vec<Child>) {
     let workers: Vec<Child> = (0..n)
         .map(|_| {
-            Command::new(worker_binary().unwrap())
-                .args(["--nats", url, "--threads", "1", "--once"])
+            Command::new(HMAS)
+                .args(["worker", "--nats", url, "--threads", "1", "--once"])
                 .env("HMAS_NATS_TOKEN", TOKEN)
                 .stdout(Stdio::null())
                 .stderr(Stdio::null())
@@ -83,22 +117,14 @@ fn remote_pool(
         prefetch,
         ..RemoteConfig::new(url, token(), cfg_toml.to_owned())
     };
-    let mut pool = Pool::new(
-        hmas_coordinator::pool::WorkerCommand::new("/bin/false"),
-        hash,
-        PoolConfig {
-            workers: 0,
-            remote: Some(remote),
-            ..PoolConfig::default()
-        },
-    )
-    .unwrap();
-    // Wait until all have joined: one tiny batch per check.
+    let mut pool =
+        one_link(|d, run_id| Box::new(NatsLink::start(remote, hash, run_id, d).unwrap()));
+    // Wait until all have joined.
     let t0 = Instant::now();
-    let probe = [[1.0e3; 15]];
-    while pool.remote_workers().len() < n {
+    while pool.ready_workers().len() < n {
         assert!(t0.elapsed().as_secs() < 20, "remote workers did not join");
-        pool.evaluate_batch_wire(u32::MAX, &probe).unwrap();
+        pool.poll_links().unwrap();
+        std::thread::sleep(std::time::Duration::from_millis(20));
     }
     (pool, workers)
 }
@@ -106,7 +132,7 @@ fn remote_pool(
 /// Share of the wall time a pool spends evaluating (Σ evaluation time measured inside the
 /// workers / wall time / workers) and the mean evaluation time inside a worker: tells whether a
 /// pool's overhead is idle time or slower evaluations.
-fn busy(pool: &mut Pool, sets: &[WeightSet], workers: usize) -> (f64, f64) {
+fn busy(pool: &mut Scheduler, sets: &[WeightSet], workers: usize) -> (f64, f64) {
     pool.evaluate_batch_wire(0, &sets[..100]).unwrap();
     let t = Instant::now();
     let mut eval = 0.0;
@@ -119,7 +145,7 @@ fn busy(pool: &mut Pool, sets: &[WeightSet], workers: usize) -> (f64, f64) {
 }
 
 /// Mean transport overhead per candidate in ping-pong: round trip minus evaluation time.
-fn overhead_us(pool: &mut Pool, sets: &[WeightSet]) -> (f64, f64) {
+fn overhead_us(pool: &mut Scheduler, sets: &[WeightSet]) -> (f64, f64) {
     let mut rt = 0.0;
     let mut eval = 0.0;
     for (g, chunk) in sets.chunks(100).enumerate() {
@@ -139,10 +165,11 @@ fn main() {
     if std::env::args().any(|a| a == "--list") {
         return;
     }
-    // As in `hmas` and `hmas-worker`: parallel across candidates, sequential inside one.
+    // As in `hmas`: parallel across candidates, sequential inside one.
     faer::set_global_parallelism(faer::Par::Seq);
     iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
-    let cfg = Config::default();
+    let run_cfg = RunConfig::default();
+    let cfg = run_cfg.model.clone();
     let ev = Arc::new(Evaluator::from_config(&cfg).unwrap());
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
     let sets: Vec<WeightSet> = (0..1200)
@@ -151,18 +178,17 @@ fn main() {
     let dir = std::env::temp_dir().join(format!("hmas-bench-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let cfg_path = dir.join("config.toml");
-    std::fs::write(&cfg_path, DEFAULT_CONFIG).unwrap();
+    std::fs::write(&cfg_path, default_text()).unwrap();
 
     let mut rows = Vec::new();
     for threads in [1, 2] {
-        let mut be = InProcess::new(ev.clone(), threads);
+        let mut be = in_process(&ev, threads);
         rows.push((be.describe(), rate(&mut be, &sets)));
     }
     let mut busy_rows = Vec::new();
     let mut paired = Vec::new();
     for workers in [1, 2] {
-        let mut pool = Pool::spawn(&cfg_path, cfg.model_hash(), workers, PoolConfig::default())
-            .expect("pool (build the worker first: cargo build --release)");
+        let mut pool = local(&cfg_path, cfg.model_hash(), workers, 4);
         rows.push((pool.describe(), rate(&mut pool, &sets)));
         busy_rows.push((workers, busy(&mut pool, &sets, workers)));
         if workers == 1 {
@@ -170,7 +196,7 @@ fn main() {
             // overhead is also measured in 12 short paired rounds on the same 400 candidates,
             // in ABBA order (in-process first in even rounds, pool first in odd ones) so that a
             // steady drift cancels; the median of the ratios is the figure to quote.
-            let mut inproc = InProcess::new(ev.clone(), 1);
+            let mut inproc = in_process(&ev, 1);
             for round in 0..12 {
                 let (a, b) = if round % 2 == 0 {
                     let a = rate(&mut inproc, &sets[..400]);
@@ -184,7 +210,7 @@ fn main() {
         }
     }
     let nats = nats_server();
-    let cfg_toml = cfg.to_toml_string();
+    let cfg_toml = run_cfg.to_toml_string();
     if let Some((_, url)) = &nats {
         for n in [1, 2] {
             let (mut pool, mut kids) = remote_pool(url, n, 2, &cfg_toml, cfg.model_hash());
@@ -245,16 +271,7 @@ fn main() {
     );
     println!("|---|---|---|");
     let ping = &sets[..600];
-    let mut pool = Pool::spawn(
-        &cfg_path,
-        cfg.model_hash(),
-        1,
-        PoolConfig {
-            max_in_flight: 1,
-            ..PoolConfig::default()
-        },
-    )
-    .unwrap();
+    let mut pool = local(&cfg_path, cfg.model_hash(), 1, 1);
     let (o, r) = overhead_us(&mut pool, ping);
     println!("| iceoryx2, 1 local worker | {r:.0} | {o:.0} |");
     drop(pool);
@@ -269,5 +286,48 @@ fn main() {
         let _ = server.kill();
         let _ = server.wait();
     }
+    evaluate_command(&ev, &dir);
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// `hmas evaluate --threads 1` on 2 000 log-uniform weight sets (the whole process: startup,
+/// JSON in and out) against the GA's in-process path with one thread on the same sets,
+/// alternating three times.
+fn evaluate_command(ev: &Arc<Evaluator>, dir: &Path) {
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+    let sets: Vec<WeightSet> = (0..2000)
+        .map(|_| std::array::from_fn(|_| 10f64.powf(15.0 * rng.random::<f64>())))
+        .collect();
+    let input = dir.join("sets.jsonl");
+    let text: String = sets
+        .iter()
+        .map(|w| format!("{{\"q\": {:?}, \"r\": {:?}}}\n", &w[..11], &w[11..]))
+        .collect();
+    std::fs::write(&input, text).unwrap();
+    println!();
+    println!("| round | `hmas evaluate --threads 1` (evaluations/s) | GA in-process path, 1 thread (evaluations/s) | ratio |");
+    println!("|---|---|---|---|");
+    for round in 1..=3 {
+        let t = Instant::now();
+        let o = Command::new(HMAS)
+            .args(["evaluate", "--threads", "1", "--input"])
+            .arg(&input)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::null())
+            .output()
+            .unwrap();
+        let cmd = sets.len() as f64 / t.elapsed().as_secs_f64();
+        assert!(o.status.success());
+        assert_eq!(
+            String::from_utf8_lossy(&o.stdout).lines().count(),
+            sets.len()
+        );
+        let mut be = in_process(ev, 1);
+        let t = Instant::now();
+        for (g, chunk) in sets.chunks(100).enumerate() {
+            be.evaluate_batch(g as u32, chunk).unwrap();
+        }
+        let ga = sets.len() as f64 / t.elapsed().as_secs_f64();
+        println!("| {round} | {cmd:.0} | {ga:.0} | {:.3} |", cmd / ga);
+    }
 }

@@ -3,7 +3,7 @@
 //! Written atomically (temp file, fsync, rename, fsync of the directory), so a crash at any
 //! moment leaves either the previous or the new checkpoint, never a torn one.
 
-use crate::ga::GaState;
+use crate::evaluated::RunState;
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 use std::io::Write;
@@ -19,7 +19,7 @@ pub struct Checkpoint {
     pub config_toml: String,
     /// `Config::model_hash` of that configuration.
     pub model_hash: [u8; 32],
-    pub state: GaState,
+    pub state: RunState,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -139,15 +139,14 @@ pub fn write(path: &Path, c: &Checkpoint) -> std::io::Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::ga::GaSettings;
-    use hmas::config::Config;
+    use crate::config::RunConfig;
 
     fn sample() -> Checkpoint {
-        let cfg = Config::default();
+        let run = RunConfig::default();
         Checkpoint {
-            config_toml: cfg.to_toml_string(),
-            model_hash: cfg.model_hash(),
-            state: GaState::new(GaSettings::from_config(&cfg), &[]),
+            config_toml: run.to_toml_string(),
+            model_hash: run.model.model_hash(),
+            state: RunState::new(run.ga_settings(), &[]),
         }
     }
 

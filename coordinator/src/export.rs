@@ -3,9 +3,9 @@
 
 use crate::report::{mat_json, poles_json, weights_json};
 use faer::Mat;
-use hmas::config::N_OUT;
-use hmas::control::Weights;
-use hmas::model::{CONTROL_NAMES, OUTPUT_NAMES, STATE_NAMES};
+use hmas_model::config::N_OUT;
+use hmas_model::control::Weights;
+use hmas_model::model::{CONTROL_NAMES, OUTPUT_NAMES, STATE_NAMES};
 use serde_json::{json, Value};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]

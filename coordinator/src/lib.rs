@@ -1,12 +1,18 @@
-//! The hmas coordinator: the genetic algorithm, scheduling over a `BatchEvaluator`
-//! (in-process, iceoryx2 pool with optional remote NATS workers), checkpoints, exports and reports. `main.rs` is the CLI.
+//! hmas-coordinator: the imperative shell around the model and the GA.
+//!
+//! Read `config` (a run's file: the model's sections and `[ga]`) → `evaluated` (the outcome
+//! as the GA keeps it) → `scheduler` (the GA's `BatchEvaluator` over the transports' links) →
+//! `backend` (which links a command line asks for) → `run` and `checkpoint` (a run directory)
+//! → `report`, `plot`, `export` (what a run leaves) → `commands` (one module per `hmas`
+//! command; `main.rs` only parses arguments).
 
-pub mod batch;
+pub mod backend;
 pub mod checkpoint;
+pub mod commands;
+pub mod config;
+pub mod evaluated;
 pub mod export;
-pub mod ga;
 pub mod plot;
-pub mod pool;
-pub mod remote;
 pub mod report;
 pub mod run;
+pub mod scheduler;

@@ -1,22 +1,18 @@
-//! `hmas`: the command-line front end. A thin shell: parse, load, call the library, print.
+//! `hmas`: the command-line front end. Parse the arguments, call one library function per
+//! command (`hmas_coordinator::commands`), report its error.
 
-use anyhow::{anyhow, bail, Context, Result};
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::Duration;
+
+use anyhow::{anyhow, Result};
 use clap::{Parser, Subcommand};
-use faer::Mat;
-use hmas::compare::{bryson_for, compare};
-use hmas::config::{Config, EvaluatorKind, ScenarioKind, DEFAULT_CONFIG};
-use hmas::evaluator::Evaluator;
-use hmas::riccati::care;
-use hmas_coordinator::batch::{BatchEvaluator, InProcess};
-use hmas_coordinator::checkpoint::{self, Checkpoint};
-use hmas_coordinator::export::{self, Design, Format};
-use hmas_coordinator::ga::{GaSettings, GaState};
-use hmas_coordinator::pool::{Pool, PoolConfig};
-use hmas_coordinator::remote::RemoteConfig;
-use hmas_coordinator::{report, run};
-use std::path::{Path, PathBuf};
-
-mod plots;
+use hmas_coordinator::backend::{ExecOptions, NatsOptions};
+use hmas_coordinator::commands;
+use hmas_coordinator::config::{default_text, RunConfig};
+use hmas_coordinator::export::Format;
+use hmas_model::config::{EvaluatorKind, ScenarioKind};
+use hmas_transport::nats::NatsAuth;
 
 #[derive(Parser)]
 #[command(
@@ -117,6 +113,114 @@ enum Cmd {
         #[arg(long)]
         json: bool,
     },
+    /// Evaluate weight sets for another optimiser: one {"q": [11], "r": [4]} per input line
+    /// (JSON Lines), one outcome per output line in the same order.
+    Evaluate {
+        /// Input file, or - for stdin.
+        #[arg(long)]
+        input: PathBuf,
+        /// Configuration file (TOML) [default: the embedded defaults].
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Evaluation threads [default: the number of cores].
+        #[arg(long, default_value_t = 0)]
+        threads: usize,
+    },
+    /// Serve evaluations: started by `hmas run` as a local worker, or on a worker host with
+    /// --nats URL to join runs over NATS.
+    Worker(WorkerArgs),
+}
+
+#[derive(clap::Args)]
+struct WorkerArgs {
+    /// Configuration file (TOML); its model hash must match the coordinator's. Required for a
+    /// local worker; a remote worker without one uses the coordinator's.
+    #[arg(long, value_name = "FILE")]
+    config: Option<PathBuf>,
+    /// Join runs as a remote worker through this NATS server (nats://host:4222; a
+    /// comma-separated list for a cluster).
+    #[arg(long, value_name = "URL", env = "HMAS_NATS_URL")]
+    nats: Option<String>,
+    /// Subject prefix of the run (the coordinator's --nats-subject).
+    #[arg(long, default_value = hmas_proto::nats::DEFAULT_SUBJECT, requires = "nats")]
+    subject: String,
+    /// Evaluation threads of a remote worker [default: the number of cores].
+    #[arg(long, requires = "nats")]
+    threads: Option<usize>,
+    /// Exit after one run instead of waiting for the next.
+    #[arg(long, requires = "nats")]
+    once: bool,
+    #[command(flatten)]
+    auth: NatsArgs,
+    /// iceoryx2 service prefix of the run [default: $HMAS_IPC_PREFIX].
+    #[arg(long, hide = true)]
+    prefix: Option<String>,
+    /// Worker slot id [default: $HMAS_IPC_WORKER_ID].
+    #[arg(long, hide = true)]
+    worker_id: Option<u32>,
+    /// Protocol version announced in the hello (tests of the refusal only).
+    #[arg(long, hide = true)]
+    protocol_version: Option<u32>,
+    /// Stop answering (hang) after this many evaluations (tests of the hung-worker handling only).
+    #[arg(long, hide = true)]
+    hang_after: Option<u64>,
+}
+
+/// How a process authenticates to the NATS server. Secrets come from the environment (never the
+/// command line, where `ps` shows them) or from files.
+#[derive(Clone, Default, clap::Args)]
+struct NatsArgs {
+    /// NATS user name (with HMAS_NATS_PASSWORD).
+    #[arg(long = "nats-user", env = "HMAS_NATS_USER", value_name = "USER")]
+    user: Option<String>,
+    /// NATS password (environment only).
+    #[arg(long = "nats-password", env = "HMAS_NATS_PASSWORD", hide = true)]
+    password: Option<String>,
+    /// NATS token (environment only).
+    #[arg(long = "nats-token", env = "HMAS_NATS_TOKEN", hide = true)]
+    token: Option<String>,
+    /// File holding an nkey seed (SU...).
+    #[arg(long = "nats-nkey", env = "HMAS_NATS_NKEY", value_name = "FILE")]
+    nkey_file: Option<PathBuf>,
+    /// NATS credentials file (JWT + nkey seed, as written by `nsc`).
+    #[arg(long = "nats-creds", env = "HMAS_NATS_CREDS", value_name = "FILE")]
+    creds_file: Option<PathBuf>,
+    /// CA certificate (PEM) to verify the server; implies TLS.
+    #[arg(long = "nats-tls-ca", env = "HMAS_NATS_TLS_CA", value_name = "FILE")]
+    tls_ca: Option<PathBuf>,
+    /// Client certificate (PEM) for mutual TLS, with --nats-tls-key.
+    #[arg(
+        long = "nats-tls-cert",
+        env = "HMAS_NATS_TLS_CERT",
+        value_name = "FILE"
+    )]
+    tls_cert: Option<PathBuf>,
+    /// Client private key (PEM) for mutual TLS, with --nats-tls-cert.
+    #[arg(long = "nats-tls-key", env = "HMAS_NATS_TLS_KEY", value_name = "FILE")]
+    tls_key: Option<PathBuf>,
+    /// Require TLS even without a CA file (system roots).
+    #[arg(long = "nats-tls", env = "HMAS_NATS_TLS")]
+    require_tls: bool,
+    /// Connect without credentials. Only for a NATS server that is itself closed to others.
+    #[arg(long = "nats-no-auth")]
+    no_auth: bool,
+}
+
+impl NatsArgs {
+    fn auth(&self) -> NatsAuth {
+        NatsAuth {
+            user: self.user.clone(),
+            password: self.password.clone(),
+            token: self.token.clone(),
+            nkey_file: self.nkey_file.clone(),
+            creds_file: self.creds_file.clone(),
+            tls_ca: self.tls_ca.clone(),
+            tls_cert: self.tls_cert.clone(),
+            tls_key: self.tls_key.clone(),
+            require_tls: self.require_tls,
+            no_auth: self.no_auth,
+        }
+    }
 }
 
 /// Where evaluations run: in-process, local worker processes, remote workers over NATS.
@@ -129,7 +233,7 @@ struct Exec {
     /// Seconds before a worker that holds work without answering counts as hung.
     #[arg(long, default_value_t = 30.0)]
     eval_timeout: f64,
-    /// Also let remote workers (`hmas-worker --nats URL`) join through this NATS server.
+    /// Also let remote workers (`hmas worker --nats URL`) join through this NATS server.
     #[arg(long, value_name = "URL", env = "HMAS_NATS_URL")]
     nats: Option<String>,
     /// Subject prefix of this run on the NATS server (distinct for concurrent runs).
@@ -139,7 +243,32 @@ struct Exec {
     #[arg(long, default_value_t = 3.0, requires = "nats")]
     heartbeat_timeout: f64,
     #[command(flatten)]
-    auth: hmas_proto::nats::NatsAuth,
+    auth: NatsArgs,
+}
+
+impl Exec {
+    fn options(&self) -> Result<ExecOptions> {
+        let secs = |s: f64, what: &str| {
+            Duration::try_from_secs_f64(s)
+                .ok()
+                .filter(|d| !d.is_zero())
+                .ok_or_else(|| anyhow!("--{what} must be a positive number of seconds, got {s}"))
+        };
+        let nats = match &self.nats {
+            Some(url) => Some(NatsOptions {
+                url: url.clone(),
+                subject: self.nats_subject.clone(),
+                heartbeat_timeout: secs(self.heartbeat_timeout, "heartbeat-timeout")?,
+                auth: self.auth.auth(),
+            }),
+            None => None,
+        };
+        Ok(ExecOptions {
+            workers: self.workers,
+            eval_timeout: secs(self.eval_timeout, "eval-timeout")?,
+            nats,
+        })
+    }
 }
 
 #[derive(Clone, Copy, clap::ValueEnum)]
@@ -148,61 +277,89 @@ enum Scenario {
     Bump,
 }
 
+impl Scenario {
+    fn kind(self) -> ScenarioKind {
+        match self {
+            Scenario::Random => ScenarioKind::Random,
+            Scenario::Bump => ScenarioKind::Bump,
+        }
+    }
+}
+
 #[derive(Clone, Copy, clap::ValueEnum)]
 enum Kind {
     Time,
     Stationary,
 }
 
-fn main() {
+impl Kind {
+    fn kind(self) -> EvaluatorKind {
+        match self {
+            Kind::Time => EvaluatorKind::Time,
+            Kind::Stationary => EvaluatorKind::Stationary,
+        }
+    }
+}
+
+fn main() -> ExitCode {
     // iceoryx2 warns once per process that no config file exists; IOX2_LOG_LEVEL overrides.
     iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
     // Candidates are evaluated side by side; faer must not split small products across threads.
     faer::set_global_parallelism(faer::Par::Seq);
+    // HMAS_NO_WIDE forces the portable kernels (the results are the same bit for bit).
+    if std::env::var_os("HMAS_NO_WIDE").is_some() {
+        hmas_model::linalg::dense::set_wide_kernels(false);
+    }
     let cli = Cli::parse();
-    if let Err(e) = run(cli) {
-        eprintln!("hmas: error: {e:#}");
-        std::process::exit(1);
+    match dispatch(cli.cmd.unwrap_or_else(|| {
+        // No subcommand = `hmas run` with its defaults (and the environment's HMAS_NATS_*).
+        Cli::parse_from(["hmas", "run"]).cmd.expect("run")
+    })) {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("hmas: error: {e:#}");
+            ExitCode::from(1)
+        }
     }
 }
 
-fn run(cli: Cli) -> Result<()> {
-    match cli.cmd {
-        // No subcommand = `hmas run` with its defaults (and the environment's HMAS_NATS_*).
-        None => run(Cli::parse_from(["hmas", "run"])),
-        Some(Cmd::Config) => {
-            print!("{DEFAULT_CONFIG}");
-            Ok(())
-        }
-        Some(Cmd::Compare {
+fn dispatch(cmd: Cmd) -> Result<ExitCode> {
+    match cmd {
+        Cmd::Config => print!("{}", default_text()),
+        Cmd::Compare {
             config,
             scenario,
             evaluator,
             weights,
             json,
-        }) => cmd_compare(
+        } => commands::compare::run(
             config.as_deref(),
-            scenario,
-            evaluator,
+            scenario.map(Scenario::kind),
+            evaluator.map(Kind::kind),
             weights.as_deref(),
             json,
-        ),
-        Some(Cmd::Gain {
+        )?,
+        Cmd::Gain {
             weights,
             config,
             format,
             out,
-        }) => cmd_gain(&weights, config.as_deref(), format, out),
-        Some(Cmd::Care { input, json }) => cmd_care(&input, json),
-        Some(Cmd::Run {
+        } => commands::gain::run(&weights, config.as_deref(), format, out)?,
+        Cmd::Care { input, json } => commands::care::run(&input, json)?,
+        Cmd::Evaluate {
+            input,
+            config,
+            threads,
+        } => commands::evaluate::run(&input, config.as_deref(), threads)?,
+        Cmd::Run {
             config,
             exec,
             out,
             seed,
             population,
             generations,
-        }) => {
-            let mut cfg = load_config(config.as_deref())?;
+        } => {
+            let mut cfg = RunConfig::load_or_default(config.as_deref())?;
             if let Some(s) = seed {
                 cfg.ga.seed = s;
             }
@@ -212,458 +369,78 @@ fn run(cli: Cli) -> Result<()> {
             if let Some(g) = generations {
                 cfg.ga.generations = g;
             }
-            cfg.validate().map_err(|e| anyhow!("{e}"))?;
-            let dir = out.unwrap_or_else(|| {
-                let t = std::time::SystemTime::now()
-                    .duration_since(std::time::UNIX_EPOCH)
-                    .map(|d| d.as_secs())
-                    .unwrap_or(0);
-                PathBuf::from(format!("runs/seed-{}-{t}", cfg.ga.seed))
-            });
-            cmd_run(cfg, &dir, &exec)
+            cfg.validate()?;
+            let dir = out.unwrap_or_else(|| commands::run::default_dir(cfg.ga.seed));
+            commands::run::start(cfg, &dir, &exec.options()?)?
         }
-        Some(Cmd::Resume {
+        Cmd::Resume {
             dir,
             generations,
             exec,
-        }) => cmd_resume(&dir, generations, &exec),
-        Some(Cmd::Plot {
+        } => commands::run::resume(&dir, generations, &exec.options()?)?,
+        Cmd::Plot {
             config,
             scenario,
             weights,
-            run: run_dir,
+            run,
             out,
-        }) => {
-            let scenarios = match scenario {
-                Some(Scenario::Random) => vec![ScenarioKind::Random],
-                Some(Scenario::Bump) => vec![ScenarioKind::Bump],
-                None => vec![ScenarioKind::Random, ScenarioKind::Bump],
-            };
-            let (cfg, extra, history) = match &run_dir {
-                Some(d) => {
-                    let (ck, cfg) = run::load(d)?;
-                    let w = ck
-                        .state
-                        .best_weights()
-                        .ok_or_else(|| anyhow!("the run has no result yet"))?;
-                    (
-                        cfg,
-                        Some(("LQR (GA)".to_string(), w)),
-                        ck.state.history.clone(),
-                    )
-                }
-                None => {
-                    let cfg = load_config(config.as_deref())?;
-                    let w = weights.as_deref().map(load_weights).transpose()?;
-                    (cfg, w.map(|w| ("LQR (weights)".to_string(), w)), Vec::new())
-                }
-            };
-            let out = out.unwrap_or_else(|| match &run_dir {
-                Some(d) => d.join("plots"),
-                None => PathBuf::from("plots"),
-            });
-            let files = plots::make_plots(&cfg, &scenarios, extra.as_ref(), &history, &out)?;
-            for f in files {
-                println!("{}", f.display());
-            }
-            Ok(())
-        }
-        Some(Cmd::Export { run, format, out }) => {
-            let (ck, cfg) = hmas_coordinator::run::load(&run)?;
-            let ev = Evaluator::from_config(&cfg).map_err(|e| anyhow!("{e}"))?;
-            let d = hmas_coordinator::run::best_design(&ck.state, &ev)?;
-            emit(&d, format, out)
-        }
+        } => commands::plot::run(
+            config.as_deref(),
+            scenario.map(Scenario::kind),
+            weights.as_deref(),
+            run.as_deref(),
+            out,
+        )?,
+        Cmd::Export { run, format, out } => commands::export::run(&run, format, out)?,
+        Cmd::Worker(w) => return Ok(worker(w)),
     }
+    Ok(ExitCode::SUCCESS)
 }
 
-fn default_workers() -> usize {
-    std::thread::available_parallelism()
-        .map(|n| n.get())
-        .unwrap_or(1)
-}
-
-/// The evaluation backend: in-process threads (0), or the pool of local iceoryx2 worker
-/// processes, with remote NATS workers when `--nats` is given.
-fn backend(
-    cfg: &Config,
-    dir: &Path,
-    evaluator: std::sync::Arc<Evaluator>,
-    exec: &Exec,
-    interrupt: &std::sync::Arc<std::sync::atomic::AtomicBool>,
-) -> Result<Box<dyn BatchEvaluator>> {
-    let workers = exec.workers.unwrap_or_else(default_workers);
-    if workers == 0 && exec.nats.is_none() {
-        return Ok(Box::new(InProcess::new(evaluator, default_workers())));
-    }
-    let secs = |s: f64, what: &str| {
-        std::time::Duration::try_from_secs_f64(s)
-            .ok()
-            .filter(|d| !d.is_zero())
-            .ok_or_else(|| anyhow!("--{what} must be a positive number of seconds, got {s}"))
-    };
-    let remote = match &exec.nats {
-        Some(url) => Some(RemoteConfig {
-            subject: exec.nats_subject.clone(),
-            lost_after: secs(exec.heartbeat_timeout, "heartbeat-timeout")?,
-            ..RemoteConfig::new(url.clone(), exec.auth.clone(), cfg.to_toml_string())
-        }),
-        None => None,
-    };
-    let opts = PoolConfig {
-        eval_timeout: secs(exec.eval_timeout, "eval-timeout")?,
-        worker_log_dir: Some(dir.to_path_buf()),
-        remote,
-        ..PoolConfig::default()
-    };
-    let pool =
-        Pool::spawn(&dir.join(run::CONFIG), cfg.model_hash(), workers, opts).map_err(|e| {
-            anyhow!(
-                "cannot start the worker pool: {e} (or use --workers 0 for in-process evaluation)"
-            )
-        })?;
-    let flag = pool.interrupt_flag();
-    let watch = interrupt.clone();
-    std::thread::spawn(move || loop {
-        if watch.load(std::sync::atomic::Ordering::SeqCst) {
-            flag.store(true, std::sync::atomic::Ordering::SeqCst);
-            break;
-        }
-        std::thread::sleep(std::time::Duration::from_millis(20));
-    });
-    Ok(Box::new(pool))
-}
-
-fn interrupt_flag() -> std::sync::Arc<std::sync::atomic::AtomicBool> {
-    let flag = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
-    let f = flag.clone();
-    let _ = ctrlc::set_handler(move || {
-        if f.swap(true, std::sync::atomic::Ordering::SeqCst) {
-            std::process::exit(130);
-        }
-        eprintln!(
-            "\ninterrupt: finishing with the last complete generation (Ctrl-C again to abort)"
-        );
-    });
-    flag
-}
-
-fn cmd_run(cfg: Config, dir: &Path, exec: &Exec) -> Result<()> {
-    if dir.join(run::CHECKPOINT).exists() {
-        bail!(
-            "{} already holds a run: continue it with `hmas resume {}` or choose another --out",
-            dir.display(),
-            dir.display()
-        );
-    }
-    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
-    std::fs::write(dir.join(run::CONFIG), cfg.to_toml_string())?;
-    // The GA starts from random individuals plus the "LQR without GA" design (Bryson's rule).
-    let seeds = if cfg.ga.seed_bryson {
-        vec![bryson_for(&cfg).map_err(|e| anyhow!("{e}"))?]
-    } else {
-        vec![]
-    };
-    let state = GaState::new(GaSettings::from_config(&cfg), &seeds);
-    let ck = Checkpoint {
-        config_toml: cfg.to_toml_string(),
-        model_hash: cfg.model_hash(),
-        state,
-    };
-    session(cfg, dir, ck, exec)
-}
-
-fn cmd_resume(dir: &Path, generations: Option<usize>, exec: &Exec) -> Result<()> {
-    let (mut ck, cfg) = run::load(dir)?;
-    let dir = if dir.is_dir() {
-        dir.to_path_buf()
-    } else {
-        dir.parent().map(Path::to_path_buf).unwrap_or_default()
-    };
-    if let Some(g) = generations {
-        if g < ck.state.history.len() {
-            bail!(
-                "--generations {g} is below the {} generations already done",
-                ck.state.history.len()
-            );
-        }
-        ck.state.settings.set_generations(g);
-    }
-    if !dir.join(run::CONFIG).exists() {
-        std::fs::write(dir.join(run::CONFIG), &ck.config_toml)?;
-    }
-    eprintln!(
-        "resuming {} at generation {} ({} evaluations done)",
-        dir.display(),
-        ck.state.history.len(),
-        ck.state.evaluations
-    );
-    session(cfg, &dir, ck, exec)
-}
-
-fn session(cfg: Config, dir: &Path, mut ck: Checkpoint, exec: &Exec) -> Result<()> {
-    let interrupt = interrupt_flag();
-    let evaluator = std::sync::Arc::new(Evaluator::from_config(&cfg).map_err(|e| anyhow!("{e}"))?);
-    let mut be = backend(&cfg, dir, evaluator.clone(), exec, &interrupt)?;
-    let s = &ck.state.settings;
-    eprintln!(
-        "hmas run: {} × {} generations, seed {}, {} evaluator on the {} road, {}; writing {}",
-        s.ga.population,
-        s.ga.generations,
-        s.ga.seed,
-        cfg.evaluator.kind.name(),
-        cfg.evaluator.scenario.name(),
-        be.describe(),
-        dir.display()
-    );
-    let backend_name = be.describe();
-    let end = run::drive(dir, &mut ck, be.as_mut(), &evaluator, &interrupt)?;
-    drop(be);
-    match end {
-        run::End::Interrupted => {
-            run::persist(dir, &ck, &evaluator).ok();
-            eprintln!(
-                "interrupted after generation {}: continue with `hmas resume {}`",
-                ck.state.generation,
-                dir.display()
-            );
-            std::process::exit(130);
-        }
-        run::End::Finished => {
-            let best = ck.state.best_weights().expect("finished run has a best");
-            let o = ck.state.best.as_ref().expect("best").1;
-            eprintln!(
-                "done: best H = {:.4} ({}), {} evaluations, {:.1} s",
-                o.h,
-                if o.feasible { "feasible" } else { "infeasible" },
-                ck.state.evaluations,
-                ck.state.elapsed_s
-            );
-            let c = compare(
-                &cfg,
-                cfg.evaluator.scenario,
-                cfg.evaluator.kind,
-                Some(&best),
-            )
-            .map_err(|e| anyhow!("{e}"))?;
-            let table = report::comparison_table_titled(&c, "LQR (GA)");
-            println!("{table}");
-            let bump = compare(&cfg, ScenarioKind::Bump, EvaluatorKind::Time, Some(&best))
-                .map_err(|e| anyhow!("{e}"))?;
-            let bump_table = report::comparison_table_titled(&bump, "LQR (GA)");
-            let scenarios = [ScenarioKind::Random, ScenarioKind::Bump];
-            let extra = ("LQR (GA)".to_string(), best);
-            let figs = plots::make_plots(
-                &cfg,
-                &scenarios,
-                Some(&extra),
-                &ck.state.history,
-                &dir.join("plots"),
-            )?;
-            let design = run::best_design(&ck.state, &evaluator)?;
-            let md = report::run_report(&report::RunSummary {
-                dir,
-                tables: &[table, bump_table],
-                figures: &figs,
-                design: &design,
-                state: &ck.state,
-                config_toml: &ck.config_toml,
-                backend: &backend_name,
-            });
-            checkpoint::write_atomic(&dir.join("report.md"), md.as_bytes())?;
-            println!("results in {} (report.md, plots/)", dir.display());
-        }
-    }
-    Ok(())
-}
-
-fn load_config(path: Option<&Path>) -> Result<Config> {
-    match path {
-        Some(p) => Config::load(p).map_err(|e| anyhow!("{e}")),
-        None => Ok(Config::default()),
-    }
-}
-
-fn load_weights(path: &Path) -> Result<hmas::control::Weights> {
-    let text = std::fs::read_to_string(path)
-        .with_context(|| format!("cannot read weights {}", path.display()))?;
-    let v: serde_json::Value = serde_json::from_str(&text)
-        .with_context(|| format!("{} is not valid JSON", path.display()))?;
-    report::parse_weights(&v).map_err(|e| anyhow!("{}: {e}", path.display()))
-}
-
-fn cmd_compare(
-    config: Option<&Path>,
-    scenario: Option<Scenario>,
-    evaluator: Option<Kind>,
-    weights: Option<&Path>,
-    json: bool,
-) -> Result<()> {
-    let cfg = load_config(config)?;
-    let w = weights.map(load_weights).transpose()?;
-    let scenarios = match scenario {
-        Some(Scenario::Random) => vec![ScenarioKind::Random],
-        Some(Scenario::Bump) => vec![ScenarioKind::Bump],
-        None => vec![ScenarioKind::Random, ScenarioKind::Bump],
-    };
-    let mut docs = Vec::new();
-    for sc in scenarios {
-        let kind = match (sc, evaluator) {
-            (ScenarioKind::Bump, Some(Kind::Stationary)) => {
-                bail!("the stationary evaluator applies to the random road only; use --evaluator time")
-            }
-            (ScenarioKind::Bump, _) => EvaluatorKind::Time,
-            (_, Some(Kind::Time)) => EvaluatorKind::Time,
-            (_, Some(Kind::Stationary)) => EvaluatorKind::Stationary,
-            (_, None) => cfg.evaluator.kind,
-        };
-        let c = compare(&cfg, sc, kind, w.as_ref()).map_err(|e| anyhow!("{e}"))?;
-        if json {
-            docs.push(report::comparison_json(&c));
-        } else {
-            println!("{}", report::comparison_table(&c));
-        }
-    }
-    if json {
-        let v = if docs.len() == 1 {
-            docs.remove(0)
-        } else {
-            serde_json::Value::Array(docs)
-        };
-        println!("{}", serde_json::to_string_pretty(&v)?);
-    }
-    Ok(())
-}
-
-fn cmd_gain(
-    weights: &Path,
-    config: Option<&Path>,
-    format: Format,
-    out: Option<PathBuf>,
-) -> Result<()> {
-    let cfg = load_config(config)?;
-    let w = load_weights(weights)?;
-    let ev = Evaluator::from_config(&cfg).map_err(|e| anyhow!("{e}"))?;
-    let sol = ev
-        .lqr(&w)
-        .map_err(|e| anyhow!("Riccati solve failed: {e}"))?;
-    let outcome = ev.evaluate(&w);
-    let design = Design {
-        weights: w,
-        k: sol.k.clone(),
-        x: sol.x.clone(),
-        poles: sol.closed_loop_poles.clone(),
-        residual: sol.residual,
-        rms: Some((outcome.rms, outcome.ratios, outcome.force_rms)),
-        h: Some(outcome.h),
-    };
-    emit(&design, format, out)
-}
-
-fn emit(design: &Design, format: Format, out: Option<PathBuf>) -> Result<()> {
-    let bytes = export::render(design, format);
-    match out {
-        Some(p) => {
-            std::fs::write(&p, &bytes).with_context(|| format!("cannot write {}", p.display()))?;
-            eprintln!("wrote {}", p.display());
-        }
-        None => {
-            if format == Format::Npy {
-                bail!("the npy format is binary: give --out FILE.npy");
-            }
-            use std::io::Write;
-            std::io::stdout().write_all(&bytes)?;
-        }
-    }
-    Ok(())
-}
-
-fn json_matrix(v: &serde_json::Value, name: &str) -> Result<Mat<f64>> {
-    let rows = v
-        .get(name)
-        .ok_or_else(|| anyhow!("missing `{name}` (a row-major array of arrays)"))?
-        .as_array()
-        .ok_or_else(|| anyhow!("`{name}` must be an array of rows"))?;
-    if rows.is_empty() {
-        bail!("`{name}` is empty");
-    }
-    let mut data = Vec::new();
-    let mut cols = None;
-    for (i, r) in rows.iter().enumerate() {
-        let r = r
-            .as_array()
-            .ok_or_else(|| anyhow!("`{name}[{i}]` must be an array"))?;
-        if *cols.get_or_insert(r.len()) != r.len() {
-            bail!(
-                "`{name}` is ragged: row {i} has {} entries, row 0 has {}",
-                r.len(),
-                cols.unwrap()
-            );
-        }
-        for (j, x) in r.iter().enumerate() {
-            data.push(
-                x.as_f64()
-                    .ok_or_else(|| anyhow!("`{name}[{i}][{j}]` is not a number"))?,
-            );
-        }
-    }
-    let c = cols.unwrap_or(0);
-    Ok(Mat::from_fn(rows.len(), c, |i, j| data[i * c + j]))
-}
-
-fn cmd_care(input: &Path, json: bool) -> Result<()> {
-    let text = std::fs::read_to_string(input)
-        .with_context(|| format!("cannot read {}", input.display()))?;
-    let v: serde_json::Value = serde_json::from_str(&text)
-        .with_context(|| format!("{} is not valid JSON", input.display()))?;
-    let a = json_matrix(&v, "a")?;
-    let b = json_matrix(&v, "b")?;
-    let q = json_matrix(&v, "q")?;
-    let r = json_matrix(&v, "r")?;
-    let n = match v.get("n") {
-        Some(x) if !x.is_null() => Some(json_matrix(&v, "n")?),
-        _ => None,
-    };
-    let sol = care(
-        a.as_ref(),
-        b.as_ref(),
-        q.as_ref(),
-        r.as_ref(),
-        n.as_ref().map(|m| m.as_ref()),
-    )
-    .map_err(|e| anyhow!("no stabilising solution: {e} [{}]", e.code()))?;
-    if json {
-        let doc = serde_json::json!({
-            "x": report::mat_json(&sol.x),
-            "k": report::mat_json(&sol.k),
-            "residual": sol.residual,
-            "closed_loop_poles": report::poles_json(&sol.closed_loop_poles),
-            "newton_steps": sol.newton_steps,
-            "route": sol.route.name(),
-        });
-        println!("{}", serde_json::to_string_pretty(&doc)?);
-    } else {
-        let show = |name: &str, m: &Mat<f64>| {
-            println!("{name} ({}×{}):", m.nrows(), m.ncols());
-            for i in 0..m.nrows() {
-                let row: Vec<String> = (0..m.ncols())
-                    .map(|j| format!("{:>14.6e}", m[(i, j)]))
-                    .collect();
-                println!("  {}", row.join(" "));
+/// `hmas worker`: local (started by `hmas run`) or remote (`--nats URL`).
+fn worker(w: WorkerArgs) -> ExitCode {
+    if let Some(url) = w.nats.clone() {
+        let config = match w
+            .config
+            .as_deref()
+            .map(hmas_worker::load_config)
+            .transpose()
+        {
+            Ok(c) => c,
+            Err(e) => {
+                eprintln!("hmas worker: {e}");
+                return ExitCode::from(2);
             }
         };
-        show("X", &sol.x);
-        show("K", &sol.k);
-        println!(
-            "relative residual: {:.3e}  ({} route, Newton–Kleinman steps: {})",
-            sol.residual,
-            sol.route.name(),
-            sol.newton_steps
-        );
-        println!("closed-loop poles (A − BK):");
-        for (re, im) in &sol.closed_loop_poles {
-            println!("  {re:>14.6e} {im:+14.6e}i");
-        }
+        let opts = hmas_worker::remote::RemoteOptions {
+            url,
+            subject: w.subject,
+            threads: w
+                .threads
+                .unwrap_or_else(hmas_coordinator::backend::default_workers),
+            once: w.once,
+            config,
+            protocol_version: w.protocol_version.unwrap_or(hmas_proto::PROTOCOL_VERSION),
+            hang_after: w.hang_after,
+            auth: w.auth.auth(),
+        };
+        return match hmas_worker::remote::run(opts) {
+            Ok(()) => ExitCode::SUCCESS,
+            Err(e) => {
+                eprintln!("hmas worker: {e}");
+                ExitCode::from(e.exit_code())
+            }
+        };
     }
-    Ok(())
+    let Some(config) = w.config else {
+        eprintln!("hmas worker: --config FILE is required for a local worker (or pass --nats URL)");
+        return ExitCode::from(2);
+    };
+    hmas_worker::local::serve(hmas_worker::local::LocalOptions {
+        config,
+        prefix: w.prefix,
+        worker_id: w.worker_id,
+        protocol_version: w.protocol_version,
+        hang_after: w.hang_after,
+    })
 }

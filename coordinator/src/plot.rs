@@ -2,13 +2,13 @@
 //! and PSDs of the compared controllers, and GA convergence. `figures_*` compute the data
 //! (pure, testable); `write_figure` renders one as SVG and PNG with plotters.
 
-use crate::ga::HistoryRow;
 use faer::Mat;
-use hmas::closed_loop::ClosedLoop;
-use hmas::config::{Config, EvaluatorKind, ScenarioKind};
-use hmas::evaluator::{EvalError, Response};
-use hmas::model::{Plant, OUTPUT_NAMES, OUTPUT_UNITS};
-use hmas::spectral::{periodogram, welch_dense};
+use hmas_ga::HistoryRow;
+use hmas_model::closed_loop::ClosedLoop;
+use hmas_model::config::{Config, EvaluatorKind, ScenarioKind};
+use hmas_model::evaluator::{EvalError, Response};
+use hmas_model::model::{Plant, OUTPUT_NAMES, OUTPUT_UNITS};
+use hmas_model::spectral::{periodogram, welch_dense};
 use plotters::coord::Shift;
 use plotters::prelude::*;
 use std::path::{Path, PathBuf};
@@ -374,7 +374,7 @@ pub fn write_figure(dir: &Path, fig: &Figure) -> Result<(PathBuf, PathBuf), Stri
 #[cfg(test)]
 mod tests {
     use super::*;
-    use hmas::control::{passive_gain, skyhook_gain};
+    use hmas_model::control::{passive_gain, skyhook_gain};
 
     fn runs(scenario: ScenarioKind) -> Runs {
         let mut cfg = Config::default();
@@ -402,7 +402,7 @@ mod tests {
                     let mean = x.iter().sum::<f64>() / x.len() as f64;
                     let ms = x.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / x.len() as f64;
                     let (f, p) = psd_of(&x, dt, scenario);
-                    let var = hmas::spectral::integrate(&f, &p);
+                    let var = hmas_model::spectral::integrate(&f, &p);
                     assert!(
                         (var / ms - 1.0).abs() < 0.02,
                         "{scenario:?} {name} {}: {var} vs {ms}",

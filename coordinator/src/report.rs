@@ -2,10 +2,10 @@
 //! Pure formatting: strings and JSON values, no I/O.
 
 use faer::Mat;
-use hmas::compare::Comparison;
-use hmas::config::{ScenarioKind, N_OUT};
-use hmas::control::Weights;
-use hmas::model::{CONTROL_NAMES, OUTPUT_NAMES, OUTPUT_UNITS, STATE_NAMES};
+use hmas_model::compare::Comparison;
+use hmas_model::config::{ScenarioKind, N_OUT};
+use hmas_model::control::Weights;
+use hmas_model::model::{CONTROL_NAMES, OUTPUT_NAMES, OUTPUT_UNITS, STATE_NAMES};
 use serde_json::{json, Value};
 
 /// Scientific or fixed notation with 5 significant digits, as the paper prints RMS values.
@@ -28,10 +28,10 @@ fn scenario_title(c: &Comparison) -> String {
         ScenarioKind::Bump => "speed bump",
     };
     let how = match c.evaluator {
-        hmas::config::EvaluatorKind::Stationary => {
+        hmas_model::config::EvaluatorKind::Stationary => {
             "stationary RMS (frequency domain, infinite horizon)"
         }
-        hmas::config::EvaluatorKind::Time => "time-domain RMS over the run",
+        hmas_model::config::EvaluatorKind::Time => "time-domain RMS over the run",
     };
     format!("{road}: {how}")
 }
@@ -49,7 +49,7 @@ pub fn comparison_table_titled(c: &Comparison, weights_title: &str) -> String {
     let wc = 24;
     out.push_str(&format!("{:<w0$}", "index (unit)"));
     for col in &c.columns {
-        let t = if col.kind == hmas::control::ControllerKind::LqrWeights {
+        let t = if col.kind == hmas_model::control::ControllerKind::LqrWeights {
             weights_title
         } else {
             col.kind.title()
@@ -195,7 +195,7 @@ pub struct RunSummary<'a> {
     pub tables: &'a [String],
     pub figures: &'a [std::path::PathBuf],
     pub design: &'a crate::export::Design,
-    pub state: &'a crate::ga::GaState,
+    pub state: &'a crate::evaluated::RunState,
     pub config_toml: &'a str,
     pub backend: &'a str,
 }

@@ -1,16 +1,17 @@
-//! A GA run in a directory: the imperative shell around `GaState::step`. After every
+//! A GA run in a directory: the imperative shell around `RunState::step`. After every
 //! generation it writes `checkpoint.bin` (atomically), `history.csv` and `best.json`, so a
 //! crash or Ctrl-C loses at most the generation in progress.
 
-use crate::batch::BatchEvaluator;
 use crate::checkpoint::{self, Checkpoint};
+use crate::config::RunConfig;
+use crate::evaluated::{Evaluated, RunState};
 use crate::export::Design;
-use crate::ga::GaState;
 use crate::report;
 use anyhow::{anyhow, Context, Result};
-use hmas::config::{Config, N_OUT};
-use hmas::evaluator::Evaluator;
-use hmas::model::OUTPUT_NAMES;
+use hmas_ga::BatchEvaluator;
+use hmas_model::config::{Config, N_OUT};
+use hmas_model::evaluator::Evaluator;
+use hmas_model::model::OUTPUT_NAMES;
 use serde_json::json;
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
@@ -43,8 +44,9 @@ pub fn checkpoint_path(p: &Path) -> PathBuf {
 pub fn load(p: &Path) -> Result<(Checkpoint, Config)> {
     let path = checkpoint_path(p);
     let ck = checkpoint::read(&path).map_err(|e| anyhow!("{e}"))?;
-    let cfg =
-        Config::from_toml_str(&ck.config_toml).map_err(|e| anyhow!("checkpoint's config: {e}"))?;
+    let cfg = RunConfig::from_toml_str(&ck.config_toml)
+        .map_err(|e| anyhow!("checkpoint's config: {e}"))?
+        .model;
     if cfg.model_hash() != ck.model_hash {
         return Err(anyhow!(
             "{}: the stored config does not match its hash: the file is inconsistent",
@@ -54,7 +56,7 @@ pub fn load(p: &Path) -> Result<(Checkpoint, Config)> {
     if let Some(dir) = path.parent() {
         let cfg_file = dir.join(CONFIG);
         if cfg_file.exists() {
-            let on_disk = Config::load(&cfg_file).map_err(|e| anyhow!("{e}"))?;
+            let on_disk = RunConfig::load(&cfg_file)?.model;
             if on_disk.model_hash() != ck.model_hash {
                 return Err(anyhow!(
                     "{} differs from the configuration the checkpoint was made with (model hash {} vs {}): \
@@ -75,7 +77,7 @@ pub fn hex(h: &[u8]) -> String {
 }
 
 /// The design of the best individual of a state.
-pub fn best_design(state: &GaState, ev: &Evaluator) -> Result<Design> {
+pub fn best_design(state: &RunState, ev: &Evaluator) -> Result<Design> {
     let w = state
         .best_weights()
         .ok_or_else(|| anyhow!("the run has no evaluated individual yet"))?;
@@ -94,7 +96,7 @@ pub fn best_design(state: &GaState, ev: &Evaluator) -> Result<Design> {
     })
 }
 
-fn best_json(state: &GaState, d: &Design) -> serde_json::Value {
+fn best_json(state: &RunState, d: &Design) -> serde_json::Value {
     let o = state.best.as_ref().expect("best").1;
     let named = |v: &[f64; N_OUT]| -> serde_json::Map<String, serde_json::Value> {
         (0..N_OUT)
@@ -111,15 +113,15 @@ fn best_json(state: &GaState, d: &Design) -> serde_json::Value {
         "ratios": named(&o.ratios),
         "force_rms": o.force_rms.to_vec(),
         "k": report::mat_json(&d.k),
-        "states": hmas::model::STATE_NAMES.to_vec(),
-        "controls": hmas::model::CONTROL_NAMES.to_vec(),
+        "states": hmas_model::model::STATE_NAMES.to_vec(),
+        "controls": hmas_model::model::CONTROL_NAMES.to_vec(),
         "generation": state.generation,
         "evaluations": state.evaluations,
         "seed": state.settings.ga.seed,
     })
 }
 
-fn history_csv(state: &GaState) -> String {
+fn history_csv(state: &RunState) -> String {
     let mut s = String::from("generation,best_h,mean_h,feasible_fraction,evaluations,elapsed_s\n");
     for r in &state.history {
         s.push_str(&format!(
@@ -150,7 +152,7 @@ pub fn persist(dir: &Path, ck: &Checkpoint, ev: &Evaluator) -> Result<()> {
 pub fn drive(
     dir: &Path,
     ck: &mut Checkpoint,
-    eval: &mut dyn BatchEvaluator,
+    eval: &mut dyn BatchEvaluator<Evaluated>,
     ev: &Evaluator,
     interrupt: &Arc<AtomicBool>,
 ) -> Result<End> {
@@ -237,7 +239,7 @@ impl Persister {
 fn generations(
     dir: &Path,
     ck: &mut Checkpoint,
-    eval: &mut dyn BatchEvaluator,
+    eval: &mut dyn BatchEvaluator<Evaluated>,
     interrupt: &Arc<AtomicBool>,
     persister: &Persister,
 ) -> Result<End> {
@@ -277,7 +279,7 @@ fn generations(
         // `step` is a transaction: after an interrupt `ck` still holds the last complete generation.
         match ck.state.step(eval, elapsed) {
             Ok(()) => {}
-            Err(crate::batch::BatchError::Interrupted) => return Ok(End::Interrupted),
+            Err(hmas_ga::BatchError::Interrupted) => return Ok(End::Interrupted),
             Err(e) => {
                 return Err(anyhow!(
                     "evaluation failed: {e}; the last checkpoint is intact: `hmas resume {}`",
@@ -319,16 +321,16 @@ fn generations(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::ga::GaSettings;
+    use crate::config::RunConfig;
 
     fn sample() -> (Checkpoint, Evaluator) {
-        let cfg = Config::default();
+        let run = RunConfig::default();
         let ck = Checkpoint {
-            config_toml: cfg.to_toml_string(),
-            model_hash: cfg.model_hash(),
-            state: GaState::new(GaSettings::from_config(&cfg), &[]),
+            config_toml: run.to_toml_string(),
+            model_hash: run.model.model_hash(),
+            state: RunState::new(run.ga_settings(), &[]),
         };
-        (ck, Evaluator::from_config(&cfg).unwrap())
+        (ck, Evaluator::from_config(&run.model).unwrap())
     }
 
     /// The newest submitted state is on disk when `finish` returns; a state that cannot be

@@ -10,7 +10,7 @@ data:
     #
     # Passwords are not in this file: nats-server reads $HMAS_COORDINATOR_PASSWORD and
     # $HMAS_WORKER_PASSWORD from its environment (systemd EnvironmentFile, Kubernetes Secret).
-    # The subjects assume the default prefix `hmas` (`hmas run --nats-subject`, `hmas-worker
+    # The subjects assume the default prefix `hmas` (`hmas run --nats-subject`, `hmas worker
     # --subject`); adapt them if a run uses another prefix.
     #
     # Start: HMAS_COORDINATOR_PASSWORD=... HMAS_WORKER_PASSWORD=... nats-server -c nats-server.conf

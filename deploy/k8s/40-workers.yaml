@@ -21,7 +21,7 @@ spec:
       containers:
         - name: worker
           image: hmas:0.1.0
-          args: ["--nats", "nats://nats:4222", "--threads", "1"]
+          args: ["worker", "--nats", "nats://nats:4222", "--threads", "1"]
           env:
             - {name: HMAS_NATS_USER, value: worker}
             - name: HMAS_NATS_PASSWORD

@@ -2,32 +2,33 @@
 //!
 //! * [`Candidate`], [`Outcome`]: one weight set to evaluate and its result.
 //! * [`Hello`], [`Welcome`], [`check_hello`]: the handshake a worker must pass before it gets work.
-//! * [`services`]: iceoryx2 service names, event ids and the builder settings shared by the
-//!   coordinator and the workers.
+//! * [`nats`]: subjects, messages and encodings of remote workers over NATS.
 //!
 //! All payload types are `#[repr(C)]`, fixed-size and self-contained (no pointers), which is what
-//! iceoryx2's `ZeroCopySend` requires. The work types carry the protocol version in their iceoryx2
+//! iceoryx2's `ZeroCopySend` requires (derived with the `iceoryx2` feature, which only the
+//! iceoryx2 transport turns on). The work types carry the protocol version in their iceoryx2
 //! type name, so a worker built with another layout cannot even open the work services. No maths
-//! here: the conversion from the evaluator's outcome lives in `hmas::wire`.
+//! and no I/O here: the conversion from the evaluator's outcome lives in
+//! `hmas_transport::wire`, connections and credentials in the transports.
 
+#[cfg(feature = "iceoryx2")]
 use iceoryx2::prelude::*;
 
 pub mod nats;
-pub mod services;
 
 /// Bump whenever any type of this crate changes layout or meaning.
 pub const PROTOCOL_VERSION: u32 = 1;
 
-/// Number of weights per candidate (`hmas::config::N_WEIGHTS`).
+/// Number of weights per candidate (`hmas_ga::N_WEIGHTS`).
 pub const N_WEIGHTS: usize = 15;
-/// Number of RMS / ratio entries per outcome (`hmas::config::N_OUT`).
+/// Number of RMS / ratio entries per outcome (`hmas_model::config::N_OUT`).
 pub const N_OUTPUTS: usize = 11;
-/// Number of actuator forces per outcome (`hmas::model::N_U`).
+/// Number of actuator forces per outcome (`hmas_model::model::N_U`).
 pub const N_FORCES: usize = 4;
 /// Capacity of the human readable refusal reason of a [`Welcome`].
 pub const REASON_LEN: usize = 256;
 
-/// `Outcome::status` values. 0..=2 are the evaluator's own `hmas::evaluator::Status` codes.
+/// `Outcome::status` values. 0..=2 are the evaluator's own `hmas_model::evaluator::Status` codes.
 pub mod status {
     /// Evaluation succeeded.
     pub const OK: u32 = 0;
@@ -42,8 +43,12 @@ pub mod status {
 
 /// One weight set to evaluate (coordinator -> worker request).
 #[repr(C)]
-#[derive(ZeroCopySend, Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
-#[type_name("hmas::proto::Candidate.v1")]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[cfg_attr(
+    feature = "iceoryx2",
+    derive(ZeroCopySend),
+    type_name("hmas::proto::Candidate.v1")
+)]
 pub struct Candidate {
     pub run_id: u64,
     pub generation: u32,
@@ -53,8 +58,12 @@ pub struct Candidate {
 
 /// Result of one evaluation (worker -> coordinator response).
 #[repr(C)]
-#[derive(ZeroCopySend, Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
-#[type_name("hmas::proto::Outcome.v1")]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[cfg_attr(
+    feature = "iceoryx2",
+    derive(ZeroCopySend),
+    type_name("hmas::proto::Outcome.v1")
+)]
 pub struct Outcome {
     pub run_id: u64,
     pub generation: u32,
@@ -124,8 +133,12 @@ impl Outcome {
 /// `Hello` and `Welcome` must never change layout (their type names are unversioned): they are
 /// what lets two different protocol versions talk long enough to refuse each other cleanly.
 #[repr(C)]
-#[derive(ZeroCopySend, Debug, Clone, Copy, PartialEq, Eq)]
-#[type_name("hmas::proto::Hello")]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[cfg_attr(
+    feature = "iceoryx2",
+    derive(ZeroCopySend),
+    type_name("hmas::proto::Hello")
+)]
 pub struct Hello {
     pub protocol_version: u32,
     pub config_hash: [u8; 32],
@@ -148,8 +161,12 @@ impl Hello {
 /// Answer to [`Hello`]. It carries the coordinator's own version and hash so that the worker can
 /// print both sides of a mismatch, plus a NUL-padded UTF-8 reason.
 #[repr(C)]
-#[derive(ZeroCopySend, Debug, Clone, Copy, PartialEq, Eq)]
-#[type_name("hmas::proto::Welcome")]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[cfg_attr(
+    feature = "iceoryx2",
+    derive(ZeroCopySend),
+    type_name("hmas::proto::Welcome")
+)]
 pub struct Welcome {
     pub accepted: u32,
     pub protocol_version: u32,

@@ -38,11 +38,9 @@ fn configmap_embeds_the_nats_config() {
     );
 }
 
-fn help(program: &str, sub: Option<&str>) -> String {
-    let mut c = Command::new(bin(program));
-    if let Some(s) = sub {
-        c.arg(s);
-    }
+fn help(sub: &str) -> String {
+    let mut c = Command::new(bin("hmas"));
+    c.arg(sub);
     let o = c.arg("--help").output().unwrap();
     assert!(o.status.success());
     String::from_utf8(o.stdout).unwrap()
@@ -77,17 +75,17 @@ fn flags_after(text: &str, program: &str) -> Vec<String> {
 
 #[test]
 fn units_and_manifests_use_existing_flags() {
-    let worker_help = help("hmas-worker", None);
-    let run_help = help("hmas", Some("run"));
-    let resume_help = help("hmas", Some("resume"));
+    let worker_help = help("worker");
+    let run_help = help("run");
+    let resume_help = help("resume");
     let worker_files = ["systemd/hmas-worker.service"];
     for f in worker_files {
-        let flags = flags_after(&read(f), "hmas-worker");
+        let flags = flags_after(&read(f), "hmas worker");
         assert!(!flags.is_empty(), "{f}");
         for flag in flags {
             assert!(
                 has_flag(&worker_help, &flag),
-                "{f}: hmas-worker has no {flag}"
+                "{f}: hmas worker has no {flag}"
             );
         }
     }
@@ -97,6 +95,10 @@ fn units_and_manifests_use_existing_flags() {
         .lines()
         .find(|l| l.trim_start().starts_with("args:"))
         .expect("args");
+    assert!(
+        args.contains("[\"worker\""),
+        "40-workers.yaml runs `hmas worker`: {args}"
+    );
     for flag in args.split('"').filter(|w| w.starts_with("--")) {
         assert!(has_flag(&worker_help, flag), "40-workers.yaml: no {flag}");
     }

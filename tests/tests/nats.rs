@@ -1,4 +1,4 @@
-//! Remote workers over a real nats-server: a coordinator and two `hmas-worker --nats` processes,
+//! Remote workers over a real nats-server: a coordinator and two `hmas worker --nats` processes,
 //! each in its own network namespace when the test runs as root (veth pairs on a bridge, the
 //! server on the bridge address), else on loopback. One worker is killed mid-run; the result
 //! must equal a local run bit for bit. Wrong credentials and mismatched workers are refused.
@@ -343,7 +343,8 @@ impl Net {
     }
 
     fn worker(&self, host: usize, log: &Path, extra: &[&str]) -> Child {
-        self.command(host, &bin("hmas-worker"))
+        self.command(host, &bin("hmas"))
+            .arg("worker")
             .args(["--nats", &self.server.url, "--threads", "1", "--once"])
             .args(extra)
             .env("HMAS_NATS_USER", WORKER.0)
@@ -438,7 +439,8 @@ fn worker_output(net: &Net, envs: &[(&str, &str)], extra: &[&str]) -> Output {
 }
 
 fn worker_spawn(net: &Net, envs: &[(&str, &str)], extra: &[&str]) -> Child {
-    let mut c = net.command(1, &bin("hmas-worker"));
+    let mut c = net.command(1, &bin("hmas"));
+    c.arg("worker");
     c.args(["--nats", &net.server.url, "--once"]).args(extra);
     for (k, v) in envs {
         c.env(k, v);

@@ -240,7 +240,7 @@ fn ctrl_c_keeps_the_last_generation_and_resumes_identically() {
         .unwrap()
         .filter_map(|e| std::fs::read(e.ok()?.path().join("cmdline")).ok())
         .map(|c| String::from_utf8_lossy(&c).replace('\0', " "))
-        .filter(|c| c.contains("hmas-worker") && c.contains(&needle))
+        .filter(|c| c.contains("hmas worker") && c.contains(&needle))
         .collect();
     assert!(left.is_empty(), "workers left: {left:?}");
     let done = generations_done(&dir);
@@ -267,8 +267,8 @@ fn hung_worker_is_replaced_and_changes_nothing() {
             "#!/bin/sh\nif [ \"$HMAS_IPC_WORKER_ID\" = 0 ] && mkdir '{}' 2>/dev/null; then\n  \
              exec '{}' \"$@\" --hang-after 40\nfi\nexec '{}' \"$@\"\n",
             base.join("hung-once").display(),
-            bin("hmas-worker").display(),
-            bin("hmas-worker").display()
+            bin("hmas").display(),
+            bin("hmas").display()
         ),
     )
     .unwrap();
@@ -292,4 +292,34 @@ fn hung_worker_is_replaced_and_changes_nothing() {
         std::fs::read_to_string(dir.join("best.json")).unwrap(),
         reference
     );
+}
+
+/// The default GA (the README's first command) keeps every key of the `best.json` files
+/// recorded before the code was reorganised, byte for byte, for seeds 1 and 2.
+#[test]
+fn default_runs_reproduce_the_golden_best_json() {
+    let base = temp_dir("golden");
+    for seed in ["1", "2"] {
+        let dir = base.join(seed);
+        let o = hmas(&["run", "--seed", seed, "--out", dir.to_str().unwrap()]);
+        assert!(o.status.success(), "hmas run --seed {seed}: {}", stderr(&o));
+        let golden: serde_json::Value = serde_json::from_str(
+            &std::fs::read_to_string(
+                Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("golden/best-seed-{seed}.json")),
+            )
+            .unwrap(),
+        )
+        .unwrap();
+        let now: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(dir.join("best.json")).unwrap()).unwrap();
+        let golden = golden.as_object().unwrap();
+        assert!(golden.len() >= 14, "{golden:?}");
+        for (k, v) in golden {
+            assert_eq!(
+                serde_json::to_string(v).unwrap(),
+                serde_json::to_string(&now[k]).unwrap(),
+                "seed {seed}: best.json key `{k}` changed"
+            );
+        }
+    }
 }

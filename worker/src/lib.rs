@@ -1,24 +1,39 @@
-//! hmas: active air-suspension design for hub-motor electric vehicles (Energies 2022, 15, 3916).
+//! hmas-worker: the worker's side of every transport, run by `hmas worker`.
 //!
-//! Read in this order: `config` → `model` (+ `umf`) → `road` → `control` (+ `riccati`) →
-//! `closed_loop` → `stationary` / `timedomain` → `evaluator` (fitness). Everything here is pure
-//! computation: no files, no processes, no clocks.
+//! * [`local`] (feature `ipc`): a process started by the coordinator, fed over iceoryx2.
+//! * [`remote`] (feature `nats`): a worker host that joins runs over NATS with a thread pool.
+//!
+//! Both build the evaluator once from the run's configuration and answer candidates with
+//! `hmas_model::evaluator::Evaluator::evaluate`, nothing else.
 
-// Dense numerics read best with explicit indices, and `!(x < y)` is how a NaN is made to fail
-// a check on purpose.
-#![allow(clippy::needless_range_loop, clippy::neg_cmp_op_on_partial_ord)]
+use std::path::Path;
 
-pub mod closed_loop;
-pub mod compare;
-pub mod config;
-pub mod control;
-pub mod evaluator;
-pub mod linalg;
-pub mod model;
-pub mod riccati;
-pub mod road;
-pub mod spectral;
-pub mod stationary;
-pub mod timedomain;
-pub mod umf;
-pub mod wire;
+use hmas_model::config::Config;
+
+#[cfg(feature = "ipc")]
+pub mod local;
+#[cfg(feature = "nats")]
+pub mod remote;
+
+/// Top-level tables of a run's configuration file that belong to the coordinator (the search
+/// settings); a worker reads past them.
+pub const FOREIGN_SECTIONS: &[&str] = &["ga"];
+
+/// The model part of a run's configuration file; the error names the file.
+pub fn load_config(path: &Path) -> Result<Config, String> {
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| format!("cannot read config {}: {e}", path.display()))?;
+    Config::from_toml_sections(&text, FOREIGN_SECTIONS)
+        .map(|(c, _)| c)
+        .map_err(|e| format!("{}: {e}", path.display()))
+}
+
+/// `--hang-after N`: block forever once N evaluations are done (the process stays alive and, for
+/// a remote worker, keeps heartbeating: only the evaluation timeout can catch it). Tests only.
+pub(crate) fn hang_if_asked(hang_after: Option<u64>, done: u64) {
+    if hang_after.is_some_and(|n| done >= n) {
+        loop {
+            std::thread::sleep(std::time::Duration::from_secs(3600));
+        }
+    }
+}

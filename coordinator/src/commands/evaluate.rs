@@ -1,0 +1,122 @@
+//! `hmas evaluate`: hmas's evaluator for any other optimiser (pymoo, Optuna, MATLAB). One
+//! weight set per input line (JSON Lines, `{"q": [11], "r": [4]}`), one outcome per output line
+//! in the same order.
+
+use std::io::{BufRead, Write};
+use std::path::Path;
+use std::time::Instant;
+
+use anyhow::{anyhow, bail, Context, Result};
+use hmas_model::control::Weights;
+use hmas_model::evaluator::{Evaluator, Outcome};
+use hmas_model::model::OUTPUT_NAMES;
+use rayon::prelude::*;
+use serde_json::{json, Map, Value};
+
+use crate::config::RunConfig;
+use crate::report;
+
+/// One output line. A NaN (a failed evaluation) is written as `null`.
+pub fn outcome_json(o: &Outcome) -> Value {
+    let keyed = |v: &[f64]| -> Value {
+        let m: Map<String, Value> = OUTPUT_NAMES
+            .iter()
+            .zip(v)
+            .map(|(k, x)| ((*k).to_owned(), json!(x)))
+            .collect();
+        Value::Object(m)
+    };
+    json!({
+        "h": o.h,
+        "fitness": o.fitness,
+        "feasible": o.feasible,
+        "status": o.status.name(),
+        "ratios": keyed(&o.ratios),
+        "rms": keyed(&o.rms),
+        "force_rms": o.force_rms.to_vec(),
+        "violation": o.violation,
+    })
+}
+
+/// Every weight set of a JSON Lines text (blank lines skipped); the error names the line.
+pub fn parse_lines(text: &str) -> Result<Vec<Weights>> {
+    let mut out = Vec::new();
+    for (i, line) in text.lines().enumerate() {
+        let line = line.trim();
+        if line.is_empty() {
+            continue;
+        }
+        let v: Value = serde_json::from_str(line)
+            .map_err(|e| anyhow!("line {}: not valid JSON: {e}", i + 1))?;
+        let w = report::parse_weights(&v).map_err(|e| anyhow!("line {}: {e}", i + 1))?;
+        out.push(w);
+    }
+    Ok(out)
+}
+
+/// Evaluates every line of `input` (`-` = stdin) with `threads` threads (0 = one per core),
+/// writes the outcomes to stdout and the throughput to stderr.
+pub fn run(input: &Path, config: Option<&Path>, threads: usize) -> Result<()> {
+    let cfg = RunConfig::load_or_default(config)?.model;
+    let text = if input == Path::new("-") {
+        let mut s = String::new();
+        for line in std::io::stdin().lock().lines() {
+            s.push_str(&line.context("reading stdin")?);
+            s.push('\n');
+        }
+        s
+    } else {
+        std::fs::read_to_string(input)
+            .with_context(|| format!("cannot read {}", input.display()))?
+    };
+    let weights = parse_lines(&text)?;
+    if weights.is_empty() {
+        bail!(
+            "{}: no weight sets (one {{\"q\": [11], \"r\": [4]}} per line)",
+            input.display()
+        );
+    }
+    let ev = Evaluator::from_config(&cfg).map_err(|e| anyhow!("{e}"))?;
+    let threads = if threads == 0 {
+        crate::backend::default_workers()
+    } else {
+        threads
+    };
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .map_err(|e| anyhow!("cannot start {threads} threads: {e}"))?;
+    let t = Instant::now();
+    let outcomes: Vec<Outcome> =
+        pool.install(|| weights.par_iter().map(|w| ev.evaluate(w)).collect());
+    let secs = t.elapsed().as_secs_f64();
+    let mut out = std::io::BufWriter::new(std::io::stdout().lock());
+    for o in &outcomes {
+        writeln!(out, "{}", outcome_json(o))?;
+    }
+    out.flush()?;
+    eprintln!(
+        "hmas evaluate: {} weight sets in {:.3} s ({:.0} evaluations/s, {threads} thread(s))",
+        outcomes.len(),
+        secs,
+        outcomes.len() as f64 / secs
+    );
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_bad_line_is_named() {
+        let q = vec![1.0; 11];
+        let good = json!({"q": q, "r": [1.0, 1.0, 1.0, 1.0]}).to_string();
+        let text = format!("{good}\n\n{good}\n{{\"q\": [1]}}\n");
+        let e = parse_lines(&text).unwrap_err().to_string();
+        assert!(e.starts_with("line 4:"), "{e}");
+        assert_eq!(parse_lines(&format!("{good}\n{good}\n")).unwrap().len(), 2);
+        let e = parse_lines("{").unwrap_err().to_string();
+        assert!(e.contains("line 1") && e.contains("JSON"), "{e}");
+    }
+}

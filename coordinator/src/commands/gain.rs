@@ -1,0 +1,35 @@
+//! `hmas gain`: the LQR gain K, X and the closed-loop poles of one weight set.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{anyhow, Result};
+use hmas_model::evaluator::Evaluator;
+
+use super::{emit, load_weights};
+use crate::config::RunConfig;
+use crate::export::{Design, Format};
+
+pub fn run(
+    weights: &Path,
+    config: Option<&Path>,
+    format: Format,
+    out: Option<PathBuf>,
+) -> Result<()> {
+    let cfg = RunConfig::load_or_default(config)?.model;
+    let w = load_weights(weights)?;
+    let ev = Evaluator::from_config(&cfg).map_err(|e| anyhow!("{e}"))?;
+    let sol = ev
+        .lqr(&w)
+        .map_err(|e| anyhow!("Riccati solve failed: {e}"))?;
+    let outcome = ev.evaluate(&w);
+    let design = Design {
+        weights: w,
+        k: sol.k.clone(),
+        x: sol.x.clone(),
+        poles: sol.closed_loop_poles.clone(),
+        residual: sol.residual,
+        rms: Some((outcome.rms, outcome.ratios, outcome.force_rms)),
+        h: Some(outcome.h),
+    };
+    emit(&design, format, out)
+}

@@ -1,0 +1,45 @@
+//! One module per `hmas` command: each takes its parsed options and does the whole job, so
+//! the binary only parses arguments. Shared here: reading weight files and writing exports.
+
+pub mod care;
+pub mod compare;
+pub mod evaluate;
+pub mod export;
+pub mod gain;
+pub mod plot;
+pub mod run;
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{anyhow, bail, Context, Result};
+
+use crate::export::{render, Design, Format};
+use crate::report;
+
+/// A weights file `{"q": [11], "r": [4]}`.
+pub fn load_weights(path: &Path) -> Result<hmas_model::control::Weights> {
+    let text = std::fs::read_to_string(path)
+        .with_context(|| format!("cannot read weights {}", path.display()))?;
+    let v: serde_json::Value = serde_json::from_str(&text)
+        .with_context(|| format!("{} is not valid JSON", path.display()))?;
+    report::parse_weights(&v).map_err(|e| anyhow!("{}: {e}", path.display()))
+}
+
+/// Writes an export to `out`, or to stdout for the text formats.
+pub fn emit(design: &Design, format: Format, out: Option<PathBuf>) -> Result<()> {
+    let bytes = render(design, format);
+    match out {
+        Some(p) => {
+            std::fs::write(&p, &bytes).with_context(|| format!("cannot write {}", p.display()))?;
+            eprintln!("wrote {}", p.display());
+        }
+        None => {
+            if format == Format::Npy {
+                bail!("the npy format is binary: give --out FILE.npy");
+            }
+            use std::io::Write;
+            std::io::stdout().write_all(&bytes)?;
+        }
+    }
+    Ok(())
+}

@@ -1,0 +1,99 @@
+//! `hmas plot` and the figures of a run: simulate each controller, draw, write.
+
+use anyhow::{anyhow, Context, Result};
+use hmas_ga::HistoryRow;
+use hmas_model::compare::{bryson_for, gains};
+use hmas_model::config::{Config, ScenarioKind};
+use hmas_model::control::{ControllerKind, Weights};
+use hmas_model::evaluator::Evaluator;
+
+use crate::config::RunConfig;
+use crate::plot::{convergence_figures, figures_for, simulate, write_figure};
+use std::path::{Path, PathBuf};
+
+/// Draws every figure into `out` and returns the PNG paths (SVGs sit beside them).
+pub fn make_plots(
+    cfg: &Config,
+    scenarios: &[ScenarioKind],
+    extra: Option<&(String, Weights)>,
+    history: &[HistoryRow],
+    out: &Path,
+) -> Result<Vec<PathBuf>> {
+    std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
+    let ev = Evaluator::from_config(cfg).map_err(|e| anyhow!("{e}"))?;
+    let bryson = bryson_for(cfg).map_err(|e| anyhow!("{e}"))?;
+    let weights = extra.map(|(_, w)| *w);
+    let mut controllers = Vec::new();
+    for (kind, k) in
+        gains(cfg, &ev.plant, &bryson, weights.as_ref(), &ev).map_err(|e| anyhow!("{e}"))?
+    {
+        let name = match (kind, extra) {
+            (ControllerKind::LqrWeights, Some((n, _))) => n.clone(),
+            _ => kind.title().to_string(),
+        };
+        controllers.push((name, k));
+    }
+    let mut files = Vec::new();
+    for &sc in scenarios {
+        let runs = simulate(cfg, sc, &controllers).map_err(|e| anyhow!("{e}"))?;
+        for fig in figures_for(&runs, sc) {
+            files.push(
+                write_figure(out, &fig)
+                    .map_err(|e| anyhow!("drawing {}: {e}", fig.file_stem))?
+                    .1,
+            );
+        }
+    }
+    if !history.is_empty() {
+        for fig in convergence_figures(history) {
+            files.push(
+                write_figure(out, &fig)
+                    .map_err(|e| anyhow!("drawing {}: {e}", fig.file_stem))?
+                    .1,
+            );
+        }
+    }
+    Ok(files)
+}
+
+/// What `hmas plot` draws: from a run directory (its best design and convergence), or the
+/// compared controllers plus an optional weights file.
+pub fn run(
+    config: Option<&Path>,
+    scenario: Option<ScenarioKind>,
+    weights: Option<&Path>,
+    run_dir: Option<&Path>,
+    out: Option<PathBuf>,
+) -> Result<()> {
+    let scenarios = match scenario {
+        Some(s) => vec![s],
+        None => vec![ScenarioKind::Random, ScenarioKind::Bump],
+    };
+    let (cfg, extra, history) = match run_dir {
+        Some(d) => {
+            let (ck, cfg) = crate::run::load(d)?;
+            let w = ck
+                .state
+                .best_weights()
+                .ok_or_else(|| anyhow!("the run has no result yet"))?;
+            (
+                cfg,
+                Some(("LQR (GA)".to_string(), w)),
+                ck.state.history.clone(),
+            )
+        }
+        None => {
+            let cfg = RunConfig::load_or_default(config)?.model;
+            let w = weights.map(super::load_weights).transpose()?;
+            (cfg, w.map(|w| ("LQR (weights)".to_string(), w)), Vec::new())
+        }
+    };
+    let out = out.unwrap_or_else(|| match run_dir {
+        Some(d) => d.join("plots"),
+        None => PathBuf::from("plots"),
+    });
+    for f in make_plots(&cfg, &scenarios, extra.as_ref(), &history, &out)? {
+        println!("{}", f.display());
+    }
+    Ok(())
+}

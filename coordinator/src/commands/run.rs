@@ -1,0 +1,172 @@
+//! `hmas run` and `hmas resume`: a GA run in a directory, evaluated by the scheduler over the
+//! links the command line asks for, ending with the tables, figures and `report.md`.
+
+use std::path::Path;
+
+use anyhow::{anyhow, bail, Context, Result};
+use hmas_ga::BatchEvaluator;
+use hmas_model::compare::{bryson_for, compare};
+use hmas_model::config::{Config, EvaluatorKind, ScenarioKind};
+use hmas_model::evaluator::Evaluator;
+
+use crate::backend::{self, ExecOptions};
+use crate::checkpoint::{self, Checkpoint};
+use crate::config::RunConfig;
+use crate::evaluated::RunState;
+use crate::{report, run};
+
+/// A flag that Ctrl-C sets (a second Ctrl-C aborts at once).
+fn interrupt_flag() -> std::sync::Arc<std::sync::atomic::AtomicBool> {
+    let flag = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let f = flag.clone();
+    let _ = ctrlc::set_handler(move || {
+        if f.swap(true, std::sync::atomic::Ordering::SeqCst) {
+            std::process::exit(130);
+        }
+        eprintln!(
+            "\ninterrupt: finishing with the last complete generation (Ctrl-C again to abort)"
+        );
+    });
+    flag
+}
+
+/// A new run in `dir` (which must not hold one).
+pub fn start(cfg: RunConfig, dir: &Path, exec: &ExecOptions) -> Result<()> {
+    if dir.join(run::CHECKPOINT).exists() {
+        bail!(
+            "{} already holds a run: continue it with `hmas resume {}` or choose another --out",
+            dir.display(),
+            dir.display()
+        );
+    }
+    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    std::fs::write(dir.join(run::CONFIG), cfg.to_toml_string())?;
+    // The GA starts from random individuals plus the "LQR without GA" design (Bryson's rule).
+    let seeds = if cfg.ga.seed_bryson {
+        vec![bryson_for(&cfg.model).map_err(|e| anyhow!("{e}"))?]
+    } else {
+        vec![]
+    };
+    let state = RunState::new(cfg.ga_settings(), &seeds);
+    let ck = Checkpoint {
+        config_toml: cfg.to_toml_string(),
+        model_hash: cfg.model.model_hash(),
+        state,
+    };
+    session(cfg.model, dir, ck, exec)
+}
+
+/// Continues (or extends to `generations`) the run in `dir`, bit for bit.
+pub fn resume(dir: &Path, generations: Option<usize>, exec: &ExecOptions) -> Result<()> {
+    let (mut ck, cfg) = run::load(dir)?;
+    let dir = if dir.is_dir() {
+        dir.to_path_buf()
+    } else {
+        dir.parent().map(Path::to_path_buf).unwrap_or_default()
+    };
+    if let Some(g) = generations {
+        if g < ck.state.history.len() {
+            bail!(
+                "--generations {g} is below the {} generations already done",
+                ck.state.history.len()
+            );
+        }
+        ck.state.settings.set_generations(g);
+    }
+    if !dir.join(run::CONFIG).exists() {
+        std::fs::write(dir.join(run::CONFIG), &ck.config_toml)?;
+    }
+    eprintln!(
+        "resuming {} at generation {} ({} evaluations done)",
+        dir.display(),
+        ck.state.history.len(),
+        ck.state.evaluations
+    );
+    session(cfg, &dir, ck, exec)
+}
+
+fn session(cfg: Config, dir: &Path, mut ck: Checkpoint, exec: &ExecOptions) -> Result<()> {
+    let interrupt = interrupt_flag();
+    let evaluator = std::sync::Arc::new(Evaluator::from_config(&cfg).map_err(|e| anyhow!("{e}"))?);
+    let run_cfg = RunConfig::from_toml_str(&ck.config_toml)?;
+    let mut be = backend::scheduler(&run_cfg, dir, evaluator.clone(), exec, interrupt.clone())?;
+    let s = &ck.state.settings;
+    eprintln!(
+        "hmas run: {} × {} generations, seed {}, {} evaluator on the {} road, {}; writing {}",
+        s.ga.population,
+        s.ga.generations,
+        s.ga.seed,
+        cfg.evaluator.kind.name(),
+        cfg.evaluator.scenario.name(),
+        be.describe(),
+        dir.display()
+    );
+    let backend_name = be.describe();
+    let end = run::drive(dir, &mut ck, &mut be, &evaluator, &interrupt)?;
+    drop(be);
+    match end {
+        run::End::Interrupted => {
+            run::persist(dir, &ck, &evaluator).ok();
+            eprintln!(
+                "interrupted after generation {}: continue with `hmas resume {}`",
+                ck.state.generation,
+                dir.display()
+            );
+            std::process::exit(130);
+        }
+        run::End::Finished => {
+            let best = ck.state.best_weights().expect("finished run has a best");
+            let o = ck.state.best.as_ref().expect("best").1 .0;
+            eprintln!(
+                "done: best H = {:.4} ({}), {} evaluations, {:.1} s",
+                o.h,
+                if o.feasible { "feasible" } else { "infeasible" },
+                ck.state.evaluations,
+                ck.state.elapsed_s
+            );
+            let c = compare(
+                &cfg,
+                cfg.evaluator.scenario,
+                cfg.evaluator.kind,
+                Some(&best),
+            )
+            .map_err(|e| anyhow!("{e}"))?;
+            let table = report::comparison_table_titled(&c, "LQR (GA)");
+            println!("{table}");
+            let bump = compare(&cfg, ScenarioKind::Bump, EvaluatorKind::Time, Some(&best))
+                .map_err(|e| anyhow!("{e}"))?;
+            let bump_table = report::comparison_table_titled(&bump, "LQR (GA)");
+            let scenarios = [ScenarioKind::Random, ScenarioKind::Bump];
+            let extra = ("LQR (GA)".to_string(), best);
+            let figs = super::plot::make_plots(
+                &cfg,
+                &scenarios,
+                Some(&extra),
+                &ck.state.history,
+                &dir.join("plots"),
+            )?;
+            let design = run::best_design(&ck.state, &evaluator)?;
+            let md = report::run_report(&report::RunSummary {
+                dir,
+                tables: &[table, bump_table],
+                figures: &figs,
+                design: &design,
+                state: &ck.state,
+                config_toml: &ck.config_toml,
+                backend: &backend_name,
+            });
+            checkpoint::write_atomic(&dir.join("report.md"), md.as_bytes())?;
+            println!("results in {} (report.md, plots/)", dir.display());
+        }
+    }
+    Ok(())
+}
+
+/// `runs/seed-<seed>-<unix time>`.
+pub fn default_dir(seed: u64) -> std::path::PathBuf {
+    let t = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_secs())
+        .unwrap_or(0);
+    std::path::PathBuf::from(format!("runs/seed-{seed}-{t}"))
+}

@@ -1,0 +1,98 @@
+//! A run's configuration file: the model's sections (`hmas_model::config::Config`) and the
+//! search's `[ga]` (`hmas_ga::GaConfig`) in one TOML document, each part parsed and validated by
+//! its owner.
+
+use std::path::Path;
+
+use anyhow::{anyhow, Result};
+use hmas_ga::{GaConfig, DEFAULT_GA};
+use hmas_model::config::{Config, DEFAULT_CONFIG};
+
+/// Top-level tables that belong to the search, not to the model.
+pub const SEARCH_SECTIONS: &[&str] = &["ga"];
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct RunConfig {
+    pub model: Config,
+    pub ga: GaConfig,
+}
+
+impl Default for RunConfig {
+    fn default() -> Self {
+        Self::from_toml_str(&default_text()).expect("the embedded defaults are valid")
+    }
+}
+
+/// The complete commented default file (`hmas config`).
+pub fn default_text() -> String {
+    format!("{DEFAULT_CONFIG}\n{DEFAULT_GA}")
+}
+
+impl RunConfig {
+    /// Parses and validates a whole file; a file without `[ga]` takes the default search.
+    pub fn from_toml_str(text: &str) -> Result<Self> {
+        let (model, rest) =
+            Config::from_toml_sections(text, SEARCH_SECTIONS).map_err(|e| anyhow!("{e}"))?;
+        let ga = GaConfig::from_table(rest.get("ga")).map_err(|e| anyhow!("{e}"))?;
+        Ok(Self { model, ga })
+    }
+
+    /// Reads a config file; the error names the file.
+    pub fn load(path: &Path) -> Result<Self> {
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| anyhow!("cannot read config {}: {e}", path.display()))?;
+        Self::from_toml_str(&text).map_err(|e| anyhow!("{}: {e}", path.display()))
+    }
+
+    /// The embedded defaults, or the file at `path`.
+    pub fn load_or_default(path: Option<&Path>) -> Result<Self> {
+        path.map_or_else(|| Ok(Self::default()), Self::load)
+    }
+
+    /// The TOML text (without comments), e.g. for a run directory.
+    pub fn to_toml_string(&self) -> String {
+        #[derive(serde::Serialize)]
+        struct Search<'a> {
+            ga: &'a GaConfig,
+        }
+        format!(
+            "{}\n{}",
+            self.model.to_toml_string(),
+            toml::to_string(&Search { ga: &self.ga }).expect("a GaConfig always serialises")
+        )
+    }
+
+    /// The search settings: `[ga]` over the fitness's weight box.
+    pub fn ga_settings(&self) -> hmas_ga::GaSettings {
+        let f = &self.model.fitness;
+        hmas_ga::GaSettings::new(&self.ga, f.w_min, f.w_max)
+    }
+
+    pub fn validate(&self) -> Result<()> {
+        self.model.validate().map_err(|e| anyhow!("{e}"))?;
+        self.ga.validate().map_err(|e| anyhow!("{e}"))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_printed_defaults_round_trip() {
+        let c = RunConfig::default();
+        assert_eq!(RunConfig::from_toml_str(&c.to_toml_string()).unwrap(), c);
+        assert_eq!(c.ga.population, 100);
+        assert_eq!(c.model.vehicle.m_s, 710.0);
+    }
+
+    #[test]
+    fn errors_name_the_section_that_owns_the_field() {
+        let bad = default_text().replace("elites = 5", "elites = 500");
+        let e = RunConfig::from_toml_str(&bad).unwrap_err().to_string();
+        assert!(e.contains("ga.elites"), "{e}");
+        let bad = default_text().replace("m_t = 34.4", "m_t = 34.4\nm_tt = 1.0");
+        let e = RunConfig::from_toml_str(&bad).unwrap_err().to_string();
+        assert!(e.contains("m_tt"), "{e}");
+    }
+}

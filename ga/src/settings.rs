@@ -1,0 +1,279 @@
+//! The `[ga]` section: what a user configures, its defaults (`default_ga.toml`, the single
+//! source of them) and the settings derived from it and the weight box.
+
+use crate::batch::{WeightSet, N_WEIGHTS};
+use crate::search::Genome;
+use serde::{Deserialize, Serialize};
+
+/// The commented default `[ga]` section, appended to the model's defaults by `hmas config`.
+pub const DEFAULT_GA: &str = include_str!("default_ga.toml");
+
+/// Chromosome encoding of a weight.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Encoding {
+    Log10,
+    Linear,
+}
+
+/// The `[ga]` section as configured.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct GaConfig {
+    pub population: usize,
+    pub generations: usize,
+    pub bits: u32,
+    pub encoding: Encoding,
+    pub gray: bool,
+    pub crossover: f64,
+    pub mutation: f64,
+    pub elites: usize,
+    pub tournament: usize,
+    pub seed: u64,
+    pub seed_bryson: bool,
+    pub memetic: bool,
+    pub ls_every: usize,
+    pub ls_budget: usize,
+    pub ls_step: f64,
+    pub ls_first: f64,
+}
+
+/// A `[ga]` value out of range: one line naming the field, the value and what is allowed.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{0}")]
+pub struct GaConfigError(pub String);
+
+impl Default for GaConfig {
+    fn default() -> Self {
+        let t: toml::Table = DEFAULT_GA.parse().expect("the embedded [ga] is valid TOML");
+        let v = t
+            .get("ga")
+            .cloned()
+            .expect("the embedded defaults have [ga]");
+        let g: GaConfig = v.try_into().expect("the embedded [ga] is valid");
+        g.validate().expect("the embedded [ga] is valid");
+        g
+    }
+}
+
+impl GaConfig {
+    /// The `[ga]` table of a config file (`None`: the defaults). Unknown keys and bad values
+    /// are errors naming the field.
+    pub fn from_table(table: Option<&toml::Value>) -> Result<Self, GaConfigError> {
+        let Some(v) = table else {
+            return Ok(Self::default());
+        };
+        let g: GaConfig = serde_path_to_error::deserialize(v.clone()).map_err(|e| {
+            let inner = e.inner().to_string();
+            GaConfigError(format!(
+                "config field `ga.{}`: {}",
+                e.path(),
+                inner.split_whitespace().collect::<Vec<_>>().join(" ")
+            ))
+        })?;
+        g.validate()?;
+        Ok(g)
+    }
+
+    /// Checks every field; the message names the field, the value and the allowed range.
+    pub fn validate(&self) -> Result<(), GaConfigError> {
+        let g = self;
+        let err = |m: String| Err(GaConfigError(m));
+        if g.population < 2 {
+            return err(format!(
+                "config field `ga.population` = {}: must be at least 2",
+                g.population
+            ));
+        }
+        if g.elites >= g.population {
+            return err(format!(
+                "config field `ga.elites` = {}: must be below ga.population = {}",
+                g.elites, g.population
+            ));
+        }
+        if !(2..=52).contains(&g.bits) {
+            return err(format!(
+                "config field `ga.bits` = {}: must be in 2..=52",
+                g.bits
+            ));
+        }
+        unit_interval("ga.crossover", g.crossover)?;
+        if !(g.ls_step.is_finite() && g.ls_step > 0.0) {
+            return err(format!(
+                "config field `ga.ls_step` = {}: must be a finite number > 0 (decades)",
+                g.ls_step
+            ));
+        }
+        unit_interval("ga.ls_first", g.ls_first)?;
+        if g.generations < 1 {
+            return err("config field `ga.generations` = 0: must be at least 1".into());
+        }
+        if (g.population as u64)
+            .checked_mul(g.generations as u64)
+            .is_none()
+        {
+            return err(format!(
+                "config fields `ga.population` × `ga.generations` = {} × {}: the evaluation \
+                 budget overflows",
+                g.population, g.generations
+            ));
+        }
+        unit_interval("ga.mutation", g.mutation)?;
+        if g.tournament < 1 || g.tournament > g.population {
+            return err(format!(
+                "config field `ga.tournament` = {}: must be in 1..=ga.population",
+                g.tournament
+            ));
+        }
+        Ok(())
+    }
+}
+
+fn unit_interval(name: &str, v: f64) -> Result<(), GaConfigError> {
+    if v.is_finite() && (0.0..=1.0).contains(&v) {
+        Ok(())
+    } else {
+        Err(GaConfigError(format!(
+            "config field `{name}` = {v}: must be a probability in [0, 1]"
+        )))
+    }
+}
+
+/// Search settings: the `[ga]` section as configured, plus what follows from it and from the
+/// weight box of `[fitness]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct GaSettings {
+    pub ga: GaConfig,
+    /// Per-bit mutation probability (`ga.mutation`, with 0 resolved to 1/L).
+    pub mutation_rate: f64,
+    pub w_min: f64,
+    pub w_max: f64,
+    /// Total evaluation budget (population × generations).
+    pub budget: u64,
+}
+
+impl GaSettings {
+    /// The settings of `ga` over the weight box [w_min, w_max] (the fitness's `w_min`/`w_max`).
+    pub fn new(ga: &GaConfig, w_min: f64, w_max: f64) -> Self {
+        let g = ga;
+        let len = g.bits as f64 * N_WEIGHTS as f64;
+        GaSettings {
+            ga: g.clone(),
+            mutation_rate: if g.mutation > 0.0 {
+                g.mutation
+            } else {
+                1.0 / len
+            },
+            w_min,
+            w_max,
+            budget: (g.population as u64).saturating_mul(g.generations as u64),
+        }
+    }
+
+    /// More (or fewer) generations, with the budget that goes with them.
+    pub fn set_generations(&mut self, generations: usize) {
+        self.ga.generations = generations;
+        self.budget = (self.ga.population * generations) as u64;
+    }
+
+    pub(crate) fn max_gene(&self) -> u64 {
+        (1u64 << self.ga.bits) - 1
+    }
+
+    /// The weight of a gene.
+    pub fn decode_gene(&self, gene: u64) -> f64 {
+        let v = if self.ga.gray {
+            gray_decode(gene)
+        } else {
+            gene
+        };
+        let x = v as f64 / self.max_gene() as f64;
+        match self.ga.encoding {
+            Encoding::Log10 => {
+                let (a, b) = (self.w_min.log10(), self.w_max.log10());
+                10f64.powf(a + x * (b - a)).clamp(self.w_min, self.w_max)
+            }
+            Encoding::Linear => self.w_min + x * (self.w_max - self.w_min),
+        }
+    }
+
+    pub fn decode(&self, g: &Genome) -> WeightSet {
+        std::array::from_fn(|i| self.decode_gene(g[i]))
+    }
+
+    /// The genome nearest to a weight set (weights clamped to the box).
+    pub fn encode(&self, w: &WeightSet) -> Genome {
+        w.iter()
+            .map(|&x| {
+                let x = x.clamp(self.w_min, self.w_max);
+                let t = match self.ga.encoding {
+                    Encoding::Log10 => {
+                        (x.log10() - self.w_min.log10()) / (self.w_max.log10() - self.w_min.log10())
+                    }
+                    Encoding::Linear => (x - self.w_min) / (self.w_max - self.w_min),
+                };
+                self.gene((t * self.max_gene() as f64).round() as u64)
+            })
+            .collect()
+    }
+
+    /// Lattice coordinate (plain binary value) of a gene, and back.
+    pub(crate) fn value(&self, gene: u64) -> u64 {
+        if self.ga.gray {
+            gray_decode(gene)
+        } else {
+            gene
+        }
+    }
+    pub(crate) fn gene(&self, value: u64) -> u64 {
+        if self.ga.gray {
+            value ^ (value >> 1)
+        } else {
+            value
+        }
+    }
+
+    /// Lattice steps per decade of weight (log encoding) or per unit of the encoded range.
+    pub(crate) fn steps_per_decade(&self) -> f64 {
+        match self.ga.encoding {
+            Encoding::Log10 => self.max_gene() as f64 / (self.w_max.log10() - self.w_min.log10()),
+            Encoding::Linear => self.max_gene() as f64 / 15.0,
+        }
+    }
+}
+
+pub fn gray_decode(mut g: u64) -> u64 {
+    let mut shift = 1;
+    while shift < 64 {
+        g ^= g >> shift;
+        shift <<= 1;
+    }
+    g
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_are_the_papers_population_and_generations() {
+        let g = GaConfig::default();
+        assert_eq!((g.population, g.generations), (100, 200));
+    }
+
+    #[test]
+    fn bad_values_name_the_field() {
+        let t: toml::Table = DEFAULT_GA
+            .replace("elites = 5", "elites = 100")
+            .parse()
+            .unwrap();
+        let e = GaConfig::from_table(t.get("ga")).unwrap_err().0;
+        assert!(e.contains("ga.elites") && e.contains("100"), "{e}");
+        let t: toml::Table = DEFAULT_GA
+            .replace("gray = false", "gray = false\ngrey = 1")
+            .parse()
+            .unwrap();
+        let e = GaConfig::from_table(t.get("ga")).unwrap_err().0;
+        assert!(e.contains("grey"), "{e}");
+    }
+}

@@ -1,0 +1,132 @@
+//! The walls of the design, enforced: the physics crate's dependency tree holds no transport,
+//! CLI, progress, plotting or network crate, and its source touches no files, environment,
+//! processes or clocks; the wire types and the GA stay free of them too.
+
+use std::path::Path;
+use std::process::Command;
+
+fn normal_tree(package: &str) -> Vec<String> {
+    let o = Command::new(env!("CARGO"))
+        .current_dir(Path::new(env!("CARGO_MANIFEST_DIR")).join(".."))
+        .args([
+            "tree",
+            "--offline",
+            "-e",
+            "normal",
+            "--prefix",
+            "none",
+            "-p",
+            package,
+        ])
+        .output()
+        .expect("run cargo tree");
+    assert!(
+        o.status.success(),
+        "cargo tree -p {package}: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    String::from_utf8_lossy(&o.stdout)
+        .lines()
+        .filter_map(|l| l.split_whitespace().next().map(str::to_owned))
+        .collect()
+}
+
+const FORBIDDEN: &[&str] = &[
+    "iceoryx2",
+    "async-nats",
+    "tokio",
+    "clap",
+    "indicatif",
+    "plotters",
+    "ctrlc",
+];
+
+fn assert_free(package: &str, forbidden: &[&str]) {
+    let tree = normal_tree(package);
+    assert!(
+        tree.len() > 3,
+        "{package}: suspiciously small tree {tree:?}"
+    );
+    for f in forbidden {
+        assert!(
+            !tree.iter().any(|c| c == f),
+            "{package} depends on {f}: {tree:?}"
+        );
+    }
+}
+
+#[test]
+fn the_physics_crate_depends_on_no_shell_crate() {
+    assert_free("hmas-model", FORBIDDEN);
+}
+
+#[test]
+fn the_ga_and_the_wire_types_depend_on_no_shell_crate() {
+    assert_free("hmas-ga", FORBIDDEN);
+    assert_free("hmas-proto", FORBIDDEN);
+    // The GA sees no physics: it knows outcomes only through its `Scored` trait.
+    assert!(!normal_tree("hmas-ga")
+        .iter()
+        .any(|c| c == "hmas-model" || c == "faer"));
+}
+
+/// Each transport owns its dependencies: without its feature, its crates are not built.
+#[test]
+fn transports_bring_their_own_dependencies() {
+    let o = Command::new(env!("CARGO"))
+        .current_dir(Path::new(env!("CARGO_MANIFEST_DIR")).join(".."))
+        .args([
+            "tree",
+            "--offline",
+            "-e",
+            "normal",
+            "--prefix",
+            "none",
+            "-p",
+            "hmas-transport",
+            "--no-default-features",
+            "--features",
+            "ipc",
+        ])
+        .output()
+        .expect("run cargo tree");
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let tree = String::from_utf8_lossy(&o.stdout);
+    assert!(tree.contains("iceoryx2 "), "{tree}");
+    assert!(
+        !tree.contains("async-nats ") && !tree.contains("tokio "),
+        "{tree}"
+    );
+}
+
+fn rust_files(dir: &Path, out: &mut Vec<std::path::PathBuf>) {
+    for e in std::fs::read_dir(dir).unwrap() {
+        let p = e.unwrap().path();
+        if p.is_dir() {
+            rust_files(&p, out);
+        } else if p.extension().is_some_and(|x| x == "rs") {
+            out.push(p);
+        }
+    }
+}
+
+#[test]
+fn the_physics_source_touches_no_files_environment_processes_or_clocks() {
+    let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("../model/src");
+    let mut files = Vec::new();
+    rust_files(&src, &mut files);
+    assert!(files.len() > 10);
+    for f in files {
+        let text = std::fs::read_to_string(&f).unwrap();
+        for bad in [
+            "std::fs",
+            "std::env",
+            "std::process",
+            "Instant",
+            "SystemTime",
+            "std::net",
+        ] {
+            assert!(!text.contains(bad), "{} uses {bad}", f.display());
+        }
+    }
+}
