@@ -41,6 +41,27 @@ pub struct Design {
     pub h: Option<f64>,
 }
 
+impl Design {
+    /// The design of `weights` with its evaluated outcome (`outcome` from the evaluator, or
+    /// the one a run stored for them).
+    pub fn solve(
+        ev: &hmas_model::evaluator::Evaluator,
+        weights: &Weights,
+        outcome: &hmas_model::evaluator::Outcome,
+    ) -> Result<Self, hmas_model::riccati::CareError> {
+        let sol = ev.lqr(weights)?;
+        Ok(Design {
+            weights: *weights,
+            k: sol.k.clone(),
+            x: sol.x.clone(),
+            poles: sol.closed_loop_poles.clone(),
+            residual: sol.residual,
+            rms: Some((outcome.rms, outcome.ratios, outcome.force_rms)),
+            h: Some(outcome.h),
+        })
+    }
+}
+
 pub fn render(d: &Design, format: Format) -> Vec<u8> {
     match format {
         Format::Json => {

@@ -48,7 +48,7 @@ const PLOT_LABELS: [&str; 11] = [
     "pitch acceleration",
 ];
 
-/// Indices plotted (SPEC: z̈_s, e_1, F_d1, φ̈, θ̈; φ̈ left out on the bump).
+/// Indices plotted (z̈_s, e_1, F_d1, φ̈, θ̈; φ̈ left out on the bump, where it is not excited).
 pub fn plotted_indices(scenario: ScenarioKind) -> Vec<usize> {
     match scenario {
         ScenarioKind::Random => vec![0, 1, 5, 9, 10],

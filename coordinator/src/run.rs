@@ -72,8 +72,9 @@ pub fn load(p: &Path) -> Result<(Checkpoint, Config)> {
     Ok((ck, cfg))
 }
 
+/// The first 16 hex digits of a hash, for messages.
 pub fn hex(h: &[u8]) -> String {
-    h.iter().map(|b| format!("{b:02x}")).collect::<String>()[..16].to_string()
+    hmas_proto::hex(&h[..h.len().min(8)])
 }
 
 /// The design of the best individual of a state.
@@ -81,19 +82,8 @@ pub fn best_design(state: &RunState, ev: &Evaluator) -> Result<Design> {
     let w = state
         .best_weights()
         .ok_or_else(|| anyhow!("the run has no evaluated individual yet"))?;
-    let sol = ev
-        .lqr(&w)
-        .map_err(|e| anyhow!("the best weights no longer solve: {e}"))?;
     let o = state.best.as_ref().expect("best").1;
-    Ok(Design {
-        weights: w,
-        k: sol.k.clone(),
-        x: sol.x.clone(),
-        poles: sol.closed_loop_poles.clone(),
-        residual: sol.residual,
-        rms: Some((o.rms, o.ratios, o.force_rms)),
-        h: Some(o.h),
-    })
+    Design::solve(ev, &w, &o).map_err(|e| anyhow!("the best weights no longer solve: {e}"))
 }
 
 fn best_json(state: &RunState, d: &Design) -> serde_json::Value {

@@ -1,4 +1,4 @@
-//! Controllers (SPEC §4). Every controller is a full-state feedback u = −K x (K is 4×22), so
+//! Controllers (docs/model.md §8). Every controller is a full-state feedback u = −K x (K is 4×22), so
 //! one closed-loop evaluator serves passive, Skyhook and every LQR alike.
 
 use crate::config::{N_OUT, N_WEIGHTS};
@@ -119,7 +119,7 @@ impl LqrDesign {
     }
 }
 
-/// Bryson's rule (SPEC §4): p_j = 1/y_ref,j², s_i = 1/u_ref², scaled so the smallest weight is 1.
+/// Bryson's rule (docs/model.md §8): p_j = 1/y_ref,j², s_i = 1/u_ref², scaled so the smallest weight is 1.
 pub fn bryson_weights(y_ref: &[f64; N_OUT], u_ref: f64) -> Weights {
     let mut w = [0.0; N_WEIGHTS];
     for j in 0..N_OUT {

@@ -1,4 +1,4 @@
-//! The fitness of a weight set (SPEC §5–6), the single entry point the GA and the workers call:
+//! The fitness of a weight set (docs/model.md §9–10), the single entry point the GA and the workers call:
 //! weights → Q_c, R_c, N_c → K (checked CARE) → closed loop → RMS → ratios, H, feasibility.
 //!
 //! Everything that does not depend on the weights (plant, road, passive reference) is built

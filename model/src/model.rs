@@ -1,4 +1,4 @@
-//! The 11-DOF HM-AS vehicle model (SPEC §1): matrices assembled from the parameters.
+//! The 11-DOF HM-AS vehicle model (docs/model.md §3): matrices assembled from the parameters.
 //!
 //! Degrees of freedom q = [z_s φ θ z_t1..z_t4 z_ms1..z_ms4]; state x = [q, q̇] (22);
 //! control u = [F_u1..F_u4]; disturbance ω = [q_1..q_4, F_h1..F_h4];
@@ -324,7 +324,7 @@ mod tests {
         let disc2 = (tr2 * tr2 / 4.0 - det2).sqrt();
         let hop_f = w(tr2 / 2.0 - disc2);
         let stator = w(tr2 / 2.0 + disc2);
-        // Body modes: pitch 0.91, heave 1.17, roll 1.31 Hz (NOTES.md).
+        // Body modes: pitch 0.91, heave 1.17, roll 1.31 Hz (docs/model.md §13).
         for (got, want, tol) in [(f[0], pitch, 0.01), (f[1], heave, 0.01), (f[2], roll, 0.01)] {
             assert!((got - want).abs() < tol * want, "{got} vs {want}");
         }

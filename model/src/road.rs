@@ -1,4 +1,4 @@
-//! Road excitation (SPEC §3): the random road's spectrum and its exact realisation, and the bump.
+//! Road excitation (docs/model.md §7): the random road's spectrum and its exact realisation, and the bump.
 //!
 //! The random road is synthesised in the spatial domain as a sum of harmonics on the grid
 //! n_k = k / L_p with Gaussian complex amplitudes of variance 2 G_d(n_k) Δn (so its PSD is G_d

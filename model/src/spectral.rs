@@ -1,5 +1,5 @@
 //! Spectral estimates of sampled signals: Welch's averaged periodogram (Hann window, 50 %
-//! overlap, one-sided density) and the cross-spectrum with the convention of SPEC §3.1,
+//! overlap, one-sided density) and the cross-spectrum with the convention of docs/model.md §7.2,
 //! S_ab = E[X_a X_b*]. Used by the road checks and the PSD plots.
 
 use rustfft::num_complex::Complex64;

@@ -1,5 +1,5 @@
 //! Stationary (infinite-horizon) RMS on the random road from the closed loop's frequency
-//! response (SPEC §5.2): RMS_j² = ∫ [H(f) S(f) H(f)ᴴ]_jj df with the exact coherence and delay.
+//! response (docs/model.md §9): RMS_j² = ∫ [H(f) S(f) H(f)ᴴ]_jj df with the exact coherence and delay.
 //!
 //! The left and right tracks drive the front wheels directly and the rear wheels delayed by τ,
 //! so each track enters through b_L(ω) = b_1 + b_3 e^{−jωτ} (and likewise right), and

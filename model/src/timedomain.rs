@@ -1,4 +1,4 @@
-//! Time-domain evaluation (SPEC §5.1): the closed loop discretised exactly with the road input
+//! Time-domain evaluation (docs/model.md §9): the closed loop discretised exactly with the road input
 //! held first-order (piecewise linear between samples):
 //!
 //!   x_{k+1} = Φ x_k + Γ₀ w_k + Γ₁ w_{k+1},

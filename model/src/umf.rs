@@ -1,4 +1,4 @@
-//! Unbalanced magnetic force of an eccentric outer-rotor hub motor (SPEC §2, Eq. 4–7).
+//! Unbalanced magnetic force of an eccentric outer-rotor hub motor (docs/model.md §5, Eq. 4–7).
 //!
 //! The air-gap field is a sum of harmonics rotating with the rotor, modulated by the relative
 //! permeance ε = g_0 / g(α, t) of the eccentric gap. Eq. 6–7 (Maxwell stress) are integrated
@@ -8,7 +8,7 @@
 use crate::config::Motor;
 use std::f64::consts::PI;
 
-/// Vacuum permeability μ_0 (SPEC §2: the paper prints u_0).
+/// Vacuum permeability μ_0 (docs/model.md §5: the paper prints u_0).
 pub const MU_0: f64 = 4.0e-7 * PI;
 
 /// Precomputed quadrature nodes and field harmonics of one motor.
@@ -125,7 +125,7 @@ impl Umf {
     }
 }
 
-/// Closed form of k_e for one sinusoidal radial harmonic B_1 with p ≥ 2 pole pairs (SPEC §2).
+/// Closed form of k_e for one sinusoidal radial harmonic B_1 with p ≥ 2 pole pairs (docs/model.md §5).
 pub fn k_e_closed_form(motor: &Motor) -> f64 {
     PI * motor.l * motor.r * motor.b_r[0].powi(2) / (2.0 * MU_0 * motor.g_0)
 }

@@ -1,5 +1,5 @@
 //! The physics core against independent references: the Python/SciPy implementation of
-//! SPEC.md in `tests/fixtures/gen_fixtures.py` (model matrices, stationary RMS, CARE solutions
+//! the specification in `tests/fixtures/gen_fixtures.py` (model matrices, stationary RMS, CARE solutions
 //! on this model's whole weight box, textbook and must-fail CARE cases).
 
 #![allow(clippy::needless_range_loop)]
@@ -204,7 +204,7 @@ fn passive_fitness_is_eleven() {
     assert!(o.feasible);
 }
 
-/// Time-domain RMS over a long run approaches the stationary RMS (SPEC §5), every index,
+/// Time-domain RMS over a long run approaches the stationary RMS (docs/model.md §9), every index,
 /// for passive and for an LQR. 600 s leaves margin over the ~2 % scatter of a 400 s record.
 #[test]
 fn time_domain_agrees_with_stationary() {

@@ -37,7 +37,7 @@ fn compare_json_has_both_scenarios_and_spec_levels() {
             );
         }
     }
-    // SPEC §7: passive about 1.2–1.35× the paper's random-road levels.
+    // docs/model.md §13: passive about 1.2–1.35× the paper's random-road levels.
     let p = &random["controllers"]["passive"]["rms"];
     for (n, paper) in [
         ("zs_acc", 1.0755),

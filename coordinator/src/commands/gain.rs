@@ -18,18 +18,8 @@ pub fn run(
     let cfg = RunConfig::load_or_default(config)?.model;
     let w = load_weights(weights)?;
     let ev = Evaluator::from_config(&cfg).map_err(|e| anyhow!("{e}"))?;
-    let sol = ev
-        .lqr(&w)
-        .map_err(|e| anyhow!("Riccati solve failed: {e}"))?;
     let outcome = ev.evaluate(&w);
-    let design = Design {
-        weights: w,
-        k: sol.k.clone(),
-        x: sol.x.clone(),
-        poles: sol.closed_loop_poles.clone(),
-        residual: sol.residual,
-        rms: Some((outcome.rms, outcome.ratios, outcome.force_rms)),
-        h: Some(outcome.h),
-    };
+    let design =
+        Design::solve(&ev, &w, &outcome).map_err(|e| anyhow!("Riccati solve failed: {e}"))?;
     emit(&design, format, out)
 }

@@ -1,0 +1,122 @@
+//! Tests of the CARE solver: routes, checks, typed errors.
+use super::*;
+
+fn m(rows: &[&[f64]]) -> Mat<f64> {
+    Mat::from_fn(rows.len(), rows[0].len(), |i, j| rows[i][j])
+}
+
+#[test]
+fn scalar_closed_form() {
+    let one = m(&[&[1.0]]);
+    let s = care(one.as_ref(), one.as_ref(), one.as_ref(), one.as_ref(), None).unwrap();
+    assert!((s.x[(0, 0)] - (1.0 + 2f64.sqrt())).abs() < 1e-14);
+    assert!((s.closed_loop_poles[0].0 + 2f64.sqrt()).abs() < 1e-14);
+}
+
+#[test]
+fn double_integrator() {
+    // A = [[0,1],[0,0]], B = [0;1], Q = I, R = 1: X = [[√3, 1], [1, √3]].
+    let a = m(&[&[0.0, 1.0], &[0.0, 0.0]]);
+    let b = m(&[&[0.0], &[1.0]]);
+    let q = Mat::<f64>::identity(2, 2);
+    let r = m(&[&[1.0]]);
+    let s = care(a.as_ref(), b.as_ref(), q.as_ref(), r.as_ref(), None).unwrap();
+    let r3 = 3f64.sqrt();
+    for (i, j, v) in [(0, 0, r3), (0, 1, 1.0), (1, 0, 1.0), (1, 1, r3)] {
+        assert!((s.x[(i, j)] - v).abs() < 1e-13, "{i}{j}: {}", s.x[(i, j)]);
+    }
+    assert!(s.residual < 1e-14);
+}
+
+#[test]
+fn uncontrollable_unstable_mode_fails() {
+    let a = m(&[&[1.0, 0.0], &[0.0, -1.0]]);
+    let b = m(&[&[0.0], &[1.0]]);
+    let q = Mat::<f64>::identity(2, 2);
+    let r = m(&[&[1.0]]);
+    let e = care(a.as_ref(), b.as_ref(), q.as_ref(), r.as_ref(), None).unwrap_err();
+    assert!(
+        matches!(
+            e,
+            CareError::NotStabilizable(_) | CareError::ImaginaryAxis { .. }
+        ),
+        "{e}"
+    );
+}
+
+#[test]
+fn singular_r_fails() {
+    let a = m(&[&[1.0, 0.0], &[0.0, -1.0]]);
+    let b = m(&[&[1.0, 1.0], &[1.0, 1.0]]);
+    let q = Mat::<f64>::identity(2, 2);
+    let r = m(&[&[1.0, 1.0], &[1.0, 1.0]]);
+    let e = care(a.as_ref(), b.as_ref(), q.as_ref(), r.as_ref(), None).unwrap_err();
+    assert_eq!(e.code(), "singular_r", "{e}");
+    let r0 = m(&[&[1.0, 0.0], &[0.0, 0.0]]);
+    assert_eq!(
+        care(a.as_ref(), b.as_ref(), q.as_ref(), r0.as_ref(), None)
+            .unwrap_err()
+            .code(),
+        "singular_r"
+    );
+}
+
+#[test]
+fn doubling_and_schur_routes_agree_on_the_model() {
+    use crate::config::{Config, N_WEIGHTS};
+    use crate::control::{LqrDesign, REFERENCE_DESIGN};
+    use crate::model::Plant;
+    let plant = Plant::from_config(&Config::default()).unwrap();
+    let design = LqrDesign::new(&plant);
+    let bryson = crate::compare::bryson_for(&Config::default()).unwrap();
+    let mut sets = vec![bryson, REFERENCE_DESIGN];
+    let mut seed = 0x5DEECE66Du64;
+    for _ in 0..12 {
+        sets.push(std::array::from_fn::<f64, N_WEIGHTS, _>(|_| {
+            10f64.powf(15.0 * (crate::linalg::test_rng::lcg(&mut seed) + 0.5))
+        }));
+    }
+    let mut doubled = 0;
+    for (i, w) in sets.iter().enumerate() {
+        let (q, r, n) = design.weighting(w);
+        let solve = |doubling| {
+            care_with(
+                plant.a.as_ref(),
+                plant.b_u.as_ref(),
+                q.as_ref(),
+                r.as_ref(),
+                Some(n.as_ref()),
+                CareOptions {
+                    doubling,
+                    ..Default::default()
+                },
+            )
+            .unwrap_or_else(|e| panic!("set {i}: {e}"))
+        };
+        let (fast, schur) = (solve(true), solve(false));
+        assert_eq!(schur.route, CareRoute::Schur);
+        assert_eq!(schur.doubling_steps, 0);
+        if fast.route == CareRoute::Doubling {
+            doubled += 1;
+            assert!(fast.doubling_steps > 0);
+        }
+        let dk = (&fast.k - &schur.k).norm_l2() / schur.k.norm_l2();
+        let dx = (&fast.x - &schur.x).norm_l2() / schur.x.norm_l2();
+        assert!(dk < 1e-8 && dx < 1e-8, "set {i}: K {dk:e}, X {dx:e}");
+        assert!(fast.closed_loop_poles.iter().all(|p| p.0 < 0.0), "set {i}");
+    }
+    // The two reference designs and most random draws go the fast way.
+    assert!(
+        doubled >= 10,
+        "only {doubled} of {} by doubling",
+        sets.len()
+    );
+}
+
+#[test]
+fn scalar_case_by_doubling() {
+    let one = m(&[&[1.0]]);
+    let s = care(one.as_ref(), one.as_ref(), one.as_ref(), one.as_ref(), None).unwrap();
+    assert_eq!(s.route, CareRoute::Doubling);
+    assert!((s.x[(0, 0)] - (1.0 + 2f64.sqrt())).abs() < 1e-14);
+}
