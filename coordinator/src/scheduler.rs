@@ -191,6 +191,10 @@ pub struct Scheduler {
     round_trips: Vec<Duration>,
     answered_by: BTreeMap<(usize, u32), u64>,
     idle_since: Option<Instant>,
+    /// Sent as the candidates' `generation`: one number per batch, so an answer left over from
+    /// an earlier batch (the GA's memetic step sends several batches per generation) can never
+    /// match a candidate of this one.
+    batch_seq: u32,
     shut_down: bool,
 }
 
@@ -220,6 +224,7 @@ impl Scheduler {
             round_trips: Vec::new(),
             answered_by: BTreeMap::new(),
             idle_since: None,
+            batch_seq: 0,
             shut_down: false,
         })
     }
@@ -382,7 +387,8 @@ impl Scheduler {
                 worker,
                 mut outcome,
             } => {
-                // The link knows who answered; a claimed worker id means nothing.
+                // Credited to the worker the link names (for NATS, still the id the answer
+                // claims: the link cannot tell senders apart yet).
                 outcome.worker_id = worker;
                 let sent = self.find(link, worker).and_then(|k| {
                     let w = &mut self.workers[k];
@@ -532,8 +538,9 @@ impl Scheduler {
         }
         self.round_trips.clear();
         self.completed.store(0, Ordering::Relaxed);
+        self.batch_seq = self.batch_seq.wrapping_add(1);
         let mut b = Batch {
-            generation,
+            generation: self.batch_seq,
             weights: weights.to_vec(),
             results: vec![None; weights.len()],
             queue: (0..n).collect(),
@@ -543,7 +550,11 @@ impl Scheduler {
         self.run_batch(&mut b)?;
         Ok(b.results
             .into_iter()
-            .map(|o| o.expect("every candidate has an outcome"))
+            .map(|o| {
+                let mut o = o.expect("every candidate has an outcome");
+                o.generation = generation;
+                o
+            })
             .collect())
     }
 }

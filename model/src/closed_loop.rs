@@ -3,6 +3,7 @@
 //!
 //!   ẋ = (A − B_u K) x + B_ω ω,   [y; u] = [C − D_u K; −K] x + [D_ω; 0] ω.
 
+use crate::linalg::fma::product;
 use crate::linalg::schur::eigenvalues_only;
 use crate::linalg::{to_colmajor, LinalgError};
 use crate::model::{Plant, N_U, N_W, N_X, N_Y};
@@ -42,8 +43,8 @@ pub struct ClosedLoop {
 
 impl ClosedLoop {
     pub fn new(plant: &Plant, k: &Mat<f64>) -> Self {
-        let a = &plant.a - &plant.b_u * k;
-        let cy = &plant.c - &plant.d_u * k;
+        let a = &plant.a - product(plant.b_u.as_ref(), k.as_ref());
+        let cy = &plant.c - product(plant.d_u.as_ref(), k.as_ref());
         let c = Mat::from_fn(N_OUT_CL, N_X, |i, j| {
             if i < N_Y {
                 cy[(i, j)]

@@ -2,6 +2,7 @@
 //! one closed-loop evaluator serves passive, Skyhook and every LQR alike.
 
 use crate::config::{N_OUT, N_WEIGHTS};
+use crate::linalg::fma::product_tn;
 use crate::model::{Plant, N_U, N_X};
 use crate::riccati::{care_with, CareError, CareOptions, CareSolution};
 use faer::Mat;
@@ -92,12 +93,12 @@ impl LqrDesign {
         let s = &w[N_OUT..];
         let qc_half = Mat::from_fn(N_OUT, N_X, |i, j| self.c[(i, j)] * p[i]); // Q C
         let qd = Mat::from_fn(N_OUT, N_U, |i, j| self.d[(i, j)] * p[i]); // Q D
-        let qc = self.c.transpose() * &qc_half;
-        let mut rc = self.d.transpose() * &qd;
+        let qc = product_tn(self.c.as_ref(), qc_half.as_ref());
+        let mut rc = product_tn(self.d.as_ref(), qd.as_ref());
         for (i, si) in s.iter().enumerate() {
             rc[(i, i)] += si;
         }
-        let nc = self.c.transpose() * &qd;
+        let nc = product_tn(self.c.as_ref(), qd.as_ref());
         (qc, rc, nc)
     }
 

@@ -11,6 +11,7 @@
 //! feedthrough beyond f_max is added in closed form.
 
 use crate::closed_loop::{ClosedLoop, Rms, N_OUT_CL};
+use crate::linalg::fma::{product, product_tn};
 use crate::linalg::schur::{real_schur, RealSchur};
 use crate::linalg::{from_colmajor, to_colmajor, LinalgError};
 use crate::model::N_X;
@@ -245,8 +246,8 @@ impl Response {
     fn new(cl: &ClosedLoop, sch: &RealSchur, tau: f64) -> Self {
         let n = N_X;
         let z = from_colmajor(&sch.z, n, n);
-        let zb_m = z.transpose() * &cl.b;
-        let cz_m = &cl.c * &z;
+        let zb_m = product_tn(z.as_ref(), cl.b.as_ref());
+        let cz_m = product(cl.c.as_ref(), z.as_ref());
         let zb = std::array::from_fn(|i| std::array::from_fn(|r| zb_m[(r, i)]));
         let cz = (0..n)
             .map(|r| std::array::from_fn(|j| cz_m[(j, r)]))

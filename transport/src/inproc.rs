@@ -101,10 +101,12 @@ impl Link for InProcessLink {
     }
 
     fn evict(&mut self, _worker: u32, reason: &str) -> Result<(), LinkError> {
-        // A thread of this process cannot be replaced: an evaluation that hangs here is a bug.
-        Err(LinkError(format!(
-            "an in-process evaluation did not finish ({reason})"
-        )))
+        // Threads of this process cannot be replaced; on a machine so loaded that the pool
+        // answered nothing for `eval_timeout`, take the candidates again (their late answers are
+        // dropped) rather than fail the run.
+        eprintln!("hmas: in-process evaluation slow ({reason}); its candidates go again");
+        self.announced = false;
+        Ok(())
     }
 
     fn cancel_all(&mut self) {

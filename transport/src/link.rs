@@ -66,7 +66,8 @@ pub trait Link {
         Ok(())
     }
     /// The scheduler gave up on `worker` (no answer for too long): replace or forget it. Its
-    /// candidates were already taken back; late answers from it are checked like any other.
+    /// candidates were already taken back; late answers from it are dropped (they are no longer
+    /// in flight), the candidates are evaluated again elsewhere.
     fn evict(&mut self, worker: u32, reason: &str) -> Result<(), LinkError>;
     /// Forget work sent before an abandoned batch (its answers would be stale anyway).
     fn cancel_all(&mut self) {}

@@ -4,6 +4,7 @@
 
 pub mod dense;
 pub mod expm;
+pub mod fma;
 pub mod lyap;
 pub mod schur;
 
@@ -64,9 +65,9 @@ pub fn from_colmajor(v: &[f64], r: usize, c: usize) -> Mat<f64> {
     Mat::from_fn(r, c, |i, j| v[i + j * r])
 }
 
-/// Frobenius norm.
+/// Frobenius norm (a fixed-order loop: the same on every machine).
 pub fn fro(m: MatRef<'_, f64>) -> f64 {
-    m.norm_l2()
+    dense::nrm2(&to_colmajor(m))
 }
 
 /// True if every entry is finite.

@@ -24,9 +24,10 @@
 //! `linalg::dense`).
 
 use crate::linalg::dense::{axpy, dot, gauss_jordan_inverse, gemm_acc, mul, mul_nt, mul_tn, Cm};
+use crate::linalg::fma::{cholesky_lower, symmetric_eigenvalues};
 use crate::linalg::schur::{eigenvalues_only, real_schur};
 use crate::linalg::{all_finite, fro, lyap, symmetrize, LinalgError};
-use faer::{Mat, MatRef, Side};
+use faer::{Mat, MatRef};
 
 mod doubling;
 mod hamiltonian;
@@ -213,9 +214,9 @@ pub fn care_with(
 
     // 1. Cholesky of R and elimination of R and N.
     let l = Cm::from_ref(
-        r.llt(Side::Lower)
-            .map_err(|_| CareError::RNotPositiveDefinite(0.0))?
-            .L(),
+        cholesky_lower(r.as_ref())
+            .ok_or(CareError::RNotPositiveDefinite(0.0))?
+            .as_ref(),
     );
     // B̂ = B L⁻ᵀ  ⇔  L B̂ᵀ = Bᵀ.
     let bh = solve_lower(&l, &b.t()).t();
@@ -438,9 +439,10 @@ pub(super) fn check_r(r: &Mat<f64>) -> Result<(), CareError> {
     }
     let s: Vec<f64> = (0..m).map(|i| r[(i, i)].sqrt()).collect();
     let rs = Mat::from_fn(m, m, |i, j| r[(i, j)] / (s[i] * s[j]));
-    let ev = rs
-        .self_adjoint_eigenvalues(Side::Lower)
-        .map_err(|_| CareError::RNotPositiveDefinite(f64::NAN))?;
+    let ev = symmetric_eigenvalues(rs.as_ref());
+    if ev.iter().any(|e| !e.is_finite()) {
+        return Err(CareError::RNotPositiveDefinite(f64::NAN));
+    }
     let min = ev.iter().copied().fold(f64::INFINITY, f64::min);
     if min.abs() <= 1e2 * m as f64 * f64::EPSILON {
         return Err(CareError::SingularR(min));

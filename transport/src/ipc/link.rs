@@ -230,9 +230,12 @@ impl Waker {
                 let _ = thread.join();
                 Err(e)
             }
-            Err(_) => Err(LinkError(
-                "the iceoryx2 wake-up thread did not start within 10 s".into(),
-            )),
+            Err(_) => {
+                stop.store(true, Ordering::Relaxed);
+                Err(LinkError(
+                    "the iceoryx2 wake-up thread did not start within 10 s".into(),
+                ))
+            }
         }
     }
 }
@@ -251,6 +254,7 @@ pub struct IpcLink {
     cfg: IpcConfig,
     worker: WorkerCommand,
     config_hash: [u8; 32],
+    run_id: u64,
     prefix: String,
     slots: Vec<Slot>,
     stats: LinkStats,
@@ -351,6 +355,7 @@ impl IpcLink {
             cfg,
             worker,
             config_hash,
+            run_id,
             prefix,
             slots,
             stats,
@@ -477,7 +482,7 @@ impl IpcLink {
                 Ok(()) => (true, "ok"),
                 Err(r) => (false, r.as_str()),
             };
-            let welcome = Welcome::new(ok, PROTOCOL_VERSION, self.config_hash, 0, reason);
+            let welcome = Welcome::new(ok, PROTOCOL_VERSION, self.config_hash, self.run_id, reason);
             request.send_copy(welcome).map_err(ipc("send welcome"))?;
             drop(request);
             if let Some(slot) = slot {
@@ -568,9 +573,11 @@ impl IpcLink {
                 let f = slot.in_flight.remove(k);
                 let mut outcome = answer;
                 if outcome.index != f.index {
-                    // Not what was asked: make it unmatchable, so the scheduler drops it and
-                    // the candidate stays pending until answered or evicted.
-                    outcome.index = u32::MAX;
+                    // Not what was asked: report it for the request it answers, with a
+                    // generation no batch has, so the scheduler drops it and queues the
+                    // candidate again at once.
+                    outcome.index = f.index;
+                    outcome.generation = u32::MAX;
                 }
                 events.push(LinkEvent::Answer {
                     worker: slot.id,
