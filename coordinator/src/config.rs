@@ -87,6 +87,22 @@ mod tests {
     }
 
     #[test]
+    fn a_partial_file_changes_only_what_it_says() {
+        let c = RunConfig::from_toml_str("[vehicle]\nm_s = 1500.0\n[ga]\nseed = 7\n").unwrap();
+        let d = RunConfig::default();
+        assert_eq!(c.model.vehicle.m_s, 1500.0);
+        assert_eq!(c.ga.seed, 7);
+        assert_eq!(c.ga.population, d.ga.population);
+        assert_eq!(c.model.road, d.model.road);
+        // The resolved file is complete: parsing it again gives the same configuration.
+        assert_eq!(RunConfig::from_toml_str(&c.to_toml_string()).unwrap(), c);
+        let e = RunConfig::from_toml_str("[ga]\npopulaton = 10\n")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("populaton"), "{e}");
+    }
+
+    #[test]
     fn errors_name_the_section_that_owns_the_field() {
         let bad = default_text().replace("elites = 5", "elites = 500");
         let e = RunConfig::from_toml_str(&bad).unwrap_err().to_string();

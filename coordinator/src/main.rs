@@ -27,8 +27,13 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Cmd {
-    /// Print the complete default configuration (units and sources in comments).
-    Config,
+    /// Print the complete default configuration (units and sources in comments), or with
+    /// --config the complete file a partial one resolves to.
+    Config {
+        /// A (partial) configuration file: printed with every default it did not change.
+        #[arg(long)]
+        config: Option<PathBuf>,
+    },
     /// Compare passive, Skyhook, LQR without GA (and LQR with --weights): Tables 3 and 4.
     Compare {
         #[arg(long)]
@@ -325,7 +330,8 @@ fn main() -> ExitCode {
 
 fn dispatch(cmd: Cmd) -> Result<ExitCode> {
     match cmd {
-        Cmd::Config => print!("{}", default_text()),
+        Cmd::Config { config: None } => print!("{}", default_text()),
+        Cmd::Config { config: Some(f) } => print!("{}", RunConfig::load(&f)?.to_toml_string()),
         Cmd::Compare {
             config,
             scenario,

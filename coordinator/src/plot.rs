@@ -184,8 +184,9 @@ pub fn figures_for(runs: &Runs, scenario: ScenarioKind) -> Vec<Figure> {
     figs
 }
 
-/// GA convergence: best and mean H per generation, and the feasible fraction.
-pub fn convergence_figures(history: &[HistoryRow]) -> Vec<Figure> {
+/// GA convergence: best and mean H per generation against the passive suspension's H
+/// (`passive_h` = Σ w_j: every ratio is 1), and the feasible fraction.
+pub fn convergence_figures(history: &[HistoryRow], passive_h: f64) -> Vec<Figure> {
     let best: Vec<(f64, f64)> = history
         .iter()
         .map(|r| (r.generation as f64, r.best_h))
@@ -202,12 +203,20 @@ pub fn convergence_figures(history: &[HistoryRow]) -> Vec<Figure> {
     vec![
         Figure {
             file_stem: "convergence_h".into(),
-            title: "GA convergence: fitness H (Eq. 34; passive = 11)".into(),
+            title: format!("GA convergence: fitness H (Eq. 34; passive = {passive_h})"),
             x_label: "generation".into(),
             y_label: "H".into(),
             axes: Axes::Linear,
             band: None,
             series: vec![
+                (
+                    format!("passive (H = {passive_h})"),
+                    [history.first(), history.last()]
+                        .into_iter()
+                        .flatten()
+                        .map(|r| (r.generation as f64, passive_h))
+                        .collect(),
+                ),
                 ("best H".into(), best),
                 ("mean H of the feasible".into(), mean),
             ],

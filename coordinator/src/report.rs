@@ -119,8 +119,13 @@ pub fn weights_json(w: &Weights) -> Value {
     json!({ "q": w[..N_OUT].to_vec(), "r": w[N_OUT..].to_vec() })
 }
 
-/// Parses a weights document {"q": [11 values], "r": [4 values]}.
+/// Parses a weights document {"q": [11 values], "r": [4 values]}, or any document that holds
+/// one under `weights` (a run's `best.json`).
 pub fn parse_weights(v: &Value) -> Result<Weights, String> {
+    let v = match v.get("weights") {
+        Some(w) if v.get("q").is_none() => w,
+        _ => v,
+    };
     let get = |key: &str, n: usize| -> Result<Vec<f64>, String> {
         let arr = v
             .get(key)
@@ -198,6 +203,8 @@ pub struct RunSummary<'a> {
     pub state: &'a crate::evaluated::RunState,
     pub config_toml: &'a str,
     pub backend: &'a str,
+    /// H of the passive suspension under the run's weights (Σ w_j).
+    pub passive_h: f64,
 }
 
 /// A Markdown report of a finished run: tables, figures, best weights and K, config, timing.
@@ -220,9 +227,10 @@ pub fn run_report(r: &RunSummary) -> String {
     ));
     if let Some(o) = best {
         md.push_str(&format!(
-            "- best H = {:.4} ({}; passive = 11)\n\n",
+            "- best H = {:.4} ({}; passive = {})\n\n",
             o.h,
-            if o.feasible { "feasible" } else { "infeasible" }
+            if o.feasible { "feasible" } else { "infeasible" },
+            r.passive_h
         ));
     }
     md.push_str("## Comparison (Tables 3 and 4 layout)\n\n");
@@ -259,6 +267,15 @@ pub fn run_report(r: &RunSummary) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_best_json_is_a_weights_file() {
+        let w: Weights = std::array::from_fn(|i| 10f64.powi(i as i32));
+        let best = json!({"h": 9.69, "weights": weights_json(&w), "k": [[1.0]]});
+        assert_eq!(parse_weights(&best).unwrap(), w);
+        let e = parse_weights(&json!({"weights": {"q": [1.0]}})).unwrap_err();
+        assert!(e.contains("`q` has 1 values"), "{e}");
+    }
 
     #[test]
     fn weights_round_trip_and_errors() {

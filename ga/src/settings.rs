@@ -63,14 +63,33 @@ impl GaConfig {
         let Some(v) = table else {
             return Ok(Self::default());
         };
-        let g: GaConfig = serde_path_to_error::deserialize(v.clone()).map_err(|e| {
-            let inner = e.inner().to_string();
-            GaConfigError(format!(
-                "config field `ga.{}`: {}",
-                e.path(),
-                inner.split_whitespace().collect::<Vec<_>>().join(" ")
-            ))
-        })?;
+        // Layered on the defaults: a `[ga]` table need only hold what it changes.
+        let defaults: toml::Table = DEFAULT_GA.parse().expect("the embedded [ga] is valid TOML");
+        let mut merged = match defaults.get("ga") {
+            Some(toml::Value::Table(t)) => t.clone(),
+            _ => unreachable!("the embedded defaults have [ga]"),
+        };
+        match v {
+            toml::Value::Table(t) => {
+                for (k, x) in t {
+                    merged.insert(k.clone(), x.clone());
+                }
+            }
+            other => {
+                return Err(GaConfigError(format!(
+                    "config field `ga` = {other}: must be a table ([ga])"
+                )))
+            }
+        }
+        let g: GaConfig =
+            serde_path_to_error::deserialize(toml::Value::Table(merged)).map_err(|e| {
+                let inner = e.inner().to_string();
+                GaConfigError(format!(
+                    "config field `ga.{}`: {}",
+                    e.path(),
+                    inner.split_whitespace().collect::<Vec<_>>().join(" ")
+                ))
+            })?;
         g.validate()?;
         Ok(g)
     }

@@ -1,6 +1,6 @@
 //! Benchmarks of the physics core (one core): the Riccati solve alone, one stationary
 //! evaluation, one 20 s time-domain evaluation at 1 ms, and the whole fitness call.
-//! Run: `cargo bench -p hmas-worker --bench core`.
+//! Run: `cargo bench -p hmas-model --bench core`.
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use hmas_model::closed_loop::ClosedLoop;

@@ -16,8 +16,16 @@ use anyhow::{anyhow, bail, Context, Result};
 use crate::export::{render, Design, Format};
 use crate::report;
 
-/// A weights file `{"q": [11], "r": [4]}`.
+/// A weights file `{"q": [11], "r": [4]}`, a run's `best.json`, or a run directory (its
+/// `best.json`).
 pub fn load_weights(path: &Path) -> Result<hmas_model::control::Weights> {
+    let file;
+    let path = if path.is_dir() {
+        file = path.join(crate::run::BEST);
+        file.as_path()
+    } else {
+        path
+    };
     let text = std::fs::read_to_string(path)
         .with_context(|| format!("cannot read weights {}", path.display()))?;
     let v: serde_json::Value = serde_json::from_str(&text)

@@ -45,7 +45,8 @@ pub fn make_plots(
         }
     }
     if !history.is_empty() {
-        for fig in convergence_figures(history) {
+        let passive_h: f64 = cfg.fitness.w.iter().sum();
+        for fig in convergence_figures(history, passive_h) {
             files.push(
                 write_figure(out, &fig)
                     .map_err(|e| anyhow!("drawing {}: {e}", fig.file_stem))?

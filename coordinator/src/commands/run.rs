@@ -118,9 +118,10 @@ fn session(cfg: Config, dir: &Path, mut ck: Checkpoint, exec: &ExecOptions) -> R
             let best = ck.state.best_weights().expect("finished run has a best");
             let o = ck.state.best.as_ref().expect("best").1 .0;
             eprintln!(
-                "done: best H = {:.4} ({}), {} evaluations, {:.1} s",
+                "done: best H = {:.4} ({}; passive = {}), {} evaluations, {:.1} s",
                 o.h,
                 if o.feasible { "feasible" } else { "infeasible" },
+                cfg.fitness.w.iter().sum::<f64>(),
                 ck.state.evaluations,
                 ck.state.elapsed_s
             );
@@ -154,6 +155,7 @@ fn session(cfg: Config, dir: &Path, mut ck: Checkpoint, exec: &ExecOptions) -> R
                 state: &ck.state,
                 config_toml: &ck.config_toml,
                 backend: &backend_name,
+                passive_h: cfg.fitness.w.iter().sum(),
             });
             checkpoint::write_atomic(&dir.join("report.md"), md.as_bytes())?;
             println!("results in {} (report.md, plots/)", dir.display());

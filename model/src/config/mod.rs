@@ -208,7 +208,9 @@ impl Config {
 
     /// Parses a TOML document that holds the model's sections and, besides them, the top-level
     /// tables named in `foreign` (e.g. `ga`, which the search owns): those are returned
-    /// unparsed for their owner, everything else must belong to the model.
+    /// unparsed for their owner, everything else must belong to the model. The document is
+    /// layered on the embedded defaults: it need only hold what it changes (`[vehicle] m_s =
+    /// 1500.0` alone is a valid file), and a key the defaults do not have is still an error.
     pub fn from_toml_sections(
         text: &str,
         foreign: &[&str],
@@ -225,8 +227,12 @@ impl Config {
                 rest.insert((*key).to_owned(), v);
             }
         }
+        let mut merged: toml::Table = DEFAULT_CONFIG
+            .parse()
+            .expect("the embedded defaults are valid TOML");
+        layer(&mut merged, table);
         let cfg: Config =
-            serde_path_to_error::deserialize(toml::Value::Table(table)).map_err(|e| {
+            serde_path_to_error::deserialize(toml::Value::Table(merged)).map_err(|e| {
                 let path = e.path().to_string();
                 let inner = one_line(&e.inner().to_string());
                 ConfigError(format!("config field `{path}`: {inner}"))
@@ -262,6 +268,19 @@ impl Config {
         match self.road.g_d_n0 {
             Some(v) => v,
             None => iso8608_class(&self.road.class).expect("validated"),
+        }
+    }
+}
+
+/// Lays `over` on `base`: tables merge key by key, every other value (numbers, strings,
+/// arrays) replaces the one below it.
+pub fn layer(base: &mut toml::Table, over: toml::Table) {
+    for (k, v) in over {
+        match (base.get_mut(&k), v) {
+            (Some(toml::Value::Table(b)), toml::Value::Table(o)) => layer(b, o),
+            (_, v) => {
+                base.insert(k, v);
+            }
         }
     }
 }
@@ -321,6 +340,37 @@ mod tests {
     fn nan_names_the_field() {
         let e = with("c_s = 1767.0", "c_s = nan").unwrap_err().0;
         assert!(e.contains("vehicle.c_s") && e.contains("NaN"), "{e}");
+    }
+
+    #[test]
+    fn a_partial_file_is_layered_on_the_defaults() {
+        let suv = "[vehicle]\nm_s = 1500.0\ni_x = 600.0\ni_y = 2400.0\nk_t = 300000.0\n\n[fitness]\nw = [2.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0]\n";
+        let c = Config::from_toml_str(suv).unwrap();
+        let d = Config::default();
+        assert_eq!(
+            (c.vehicle.m_s, c.vehicle.i_x, c.vehicle.k_t),
+            (1500.0, 600.0, 3.0e5)
+        );
+        assert_eq!(
+            c.vehicle.m_t, d.vehicle.m_t,
+            "untouched keys keep their defaults"
+        );
+        assert_eq!(c.fitness.w[0], 2.0);
+        assert_eq!(c.fitness.c, d.fitness.c);
+        assert_eq!(
+            Config::from_toml_str("").unwrap(),
+            d,
+            "an empty file is the defaults"
+        );
+        // A typo is still refused, with the valid keys listed by serde.
+        let e = Config::from_toml_str("[vehicle]\nms = 1500.0\n")
+            .unwrap_err()
+            .0;
+        assert!(e.contains("ms") && e.contains("m_s"), "{e}");
+        let e = Config::from_toml_str("[vehicel]\nm_s = 1500.0\n")
+            .unwrap_err()
+            .0;
+        assert!(e.contains("vehicel"), "{e}");
     }
 
     #[test]
