@@ -36,6 +36,8 @@ enum Cmd {
     },
     /// Compare passive, Skyhook, LQR without GA (and LQR with --weights): Tables 3 and 4.
     Compare {
+        /// Configuration file (TOML); it holds only what differs from the defaults [default: the
+        /// embedded defaults].
         #[arg(long)]
         config: Option<PathBuf>,
         /// Default: both scenarios.
@@ -44,25 +46,37 @@ enum Cmd {
         /// Default: the config's evaluator on the random road; the bump is always time domain.
         #[arg(long, value_enum)]
         evaluator: Option<Kind>,
-        /// A weights file {"q": [11 values], "r": [4 values]}.
+        /// A weights file {"q": [p_1..p_11], "r": [s_1..s_4]}, a run's best.json or a run directory.
+        /// q weighs the outputs in the order zs_acc e1 e2 e3 e4 fd1 fd2 fd3 fd4 roll_acc pitch_acc;
+        /// r the actuator forces F_u1..F_u4.
         #[arg(long)]
         weights: Option<PathBuf>,
+        /// Print JSON (both scenarios as an array) instead of tables.
         #[arg(long)]
         json: bool,
     },
     /// The LQR gain K (4×22), X and the closed-loop poles for a weights file.
     Gain {
+        /// A weights file {"q": [p_1..p_11], "r": [s_1..s_4]}, a run's best.json or a run directory.
+        /// q weighs the outputs in the order zs_acc e1 e2 e3 e4 fd1 fd2 fd3 fd4 roll_acc pitch_acc;
+        /// r the actuator forces F_u1..F_u4.
         #[arg(long)]
         weights: PathBuf,
+        /// Configuration file (TOML); it holds only what differs from the defaults [default: the
+        /// embedded defaults].
         #[arg(long)]
         config: Option<PathBuf>,
+        /// Output format.
         #[arg(long, value_enum, default_value = "json")]
         format: Format,
+        /// Output file [default: stdout; required for npy].
         #[arg(long)]
         out: Option<PathBuf>,
     },
     /// Run the GA (the paper's 100 × 200 on the embedded defaults) with a local worker pool.
     Run {
+        /// Configuration file (TOML); it holds only what differs from the defaults [default: the
+        /// embedded defaults].
         #[arg(long)]
         config: Option<PathBuf>,
         #[command(flatten)]
@@ -70,16 +84,22 @@ enum Cmd {
         /// Run directory (default runs/seed-<seed>-<unix time>).
         #[arg(long)]
         out: Option<PathBuf>,
+        /// GA seed [default: the config's ga.seed, 1].
         #[arg(long)]
         seed: Option<u64>,
+        /// Individuals per generation [default: the config's ga.population, 100].
         #[arg(long)]
         population: Option<usize>,
+        /// Generations; the budget is population × generations evaluations [default: the
+        /// config's ga.generations, 200].
         #[arg(long)]
         generations: Option<usize>,
     },
     /// Continue (or extend with --generations) a checkpointed run.
     Resume {
+        /// Run directory (or its checkpoint.bin).
         dir: PathBuf,
+        /// Extend the run to this many generations in total (its budget grows with it).
         #[arg(long)]
         generations: Option<usize>,
         #[command(flatten)]
@@ -87,12 +107,15 @@ enum Cmd {
     },
     /// Time histories and PSDs of the compared controllers (SVG + PNG), and GA convergence.
     Plot {
+        /// Configuration file (TOML); it holds only what differs from the defaults [default: the
+        /// embedded defaults].
         #[arg(long)]
         config: Option<PathBuf>,
         /// Default: both scenarios.
         #[arg(long, value_enum)]
         scenario: Option<Scenario>,
-        /// Add "LQR (weights)" from a weights file.
+        /// Add "LQR (weights)" from a weights file ({"q": [11], "r": [4]}, a best.json or a run
+        /// directory; q in the order zs_acc e1 e2 e3 e4 fd1 fd2 fd3 fd4 roll_acc pitch_acc).
         #[arg(long, conflicts_with = "run")]
         weights: Option<PathBuf>,
         /// Add "LQR (GA)" and the convergence plots from a run directory.
@@ -106,15 +129,20 @@ enum Cmd {
     Export {
         /// Run directory or checkpoint file.
         run: PathBuf,
+        /// Output format.
         #[arg(long, value_enum, default_value = "json")]
         format: Format,
+        /// Output file [default: stdout; required for npy].
         #[arg(long)]
         out: Option<PathBuf>,
     },
     /// Solve a continuous algebraic Riccati equation from a JSON file {"a","b","q","r","n"?}.
     Care {
+        /// JSON file with row-major matrices "a" (n×n), "b" (n×m), "q" (n×n), "r" (m×m) and
+        /// optionally "n" (n×m).
         #[arg(long)]
         input: PathBuf,
+        /// Print JSON (X, K, residual, poles, route) instead of text.
         #[arg(long)]
         json: bool,
     },

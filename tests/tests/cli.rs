@@ -254,3 +254,55 @@ fn plot_writes_every_figure_as_svg_and_png() {
     }
     assert!(!pngs.iter().any(|p| p.contains("roll")));
 }
+
+/// Every option and argument of every subcommand has a help line (its own line, or the
+/// indented lines under it), and the weight options name the order of the 11 output weights.
+#[test]
+fn every_option_of_every_command_has_help() {
+    let top = stdout(&hmas(&["--help"]));
+    let subs: Vec<String> = top
+        .lines()
+        .skip_while(|l| !l.starts_with("Commands:"))
+        .skip(1)
+        .take_while(|l| l.starts_with("  "))
+        .filter_map(|l| l.split_whitespace().next().map(str::to_owned))
+        .filter(|c| c != "help")
+        .collect();
+    assert!(subs.len() >= 10, "{subs:?}");
+    let mut missing = Vec::new();
+    for sub in &subs {
+        let help = stdout(&hmas(&[sub, "--help"]));
+        let lines: Vec<&str> = help.lines().collect();
+        let mut section = "";
+        for (i, l) in lines.iter().enumerate() {
+            if !l.starts_with(' ') && l.ends_with(':') {
+                section = l;
+                continue;
+            }
+            if !(section == "Options:" || section == "Arguments:") {
+                continue;
+            }
+            let t = l.trim_start();
+            if !(t.starts_with('-') || t.starts_with('<') || t.starts_with('['))
+                || l.len() - t.len() > 4
+            {
+                continue;
+            }
+            // "  --flag <V>  description" or the description on the next, deeper-indented line.
+            let same_line = t.split("  ").skip(1).any(|d| !d.trim().is_empty());
+            let next_line = lines
+                .get(i + 1)
+                .is_some_and(|n| n.len() - n.trim_start().len() > 6 && !n.trim().is_empty());
+            if !same_line && !next_line {
+                missing.push(format!("{sub}: {}", t.trim()));
+            }
+        }
+        if ["compare", "gain", "plot"].contains(&sub.as_str()) {
+            assert!(
+                help.contains("zs_acc e1 e2 e3 e4 fd1 fd2 fd3 fd4 roll_acc pitch_acc"),
+                "{sub} --help does not give the order of the weights"
+            );
+        }
+    }
+    assert!(missing.is_empty(), "options without help: {missing:#?}");
+}
