@@ -62,6 +62,23 @@ impl RunConfig {
         )
     }
 
+    /// Refuses values outside a passenger car's plausible ranges (most often a unit slip)
+    /// unless `allow`, naming every such field, its value, unit and range.
+    pub fn check_plausible(&self, allow: bool) -> Result<()> {
+        let bad = self.model.implausible();
+        if bad.is_empty() || allow {
+            for b in &bad {
+                eprintln!("hmas: warning: {b}");
+            }
+            return Ok(());
+        }
+        Err(anyhow!(
+            "the configuration looks implausible for a passenger car:\n  {}\nfix the value \
+             (every quantity is SI, see `hmas config`), or pass --allow-implausible if it is meant",
+            bad.join("\n  ")
+        ))
+    }
+
     /// The search settings: `[ga]` over the fitness's weight box.
     pub fn ga_settings(&self) -> hmas_ga::GaSettings {
         let f = &self.model.fitness;

@@ -21,6 +21,10 @@ use hmas_transport::nats::NatsAuth;
     about = "Active air-suspension design for hub-motor EVs: 11-DOF model, LQR, GA"
 )]
 struct Cli {
+    /// Accept values outside a passenger car's plausible ranges (refused by default: they are
+    /// most often unit slips, e.g. mm for m).
+    #[arg(long, global = true)]
+    allow_implausible: bool,
     #[command(subcommand)]
     cmd: Option<Cmd>,
 }
@@ -344,10 +348,14 @@ fn main() -> ExitCode {
         hmas_model::linalg::dense::set_wide_kernels(false);
     }
     let cli = Cli::parse();
-    match dispatch(cli.cmd.unwrap_or_else(|| {
-        // No subcommand = `hmas run` with its defaults (and the environment's HMAS_NATS_*).
-        Cli::parse_from(["hmas", "run"]).cmd.expect("run")
-    })) {
+    let allow = cli.allow_implausible;
+    match dispatch(
+        cli.cmd.unwrap_or_else(|| {
+            // No subcommand = `hmas run` with its defaults (and the environment's HMAS_NATS_*).
+            Cli::parse_from(["hmas", "run"]).cmd.expect("run")
+        }),
+        allow,
+    ) {
         Ok(code) => code,
         Err(e) => {
             eprintln!("hmas: error: {e:#}");
@@ -356,7 +364,12 @@ fn main() -> ExitCode {
     }
 }
 
-fn dispatch(cmd: Cmd) -> Result<ExitCode> {
+/// Loads the configuration a command will use and refuses implausible values before any work.
+fn plausible(config: Option<&std::path::Path>, allow: bool) -> Result<()> {
+    RunConfig::load_or_default(config)?.check_plausible(allow)
+}
+
+fn dispatch(cmd: Cmd, allow: bool) -> Result<ExitCode> {
     match cmd {
         Cmd::Config { config: None } => print!("{}", default_text()),
         Cmd::Config { config: Some(f) } => print!("{}", RunConfig::load(&f)?.to_toml_string()),
@@ -366,25 +379,34 @@ fn dispatch(cmd: Cmd) -> Result<ExitCode> {
             evaluator,
             weights,
             json,
-        } => commands::compare::run(
-            config.as_deref(),
-            scenario.map(Scenario::kind),
-            evaluator.map(Kind::kind),
-            weights.as_deref(),
-            json,
-        )?,
+        } => {
+            plausible(config.as_deref(), allow)?;
+            commands::compare::run(
+                config.as_deref(),
+                scenario.map(Scenario::kind),
+                evaluator.map(Kind::kind),
+                weights.as_deref(),
+                json,
+            )?
+        }
         Cmd::Gain {
             weights,
             config,
             format,
             out,
-        } => commands::gain::run(&weights, config.as_deref(), format, out)?,
+        } => {
+            plausible(config.as_deref(), allow)?;
+            commands::gain::run(&weights, config.as_deref(), format, out)?
+        }
         Cmd::Care { input, json } => commands::care::run(&input, json)?,
         Cmd::Evaluate {
             input,
             config,
             threads,
-        } => commands::evaluate::run(&input, config.as_deref(), threads)?,
+        } => {
+            plausible(config.as_deref(), allow)?;
+            commands::evaluate::run(&input, config.as_deref(), threads)?
+        }
         Cmd::Run {
             config,
             exec,
@@ -404,6 +426,7 @@ fn dispatch(cmd: Cmd) -> Result<ExitCode> {
                 cfg.ga.generations = g;
             }
             cfg.validate()?;
+            cfg.check_plausible(allow)?;
             let dir = out.unwrap_or_else(|| commands::run::default_dir(cfg.ga.seed));
             commands::run::start(cfg, &dir, &exec.options()?)?
         }

@@ -205,6 +205,64 @@ pub struct RunSummary<'a> {
     pub backend: &'a str,
     /// H of the passive suspension under the run's weights (Σ w_j).
     pub passive_h: f64,
+    /// The caps `[fitness] c` of the run.
+    pub caps: [f64; N_OUT],
+}
+
+/// What a design does against the passive suspension, in a few lines: which indices improved,
+/// which got worse, which sit on their cap (the active constraints of Eq. 35), and how to ask
+/// for another trade-off. `c` are the caps of `[fitness] c`.
+pub fn explain(ratios: &[f64; N_OUT], c: &[f64; N_OUT]) -> Vec<String> {
+    let names = hmas_model::model::OUTPUT_NAMES;
+    let pct = |r: f64| format!("{:+.1} %", 100.0 * (r - 1.0));
+    let list = |pick: &dyn Fn(usize) -> bool| -> Vec<String> {
+        (0..N_OUT)
+            .filter(|&j| pick(j))
+            .map(|j| format!("{} {}", names[j], pct(ratios[j])))
+            .collect()
+    };
+    let better = list(&|j| ratios[j] < 0.995);
+    let worse = list(&|j| ratios[j] > 1.005);
+    let capped: Vec<String> = (0..N_OUT)
+        .filter(|&j| ratios[j] >= c[j] * (1.0 - 5e-3))
+        .map(|j| format!("{} ({:.3} of its cap {})", names[j], ratios[j], c[j]))
+        .collect();
+    let none = || "none".to_string();
+    let mut out = vec![
+        format!(
+            "better than passive: {}",
+            if better.is_empty() {
+                none()
+            } else {
+                better.join(", ")
+            }
+        ),
+        format!(
+            "worse than passive: {}",
+            if worse.is_empty() {
+                none()
+            } else {
+                worse.join(", ")
+            }
+        ),
+        format!(
+            "on or within 0.5 % of their caps (the active constraints): {}",
+            if capped.is_empty() {
+                none()
+            } else {
+                capped.join(", ")
+            }
+        ),
+    ];
+    if ratios[0] > 1.0 {
+        out.push(
+            "this design spends ride comfort (zs_acc) to gain elsewhere: to put comfort first, \
+             lower its cap, e.g. `[fitness] c = [0.8, 1.2, 1.2, 1.2, 1.2, 1.2, 1.2, 1.2, 1.2, \
+             1.2, 1.2]` (README, \"Results\"), or weigh it more in `[fitness] w`"
+                .to_string(),
+        );
+    }
+    out
 }
 
 /// A Markdown report of a finished run: tables, figures, best weights and K, config, timing.
@@ -232,6 +290,11 @@ pub fn run_report(r: &RunSummary) -> String {
             if o.feasible { "feasible" } else { "infeasible" },
             r.passive_h
         ));
+        md.push_str("## What the design does\n\n");
+        for l in explain(&o.ratios, &r.caps) {
+            md.push_str(&format!("- {l}\n"));
+        }
+        md.push('\n');
     }
     md.push_str("## Comparison (Tables 3 and 4 layout)\n\n");
     for t in r.tables {
@@ -267,6 +330,31 @@ pub fn run_report(r: &RunSummary) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_explanation_names_gains_losses_and_active_caps() {
+        let mut r = [0.75; N_OUT];
+        r[0] = 1.2;
+        r[9] = 1.197;
+        r[10] = 1.0;
+        let lines = explain(&r, &[1.2; N_OUT]);
+        assert!(
+            lines[0].starts_with("better than passive: e1 -25.0 %"),
+            "{lines:?}"
+        );
+        assert!(lines[1].contains("zs_acc +20.0 %") && lines[1].contains("roll_acc +19.7 %"));
+        assert!(
+            !lines[1].contains("pitch_acc"),
+            "a ratio of 1 is neither better nor worse"
+        );
+        assert!(
+            lines[2].contains("zs_acc (1.200 of its cap 1.2)") && lines[2].contains("roll_acc")
+        );
+        assert!(lines[3].contains("comfort first"));
+        let calm = explain(&[0.9; N_OUT], &[1.2; N_OUT]);
+        assert_eq!(calm[1], "worse than passive: none");
+        assert_eq!(calm.len(), 3);
+    }
 
     #[test]
     fn a_best_json_is_a_weights_file() {

@@ -50,7 +50,7 @@ impl ControllerKind {
     }
     pub fn title(self) -> &'static str {
         match self {
-            ControllerKind::Passive => "Uncontrolled",
+            ControllerKind::Passive => "Passive",
             ControllerKind::Skyhook => "Skyhook",
             ControllerKind::LqrBryson => "LQR without GA",
             ControllerKind::LqrWeights => "LQR (weights)",

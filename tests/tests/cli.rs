@@ -247,9 +247,7 @@ fn plot_writes_every_figure_as_svg_and_png() {
         assert_eq!(&b[..8], b"\x89PNG\r\n\x1a\n", "{p}");
         let svg = std::fs::read_to_string(p.replace(".png", ".svg")).unwrap();
         assert!(
-            svg.starts_with("<svg")
-                && svg.contains("Uncontrolled")
-                && svg.contains("LQR without GA")
+            svg.starts_with("<svg") && svg.contains("Passive") && svg.contains("LQR without GA")
         );
     }
     assert!(!pngs.iter().any(|p| p.contains("roll")));
@@ -305,4 +303,109 @@ fn every_option_of_every_command_has_help() {
         }
     }
     assert!(missing.is_empty(), "options without help: {missing:#?}");
+}
+
+/// Unit slips are refused before any work, naming the field, value, unit and range; the user
+/// can insist.
+#[test]
+fn implausible_values_are_refused_before_any_work() {
+    let dir = temp_dir("implausible");
+    for (text, field, range) in [
+        ("[vehicle]\nl_f = 1200.0\n", "vehicle.l_f", "0.3–3 m"),
+        ("[vehicle]\nm_s = 1.5\n", "vehicle.m_s", "100–5000 kg"),
+        (
+            "[vehicle]\nk_t = 300.0\n",
+            "vehicle.k_t",
+            "50000–1000000 N/m",
+        ),
+    ] {
+        let f = dir.join("bad.toml");
+        std::fs::write(&f, text).unwrap();
+        let run_dir = dir.join("run");
+        let o = hmas(&[
+            "run",
+            "--config",
+            f.to_str().unwrap(),
+            "--out",
+            run_dir.to_str().unwrap(),
+        ]);
+        let err = stderr(&o);
+        assert_eq!(o.status.code(), Some(1), "{err}");
+        assert!(
+            err.contains(field) && err.contains(range) && err.contains("--allow-implausible"),
+            "{err}"
+        );
+        assert!(!run_dir.exists(), "nothing was started");
+        let o = hmas(&[
+            "compare",
+            "--config",
+            f.to_str().unwrap(),
+            "--scenario",
+            "random",
+        ]);
+        assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    }
+    let f = dir.join("bad.toml");
+    std::fs::write(&f, "[vehicle]\nm_s = 1.5\n").unwrap();
+    let o = hmas(&[
+        "compare",
+        "--allow-implausible",
+        "--config",
+        f.to_str().unwrap(),
+        "--scenario",
+        "random",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stderr(&o).contains("warning") && stderr(&o).contains("vehicle.m_s"));
+}
+
+/// A partial configuration (six SUV values) runs from compare to export, and `hmas config
+/// --config` prints the complete file it resolves to.
+#[test]
+fn a_partial_config_runs_and_resolves() {
+    let dir = temp_dir("partial");
+    let f = dir.join("suv.toml");
+    std::fs::write(
+        &f,
+        "[vehicle]\nm_s = 1500.0\ni_x = 600.0\ni_y = 2400.0\nl_f = 1.2\nl_r = 1.5\nk_t = 300000.0\n",
+    )
+    .unwrap();
+    let o = hmas(&["config", "--config", f.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let full = stdout(&o);
+    assert!(full.contains("m_s = 1500.0") && full.contains("m_t = 34.4") && full.contains("[ga]"));
+    let o = hmas(&[
+        "compare",
+        "--config",
+        f.to_str().unwrap(),
+        "--json",
+        "--scenario",
+        "random",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let run = dir.join("run");
+    let o = hmas(&[
+        "run",
+        "--config",
+        f.to_str().unwrap(),
+        "--out",
+        run.to_str().unwrap(),
+        "--population",
+        "12",
+        "--generations",
+        "3",
+        "--workers",
+        "0",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    // The run directory (its best.json) is a weights file.
+    let o = hmas(&[
+        "gain",
+        "--weights",
+        run.to_str().unwrap(),
+        "--config",
+        f.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stdout(&o).contains("\"k\""));
 }

@@ -6,6 +6,11 @@ use std::path::Path;
 use std::process::Command;
 
 fn normal_tree(package: &str) -> Vec<String> {
+    normal_tree_with(package, &[])
+}
+
+/// The crates of `cargo tree -e normal -p <package> <extra>`, one name per line.
+fn normal_tree_with(package: &str, extra: &[&str]) -> Vec<String> {
     let o = Command::new(env!("CARGO"))
         .current_dir(Path::new(env!("CARGO_MANIFEST_DIR")).join(".."))
         .args([
@@ -18,6 +23,7 @@ fn normal_tree(package: &str) -> Vec<String> {
             "-p",
             package,
         ])
+        .args(extra)
         .output()
         .expect("run cargo tree");
     assert!(
@@ -73,29 +79,14 @@ fn the_ga_and_the_wire_types_depend_on_no_shell_crate() {
 /// Each transport owns its dependencies: without its feature, its crates are not built.
 #[test]
 fn transports_bring_their_own_dependencies() {
-    let o = Command::new(env!("CARGO"))
-        .current_dir(Path::new(env!("CARGO_MANIFEST_DIR")).join(".."))
-        .args([
-            "tree",
-            "--offline",
-            "-e",
-            "normal",
-            "--prefix",
-            "none",
-            "-p",
-            "hmas-transport",
-            "--no-default-features",
-            "--features",
-            "ipc",
-        ])
-        .output()
-        .expect("run cargo tree");
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let tree = String::from_utf8_lossy(&o.stdout);
-    assert!(tree.contains("iceoryx2 "), "{tree}");
+    let tree = normal_tree_with(
+        "hmas-transport",
+        &["--no-default-features", "--features", "ipc"],
+    );
+    assert!(tree.iter().any(|c| c == "iceoryx2"), "{tree:?}");
     assert!(
-        !tree.contains("async-nats ") && !tree.contains("tokio "),
-        "{tree}"
+        !tree.iter().any(|c| c == "async-nats" || c == "tokio"),
+        "{tree:?}"
     );
 }
 

@@ -101,6 +101,14 @@ fn session(cfg: Config, dir: &Path, mut ck: Checkpoint, exec: &ExecOptions) -> R
         be.describe(),
         dir.display()
     );
+    if s.ga.seed_bryson && ck.state.history.is_empty() {
+        eprintln!(
+            "  generation 0 holds the \"LQR without GA\" (Bryson) design, refined first by a \
+             pattern search ({:.0} % of the budget): the best H starts low and the GA then \
+             improves on it",
+            100.0 * s.ga.ls_first
+        );
+    }
     let backend_name = be.describe();
     let end = run::drive(dir, &mut ck, &mut be, &evaluator, &interrupt)?;
     drop(be);
@@ -125,6 +133,19 @@ fn session(cfg: Config, dir: &Path, mut ck: Checkpoint, exec: &ExecOptions) -> R
                 ck.state.evaluations,
                 ck.state.elapsed_s
             );
+            let st = &ck.state;
+            if st.generation + 1 < st.settings.ga.generations {
+                eprintln!(
+                    "  stopped after generation {} of {}: the budget of {} evaluations \
+                     (population × generations; the pattern-search steps count in it) was spent",
+                    st.generation,
+                    st.settings.ga.generations - 1,
+                    st.settings.budget
+                );
+            }
+            for l in report::explain(&o.ratios, &cfg.fitness.c) {
+                eprintln!("  {l}");
+            }
             let c = compare(
                 &cfg,
                 cfg.evaluator.scenario,
@@ -156,6 +177,7 @@ fn session(cfg: Config, dir: &Path, mut ck: Checkpoint, exec: &ExecOptions) -> R
                 config_toml: &ck.config_toml,
                 backend: &backend_name,
                 passive_h: cfg.fitness.w.iter().sum(),
+                caps: cfg.fitness.c,
             });
             checkpoint::write_atomic(&dir.join("report.md"), md.as_bytes())?;
             println!("results in {} (report.md, plots/)", dir.display());

@@ -8,7 +8,10 @@
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 
+mod plausible;
 mod validate;
+
+pub use plausible::{Range, RANGES};
 
 /// The commented default configuration, printed by `hmas config`.
 pub const DEFAULT_CONFIG: &str = include_str!("default_config.toml");

@@ -1,0 +1,130 @@
+//! Plausible ranges: what a passenger car's values look like. A value outside its range is
+//! not wrong for the equations (that is `validate`'s job) but is almost always a unit slip
+//! (mm for m, t for kg, kN/m for N/m), and a GA run on it gives confident nonsense. The shell
+//! refuses such a configuration before any evaluation unless the user says it is meant.
+
+use super::Config;
+
+/// One physical field's plausible range for a passenger car.
+pub struct Range {
+    pub field: &'static str,
+    pub unit: &'static str,
+    pub min: f64,
+    pub max: f64,
+}
+
+const fn r(field: &'static str, unit: &'static str, min: f64, max: f64) -> Range {
+    Range {
+        field,
+        unit,
+        min,
+        max,
+    }
+}
+
+/// Every checked field with its range (documented in docs/model.md §12).
+pub const RANGES: &[Range] = &[
+    r("vehicle.m_s", "kg", 100.0, 5000.0),
+    r("vehicle.m_ms", "kg", 1.0, 200.0),
+    r("vehicle.m_t", "kg", 5.0, 300.0),
+    r("vehicle.d", "m", 0.8, 2.5),
+    r("vehicle.l_f", "m", 0.3, 3.0),
+    r("vehicle.l_r", "m", 0.3, 3.0),
+    r("vehicle.i_x", "kg·m²", 20.0, 5000.0),
+    r("vehicle.i_y", "kg·m²", 50.0, 20000.0),
+    r("vehicle.k_t", "N/m", 5.0e4, 1.0e6),
+    r("vehicle.k_bea", "N/m", 1.0e5, 1.0e10),
+    r("vehicle.c_s", "N·s/m", 100.0, 2.0e4),
+    r("vehicle.kappa", "-", 1.0, 1.67),
+    r("vehicle.a_e", "m²", 1.0e-3, 0.1),
+    r("vehicle.v_0", "m³", 1.0e-4, 0.05),
+    r("vehicle.p_a", "Pa", 5.0e4, 1.2e5),
+    r("vehicle.g", "m/s²", 9.7, 9.9),
+    r("motor.r", "m", 0.03, 0.5),
+    r("motor.l", "m", 0.005, 0.5),
+    r("motor.g_0", "m", 1.0e-4, 0.05),
+    r("motor.r_w", "m", 0.15, 0.6),
+    r("scenario.random.v_kmh", "km/h", 1.0, 250.0),
+    r("scenario.bump.v_kmh", "km/h", 1.0, 100.0),
+    r("control.c_sky", "N·s/m", 0.0, 2.0e4),
+    r("control.u_ref", "N", 1.0, 2.0e4),
+];
+
+impl Config {
+    fn plausible_value(&self, field: &str) -> f64 {
+        let (v, m) = (&self.vehicle, &self.motor);
+        match field {
+            "vehicle.m_s" => v.m_s,
+            "vehicle.m_ms" => v.m_ms,
+            "vehicle.m_t" => v.m_t,
+            "vehicle.d" => v.d,
+            "vehicle.l_f" => v.l_f,
+            "vehicle.l_r" => v.l_r,
+            "vehicle.i_x" => v.i_x,
+            "vehicle.i_y" => v.i_y,
+            "vehicle.k_t" => v.k_t,
+            "vehicle.k_bea" => v.k_bea,
+            "vehicle.c_s" => v.c_s,
+            "vehicle.kappa" => v.kappa,
+            "vehicle.a_e" => v.a_e,
+            "vehicle.v_0" => v.v_0,
+            "vehicle.p_a" => v.p_a,
+            "vehicle.g" => v.g,
+            "motor.r" => m.r,
+            "motor.l" => m.l,
+            "motor.g_0" => m.g_0,
+            "motor.r_w" => m.r_w,
+            "scenario.random.v_kmh" => self.scenario.random.v_kmh,
+            "scenario.bump.v_kmh" => self.scenario.bump.v_kmh,
+            "control.c_sky" => self.control.c_sky,
+            "control.u_ref" => self.control.u_ref,
+            _ => unreachable!("every range names a field"),
+        }
+    }
+
+    /// One line per field outside its plausible range: the field, its value and unit, the range
+    /// and what the value most likely means. Empty for a plausible car.
+    pub fn implausible(&self) -> Vec<String> {
+        RANGES
+            .iter()
+            .filter_map(|rg| {
+                let v = self.plausible_value(rg.field);
+                (v < rg.min || v > rg.max).then(|| {
+                    format!(
+                        "`{}` = {v} {}: outside the plausible range {}–{} {} of a passenger car \
+                         (a unit slip?)",
+                        rg.field, rg.unit, rg.min, rg.max, rg.unit
+                    )
+                })
+            })
+            .collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_defaults_are_plausible_and_unit_slips_are_caught() {
+        assert!(Config::default().implausible().is_empty());
+        for (text, field) in [
+            ("[vehicle]\nl_f = 1200.0\n", "vehicle.l_f"),
+            ("[vehicle]\nm_s = 1.5\n", "vehicle.m_s"),
+            ("[vehicle]\nk_t = 300.0\n", "vehicle.k_t"),
+        ] {
+            let c = Config::from_toml_str(text).unwrap();
+            let msgs = c.implausible();
+            assert_eq!(msgs.len(), 1, "{msgs:?}");
+            assert!(
+                msgs[0].contains(field) && msgs[0].contains("plausible range"),
+                "{msgs:?}"
+            );
+        }
+        for rg in RANGES {
+            // Every range names a field the lookup knows, and is non-empty.
+            assert!(rg.min < rg.max);
+            let _ = Config::default().plausible_value(rg.field);
+        }
+    }
+}
