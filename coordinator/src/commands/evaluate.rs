@@ -2,7 +2,7 @@
 //! weight set per input line (JSON Lines, `{"q": [11], "r": [4]}`), one outcome per output line
 //! in the same order.
 
-use std::io::{BufRead, Write};
+use std::io::{Read, Write};
 use std::path::Path;
 use std::time::Instant;
 
@@ -60,10 +60,9 @@ pub fn run(input: &Path, config: Option<&Path>, threads: usize) -> Result<()> {
     let cfg = RunConfig::load_or_default(config)?.model;
     let text = if input == Path::new("-") {
         let mut s = String::new();
-        for line in std::io::stdin().lock().lines() {
-            s.push_str(&line.context("reading stdin")?);
-            s.push('\n');
-        }
+        std::io::stdin()
+            .read_to_string(&mut s)
+            .context("reading stdin")?;
         s
     } else {
         std::fs::read_to_string(input)

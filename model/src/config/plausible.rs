@@ -11,84 +11,66 @@ pub struct Range {
     pub unit: &'static str,
     pub min: f64,
     pub max: f64,
+    /// The field's value in a configuration.
+    pub get: fn(&Config) -> f64,
 }
 
-const fn r(field: &'static str, unit: &'static str, min: f64, max: f64) -> Range {
+const fn r(
+    field: &'static str,
+    unit: &'static str,
+    min: f64,
+    max: f64,
+    get: fn(&Config) -> f64,
+) -> Range {
     Range {
         field,
         unit,
         min,
         max,
+        get,
     }
 }
 
-/// Every checked field with its range (documented in docs/model.md §12).
+/// Every checked field with its range (listed in docs/model.md §12).
 pub const RANGES: &[Range] = &[
-    r("vehicle.m_s", "kg", 100.0, 5000.0),
-    r("vehicle.m_ms", "kg", 1.0, 200.0),
-    r("vehicle.m_t", "kg", 5.0, 300.0),
-    r("vehicle.d", "m", 0.8, 2.5),
-    r("vehicle.l_f", "m", 0.3, 3.0),
-    r("vehicle.l_r", "m", 0.3, 3.0),
-    r("vehicle.i_x", "kg·m²", 20.0, 5000.0),
-    r("vehicle.i_y", "kg·m²", 50.0, 20000.0),
-    r("vehicle.k_t", "N/m", 5.0e4, 1.0e6),
-    r("vehicle.k_bea", "N/m", 1.0e5, 1.0e10),
-    r("vehicle.c_s", "N·s/m", 100.0, 2.0e4),
-    r("vehicle.kappa", "-", 1.0, 1.67),
-    r("vehicle.a_e", "m²", 1.0e-3, 0.1),
-    r("vehicle.v_0", "m³", 1.0e-4, 0.05),
-    r("vehicle.p_a", "Pa", 5.0e4, 1.2e5),
-    r("vehicle.g", "m/s²", 9.7, 9.9),
-    r("motor.r", "m", 0.03, 0.5),
-    r("motor.l", "m", 0.005, 0.5),
-    r("motor.g_0", "m", 1.0e-4, 0.05),
-    r("motor.r_w", "m", 0.15, 0.6),
-    r("scenario.random.v_kmh", "km/h", 1.0, 250.0),
-    r("scenario.bump.v_kmh", "km/h", 1.0, 100.0),
-    r("control.c_sky", "N·s/m", 0.0, 2.0e4),
-    r("control.u_ref", "N", 1.0, 2.0e4),
+    r("vehicle.m_s", "kg", 100.0, 5000.0, |c| c.vehicle.m_s),
+    r("vehicle.m_ms", "kg", 1.0, 200.0, |c| c.vehicle.m_ms),
+    r("vehicle.m_t", "kg", 5.0, 300.0, |c| c.vehicle.m_t),
+    r("vehicle.d", "m", 0.8, 2.5, |c| c.vehicle.d),
+    r("vehicle.l_f", "m", 0.3, 3.0, |c| c.vehicle.l_f),
+    r("vehicle.l_r", "m", 0.3, 3.0, |c| c.vehicle.l_r),
+    r("vehicle.i_x", "kg·m²", 20.0, 5000.0, |c| c.vehicle.i_x),
+    r("vehicle.i_y", "kg·m²", 50.0, 20000.0, |c| c.vehicle.i_y),
+    r("vehicle.k_t", "N/m", 5.0e4, 1.0e6, |c| c.vehicle.k_t),
+    r("vehicle.k_bea", "N/m", 1.0e5, 1.0e10, |c| c.vehicle.k_bea),
+    r("vehicle.c_s", "N·s/m", 100.0, 2.0e4, |c| c.vehicle.c_s),
+    r("vehicle.kappa", "-", 1.0, 1.67, |c| c.vehicle.kappa),
+    r("vehicle.a_e", "m²", 1.0e-3, 0.1, |c| c.vehicle.a_e),
+    r("vehicle.v_0", "m³", 1.0e-4, 0.05, |c| c.vehicle.v_0),
+    r("vehicle.p_a", "Pa", 5.0e4, 1.2e5, |c| c.vehicle.p_a),
+    r("vehicle.g", "m/s²", 9.7, 9.9, |c| c.vehicle.g),
+    r("motor.r", "m", 0.03, 0.5, |c| c.motor.r),
+    r("motor.l", "m", 0.005, 0.5, |c| c.motor.l),
+    r("motor.g_0", "m", 1.0e-4, 0.05, |c| c.motor.g_0),
+    r("motor.r_w", "m", 0.15, 0.6, |c| c.motor.r_w),
+    r("scenario.random.v_kmh", "km/h", 1.0, 250.0, |c| {
+        c.scenario.random.v_kmh
+    }),
+    r("scenario.bump.v_kmh", "km/h", 1.0, 100.0, |c| {
+        c.scenario.bump.v_kmh
+    }),
+    r("control.c_sky", "N·s/m", 0.0, 2.0e4, |c| c.control.c_sky),
+    r("control.u_ref", "N", 1.0, 2.0e4, |c| c.control.u_ref),
 ];
 
 impl Config {
-    fn plausible_value(&self, field: &str) -> f64 {
-        let (v, m) = (&self.vehicle, &self.motor);
-        match field {
-            "vehicle.m_s" => v.m_s,
-            "vehicle.m_ms" => v.m_ms,
-            "vehicle.m_t" => v.m_t,
-            "vehicle.d" => v.d,
-            "vehicle.l_f" => v.l_f,
-            "vehicle.l_r" => v.l_r,
-            "vehicle.i_x" => v.i_x,
-            "vehicle.i_y" => v.i_y,
-            "vehicle.k_t" => v.k_t,
-            "vehicle.k_bea" => v.k_bea,
-            "vehicle.c_s" => v.c_s,
-            "vehicle.kappa" => v.kappa,
-            "vehicle.a_e" => v.a_e,
-            "vehicle.v_0" => v.v_0,
-            "vehicle.p_a" => v.p_a,
-            "vehicle.g" => v.g,
-            "motor.r" => m.r,
-            "motor.l" => m.l,
-            "motor.g_0" => m.g_0,
-            "motor.r_w" => m.r_w,
-            "scenario.random.v_kmh" => self.scenario.random.v_kmh,
-            "scenario.bump.v_kmh" => self.scenario.bump.v_kmh,
-            "control.c_sky" => self.control.c_sky,
-            "control.u_ref" => self.control.u_ref,
-            _ => unreachable!("every range names a field"),
-        }
-    }
-
     /// One line per field outside its plausible range: the field, its value and unit, the range
     /// and what the value most likely means. Empty for a plausible car.
     pub fn implausible(&self) -> Vec<String> {
         RANGES
             .iter()
             .filter_map(|rg| {
-                let v = self.plausible_value(rg.field);
+                let v = (rg.get)(self);
                 (v < rg.min || v > rg.max).then(|| {
                     format!(
                         "`{}` = {v} {}: outside the plausible range {}–{} {} of a passenger car \
@@ -122,9 +104,7 @@ mod tests {
             );
         }
         for rg in RANGES {
-            // Every range names a field the lookup knows, and is non-empty.
-            assert!(rg.min < rg.max);
-            let _ = Config::default().plausible_value(rg.field);
+            assert!(rg.min < rg.max, "{}", rg.field);
         }
     }
 }

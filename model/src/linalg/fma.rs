@@ -57,8 +57,8 @@ unsafe fn product_fma(c: &mut [f64], a: &[f64], b: &[f64], m: usize, k: usize, n
 }
 
 /// Forces the portable build (libm's `fma`), to show that both builds agree.
-#[doc(hidden)]
-pub fn product_portable(a: MatRef<'_, f64>, b: MatRef<'_, f64>) -> Mat<f64> {
+#[cfg(test)]
+fn product_portable(a: MatRef<'_, f64>, b: MatRef<'_, f64>) -> Mat<f64> {
     let (m, k, n) = (a.nrows(), a.ncols(), b.ncols());
     let mut c = vec![0.0f64; m * n];
     product_body(

@@ -608,13 +608,6 @@ impl Link for IpcLink {
         events.append(&mut self.pending_events);
         self.handle_hellos()?;
         self.collect(events);
-        // Slots given up after failed starts get a fresh chance.
-        for i in 0..self.slots.len() {
-            if self.slots[i].state == SlotState::Stopped {
-                self.slots[i].failed_starts = 0;
-                self.start_slot(i, true)?;
-            }
-        }
         self.check_children()?;
         events.append(&mut self.pending_events);
         Ok(())
