@@ -1,36 +1,66 @@
-//! Export of a designed controller: K (4×22, labelled), Q and R weights, X, the closed-loop
-//! poles and optionally an RMS table, as JSON, CSV, NumPy `.npy` or a MATLAB/Octave `.m` file.
+//! Export of a designed controller, complete enough to rebuild it elsewhere: the plant
+//! (A, B_u, B_ω, C, D_u, D_ω, labelled), the state-space weights Q_c, R_c, N_c that
+//! `lqr(A, B_u, Q_c, R_c, N_c)` takes, K (4×22), X, the closed-loop poles and the RMS table,
+//! as JSON, a MATLAB/Octave `.m` script or a NumPy `.npz` archive; CSV and `.npy` hold K alone.
 
 use crate::report::{mat_json, poles_json, weights_json};
 use faer::Mat;
 use hmas_model::config::N_OUT;
 use hmas_model::control::Weights;
-use hmas_model::model::{CONTROL_NAMES, OUTPUT_NAMES, STATE_NAMES};
+use hmas_model::model::{CONTROL_NAMES, DISTURBANCE_NAMES, OUTPUT_NAMES, STATE_NAMES};
 use serde_json::{json, Value};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum Format {
+    /// Everything, labelled: plant, weights, Q_c/R_c/N_c, K, X, poles, RMS.
     Json,
+    /// K alone, with state and control labels.
     Csv,
+    /// K alone, as a NumPy array.
     Npy,
+    /// Every array of the json format in one NumPy archive (numpy.load).
+    Npz,
+    /// A MATLAB/Octave script defining every array; lqr(A, Bu, Qc, Rc, Nc) returns its K.
     M,
 }
 
 impl Format {
+    /// Binary formats are written to a file only.
+    pub fn is_binary(self) -> bool {
+        matches!(self, Format::Npy | Format::Npz)
+    }
+
     pub fn extension(self) -> &'static str {
         match self {
             Format::Json => "json",
             Format::Csv => "csv",
             Format::Npy => "npy",
+            Format::Npz => "npz",
             Format::M => "m",
         }
     }
+}
+
+/// The open-loop plant ẋ = A x + B_u u + B_ω ω, y = C x + D_u u + D_ω ω.
+#[derive(Debug, Clone)]
+pub struct PlantData {
+    pub a: Mat<f64>,
+    pub b_u: Mat<f64>,
+    pub b_w: Mat<f64>,
+    pub c: Mat<f64>,
+    pub d_u: Mat<f64>,
+    pub d_w: Mat<f64>,
 }
 
 /// Everything exported about one LQR design.
 #[derive(Debug, Clone)]
 pub struct Design {
     pub weights: Weights,
+    pub plant: PlantData,
+    /// The state-space weights of the cost ∫ xᵀQ_c x + 2xᵀN_c u + uᵀR_c u dt.
+    pub q_c: Mat<f64>,
+    pub r_c: Mat<f64>,
+    pub n_c: Mat<f64>,
     pub k: Mat<f64>,
     pub x: Mat<f64>,
     pub poles: Vec<(f64, f64)>,
@@ -50,8 +80,21 @@ impl Design {
         outcome: &hmas_model::evaluator::Outcome,
     ) -> Result<Self, hmas_model::riccati::CareError> {
         let sol = ev.lqr(weights)?;
+        let (q_c, r_c, n_c) = ev.design.weighting(weights);
+        let p = &ev.plant;
         Ok(Design {
             weights: *weights,
+            plant: PlantData {
+                a: p.a.clone(),
+                b_u: p.b_u.clone(),
+                b_w: p.b_w.clone(),
+                c: p.c.clone(),
+                d_u: p.d_u.clone(),
+                d_w: p.d_w.clone(),
+            },
+            q_c,
+            r_c,
+            n_c,
             k: sol.k.clone(),
             x: sol.x.clone(),
             poles: sol.closed_loop_poles.clone(),
@@ -71,6 +114,7 @@ pub fn render(d: &Design, format: Format) -> Vec<u8> {
         }
         Format::Csv => csv(&d.k).into_bytes(),
         Format::Npy => npy(&d.k),
+        Format::Npz => npz(d),
         Format::M => matlab(d).into_bytes(),
     }
 }
@@ -85,6 +129,26 @@ pub fn json_doc(d: &Design) -> Value {
         "closed_loop_poles": poles_json(&d.poles),
         "care_residual": d.residual,
         "control_law": "u = -K x",
+        "plant": {
+            "equations": "dx/dt = A x + B_u u + B_w w,  y = C x + D_u u + D_w w",
+            "states": STATE_NAMES.to_vec(),
+            "controls": CONTROL_NAMES.to_vec(),
+            "disturbances": DISTURBANCE_NAMES.to_vec(),
+            "outputs": OUTPUT_NAMES.to_vec(),
+            "a": mat_json(&d.plant.a),
+            "b_u": mat_json(&d.plant.b_u),
+            "b_w": mat_json(&d.plant.b_w),
+            "c": mat_json(&d.plant.c),
+            "d_u": mat_json(&d.plant.d_u),
+            "d_w": mat_json(&d.plant.d_w),
+        },
+        "lqr": {
+            "cost": "J = integral of x' Q_c x + 2 x' N_c u + u' R_c u dt",
+            "rebuild": "K = lqr(A, B_u, Q_c, R_c, N_c)",
+            "q_c": mat_json(&d.q_c),
+            "r_c": mat_json(&d.r_c),
+            "n_c": mat_json(&d.n_c),
+        },
     });
     if let Some((rms, ratios, force)) = &d.rms {
         v["indices"] = json!(OUTPUT_NAMES.to_vec());
@@ -118,11 +182,30 @@ pub fn csv(k: &Mat<f64>) -> String {
 
 /// K as a NumPy .npy file (format 1.0, little-endian float64, C order).
 pub fn npy(k: &Mat<f64>) -> Vec<u8> {
-    let header = format!(
-        "{{'descr': '<f8', 'fortran_order': False, 'shape': ({}, {}), }}",
-        k.nrows(),
-        k.ncols()
-    );
+    let data: Vec<f64> = (0..k.nrows())
+        .flat_map(|i| (0..k.ncols()).map(move |j| k[(i, j)]))
+        .collect();
+    npy_array("<f8", &[k.nrows(), k.ncols()], &f64_bytes(&data))
+}
+
+fn f64_bytes(v: &[f64]) -> Vec<u8> {
+    v.iter().flat_map(|x| x.to_le_bytes()).collect()
+}
+
+/// A .npy file (format 1.0) of `shape` holding `data` already encoded as `descr` says.
+fn npy_array(descr: &str, shape: &[usize], data: &[u8]) -> Vec<u8> {
+    let dims = match shape {
+        [n] => format!("({n},)"),
+        _ => format!(
+            "({})",
+            shape
+                .iter()
+                .map(|n| n.to_string())
+                .collect::<Vec<_>>()
+                .join(", ")
+        ),
+    };
+    let header = format!("{{'descr': '{descr}', 'fortran_order': False, 'shape': {dims}, }}");
     // magic (6) + version (2) + header length (2) + header, padded with spaces and a newline
     // to a multiple of 64 bytes.
     let unpadded = 10 + header.len() + 1;
@@ -130,17 +213,87 @@ pub fn npy(k: &Mat<f64>) -> Vec<u8> {
     let mut h = header.into_bytes();
     h.extend(std::iter::repeat_n(b' ', pad));
     h.push(b'\n');
-    let mut out = Vec::with_capacity(10 + h.len() + 8 * k.nrows() * k.ncols());
+    let mut out = Vec::with_capacity(10 + h.len() + data.len());
     out.extend_from_slice(b"\x93NUMPY");
     out.extend_from_slice(&[1, 0]);
     out.extend_from_slice(&(h.len() as u16).to_le_bytes());
     out.extend_from_slice(&h);
-    for i in 0..k.nrows() {
-        for j in 0..k.ncols() {
-            out.extend_from_slice(&k[(i, j)].to_le_bytes());
-        }
-    }
+    out.extend_from_slice(data);
     out
+}
+
+/// Names as a NumPy unicode array (`<U n`: UTF-32LE code points, zero-padded).
+fn npy_names(names: &[&str]) -> Vec<u8> {
+    let width = names.iter().map(|n| n.chars().count()).max().unwrap_or(1);
+    let mut data = Vec::with_capacity(4 * width * names.len());
+    for n in names {
+        let mut k = 0;
+        for ch in n.chars() {
+            data.extend_from_slice(&(ch as u32).to_le_bytes());
+            k += 1;
+        }
+        data.extend(std::iter::repeat_n(0u8, 4 * (width - k)));
+    }
+    npy_array(&format!("<U{width}"), &[names.len()], &data)
+}
+
+/// Every array of the design in one NumPy `.npz` archive (`numpy.load` gives a dict): the
+/// plant, the weights, Q_c/R_c/N_c, K, X, the poles (complex) and the label arrays.
+pub fn npz(d: &Design) -> Vec<u8> {
+    use std::io::Write;
+    let mut entries: Vec<(&str, Vec<u8>)> = vec![
+        ("A", npy(&d.plant.a)),
+        ("B_u", npy(&d.plant.b_u)),
+        ("B_w", npy(&d.plant.b_w)),
+        ("C", npy(&d.plant.c)),
+        ("D_u", npy(&d.plant.d_u)),
+        ("D_w", npy(&d.plant.d_w)),
+        ("Q_c", npy(&d.q_c)),
+        ("R_c", npy(&d.r_c)),
+        ("N_c", npy(&d.n_c)),
+        ("K", npy(&d.k)),
+        ("X", npy(&d.x)),
+        (
+            "q",
+            npy_array("<f8", &[N_OUT], &f64_bytes(&d.weights[..N_OUT])),
+        ),
+        (
+            "r",
+            npy_array(
+                "<f8",
+                &[d.weights.len() - N_OUT],
+                &f64_bytes(&d.weights[N_OUT..]),
+            ),
+        ),
+        (
+            "poles",
+            npy_array(
+                "<c16",
+                &[d.poles.len()],
+                &f64_bytes(&d.poles.iter().flat_map(|p| [p.0, p.1]).collect::<Vec<_>>()),
+            ),
+        ),
+        ("states", npy_names(&STATE_NAMES)),
+        ("controls", npy_names(&CONTROL_NAMES)),
+        ("disturbances", npy_names(&DISTURBANCE_NAMES)),
+        ("outputs", npy_names(&OUTPUT_NAMES)),
+    ];
+    if let Some((rms, ratios, force)) = &d.rms {
+        entries.push(("rms", npy_array("<f8", &[N_OUT], &f64_bytes(rms))));
+        entries.push(("ratios", npy_array("<f8", &[N_OUT], &f64_bytes(ratios))));
+        entries.push(("force_rms", npy_array("<f8", &[4], &f64_bytes(force))));
+    }
+    let mut zip = zip::ZipWriter::new(std::io::Cursor::new(Vec::new()));
+    // Stored, with a fixed timestamp: the same design gives the same bytes.
+    let opts = zip::write::SimpleFileOptions::default()
+        .compression_method(zip::CompressionMethod::Stored)
+        .last_modified_time(zip::DateTime::default());
+    for (name, bytes) in entries {
+        zip.start_file(format!("{name}.npy"), opts)
+            .and_then(|()| zip.write_all(&bytes).map_err(Into::into))
+            .expect("writing to memory");
+    }
+    zip.finish().expect("writing to memory").into_inner()
 }
 
 fn m_matrix(name: &str, m: &Mat<f64>) -> String {
@@ -156,24 +309,47 @@ fn m_matrix(name: &str, m: &Mat<f64>) -> String {
     s
 }
 
-/// A MATLAB/Octave script defining K, Q, R, X and the poles.
+fn m_names(name: &str, names: &[&str]) -> String {
+    let quoted: Vec<String> = names.iter().map(|n| format!("'{n}'")).collect();
+    format!("{name} = {{{}}};\n", quoted.join(", "))
+}
+
+/// A MATLAB/Octave script of the whole design: `K2 = lqr(A, Bu, Qc, Rc, Nc)` in it returns K.
 pub fn matlab(d: &Design) -> String {
-    let mut s = String::from("% hmas LQR design: u = -K*x\n");
-    s.push_str(&format!("% states:   {}\n", STATE_NAMES.join(" ")));
-    s.push_str(&format!("% controls: {}\n", CONTROL_NAMES.join(" ")));
-    s.push_str(&format!(
-        "% outputs (Q order): {}\n",
-        OUTPUT_NAMES.join(" ")
-    ));
-    s.push_str(&m_matrix("K", &d.k));
+    let mut s = String::from(
+        "% hmas LQR design, u = -K*x, for the plant\n\
+         %   dx/dt = A x + Bu u + Bw w,   y = C x + Du u + Dw w\n\
+         % and the cost J = int(x'*Qc*x + 2*x'*Nc*u + u'*Rc*u) dt, where\n\
+         %   Qc = C'*Qy*C,  Rc = Du'*Qy*Du + Ry,  Nc = C'*Qy*Du  (Qy = diag(q), Ry = diag(r)).\n\
+         % Check: K2 = lqr(A, Bu, Qc, Rc, Nc); norm(K2 - K) / norm(K)\n",
+    );
+    s.push_str(&m_names("states", &STATE_NAMES));
+    s.push_str(&m_names("controls", &CONTROL_NAMES));
+    s.push_str(&m_names("disturbances", &DISTURBANCE_NAMES));
+    s.push_str(&m_names("outputs", &OUTPUT_NAMES));
+    for (name, m) in [
+        ("A", &d.plant.a),
+        ("Bu", &d.plant.b_u),
+        ("Bw", &d.plant.b_w),
+        ("C", &d.plant.c),
+        ("Du", &d.plant.d_u),
+        ("Dw", &d.plant.d_w),
+    ] {
+        s.push_str(&m_matrix(name, m));
+    }
     let list = |v: &[f64]| {
         v.iter()
             .map(|x| format!("{x:.17e}"))
             .collect::<Vec<_>>()
             .join(" ")
     };
-    s.push_str(&format!("Q = diag([{}]);\n", list(&d.weights[..N_OUT])));
-    s.push_str(&format!("R = diag([{}]);\n", list(&d.weights[N_OUT..])));
+    s.push_str(&format!("q = [{}];\n", list(&d.weights[..N_OUT])));
+    s.push_str(&format!("r = [{}];\n", list(&d.weights[N_OUT..])));
+    s.push_str("Qy = diag(q);\nRy = diag(r);\n");
+    s.push_str(&m_matrix("Qc", &d.q_c));
+    s.push_str(&m_matrix("Rc", &d.r_c));
+    s.push_str(&m_matrix("Nc", &d.n_c));
+    s.push_str(&m_matrix("K", &d.k));
     s.push_str(&m_matrix("X", &d.x));
     s.push_str("poles = [\n");
     for (re, im) in &d.poles {

@@ -50,7 +50,7 @@ enum Cmd {
         /// Default: the config's evaluator on the random road; the bump is always time domain.
         #[arg(long, value_enum)]
         evaluator: Option<Kind>,
-        /// A weights file {"q": [p_1..p_11], "r": [s_1..s_4]}, a run's best.json or a run directory.
+        /// A weights file {"q": [q_1..q_11], "r": [r_1..r_4]}, a run's best.json or a run directory.
         /// q weighs the outputs in the order zs_acc e1 e2 e3 e4 fd1 fd2 fd3 fd4 roll_acc pitch_acc;
         /// r the actuator forces F_u1..F_u4.
         #[arg(long)]
@@ -59,9 +59,9 @@ enum Cmd {
         #[arg(long)]
         json: bool,
     },
-    /// The LQR gain K (4×22), X and the closed-loop poles for a weights file.
+    /// The LQR design of a weights file: K (4×22), X, the poles, the plant and Q_c, R_c, N_c.
     Gain {
-        /// A weights file {"q": [p_1..p_11], "r": [s_1..s_4]}, a run's best.json or a run directory.
+        /// A weights file {"q": [q_1..q_11], "r": [r_1..r_4]}, a run's best.json or a run directory.
         /// q weighs the outputs in the order zs_acc e1 e2 e3 e4 fd1 fd2 fd3 fd4 roll_acc pitch_acc;
         /// r the actuator forces F_u1..F_u4.
         #[arg(long)]
@@ -73,7 +73,7 @@ enum Cmd {
         /// Output format.
         #[arg(long, value_enum, default_value = "json")]
         format: Format,
-        /// Output file [default: stdout; required for npy].
+        /// Output file [default: stdout; required for npy and npz].
         #[arg(long)]
         out: Option<PathBuf>,
     },
@@ -129,14 +129,15 @@ enum Cmd {
         #[arg(long)]
         out: Option<PathBuf>,
     },
-    /// Export the best design of a run: K (labelled), Q, R, X, poles and the RMS table.
+    /// Export the best design of a run: the plant (A, B_u, B_ω, C, D_u, D_ω), Q_c, R_c, N_c, K,
+    /// X, the poles and the RMS table, so that lqr(A, B_u, Q_c, R_c, N_c) rebuilds K.
     Export {
         /// Run directory or checkpoint file.
         run: PathBuf,
         /// Output format.
         #[arg(long, value_enum, default_value = "json")]
         format: Format,
-        /// Output file [default: stdout; required for npy].
+        /// Output file [default: stdout; required for npy and npz].
         #[arg(long)]
         out: Option<PathBuf>,
     },

@@ -142,6 +142,14 @@ pub fn figures_for(runs: &Runs, scenario: ScenarioKind) -> Vec<Figure> {
         };
         for (name, dt, y) in runs {
             let x: Vec<f64> = y.iter().map(|s| s[j]).collect();
+            // The legend gives each trace's RMS over the whole record, so that overlapping
+            // traces still compare at a glance.
+            let rms = (x.iter().map(|v| v * v).sum::<f64>() / x.len().max(1) as f64).sqrt();
+            let name = format!(
+                "{name}: RMS {} {}",
+                crate::report::num(rms),
+                OUTPUT_UNITS[j]
+            );
             let (k0, k1) = (
                 ((t0 / dt) as usize).min(x.len()),
                 ((t1 / dt) as usize + 1).min(x.len()),
@@ -157,7 +165,7 @@ pub fn figures_for(runs: &Runs, scenario: ScenarioKind) -> Vec<Figure> {
                 .filter(|(f, p)| **f >= 0.2 && **f <= 100.0 && **p > 0.0)
                 .map(|(a, b)| (*a, *b))
                 .collect();
-            psd.push((name.clone(), pts));
+            psd.push((name, pts));
         }
         figs.push(Figure {
             file_stem: format!("{}_{}_time", scenario.name(), OUTPUT_NAMES[j]),
@@ -234,7 +242,7 @@ pub fn convergence_figures(history: &[HistoryRow], passive_h: f64) -> Vec<Figure
 }
 
 const COLORS: [RGBColor; 4] = [
-    RGBColor(90, 90, 90),
+    RGBColor(0, 0, 0),
     RGBColor(31, 119, 180),
     RGBColor(255, 127, 14),
     RGBColor(214, 39, 40),
@@ -281,6 +289,26 @@ fn squared(unit: &str) -> String {
     } else {
         format!("{unit}²")
     }
+}
+
+/// Labelled ticks of a log axis over [lo, hi]: 1, 2 and 5 of every decade when the range
+/// spans at most four decades, else the decades alone; and the light grid lines at 1–9 of each.
+fn log_ticks(lo: f64, hi: f64) -> (Vec<f64>, Vec<f64>) {
+    let (k0, k1) = (lo.log10().floor() as i32, hi.log10().ceil() as i32);
+    let mantissas: &[f64] = if k1 - k0 <= 4 {
+        &[1.0, 2.0, 5.0]
+    } else {
+        &[1.0]
+    };
+    let inside = |v: &f64| *v >= lo * (1.0 - 1e-9) && *v <= hi * (1.0 + 1e-9);
+    let mut bold = Vec::new();
+    let mut light = Vec::new();
+    for k in k0..=k1 {
+        let decade = 10f64.powi(k);
+        bold.extend(mantissas.iter().map(|m| m * decade).filter(inside));
+        light.extend((1..10).map(|m| m as f64 * decade).filter(inside));
+    }
+    (bold, light)
 }
 
 /// Tick labels: powers of ten as 1e-3 on log axes, short decimals on linear ones.
@@ -348,6 +376,18 @@ where
                         PathElement::new(vec![(x, y), (x + 24, y)], color.stroke_width(3))
                     });
             }
+            // The baseline (first series) again on top, dashed: where the controllers'
+            // traces cover it, it still shows.
+            if let Some((_, pts)) = fig.series.first().filter(|_| fig.series.len() > 1) {
+                chart
+                    .draw_series(DashedLineSeries::new(
+                        pts.iter().copied(),
+                        6,
+                        4,
+                        COLORS[0].stroke_width(2),
+                    ))
+                    .map_err(|x| e(&x))?;
+            }
             chart
                 .configure_series_labels()
                 .label_font(("sans-serif", 18))
@@ -360,9 +400,22 @@ where
     }
     match fig.axes {
         Axes::Linear => body!(cb.build_cartesian_2d(x0..x1, y0..y1).map_err(|x| e(&x))?),
-        Axes::LogLog => body!(cb
-            .build_cartesian_2d((x0..x1).log_scale(), (y0..y1).log_scale())
-            .map_err(|x| e(&x))?),
+        Axes::LogLog => {
+            let (xb, xl) = log_ticks(x0, x1);
+            let (yb, yl) = log_ticks(y0, y1);
+            body!(cb
+                .build_cartesian_2d(
+                    (x0..x1)
+                        .log_scale()
+                        .with_key_points(xb)
+                        .with_light_points(xl),
+                    (y0..y1)
+                        .log_scale()
+                        .with_key_points(yb)
+                        .with_light_points(yl),
+                )
+                .map_err(|x| e(&x))?)
+        }
     }
     root.present().map_err(|x| e(&x))?;
     Ok(())
@@ -423,6 +476,16 @@ mod tests {
     }
 
     #[test]
+    fn log_axes_label_every_decade() {
+        let (bold, light) = log_ticks(0.2, 100.0);
+        assert_eq!(bold, vec![0.2, 0.5, 1.0, 2.0, 5.0, 10.0, 20.0, 50.0, 100.0]);
+        assert_eq!(light.len(), 8 + 9 + 9 + 1);
+        let (bold, _) = log_ticks(3e-9, 2e-2);
+        let want: Vec<f64> = (-8..=-2).map(|k| 10f64.powi(k)).collect();
+        assert_eq!(bold, want);
+    }
+
+    #[test]
     fn files_are_valid_with_one_line_per_controller() {
         let dir = std::env::temp_dir().join(format!("hmas-plot-test-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
@@ -432,15 +495,22 @@ mod tests {
             let (svg, png) = write_figure(&dir, fig).unwrap();
             let text = std::fs::read_to_string(&svg).unwrap();
             assert!(text.starts_with("<svg") && text.trim_end().ends_with("</svg>"));
-            // Each controller: its line and its legend mark, in its colour.
-            for c in &COLORS[..2] {
+            // Each controller: its line and its legend mark, in its colour; the baseline
+            // (first) also dashed on top, many short strokes.
+            for (i, c) in COLORS[..2].iter().enumerate() {
                 let stroke = format!("stroke=\"#{:02X}{:02X}{:02X}\"", c.0, c.1, c.2);
                 let n = text
                     .split("<polyline")
                     .filter(|p| p.split('>').next().unwrap_or("").contains(&stroke))
                     .count();
-                assert_eq!(n, 2, "{stroke} in {}", svg.display());
+                if i == 0 {
+                    assert!(n > 10, "{n} strokes of {stroke} in {}", svg.display());
+                } else {
+                    assert_eq!(n, 2, "{stroke} in {}", svg.display());
+                }
             }
+            // The legend gives the RMS of each record.
+            assert!(text.contains("passive: RMS "), "legend without RMS");
             let other = format!(
                 "stroke=\"#{:02X}{:02X}{:02X}\"",
                 COLORS[2].0, COLORS[2].1, COLORS[2].2

@@ -199,7 +199,10 @@ pub struct RunSummary<'a> {
     pub dir: &'a std::path::Path,
     pub tables: &'a [String],
     pub figures: &'a [std::path::PathBuf],
-    pub design: &'a crate::export::Design,
+    /// The best design's gain, or `None` when it could not be rebuilt (then `failures` says why).
+    pub design: Option<&'a crate::export::Design>,
+    /// What failed after the search (a comparison, a figure, the design): each one line.
+    pub failures: &'a [String],
     pub state: &'a crate::evaluated::RunState,
     pub config_toml: &'a str,
     pub backend: &'a str,
@@ -224,8 +227,12 @@ pub fn explain(ratios: &[f64; N_OUT], c: &[f64; N_OUT]) -> Vec<String> {
     let better = list(&|j| ratios[j] < 0.995);
     let worse = list(&|j| ratios[j] > 1.005);
     let capped: Vec<String> = (0..N_OUT)
-        .filter(|&j| ratios[j] >= c[j] * (1.0 - 5e-3))
+        .filter(|&j| ratios[j] >= c[j] * (1.0 - 5e-3) && ratios[j] <= c[j] * (1.0 + 5e-3))
         .map(|j| format!("{} ({:.3} of its cap {})", names[j], ratios[j], c[j]))
+        .collect();
+    let violated: Vec<String> = (0..N_OUT)
+        .filter(|&j| ratios[j] > c[j] * (1.0 + 5e-3))
+        .map(|j| format!("{} ({:.3} > its cap {})", names[j], ratios[j], c[j]))
         .collect();
     let none = || "none".to_string();
     let mut out = vec![
@@ -254,6 +261,12 @@ pub fn explain(ratios: &[f64; N_OUT], c: &[f64; N_OUT]) -> Vec<String> {
             }
         ),
     ];
+    if !violated.is_empty() {
+        out.push(format!(
+            "beyond their caps (violated: the design is infeasible): {}",
+            violated.join(", ")
+        ));
+    }
     if ratios[0] > 1.0 {
         out.push(
             "this design spends ride comfort (zs_acc) to gain elsewhere: to put comfort first, \
@@ -290,6 +303,18 @@ pub fn run_report(r: &RunSummary) -> String {
             if o.feasible { "feasible" } else { "infeasible" },
             r.passive_h
         ));
+    }
+    if !r.failures.is_empty() {
+        md.push_str(
+            "## What failed\n\nThe search finished and its best design is in `best.json`; \
+             these steps after it did not complete:\n\n",
+        );
+        for f in r.failures {
+            md.push_str(&format!("- {f}\n"));
+        }
+        md.push('\n');
+    }
+    if let Some(o) = best {
         md.push_str("## What the design does\n\n");
         for l in explain(&o.ratios, &r.caps) {
             md.push_str(&format!("- {l}\n"));
@@ -308,20 +333,25 @@ pub fn run_report(r: &RunSummary) -> String {
         let name = f.file_stem().and_then(|x| x.to_str()).unwrap_or("figure");
         md.push_str(&format!("![{name}]({})\n\n", rel.display()));
     }
-    md.push_str("## Best weights\n\n| output | p |\n|---|---|\n");
-    for (j, n) in OUTPUT_NAMES.iter().enumerate() {
-        md.push_str(&format!("| {n} | {:.4e} |\n", r.design.weights[j]));
+    if let Some(w) = r.state.best_weights() {
+        md.push_str("## Best weights\n\n| output | q |\n|---|---|\n");
+        for (j, n) in OUTPUT_NAMES.iter().enumerate() {
+            md.push_str(&format!("| {n} | {:.4e} |\n", w[j]));
+        }
+        md.push_str("\n| control | r |\n|---|---|\n");
+        for (i, n) in CONTROL_NAMES.iter().enumerate() {
+            md.push_str(&format!("| {n} | {:.4e} |\n", w[N_OUT + i]));
+        }
     }
-    md.push_str("\n| control | s |\n|---|---|\n");
-    for (i, n) in CONTROL_NAMES.iter().enumerate() {
-        md.push_str(&format!("| {n} | {:.4e} |\n", r.design.weights[N_OUT + i]));
+    if let Some(d) = r.design {
+        md.push_str(&format!(
+            "\n## Gain K (u = −K x), CARE residual {:.2e}\n\n```text\n",
+            d.residual
+        ));
+        md.push_str(&gain_table(&d.k));
+        md.push_str("```\n");
     }
-    md.push_str(&format!(
-        "\n## Gain K (u = −K x), CARE residual {:.2e}\n\n```text\n",
-        r.design.residual
-    ));
-    md.push_str(&gain_table(&r.design.k));
-    md.push_str("```\n\n## Configuration\n\n```toml\n");
+    md.push_str("\n## Configuration\n\n```toml\n");
     md.push_str(r.config_toml);
     md.push_str("```\n");
     md
@@ -354,6 +384,17 @@ mod tests {
         let calm = explain(&[0.9; N_OUT], &[1.2; N_OUT]);
         assert_eq!(calm[1], "worse than passive: none");
         assert_eq!(calm.len(), 3);
+        let mut over = [0.9; N_OUT];
+        over[0] = 3.167;
+        let lines = explain(&over, &[1.2; N_OUT]);
+        assert_eq!(
+            lines[2],
+            "on or within 0.5 % of their caps (the active constraints): none"
+        );
+        assert!(
+            lines[3].contains("violated") && lines[3].contains("zs_acc (3.167 > its cap 1.2)"),
+            "{lines:?}"
+        );
     }
 
     #[test]

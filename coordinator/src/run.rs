@@ -86,29 +86,38 @@ pub fn best_design(state: &RunState, ev: &Evaluator) -> Result<Design> {
     Design::solve(ev, &w, &o).map_err(|e| anyhow!("the best weights no longer solve: {e}"))
 }
 
-fn best_json(state: &RunState, d: &Design) -> serde_json::Value {
+/// best.json: the best individual's outcome and weights, and its gain K. When K cannot be
+/// rebuilt the file is still written, with `k: null` and the reason, so a failure after the
+/// search never loses the search's result.
+fn best_json(state: &RunState, d: Result<Design>) -> serde_json::Value {
     let o = state.best.as_ref().expect("best").1;
+    let w = state.best_weights().expect("best");
     let named = |v: &[f64; N_OUT]| -> serde_json::Map<String, serde_json::Value> {
         (0..N_OUT)
             .map(|j| (OUTPUT_NAMES[j].to_string(), json!(v[j])))
             .collect()
     };
-    json!({
+    let mut v = json!({
         "h": o.h,
         "fitness": o.fitness,
         "feasible": o.feasible,
         "violation": o.violation,
-        "weights": report::weights_json(&d.weights),
+        "weights": report::weights_json(&w),
         "rms": named(&o.rms),
         "ratios": named(&o.ratios),
         "force_rms": o.force_rms.to_vec(),
-        "k": report::mat_json(&d.k),
+        "k": null,
         "states": hmas_model::model::STATE_NAMES.to_vec(),
         "controls": hmas_model::model::CONTROL_NAMES.to_vec(),
         "generation": state.generation,
         "evaluations": state.evaluations,
         "seed": state.settings.ga.seed,
-    })
+    });
+    match d {
+        Ok(d) => v["k"] = report::mat_json(&d.k),
+        Err(e) => v["k_error"] = json!(format!("{e:#}")),
+    }
+    v
 }
 
 fn history_csv(state: &RunState) -> String {
@@ -128,8 +137,8 @@ pub fn persist(dir: &Path, ck: &Checkpoint, ev: &Evaluator) -> Result<()> {
     checkpoint::write_atomic(&dir.join(HISTORY), history_csv(&ck.state).as_bytes())
         .context("writing history")?;
     if ck.state.best.is_some() {
-        let d = best_design(&ck.state, ev)?;
-        let mut text = serde_json::to_string_pretty(&best_json(&ck.state, &d))?;
+        let d = best_design(&ck.state, ev);
+        let mut text = serde_json::to_string_pretty(&best_json(&ck.state, d))?;
         text.push('\n');
         checkpoint::write_atomic(&dir.join(BEST), text.as_bytes()).context("writing best.json")?;
     }
@@ -282,10 +291,15 @@ fn generations(
         let row = ck.state.history.last().expect("row");
         let rate = (ck.state.evaluations - evals_at_start) as f64
             / started.elapsed().as_secs_f64().max(1e-9);
+        // The mean is over the feasible individuals; with none it does not exist.
+        let mean = if row.mean_h.is_finite() {
+            format!("{:.3}", row.mean_h)
+        } else {
+            "n/a".into()
+        };
         let msg = format!(
-            "best H {:.4}  mean H {:.3}  feasible {:.0}%  {} evals  {:.0} evals/s",
+            "best H {:.4}  mean H {mean}  feasible {:.0}%  {} evals  {:.0} evals/s",
             row.best_h,
-            row.mean_h,
             100.0 * row.feasible_fraction,
             row.evaluations,
             rate

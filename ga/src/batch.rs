@@ -3,10 +3,10 @@
 //! workers over NATS), results are returned by index, so a run is a pure function of
 //! (config, seed).
 
-/// Number of weights the GA tunes: 11 output weights p_1..p_11, 4 input weights s_1..s_4.
+/// Number of weights the GA tunes: 11 output weights q_1..q_11, 4 input weights r_1..r_4.
 pub const N_WEIGHTS: usize = 15;
 
-/// One GA candidate's weights (p_1..p_11, s_1..s_4).
+/// One GA candidate's weights (q_1..q_11, r_1..r_4).
 pub type WeightSet = [f64; N_WEIGHTS];
 
 /// What the GA needs of an outcome; the rest (RMS, ratios, forces) travels with it untouched

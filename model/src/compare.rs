@@ -47,10 +47,19 @@ pub fn gains(
             ControllerKind::Skyhook,
             skyhook_gain(plant, cfg.control.c_sky),
         ),
-        (ControllerKind::LqrBryson, ev.lqr(bryson)?.k),
+        (
+            ControllerKind::LqrBryson,
+            ev.lqr(bryson)
+                .map_err(|e| EvalError::of(ControllerKind::LqrBryson.title())(e.into()))?
+                .k,
+        ),
     ];
     if let Some(w) = weights {
-        out.push((ControllerKind::LqrWeights, ev.lqr(w)?.k));
+        let k = ev
+            .lqr(w)
+            .map_err(|e| EvalError::of(ControllerKind::LqrWeights.title())(e.into()))?
+            .k;
+        out.push((ControllerKind::LqrWeights, k));
     }
     Ok(out)
 }
@@ -66,12 +75,8 @@ pub fn compare(
     let excited = excited(&ev.passive);
     let mut columns = Vec::new();
     for (k, gain) in gains(cfg, &ev.plant, &bryson, weights, &ev)? {
-        let poles = crate::closed_loop::ClosedLoop::new(&ev.plant, &gain).poles()?;
-        let max_re = poles.iter().map(|p| p.0).fold(f64::NEG_INFINITY, f64::max);
-        if max_re >= 0.0 {
-            return Err(EvalError::Unstable(max_re));
-        }
-        let mut rms = ev.rms_for_gain(&gain)?;
+        let named = EvalError::of(k.title());
+        let mut rms = stable_rms(&ev, &gain).map_err(named)?;
         for j in 0..N_OUT {
             if !excited[j] {
                 rms.y[j] = 0.0;
@@ -98,6 +103,15 @@ pub fn compare(
         columns,
         bryson,
     })
+}
+
+fn stable_rms(ev: &Evaluator, gain: &Mat<f64>) -> Result<Rms, EvalError> {
+    let poles = crate::closed_loop::ClosedLoop::new(&ev.plant, gain).poles()?;
+    let max_re = poles.iter().map(|p| p.0).fold(f64::NEG_INFINITY, f64::max);
+    if max_re >= 0.0 {
+        return Err(EvalError::Unstable(max_re));
+    }
+    Ok(ev.rms_for_gain(gain)?)
 }
 
 /// Indices the scenario does not excite: the roll of the symmetric bump (Table 4 prints 0).

@@ -7,7 +7,7 @@ use crate::model::{Plant, N_U, N_X};
 use crate::riccati::{care_with, CareError, CareOptions, CareSolution};
 use faer::Mat;
 
-/// The 15 LQR weights: p_1..p_11 on the outputs y, then s_1..s_4 on the controls.
+/// The 15 LQR weights: q_1..q_11 on the outputs y, then r_1..r_4 on the controls.
 pub type Weights = [f64; N_WEIGHTS];
 
 /// A realistic optimum for tests and profiling: the default GA's seed-1 result of session 2
@@ -87,7 +87,8 @@ impl LqrDesign {
         }
     }
 
-    /// Q_c = Cᵀ Q C, R_c = D_uᵀ Q D_u + R, N_c = Cᵀ Q D_u for Q = diag(p), R = diag(s).
+    /// Q_c = Cᵀ Q C, R_c = D_uᵀ Q D_u + R, N_c = Cᵀ Q D_u for Q = diag(q), R = diag(r) (the
+    /// weights' `q` and `r` parts).
     pub fn weighting(&self, w: &Weights) -> (Mat<f64>, Mat<f64>, Mat<f64>) {
         let p = &w[..N_OUT];
         let s = &w[N_OUT..];
@@ -120,7 +121,7 @@ impl LqrDesign {
     }
 }
 
-/// Bryson's rule (docs/model.md §8): p_j = 1/y_ref,j², s_i = 1/u_ref², scaled so the smallest weight is 1.
+/// Bryson's rule (docs/model.md §8): q_j = 1/y_ref,j², r_i = 1/u_ref², scaled so the smallest weight is 1.
 pub fn bryson_weights(y_ref: &[f64; N_OUT], u_ref: f64) -> Weights {
     let mut w = [0.0; N_WEIGHTS];
     for j in 0..N_OUT {

@@ -94,6 +94,21 @@ pub enum EvalError {
     Response(#[from] LinalgError),
     #[error("the closed loop is unstable (max Re of its poles {0:.3e}): no stationary RMS exists")]
     Unstable(f64),
+    /// A failure of one compared controller, named, so that a report says which design failed.
+    #[error("{controller}: {source}")]
+    Controller {
+        controller: &'static str,
+        source: Box<EvalError>,
+    },
+}
+
+impl EvalError {
+    pub fn of(controller: &'static str) -> impl FnOnce(EvalError) -> EvalError {
+        move |e| EvalError::Controller {
+            controller,
+            source: Box::new(e),
+        }
+    }
 }
 
 /// The RMS calculator behind an evaluator.

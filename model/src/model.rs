@@ -45,6 +45,11 @@ pub const STATE_NAMES: [&str; N_X] = [
 ];
 /// Names of the controls.
 pub const CONTROL_NAMES: [&str; N_U] = ["F_u1", "F_u2", "F_u3", "F_u4"];
+/// Names of the disturbance inputs ω (the columns of B_ω and D_ω): the road heights q_i under
+/// the tyres, then the harmonic UMF residual force of each motor.
+pub const DISTURBANCE_NAMES: [&str; N_W] = [
+    "road_q1", "road_q2", "road_q3", "road_q4", "F_h1", "F_h2", "F_h3", "F_h4",
+];
 
 /// Index of the DOF of rotor+wheel i (0-based corner) and of stator i.
 pub const fn dof_t(i: usize) -> usize {

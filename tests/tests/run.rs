@@ -323,3 +323,42 @@ fn default_runs_reproduce_the_golden_best_json() {
         }
     }
 }
+
+/// A failure after the search (here the Bryson design of an implausible car that the user
+/// insisted on) never loses the search: best.json, history.csv and report.md are written, the
+/// report says what failed and names the implausible parameter, and the exit code is 1.
+#[test]
+fn a_failure_after_the_search_keeps_its_result_and_says_what_failed() {
+    let dir = temp_dir("after-search");
+    let cfg = dir.join("long.toml");
+    std::fs::write(
+        &cfg,
+        "[vehicle]\nl_f = 1200.0\n[ga]\npopulation = 6\ngenerations = 3\n",
+    )
+    .unwrap();
+    let run = dir.join("run");
+    let o = hmas(&[
+        "run",
+        "--allow-implausible",
+        "--workers",
+        "0",
+        "--config",
+        cfg.to_str().unwrap(),
+        "--out",
+        run.to_str().unwrap(),
+    ]);
+    let err = stderr(&o);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(err.contains("the search finished"), "{err}");
+    let best: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(run.join("best.json")).unwrap()).unwrap();
+    assert!(best["h"].as_f64().unwrap().is_finite());
+    assert_eq!(best["weights"]["q"].as_array().unwrap().len(), 11);
+    let history = std::fs::read_to_string(run.join("history.csv")).unwrap();
+    assert_eq!(history.lines().count(), 4, "{history}");
+    let md = std::fs::read_to_string(run.join("report.md")).unwrap();
+    assert!(md.contains("## What failed"), "{md}");
+    assert!(md.contains("LQR without GA: Riccati"), "{md}");
+    assert!(md.contains("`vehicle.l_f` = 1200 m"), "{md}");
+    assert!(md.contains("## Best weights"), "{md}");
+}

@@ -42,8 +42,11 @@ pub fn emit(design: &Design, format: Format, out: Option<PathBuf>) -> Result<()>
             eprintln!("wrote {}", p.display());
         }
         None => {
-            if format == Format::Npy {
-                bail!("the npy format is binary: give --out FILE.npy");
+            if format.is_binary() {
+                bail!(
+                    "the {0} format is binary: give --out FILE.{0}",
+                    format.extension()
+                );
             }
             use std::io::Write;
             std::io::stdout().write_all(&bytes)?;

@@ -146,44 +146,101 @@ fn session(cfg: Config, dir: &Path, mut ck: Checkpoint, exec: &ExecOptions) -> R
             for l in report::explain(&o.ratios, &cfg.fitness.c) {
                 eprintln!("  {l}");
             }
-            let c = compare(
-                &cfg,
-                cfg.evaluator.scenario,
-                cfg.evaluator.kind,
-                Some(&best),
-            )
-            .map_err(|e| anyhow!("{e}"))?;
-            let table = report::comparison_table_titled(&c, "LQR (GA)");
-            println!("{table}");
-            let bump = compare(&cfg, ScenarioKind::Bump, EvaluatorKind::Time, Some(&best))
-                .map_err(|e| anyhow!("{e}"))?;
-            let bump_table = report::comparison_table_titled(&bump, "LQR (GA)");
-            let scenarios = [ScenarioKind::Random, ScenarioKind::Bump];
-            let extra = ("LQR (GA)".to_string(), best);
-            let figs = super::plot::make_plots(
-                &cfg,
-                &scenarios,
-                Some(&extra),
-                &ck.state.history,
-                &dir.join("plots"),
-            )?;
-            let design = run::best_design(&ck.state, &evaluator)?;
-            let md = report::run_report(&report::RunSummary {
-                dir,
-                tables: &[table, bump_table],
-                figures: &figs,
-                design: &design,
-                state: &ck.state,
-                config_toml: &ck.config_toml,
-                backend: &backend_name,
-                passive_h: cfg.fitness.w.iter().sum(),
-                caps: cfg.fitness.c,
-            });
-            checkpoint::write_atomic(&dir.join("report.md"), md.as_bytes())?;
+            let failures = finish(&cfg, dir, &ck, &evaluator, &backend_name, &best)?;
             println!("results in {} (report.md, plots/)", dir.display());
+            if !failures.is_empty() {
+                bail!(
+                    "the search finished and best.json, history.csv and report.md are written, \
+                     but steps after it failed (listed in report.md):\n  {}",
+                    failures.join("\n  ")
+                );
+            }
         }
     }
     Ok(())
+}
+
+/// The tables, figures and `report.md` of a finished search. A step that fails (a
+/// comparison whose Bryson or Skyhook design does not solve, a figure) does not stop the
+/// others: it becomes a line of the returned list and of the report's "What failed" section,
+/// with the implausible config values that may explain it. Only failing to write the report
+/// itself is an error.
+fn finish(
+    cfg: &Config,
+    dir: &Path,
+    ck: &Checkpoint,
+    evaluator: &Evaluator,
+    backend_name: &str,
+    best: &hmas_model::control::Weights,
+) -> Result<Vec<String>> {
+    let mut failures = Vec::new();
+    let mut note = |what: &str, e: String| failures.push(format!("{what}: {e}"));
+    let mut tables = Vec::new();
+    let mut compared = 0;
+    for (scenario, kind) in [
+        (cfg.evaluator.scenario, cfg.evaluator.kind),
+        (ScenarioKind::Bump, EvaluatorKind::Time),
+    ] {
+        match compare(cfg, scenario, kind, Some(best)) {
+            Ok(c) => {
+                let table = report::comparison_table_titled(&c, "LQR (GA)");
+                if compared == 0 {
+                    println!("{table}");
+                }
+                compared += 1;
+                tables.push(table);
+            }
+            Err(e) => note(
+                &format!("the {} comparison ({})", scenario.name(), kind.name()),
+                e.to_string(),
+            ),
+        }
+    }
+    let scenarios = [ScenarioKind::Random, ScenarioKind::Bump];
+    let extra = ("LQR (GA)".to_string(), *best);
+    let figs = match super::plot::make_plots(
+        cfg,
+        &scenarios,
+        Some(&extra),
+        &ck.state.history,
+        &dir.join("plots"),
+    ) {
+        Ok(f) => f,
+        Err(e) => {
+            note("the figures", format!("{e:#}"));
+            Vec::new()
+        }
+    };
+    let design = match run::best_design(&ck.state, evaluator) {
+        Ok(d) => Some(d),
+        Err(e) => {
+            note("the best design's gain", format!("{e:#}"));
+            None
+        }
+    };
+    if !failures.is_empty() {
+        let odd = cfg.implausible();
+        if !odd.is_empty() {
+            failures.push(format!(
+                "possible cause, values outside a passenger car's plausible range: {}",
+                odd.join("; ")
+            ));
+        }
+    }
+    let md = report::run_report(&report::RunSummary {
+        dir,
+        tables: &tables,
+        figures: &figs,
+        design: design.as_ref(),
+        failures: &failures,
+        state: &ck.state,
+        config_toml: &ck.config_toml,
+        backend: backend_name,
+        passive_h: cfg.fitness.w.iter().sum(),
+        caps: cfg.fitness.c,
+    });
+    checkpoint::write_atomic(&dir.join("report.md"), md.as_bytes())?;
+    Ok(failures)
 }
 
 /// `runs/seed-<seed>-<unix time>`.
