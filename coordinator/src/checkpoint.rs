@@ -111,25 +111,36 @@ pub fn read(path: &Path) -> Result<Checkpoint, CheckpointError> {
     decode(&bytes, path)
 }
 
-/// Writes `bytes` to `path` atomically: a crash leaves the old file or the new one.
+/// Writes `bytes` to `path` atomically: a crash leaves the old file or the new one. The temp
+/// file's name is unique to this process and call, so two writers never share one; it is
+/// removed when the write fails (e.g. a full disk). The directory is fsynced so the rename
+/// itself is durable; a file system that cannot sync directories (EINVAL) is accepted.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
-    let tmp = path.with_extension("tmp");
-    {
+    static SEQ: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+    let n = SEQ.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    let name = path
+        .file_name()
+        .map(|f| f.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let tmp = path.with_file_name(format!(".{name}.{}.{n}.tmp", std::process::id()));
+    let written = (|| {
         let mut f = std::fs::File::create(&tmp)?;
         f.write_all(bytes)?;
         f.sync_all()?;
+        std::fs::rename(&tmp, path)
+    })();
+    if let Err(e) = written {
+        let _ = std::fs::remove_file(&tmp);
+        return Err(e);
     }
-    std::fs::rename(&tmp, path)?;
-    if let Some(dir) = path.parent() {
-        if let Ok(d) = std::fs::File::open(if dir.as_os_str().is_empty() {
-            Path::new(".")
-        } else {
-            dir
-        }) {
-            let _ = d.sync_all();
-        }
+    let dir = match path.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d,
+        _ => Path::new("."),
+    };
+    match std::fs::File::open(dir).and_then(|d| d.sync_all()) {
+        Err(e) if e.kind() != std::io::ErrorKind::InvalidInput => Err(e),
+        _ => Ok(()),
     }
-    Ok(())
 }
 
 pub fn write(path: &Path, c: &Checkpoint) -> std::io::Result<()> {

@@ -12,6 +12,7 @@ pub mod commands;
 pub mod config;
 pub mod evaluated;
 pub mod export;
+pub mod lock;
 pub mod plot;
 pub mod report;
 pub mod run;

@@ -95,12 +95,20 @@ impl GaConfig {
     }
 
     /// Checks every field; the message names the field, the value and the allowed range.
+    /// The population is bounded so that one generation is one batch the wire can index (u32)
+    /// and memory can hold.
     pub fn validate(&self) -> Result<(), GaConfigError> {
         let g = self;
         let err = |m: String| Err(GaConfigError(m));
         if g.population < 2 {
             return err(format!(
                 "config field `ga.population` = {}: must be at least 2",
+                g.population
+            ));
+        }
+        if g.population > MAX_POPULATION {
+            return err(format!(
+                "config field `ga.population` = {}: must be at most {MAX_POPULATION}",
                 g.population
             ));
         }
@@ -158,6 +166,9 @@ fn unit_interval(name: &str, v: f64) -> Result<(), GaConfigError> {
     }
 }
 
+/// The largest population accepted.
+pub const MAX_POPULATION: usize = 1_000_000;
+
 /// Search settings: the `[ga]` section as configured, plus what follows from it and from the
 /// weight box of `[fitness]`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -189,10 +200,16 @@ impl GaSettings {
         }
     }
 
-    /// More (or fewer) generations, with the budget that goes with them.
-    pub fn set_generations(&mut self, generations: usize) {
-        self.ga.generations = generations;
-        self.budget = (self.ga.population * generations) as u64;
+    /// More (or fewer) generations, with the budget that goes with them; refused with the
+    /// reason when the `[ga]` section would not validate with them (e.g. 0, or a budget that
+    /// overflows).
+    pub fn set_generations(&mut self, generations: usize) -> Result<(), GaConfigError> {
+        let mut ga = self.ga.clone();
+        ga.generations = generations;
+        ga.validate()?;
+        self.ga = ga;
+        self.budget = (self.ga.population as u64) * generations as u64;
+        Ok(())
     }
 
     pub(crate) fn max_gene(&self) -> u64 {

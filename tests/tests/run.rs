@@ -158,7 +158,17 @@ fn killed_coordinator_resumes_to_the_same_result() {
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
     let m = std::fs::read_to_string(out).unwrap();
-    assert!(m.contains("K = [") && m.contains("Q = diag(") && m.contains("R = diag("));
+    for block in [
+        "A = [",
+        "Bu = [",
+        "Qc = [",
+        "Rc = [",
+        "Nc = [",
+        "K = [",
+        "Qy = diag(q);",
+    ] {
+        assert!(m.contains(block), "{block} missing from the .m export");
+    }
 }
 
 #[test]
@@ -226,11 +236,21 @@ fn damaged_checkpoints_are_refused_and_left_alone() {
 
 #[test]
 fn ctrl_c_keeps_the_last_generation_and_resumes_identically() {
-    let base = temp_dir("ctrlc");
+    interrupted_run_resumes_identically("ctrlc", "-INT");
+}
+
+/// systemd, Kubernetes, `docker stop` and `timeout` stop with SIGTERM: the same clean path.
+#[test]
+fn sigterm_keeps_the_last_generation_and_resumes_identically() {
+    interrupted_run_resumes_identically("sigterm", "-TERM");
+}
+
+fn interrupted_run_resumes_identically(tag: &str, signal: &str) {
+    let base = temp_dir(tag);
     let reference = run_to(&base.join("ref"), "0", &MEDIUM);
     let dir = base.join("int");
     let mut child = spawn_run(&dir, "2");
-    signal_after(&child, &dir, 4, "-INT");
+    signal_after(&child, &dir, 4, signal);
     let status = child.wait().unwrap();
     assert_eq!(status.code(), Some(130), "interrupted runs exit with 130");
     // No worker process of this run is left behind.
@@ -361,4 +381,39 @@ fn a_failure_after_the_search_keeps_its_result_and_says_what_failed() {
     assert!(md.contains("LQR without GA: Riccati"), "{md}");
     assert!(md.contains("`vehicle.l_f` = 1200 m"), "{md}");
     assert!(md.contains("## Best weights"), "{md}");
+}
+
+/// Two writers never share a run directory: a second `resume` while one runs is refused with
+/// the holder's pid, and the checkpoint the first one writes stays whole.
+#[test]
+fn a_second_resume_is_refused_while_a_run_holds_the_directory() {
+    let base = temp_dir("lock");
+    let dir = base.join("run");
+    let mut child = spawn_run(&dir, "0");
+    let t0 = Instant::now();
+    while generations_done(&dir) < 2 && t0.elapsed() < Duration::from_secs(60) {
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    let o = hmas(&["resume", dir.to_str().unwrap(), "--workers", "0"]);
+    let err = stderr(&o);
+    let still_running = child.try_wait().unwrap().is_none();
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    if still_running {
+        assert!(
+            err.contains(&format!("in use by pid {}", child.id())),
+            "{err}"
+        );
+    }
+    let o = hmas(&["run", "--out", dir.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(child.wait().unwrap().success());
+    // The run finished on its own, its checkpoint whole: a resume now reads it.
+    let o = hmas(&["resume", dir.to_str().unwrap(), "--workers", "0"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let left: Vec<_> = std::fs::read_dir(&dir)
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .filter(|e| e.file_name().to_string_lossy().ends_with(".tmp"))
+        .collect();
+    assert!(left.is_empty(), "temp files left: {left:?}");
 }

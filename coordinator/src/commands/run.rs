@@ -13,9 +13,12 @@ use crate::backend::{self, ExecOptions};
 use crate::checkpoint::{self, Checkpoint};
 use crate::config::RunConfig;
 use crate::evaluated::RunState;
+use crate::lock::RunLock;
 use crate::{report, run};
 
-/// A flag that Ctrl-C sets (a second Ctrl-C aborts at once).
+/// A flag that Ctrl-C, SIGTERM or SIGHUP sets (a second one aborts at once). The run then
+/// ends after the last complete generation, shuts its workers down, removes their shared
+/// memory, prints the resume command and exits with 130.
 fn interrupt_flag() -> std::sync::Arc<std::sync::atomic::AtomicBool> {
     let flag = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
     let f = flag.clone();
@@ -32,6 +35,7 @@ fn interrupt_flag() -> std::sync::Arc<std::sync::atomic::AtomicBool> {
 
 /// A new run in `dir` (which must not hold one).
 pub fn start(cfg: RunConfig, dir: &Path, exec: &ExecOptions) -> Result<()> {
+    let lock = RunLock::acquire(dir)?;
     if dir.join(run::CHECKPOINT).exists() {
         bail!(
             "{} already holds a run: continue it with `hmas resume {}` or choose another --out",
@@ -53,17 +57,28 @@ pub fn start(cfg: RunConfig, dir: &Path, exec: &ExecOptions) -> Result<()> {
         model_hash: cfg.model.model_hash(),
         state,
     };
-    session(cfg.model, dir, ck, exec)
+    session(cfg.model, dir, ck, exec, lock)
 }
 
 /// Continues (or extends to `generations`) the run in `dir`, bit for bit.
 pub fn resume(dir: &Path, generations: Option<usize>, exec: &ExecOptions) -> Result<()> {
-    let (mut ck, cfg) = run::load(dir)?;
-    let dir = if dir.is_dir() {
+    let run_dir = if dir.is_dir() {
         dir.to_path_buf()
     } else {
-        dir.parent().map(Path::to_path_buf).unwrap_or_default()
+        match dir.parent() {
+            Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
+            _ => std::path::PathBuf::from("."),
+        }
     };
+    if !run_dir.is_dir() {
+        bail!(
+            "{} is not a run directory: give the --out directory of an `hmas run`",
+            dir.display()
+        );
+    }
+    let lock = RunLock::acquire(&run_dir)?;
+    let (mut ck, cfg) = run::load(dir)?;
+    let dir = run_dir;
     if let Some(g) = generations {
         if g < ck.state.history.len() {
             bail!(
@@ -71,7 +86,10 @@ pub fn resume(dir: &Path, generations: Option<usize>, exec: &ExecOptions) -> Res
                 ck.state.history.len()
             );
         }
-        ck.state.settings.set_generations(g);
+        ck.state
+            .settings
+            .set_generations(g)
+            .map_err(|e| anyhow!("--generations {g}: {e}"))?;
     }
     if !dir.join(run::CONFIG).exists() {
         std::fs::write(dir.join(run::CONFIG), &ck.config_toml)?;
@@ -82,10 +100,17 @@ pub fn resume(dir: &Path, generations: Option<usize>, exec: &ExecOptions) -> Res
         ck.state.history.len(),
         ck.state.evaluations
     );
-    session(cfg, &dir, ck, exec)
+    session(cfg, &dir, ck, exec, lock)
 }
 
-fn session(cfg: Config, dir: &Path, mut ck: Checkpoint, exec: &ExecOptions) -> Result<()> {
+/// One session of a run; `_lock` (this process's hold on the directory) lives until it ends.
+fn session(
+    cfg: Config,
+    dir: &Path,
+    mut ck: Checkpoint,
+    exec: &ExecOptions,
+    _lock: RunLock,
+) -> Result<()> {
     let interrupt = interrupt_flag();
     let evaluator = std::sync::Arc::new(Evaluator::from_config(&cfg).map_err(|e| anyhow!("{e}"))?);
     let run_cfg = RunConfig::from_toml_str(&ck.config_toml)?;
@@ -123,6 +148,8 @@ fn session(cfg: Config, dir: &Path, mut ck: Checkpoint, exec: &ExecOptions) -> R
             std::process::exit(130);
         }
         run::End::Finished => {
+            // Also when a finished run is resumed: best.json always matches the checkpoint.
+            run::persist(dir, &ck, &evaluator)?;
             let best = ck.state.best_weights().expect("finished run has a best");
             let o = ck.state.best.as_ref().expect("best").1 .0;
             eprintln!(
