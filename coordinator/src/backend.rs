@@ -14,9 +14,30 @@ use hmas_transport::inproc::InProcessLink;
 use hmas_transport::ipc::{IpcConfig, IpcLink, WorkerCommand};
 use hmas_transport::link::{Doorbell, Link};
 use hmas_transport::nats::{NatsAuth, NatsLink, RemoteConfig};
+use hmas_transport::wire::{from_wire, to_wire};
 
 use crate::config::RunConfig;
-use crate::scheduler::{new_run_id, Scheduler, SchedulerConfig};
+use crate::scheduler::{new_run_id, Checker, Scheduler, SchedulerConfig, VerifyPolicy};
+
+/// The run's own evaluator as the judge of workers' results.
+struct EvaluatorChecker(Arc<Evaluator>);
+
+impl Checker for EvaluatorChecker {
+    fn consistent(&self, o: &hmas_proto::Outcome) -> Result<(), String> {
+        use hmas_proto::status;
+        if ![status::OK, status::CARE_FAILED, status::RESPONSE_FAILED].contains(&o.status) {
+            return Err(format!("status {} is not an evaluator's", o.status));
+        }
+        let mut back = from_wire(o);
+        // from_wire keeps a failure's fitness only for known codes: compare the wire value.
+        back.fitness = o.fitness;
+        self.0.consistent(&back)
+    }
+
+    fn evaluate(&self, weights: &[f64; hmas_proto::N_WEIGHTS]) -> hmas_proto::Outcome {
+        to_wire(&self.0.evaluate(weights))
+    }
+}
 
 /// Remote workers: where they join and how this coordinator authenticates.
 #[derive(Debug, Clone)]
@@ -34,6 +55,8 @@ pub struct ExecOptions {
     pub workers: Option<usize>,
     pub eval_timeout: Duration,
     pub nats: Option<NatsOptions>,
+    /// Which results of worker processes the coordinator re-evaluates.
+    pub verify: VerifyPolicy,
 }
 
 impl Default for ExecOptions {
@@ -42,6 +65,7 @@ impl Default for ExecOptions {
             workers: None,
             eval_timeout: Duration::from_secs(30),
             nats: None,
+            verify: VerifyPolicy::default(),
         }
     }
 }
@@ -68,8 +92,12 @@ pub fn scheduler(
     let mut links: Vec<Box<dyn Link>> = Vec::new();
     if workers == 0 && exec.nats.is_none() {
         links.push(Box::new(
-            InProcessLink::new(evaluator, default_workers(), Arc::clone(&doorbell))
-                .map_err(|e| anyhow!("{e}"))?,
+            InProcessLink::new(
+                Arc::clone(&evaluator),
+                default_workers(),
+                Arc::clone(&doorbell),
+            )
+            .map_err(|e| anyhow!("{e}"))?,
         ));
     }
     if workers > 0 {
@@ -105,5 +133,6 @@ pub fn scheduler(
     };
     let mut s = Scheduler::new(links, doorbell, run_id, sched_cfg).map_err(|e| anyhow!("{e}"))?;
     s.set_interrupt_flag(interrupt);
+    s.set_checker(Arc::new(EvaluatorChecker(evaluator)), exec.verify);
     Ok(s)
 }

@@ -5,12 +5,13 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Duration;
 
-use anyhow::{anyhow, Result};
+use anyhow::{anyhow, bail, Result};
 use clap::{Parser, Subcommand};
 use hmas_coordinator::backend::{ExecOptions, NatsOptions};
 use hmas_coordinator::commands;
 use hmas_coordinator::config::{default_text, RunConfig};
 use hmas_coordinator::export::Format;
+use hmas_coordinator::scheduler::VerifyPolicy;
 use hmas_model::config::{EvaluatorKind, ScenarioKind};
 use hmas_transport::nats::NatsAuth;
 
@@ -202,6 +203,9 @@ struct WorkerArgs {
     /// Stop answering (hang) after this many evaluations (tests of the hung-worker handling only).
     #[arg(long, hide = true)]
     hang_after: Option<u64>,
+    /// Answer wrongly: forge or garbage (tests of the coordinator's checks only).
+    #[arg(long, hide = true)]
+    lie: Option<hmas_worker::Lie>,
 }
 
 /// How a process authenticates to the NATS server. Secrets come from the environment (never the
@@ -280,6 +284,10 @@ struct Exec {
     /// Seconds without a heartbeat after which a remote worker is lost.
     #[arg(long, default_value_t = 3.0, requires = "nats")]
     heartbeat_timeout: f64,
+    /// Share (0–1) of the results of worker processes that the coordinator re-evaluates at
+    /// random to catch wrong ones, besides every would-be best and each worker's first 20.
+    #[arg(long, default_value_t = 0.03)]
+    verify_share: f64,
     #[command(flatten)]
     auth: NatsArgs,
 }
@@ -301,10 +309,20 @@ impl Exec {
             }),
             None => None,
         };
+        if !(0.0..=1.0).contains(&self.verify_share) {
+            bail!(
+                "--verify-share must be a share in [0, 1], got {}",
+                self.verify_share
+            );
+        }
         Ok(ExecOptions {
             workers: self.workers,
             eval_timeout: secs(self.eval_timeout, "eval-timeout")?,
             nats,
+            verify: VerifyPolicy {
+                share: self.verify_share,
+                ..VerifyPolicy::default()
+            },
         })
     }
 }
@@ -480,6 +498,7 @@ fn worker(w: WorkerArgs) -> ExitCode {
             config,
             protocol_version: w.protocol_version.unwrap_or(hmas_proto::PROTOCOL_VERSION),
             hang_after: w.hang_after,
+            lie: w.lie,
             auth: w.auth.auth(),
         };
         return match hmas_worker::remote::run(opts) {
@@ -500,5 +519,6 @@ fn worker(w: WorkerArgs) -> ExitCode {
         worker_id: w.worker_id,
         protocol_version: w.protocol_version,
         hang_after: w.hang_after,
+        lie: w.lie,
     })
 }

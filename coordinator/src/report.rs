@@ -203,6 +203,8 @@ pub struct RunSummary<'a> {
     pub design: Option<&'a crate::export::Design>,
     /// What failed after the search (a comparison, a figure, the design): each one line.
     pub failures: &'a [String],
+    /// What was checked of the workers' results and what was caught, one line each.
+    pub integrity: &'a [String],
     pub state: &'a crate::evaluated::RunState,
     pub config_toml: &'a str,
     pub backend: &'a str,
@@ -317,6 +319,13 @@ pub fn run_report(r: &RunSummary) -> String {
     if let Some(o) = best {
         md.push_str("## What the design does\n\n");
         for l in explain(&o.ratios, &r.caps) {
+            md.push_str(&format!("- {l}\n"));
+        }
+        md.push('\n');
+    }
+    if !r.integrity.is_empty() {
+        md.push_str("## Integrity\n\n");
+        for l in r.integrity {
             md.push_str(&format!("- {l}\n"));
         }
         md.push('\n');

@@ -9,7 +9,7 @@
 //! a candidate whose evaluation lost its worker `max_attempts` times is reported as
 //! `status::WORKER_LOST` (`Outcome::failed(ResponseFailed)` for the GA).
 
-use std::collections::{BTreeMap, VecDeque};
+use std::collections::{BTreeMap, BTreeSet, VecDeque};
 use std::sync::atomic::{AtomicBool, AtomicU32, AtomicUsize, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -20,10 +20,41 @@ use hmas_transport::link::{Doorbell, Link, LinkError, LinkEvent, LinkStats};
 use hmas_transport::wire::from_wire;
 
 use crate::evaluated::Evaluated;
+use rand::{RngExt, SeedableRng};
 
 /// Upper bound of one blocking wait: how soon an interrupt (Ctrl-C) or a link's own deadline
 /// (a child process to check) is seen.
 const TICK: Duration = Duration::from_millis(10);
+
+/// What the coordinator knows about a correct result, to check the results of workers outside
+/// its process: `consistent` is cheap and runs on every answer; `evaluate` is the coordinator's
+/// own evaluation, bit-identical to an honest worker's, for the results it re-checks.
+pub trait Checker: Send + Sync {
+    fn consistent(&self, o: &Outcome) -> Result<(), String>;
+    fn evaluate(&self, weights: &[f64; N_WEIGHTS]) -> Outcome;
+}
+
+/// Which results of out-of-process workers the coordinator re-evaluates: every one that would
+/// become the best so far, the first `first` of every worker, and a random `share` of the rest
+/// (drawn from a stream seeded by the run id, which no worker knows in advance).
+#[derive(Debug, Clone, Copy)]
+pub struct VerifyPolicy {
+    pub first: u32,
+    pub share: f64,
+}
+
+impl Default for VerifyPolicy {
+    fn default() -> Self {
+        Self {
+            first: 20,
+            share: 0.03,
+        }
+    }
+}
+
+/// Malformed, inconsistent, wrong-id or duplicate answers a worker may send before it is
+/// evicted.
+const MAX_STRIKES: u32 = 3;
 
 /// Scheduling rules.
 #[derive(Debug, Clone)]
@@ -79,6 +110,14 @@ pub struct SchedulerStats {
     pub redispatched: u64,
     /// Candidates given up with `status::WORKER_LOST`.
     pub lost_candidates: u64,
+    /// Answers refused on arrival as inconsistent (ratios, H or fitness not following from
+    /// the RMS values, non-finite values).
+    pub malformed_answers: u64,
+    /// Workers evicted for repeated bad answers (strikes).
+    pub strike_evictions: u64,
+    /// Results the coordinator re-evaluated, and those that differed from the worker's.
+    pub verified: u64,
+    pub mismatches: u64,
 }
 
 /// A worker as the scheduler sees it.
@@ -91,6 +130,7 @@ struct Worker {
     in_flight: Vec<(u32, Instant)>,
     /// Last answer, or when the worker went from idle to busy.
     progress_at: Instant,
+    strikes: u32,
 }
 
 struct Batch {
@@ -100,6 +140,8 @@ struct Batch {
     queue: VecDeque<u32>,
     attempts: Vec<u32>,
     remaining: usize,
+    /// (link, worker) of each accepted result.
+    producer: Vec<Option<(usize, u32)>>,
 }
 
 impl Batch {
@@ -196,6 +238,25 @@ pub struct Scheduler {
     /// match a candidate of this one.
     batch_seq: u32,
     shut_down: bool,
+    checker: Option<Arc<dyn Checker>>,
+    policy: VerifyPolicy,
+    /// The sampling stream of [`VerifyPolicy::share`].
+    sample: rand_chacha::ChaCha8Rng,
+    /// The lowest fitness accepted so far (every result that would go below it is verified).
+    best_so_far: f64,
+    /// Results re-evaluated per (link, worker).
+    checked: BTreeMap<(usize, u32), u32>,
+    /// Workers caught with a wrong result: refused for the rest of the run.
+    banned: BTreeSet<(usize, u32)>,
+    /// One line per integrity event (bad answers, evictions, mismatches), for the report.
+    events_log: Vec<String>,
+    /// The coordinator's own results of checked candidates: (batch, index, outcome).
+    #[allow(clippy::type_complexity)]
+    checks: (
+        std::sync::mpsc::Sender<(u32, usize, Outcome)>,
+        std::sync::mpsc::Receiver<(u32, usize, Outcome)>,
+    ),
+    checks_pending: usize,
 }
 
 impl Scheduler {
@@ -226,11 +287,66 @@ impl Scheduler {
             idle_since: None,
             batch_seq: 0,
             shut_down: false,
+            checker: None,
+            policy: VerifyPolicy::default(),
+            sample: rand_chacha::ChaCha8Rng::seed_from_u64(run_id),
+            best_so_far: f64::INFINITY,
+            checked: BTreeMap::new(),
+            banned: BTreeSet::new(),
+            events_log: Vec::new(),
+            checks: std::sync::mpsc::channel(),
+            checks_pending: 0,
         })
     }
 
     pub fn run_id(&self) -> u64 {
         self.run_id
+    }
+
+    /// Check the results of every worker outside this process: each answer on arrival
+    /// ([`Checker::consistent`]) and the ones `policy` names by re-evaluation. A worker whose
+    /// result differs is evicted and refused for the rest of the run, and all its results of
+    /// the batch are replaced by the coordinator's own.
+    pub fn set_checker(&mut self, checker: Arc<dyn Checker>, policy: VerifyPolicy) {
+        self.checker = Some(checker);
+        self.policy = policy;
+    }
+
+    /// The integrity events so far (bad answers, evictions, wrong results), one line each.
+    pub fn integrity_log(&self) -> &[String] {
+        &self.events_log
+    }
+
+    /// Whether results from this link come from outside the process.
+    fn untrusted(&self, link: usize) -> bool {
+        self.links[link].kind() != "in-process"
+    }
+
+    fn log(&mut self, line: String) {
+        eprintln!("hmas: {line}");
+        self.events_log.push(line);
+    }
+
+    /// One more bad answer of a worker; at [`MAX_STRIKES`] it is evicted (its link restarts
+    /// or forgets it) and its unanswered candidates go to others.
+    fn strike(&mut self, link: usize, worker: u32, why: &str, batch: Option<&mut Batch>) {
+        let Some(k) = self.find(link, worker) else {
+            return;
+        };
+        self.workers[k].strikes += 1;
+        if self.workers[k].strikes < MAX_STRIKES {
+            return;
+        }
+        let w = self.workers.remove(k);
+        self.stats.strike_evictions += 1;
+        self.log(format!(
+            "{} worker {worker} evicted after {MAX_STRIKES} bad answers (last: {why})",
+            self.links[link].kind()
+        ));
+        if let Some(b) = batch {
+            b.give_back(&w, self.cfg.max_attempts, self.run_id, &mut self.stats);
+        }
+        let _ = self.links[link].evict(worker, why);
     }
 
     pub fn stats(&self) -> SchedulerStats {
@@ -351,6 +467,9 @@ impl Scheduler {
                 capacity,
                 running,
             } => {
+                if self.banned.contains(&(link, worker)) {
+                    return;
+                }
                 let w = Worker {
                     link,
                     id: worker,
@@ -358,6 +477,7 @@ impl Scheduler {
                     running: running.clamp(1, capacity.max(1)),
                     in_flight: Vec::new(),
                     progress_at: now,
+                    strikes: 0,
                 };
                 match self.find(link, worker) {
                     Some(k) => {
@@ -403,17 +523,200 @@ impl Scheduler {
                     self.stats.ignored_answers += 1;
                     return;
                 };
-                if sent.is_some() && b.accept(self.run_id, outcome) {
-                    self.completed.fetch_add(1, Ordering::Relaxed);
-                    *self.answered_by.entry((link, worker)).or_default() += 1;
+                let current = outcome.run_id == self.run_id && outcome.generation == b.generation;
+                let verdict = if sent.is_none() {
+                    // Left over from an abandoned batch (honest), or an answer to a candidate
+                    // this worker was never given (not).
+                    if current {
+                        Err("an answer to a candidate it was not given".to_string())
+                    } else {
+                        Ok(false)
+                    }
+                } else if !current {
+                    Err("an answer with a wrong run or batch id".to_string())
+                } else if self.untrusted(link) {
+                    match self.checker.as_ref().map(|c| c.consistent(&outcome)) {
+                        Some(Err(e)) => {
+                            self.stats.malformed_answers += 1;
+                            Err(format!("an inconsistent result: {e}"))
+                        }
+                        _ => Ok(true),
+                    }
                 } else {
-                    self.stats.ignored_answers += 1;
-                    let idx = outcome.index as usize;
-                    if sent.is_some() && idx < b.results.len() && b.results[idx].is_none() {
-                        b.queue.push_front(outcome.index);
+                    Ok(true)
+                };
+                let idx = outcome.index as usize;
+                match verdict {
+                    Ok(true) if b.accept(self.run_id, outcome) => {
+                        b.producer[idx] = Some((link, worker));
+                        if self.untrusted(link) {
+                            self.maybe_check(b, idx, (link, worker));
+                        }
+                        self.completed.fetch_add(1, Ordering::Relaxed);
+                        *self.answered_by.entry((link, worker)).or_default() += 1;
+                    }
+                    Ok(_) => self.stats.ignored_answers += 1,
+                    Err(why) => {
+                        self.stats.ignored_answers += 1;
+                        // The candidate it held goes again, and the bad answer counts as an
+                        // attempt, so a candidate no worker answers properly ends as lost.
+                        if sent.is_some() && idx < b.results.len() && b.results[idx].is_none() {
+                            b.attempts[idx] += 1;
+                            if b.attempts[idx] >= self.cfg.max_attempts {
+                                b.results[idx] = Some(Outcome::worker_lost(
+                                    self.run_id,
+                                    b.generation,
+                                    idx as u32,
+                                ));
+                                b.remaining -= 1;
+                                self.stats.lost_candidates += 1;
+                            } else {
+                                b.queue.push_front(idx as u32);
+                                self.stats.redispatched += 1;
+                            }
+                        }
+                        self.strike(link, worker, &why, Some(b));
                     }
                 }
             }
+        }
+    }
+
+    /// Re-evaluates the results [`VerifyPolicy`] names, in candidate order, and replaces every
+    /// result of a worker caught with a wrong one. Results are equal bit for bit whoever
+    /// computed them honestly, so this never changes a run's course.
+    fn verify(&mut self, b: &mut Batch) -> Result<(), SchedulerError> {
+        let Some(checker) = self.checker.clone() else {
+            return Ok(());
+        };
+        let mut mine: Vec<(usize, Outcome)> = Vec::with_capacity(self.checks_pending);
+        while self.checks_pending > 0 {
+            let got = self
+                .checks
+                .1
+                .recv()
+                .map_err(|_| SchedulerError::Invalid("the verification pool stopped".into()))?;
+            self.checks_pending -= 1;
+            if got.0 == b.generation {
+                mine.push((got.1, got.2));
+            }
+        }
+        // Candidate order, so that what is logged does not depend on timing.
+        mine.sort_by_key(|m| m.0);
+        self.stats.verified += mine.len() as u64;
+        for (i, mine) in &mine {
+            let theirs = b.results[*i].expect("complete batch");
+            // A worker caught earlier in this batch has had all its results replaced.
+            if let Some(key) = b.producer[*i] {
+                if !same_result(mine, &theirs) {
+                    self.stats.mismatches += 1;
+                    self.catch(key, b, &*checker, *i, &theirs, mine)?;
+                }
+            }
+        }
+        for o in b.results.iter().flatten() {
+            if o.fitness < self.best_so_far {
+                self.best_so_far = o.fitness;
+            }
+        }
+        Ok(())
+    }
+
+    /// On arrival of an accepted result of an out-of-process worker: re-evaluate it in the
+    /// background if [`VerifyPolicy`] names it, while the workers go on with the batch.
+    fn maybe_check(&mut self, b: &Batch, i: usize, key: (usize, u32)) {
+        let Some(checker) = self.checker.clone() else {
+            return;
+        };
+        let o = b.results[i].expect("accepted");
+        let seen = self.checked.entry(key).or_default();
+        let draw = self.sample.random::<f64>();
+        // Failures too are checked in the first and sampled results: a worker must not be
+        // able to sink good candidates either.
+        let must = (o.status == hmas_proto::status::OK && o.fitness < self.best_so_far)
+            || *seen < self.policy.first
+            || draw < self.policy.share;
+        if !must {
+            return;
+        }
+        *seen += 1;
+        if o.fitness < self.best_so_far {
+            // Later arrivals of this batch are checked against it (which ones depends on
+            // timing; the results never do).
+            self.best_so_far = o.fitness;
+        }
+        let (run_id, generation, weights) = (self.run_id, b.generation, b.weights[i]);
+        let tx = self.checks.0.clone();
+        self.checks_pending += 1;
+        rayon::spawn(move || {
+            let mut mine = checker.evaluate(&weights);
+            mine.run_id = run_id;
+            mine.generation = generation;
+            mine.index = i as u32;
+            mine.worker_id = COORDINATOR_ID;
+            let _ = tx.send((generation, i, mine));
+        });
+    }
+
+    /// The coordinator's own result for candidate `i` of `b`, with the batch's identity.
+    fn own(&self, checker: &dyn Checker, b: &Batch, i: usize) -> Outcome {
+        own_result(checker, self.run_id, b, i)
+    }
+
+    /// A worker's result differed from the coordinator's: evict and refuse it, and replace all
+    /// its results of this batch (every one is suspect) by the coordinator's.
+    fn catch(
+        &mut self,
+        key: (usize, u32),
+        b: &mut Batch,
+        checker: &dyn Checker,
+        i: usize,
+        theirs: &Outcome,
+        mine: &Outcome,
+    ) -> Result<(), SchedulerError> {
+        let (link, worker) = key;
+        let kind = self.links[link].kind();
+        self.banned.insert(key);
+        if let Some(k) = self.find(link, worker) {
+            self.workers.remove(k);
+        }
+        let mut replaced = 0;
+        for j in 0..b.results.len() {
+            if b.producer[j] == Some(key) {
+                b.results[j] = Some(self.own(checker, b, j));
+                b.producer[j] = None;
+                replaced += 1;
+            }
+        }
+        self.log(format!(
+            "{kind} worker {worker} returned a wrong result (candidate {i}: fitness {} where the \
+             coordinator computes {}): evicted and refused for the rest of the run; its {replaced} \
+             result(s) of this batch re-evaluated by the coordinator",
+            theirs.fitness, mine.fitness
+        ));
+        self.links[link].ban(
+            worker,
+            "returned a result that differs from the coordinator's",
+        )?;
+        Ok(())
+    }
+
+    /// When every local worker was refused and no remote link can bring new ones, the
+    /// coordinator evaluates what is left itself rather than wait for ever.
+    fn evaluate_left_over(&mut self, b: &mut Batch) {
+        let Some(checker) = self.checker.clone() else {
+            return;
+        };
+        if !self.workers.is_empty()
+            || self.banned.is_empty()
+            || self.links.iter().any(|l| l.kind() == "remote")
+        {
+            return;
+        }
+        while let Some(c) = b.next_candidate(self.run_id) {
+            let i = c.index as usize;
+            b.results[i] = Some(self.own(&*checker, b, i));
+            b.remaining -= 1;
         }
     }
 
@@ -512,6 +815,10 @@ impl Scheduler {
                 return Ok(());
             }
             self.dispatch(b)?;
+            self.evaluate_left_over(b);
+            if b.remaining == 0 {
+                return Ok(());
+            }
             self.idle_hint();
             self.doorbell.wait(self.next_timeout());
         }
@@ -546,8 +853,10 @@ impl Scheduler {
             queue: (0..n).collect(),
             attempts: vec![0; weights.len()],
             remaining: weights.len(),
+            producer: vec![None; weights.len()],
         };
         self.run_batch(&mut b)?;
+        self.verify(&mut b)?;
         Ok(b.results
             .into_iter()
             .map(|o| {
@@ -557,6 +866,33 @@ impl Scheduler {
             })
             .collect())
     }
+}
+
+/// `worker_id` of a result the coordinator computed itself.
+const COORDINATOR_ID: u32 = u32::MAX - 1;
+
+/// The coordinator's own result for candidate `i` of `b`, with the batch's identity.
+fn own_result(checker: &dyn Checker, run_id: u64, b: &Batch, i: usize) -> Outcome {
+    let mut o = checker.evaluate(&b.weights[i]);
+    o.run_id = run_id;
+    o.generation = b.generation;
+    o.index = i as u32;
+    o.worker_id = COORDINATOR_ID;
+    o
+}
+
+/// Equal bit for bit in everything the GA uses (NaN-safe).
+fn same_result(a: &Outcome, b: &Outcome) -> bool {
+    let bits = |o: &Outcome| -> Vec<u64> {
+        o.rms
+            .iter()
+            .chain(&o.ratios)
+            .chain(&o.force_rms)
+            .chain([&o.h, &o.violation, &o.fitness])
+            .map(|x| x.to_bits())
+            .collect()
+    };
+    a.status == b.status && a.feasible == b.feasible && bits(a) == bits(b)
 }
 
 impl BatchEvaluator<Evaluated> for Scheduler {

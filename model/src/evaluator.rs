@@ -240,6 +240,52 @@ impl Evaluator {
         }
     }
 
+    /// Whether `o` could have come from this evaluator: a success's ratios, H, violation,
+    /// feasibility and fitness must be exactly (bit for bit) what [`Evaluator::score`] makes of
+    /// its own RMS values, which must be finite and non-negative; a failure must carry the
+    /// failure's fixed values. It needs no evaluation, so every result from outside the process
+    /// is checked; whether the RMS values themselves are right takes a re-evaluation.
+    pub fn consistent(&self, o: &Outcome) -> Result<(), String> {
+        if o.status != Status::Ok {
+            let f = Outcome::failed(o.status);
+            return if o.fitness.to_bits() == f.fitness.to_bits() && !o.feasible {
+                Ok(())
+            } else {
+                Err(format!(
+                    "a failed outcome ({:?}) with fitness {} (expected {})",
+                    o.status, o.fitness, f.fitness
+                ))
+            };
+        }
+        if let Some(v) = o
+            .rms
+            .iter()
+            .chain(&o.force_rms)
+            .find(|v| !(v.is_finite() && **v >= 0.0))
+        {
+            return Err(format!("an RMS value {v} (RMS values are finite and >= 0)"));
+        }
+        let want = self.score(&Rms {
+            y: o.rms,
+            u: o.force_rms,
+        });
+        let same = |a: f64, b: f64| a.to_bits() == b.to_bits();
+        let ratios = o.ratios.iter().zip(&want.ratios).all(|(a, b)| same(*a, *b));
+        if !ratios
+            || !same(o.h, want.h)
+            || !same(o.violation, want.violation)
+            || o.feasible != want.feasible
+            || !same(o.fitness, want.fitness)
+        {
+            return Err(format!(
+                "ratios, H, violation or fitness do not follow from its RMS values \
+                 (fitness {} where its RMS values give {})",
+                o.fitness, want.fitness
+            ));
+        }
+        Ok(())
+    }
+
     /// Ratios, H, constraints and the penalised fitness of an RMS result.
     pub fn score(&self, rms: &Rms) -> Outcome {
         let f = &self.fitness;

@@ -417,3 +417,55 @@ fn a_second_resume_is_refused_while_a_run_holds_the_directory() {
         .collect();
     assert!(left.is_empty(), "temp files left: {left:?}");
 }
+
+/// A `hmas worker` wrapper that answers wrongly (`--lie MODE`) when it is worker slot `slot`.
+fn lying_worker(base: &Path, slot: u32, mode: &str) -> std::path::PathBuf {
+    use std::os::unix::fs::PermissionsExt;
+    let script = base.join(format!("hmas-worker-{mode}"));
+    std::fs::write(
+        &script,
+        format!(
+            "#!/bin/sh\nif [ \"$HMAS_IPC_WORKER_ID\" = {slot} ]; then\n  \
+             exec '{}' \"$@\" --lie {mode}\nfi\nexec '{}' \"$@\"\n",
+            bin("hmas").display(),
+            bin("hmas").display()
+        ),
+    )
+    .unwrap();
+    std::fs::set_permissions(&script, std::fs::Permissions::from_mode(0o755)).unwrap();
+    script
+}
+
+/// Results are verified, not trusted: a worker that forges plausible results (caught by the
+/// coordinator's re-evaluation) or sends inconsistent ones (caught on arrival) is evicted,
+/// the run ends with the in-process result bit for bit, and the report says what happened.
+#[test]
+fn lying_workers_are_caught_and_change_nothing() {
+    let base = temp_dir("liars");
+    let reference = run_to(&base.join("ref"), "0", &MEDIUM);
+    for (mode, said) in [
+        ("forge", "returned a wrong result"),
+        ("garbage", "evicted after 3 bad answers"),
+    ] {
+        let dir = base.join(mode);
+        let o = Command::new(bin("hmas"))
+            .args(["run", "--out", dir.to_str().unwrap(), "--workers", "2"])
+            .args(MEDIUM)
+            .env("HMAS_WORKER_BIN", lying_worker(&base, 1, mode))
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(o.status.success(), "{mode}: {err}");
+        assert!(err.contains(said), "{mode}: {err}");
+        assert_eq!(
+            std::fs::read_to_string(dir.join("best.json")).unwrap(),
+            reference,
+            "{mode}: the lies changed the result"
+        );
+        let md = std::fs::read_to_string(dir.join("report.md")).unwrap();
+        assert!(
+            md.contains("## Integrity") && md.contains(said),
+            "{mode}: {md}"
+        );
+    }
+}

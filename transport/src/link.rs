@@ -69,6 +69,11 @@ pub trait Link {
     /// candidates were already taken back; late answers from it are dropped (they are no longer
     /// in flight), the candidates are evaluated again elsewhere.
     fn evict(&mut self, worker: u32, reason: &str) -> Result<(), LinkError>;
+    /// Evict a worker caught with a wrong result and do not replace it: a local slot stays
+    /// stopped; a remote worker is dropped (the scheduler ignores its id from then on).
+    fn ban(&mut self, worker: u32, reason: &str) -> Result<(), LinkError> {
+        self.evict(worker, reason)
+    }
     /// Forget work sent before an abandoned batch (its answers would be stale anyway).
     fn cancel_all(&mut self) {}
     /// When this link next needs a [`Link::poll`] without being rung (startup deadlines).

@@ -28,6 +28,50 @@ pub fn load_config(path: &Path) -> Result<Config, String> {
         .map_err(|e| format!("{}: {e}", path.display()))
 }
 
+/// `--lie MODE` (tests of the coordinator's checks only): how a buggy or hostile worker answers.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Lie {
+    /// A plausible wrong result: RMS values scaled by 0.9 and scored consistently, so only a
+    /// re-evaluation can tell.
+    Forge,
+    /// An inconsistent result: fitness −1 whatever the RMS values say.
+    Garbage,
+}
+
+impl std::str::FromStr for Lie {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "forge" => Ok(Lie::Forge),
+            "garbage" => Ok(Lie::Garbage),
+            _ => Err(format!("--lie {s}: expected forge or garbage")),
+        }
+    }
+}
+
+/// The evaluation of `w`, falsified as `lie` says.
+pub(crate) fn evaluate_as_asked(
+    ev: &hmas_model::evaluator::Evaluator,
+    w: &[f64; hmas_proto::N_WEIGHTS],
+    lie: Option<Lie>,
+) -> hmas_model::evaluator::Outcome {
+    let honest = ev.evaluate(w);
+    match lie {
+        None => honest,
+        Some(Lie::Forge) if honest.status == hmas_model::evaluator::Status::Ok => {
+            ev.score(&hmas_model::closed_loop::Rms {
+                y: honest.rms.map(|v| 0.9 * v),
+                u: honest.force_rms,
+            })
+        }
+        Some(Lie::Forge) => honest,
+        Some(Lie::Garbage) => hmas_model::evaluator::Outcome {
+            fitness: -1.0,
+            ..honest
+        },
+    }
+}
+
 /// `--hang-after N`: block forever once N evaluations are done (the process stays alive and, for
 /// a remote worker, keeps heartbeating: only the evaluation timeout can catch it). Tests only.
 pub(crate) fn hang_if_asked(hang_after: Option<u64>, done: u64) {

@@ -72,6 +72,8 @@ pub struct LocalOptions {
     pub protocol_version: Option<u32>,
     /// Stop answering after this many evaluations (tests of the hung-worker handling only).
     pub hang_after: Option<u64>,
+    /// Answer wrongly (tests of the coordinator's checks only).
+    pub lie: Option<crate::Lie>,
 }
 
 /// Serves one coordinator until it says stop, disappears, or the process gets SIGINT/SIGTERM.
@@ -137,7 +139,7 @@ pub fn serve(opts: LocalOptions) -> ExitCode {
     match run_worker(&prefix, worker_id, hello, |c| {
         crate::hang_if_asked(opts.hang_after, done);
         done += 1;
-        to_wire(&evaluator.evaluate(&c.weights))
+        to_wire(&crate::evaluate_as_asked(&evaluator, &c.weights, opts.lie))
     }) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {

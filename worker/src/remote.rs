@@ -30,6 +30,8 @@ pub struct RemoteOptions {
     pub auth: NatsAuth,
     /// Tests only: hang after this many evaluations.
     pub hang_after: Option<u64>,
+    /// Answer wrongly (tests of the coordinator's checks only).
+    pub lie: Option<crate::Lie>,
 }
 
 #[derive(Debug)]
@@ -302,14 +304,14 @@ async fn serve_run(
                     }
                 };
                 let (tx, ev, live, worker_id) = (tx.clone(), Arc::clone(&evaluator), Arc::clone(&live), reg.worker_id);
-                let (done, hang_after) = (Arc::clone(&done), opts.hang_after);
+                let (done, hang_after, lie) = (Arc::clone(&done), opts.hang_after, opts.lie);
                 threads.spawn(move || {
                     if !live.load(Ordering::Relaxed) {
                         return;
                     }
                     crate::hang_if_asked(hang_after, done.fetch_add(1, Ordering::Relaxed));
                     let t0 = Instant::now();
-                    let mut out = to_wire(&ev.evaluate(&c.weights));
+                    let mut out = to_wire(&crate::evaluate_as_asked(&ev, &c.weights, lie));
                     out.eval_ns = u64::try_from(t0.elapsed().as_nanos()).unwrap_or(u64::MAX);
                     out.run_id = c.run_id;
                     out.generation = c.generation;

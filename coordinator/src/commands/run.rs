@@ -136,6 +136,7 @@ fn session(
     }
     let backend_name = be.describe();
     let end = run::drive(dir, &mut ck, &mut be, &evaluator, &interrupt)?;
+    let integrity = integrity_lines(&be);
     drop(be);
     match end {
         run::End::Interrupted => {
@@ -173,7 +174,7 @@ fn session(
             for l in report::explain(&o.ratios, &cfg.fitness.c) {
                 eprintln!("  {l}");
             }
-            let failures = finish(&cfg, dir, &ck, &evaluator, &backend_name, &best)?;
+            let failures = finish(&cfg, dir, &ck, &evaluator, &backend_name, &integrity, &best)?;
             println!("results in {} (report.md, plots/)", dir.display());
             if !failures.is_empty() {
                 bail!(
@@ -198,6 +199,7 @@ fn finish(
     ck: &Checkpoint,
     evaluator: &Evaluator,
     backend_name: &str,
+    integrity: &[String],
     best: &hmas_model::control::Weights,
 ) -> Result<Vec<String>> {
     let mut failures = Vec::new();
@@ -260,6 +262,7 @@ fn finish(
         figures: &figs,
         design: design.as_ref(),
         failures: &failures,
+        integrity,
         state: &ck.state,
         config_toml: &ck.config_toml,
         backend: backend_name,
@@ -268,6 +271,23 @@ fn finish(
     });
     checkpoint::write_atomic(&dir.join("report.md"), md.as_bytes())?;
     Ok(failures)
+}
+
+/// What the scheduler checked of the workers' results in this session, for the report:
+/// nothing when every evaluation ran in this process.
+fn integrity_lines(be: &crate::scheduler::Scheduler) -> Vec<String> {
+    let st = be.stats();
+    let mut out = Vec::new();
+    if st.verified > 0 || !be.integrity_log().is_empty() {
+        out.push(format!(
+            "{} result(s) of worker processes re-evaluated by the coordinator (each worker's \
+             first 20, every would-be best, a random sample), {} differed; {} inconsistent \
+             answer(s) refused on arrival; {} worker(s) evicted for repeated bad answers",
+            st.verified, st.mismatches, st.malformed_answers, st.strike_evictions
+        ));
+    }
+    out.extend(be.integrity_log().iter().cloned());
+    out
 }
 
 /// `runs/seed-<seed>-<unix time>`.

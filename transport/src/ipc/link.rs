@@ -662,6 +662,19 @@ impl Link for IpcLink {
         Ok(())
     }
 
+    fn ban(&mut self, worker: u32, reason: &str) -> Result<(), LinkError> {
+        if let Some(slot) = self.slots.iter_mut().find(|s| s.id == worker) {
+            eprintln!("hmas: worker {worker} stopped for the rest of the run ({reason})");
+            slot.in_flight.clear();
+            if let Some(mut child) = slot.child.take() {
+                let _ = child.kill();
+                let _ = child.wait();
+            }
+            slot.state = SlotState::Stopped;
+        }
+        Ok(())
+    }
+
     fn cancel_all(&mut self) {
         for slot in &mut self.slots {
             // Dropping a pending response cancels it.
