@@ -10,7 +10,7 @@ use std::io::Write;
 use std::path::Path;
 
 pub const MAGIC: &[u8; 8] = b"HMASCKPT";
-pub const FORMAT_VERSION: u32 = 1;
+pub const FORMAT_VERSION: u32 = 2;
 const HEADER: usize = 8 + 4 + 8 + 32;
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -20,6 +20,40 @@ pub struct Checkpoint {
     /// `Config::model_hash` of that configuration.
     pub model_hash: [u8; 32],
     pub state: RunState,
+    /// What computed the cached outcomes ([`build_identity`]); empty for format 1 files.
+    pub build: String,
+}
+
+/// Format 1: the same without `build`.
+#[derive(Deserialize)]
+struct CheckpointV1 {
+    config_toml: String,
+    model_hash: [u8; 32],
+    state: RunState,
+}
+
+/// The identity of this build's evaluation of `ev`'s configuration: the version and a
+/// fingerprint of the exact bits of one evaluation (unit weights), so that a build whose
+/// numerics differ, or a machine whose maths library rounds differently, is told apart from
+/// this one however it was built. A resume under another identity would mix cached outcomes of
+/// two evaluators.
+pub fn build_identity(ev: &hmas_model::evaluator::Evaluator) -> String {
+    let o = ev.evaluate(&[1.0; hmas_model::config::N_WEIGHTS]);
+    let mut h = Sha256::new();
+    for x in
+        o.rms
+            .iter()
+            .chain(&o.ratios)
+            .chain(&o.force_rms)
+            .chain([&o.h, &o.violation, &o.fitness])
+    {
+        h.update(x.to_bits().to_le_bytes());
+    }
+    format!(
+        "hmas {} evaluator {}",
+        env!("CARGO_PKG_VERSION"),
+        hmas_proto::hex(&h.finalize()[..8])
+    )
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -77,7 +111,7 @@ pub fn decode(bytes: &[u8], path: &Path) -> Result<Checkpoint, CheckpointError> 
         });
     }
     let version = u32::from_le_bytes(bytes[8..12].try_into().expect("4 bytes"));
-    if version != FORMAT_VERSION {
+    if version != FORMAT_VERSION && version != 1 {
         return Err(CheckpointError::Version {
             path: p,
             found: version,
@@ -96,13 +130,29 @@ pub fn decode(bytes: &[u8], path: &Path) -> Result<Checkpoint, CheckpointError> 
     if Sha256::digest(payload).as_slice() != &bytes[20..52] {
         return Err(CheckpointError::Corrupt(p));
     }
-    let (c, _): (Checkpoint, usize) =
-        bincode::serde::decode_from_slice(payload, bincode::config::standard()).map_err(|e| {
-            CheckpointError::Decode {
-                path: p,
-                msg: e.to_string(),
-            }
-        })?;
+    let undecodable = |e: bincode::error::DecodeError| CheckpointError::Decode {
+        path: p.clone(),
+        msg: e.to_string(),
+    };
+    let c = if version == 1 {
+        let (c, _): (CheckpointV1, usize) =
+            bincode::serde::decode_from_slice(payload, bincode::config::standard())
+                .map_err(undecodable)?;
+        Checkpoint {
+            config_toml: c.config_toml,
+            model_hash: c.model_hash,
+            state: c.state,
+            build: String::new(),
+        }
+    } else {
+        bincode::serde::decode_from_slice(payload, bincode::config::standard())
+            .map_err(undecodable)?
+            .0
+    };
+    c.state.check().map_err(|msg| CheckpointError::Decode {
+        path: p.clone(),
+        msg: format!("{msg}: it was not written by hmas as it is; restart the run"),
+    })?;
     Ok(c)
 }
 
@@ -158,6 +208,7 @@ mod tests {
             config_toml: run.to_toml_string(),
             model_hash: run.model.model_hash(),
             state: RunState::new(run.ga_settings(), &[]),
+            build: "test".into(),
         }
     }
 
@@ -182,6 +233,16 @@ mod tests {
             decode(&flipped, p),
             Err(CheckpointError::Corrupt(_))
         ));
+        // A consistent checksum over an inconsistent state (an individual with 14 genes) is
+        // refused by the field checks, not left to panic later.
+        let mut odd = sample();
+        odd.state.population[3].pop();
+        match decode(&encode(&odd), p) {
+            Err(CheckpointError::Decode { msg, .. }) => {
+                assert!(msg.contains("an individual with 14 genes"), "{msg}")
+            }
+            other => panic!("{other:?}"),
+        }
         let mut v2 = bytes.clone();
         v2[8] = 9;
         assert!(matches!(

@@ -107,6 +107,10 @@ enum Cmd {
         /// Extend the run to this many generations in total (its budget grows with it).
         #[arg(long)]
         generations: Option<usize>,
+        /// Continue a run another hmas build (or a machine whose maths differ) started: its
+        /// cached evaluations then mix with this build's.
+        #[arg(long)]
+        allow_other_build: bool,
         #[command(flatten)]
         exec: Exec,
     },
@@ -215,11 +219,11 @@ struct NatsArgs {
     /// NATS user name (with HMAS_NATS_PASSWORD).
     #[arg(long = "nats-user", env = "HMAS_NATS_USER", value_name = "USER")]
     user: Option<String>,
-    /// NATS password (environment only).
-    #[arg(long = "nats-password", env = "HMAS_NATS_PASSWORD", hide = true)]
+    /// HMAS_NATS_PASSWORD, read from the environment only (never the command line).
+    #[arg(skip)]
     password: Option<String>,
-    /// NATS token (environment only).
-    #[arg(long = "nats-token", env = "HMAS_NATS_TOKEN", hide = true)]
+    /// HMAS_NATS_TOKEN, read from the environment only.
+    #[arg(skip)]
     token: Option<String>,
     /// File holding an nkey seed (SU...).
     #[arg(long = "nats-nkey", env = "HMAS_NATS_NKEY", value_name = "FILE")]
@@ -250,10 +254,14 @@ struct NatsArgs {
 
 impl NatsArgs {
     fn auth(&self) -> NatsAuth {
+        let secret = |name: &str| std::env::var(name).ok().filter(|v| !v.is_empty());
         NatsAuth {
             user: self.user.clone(),
-            password: self.password.clone(),
-            token: self.token.clone(),
+            password: self
+                .password
+                .clone()
+                .or_else(|| secret("HMAS_NATS_PASSWORD")),
+            token: self.token.clone().or_else(|| secret("HMAS_NATS_TOKEN")),
             nkey_file: self.nkey_file.clone(),
             creds_file: self.creds_file.clone(),
             tls_ca: self.tls_ca.clone(),
@@ -300,6 +308,9 @@ impl Exec {
                 .filter(|d| !d.is_zero())
                 .ok_or_else(|| anyhow!("--{what} must be a positive number of seconds, got {s}"))
         };
+        if let Some(url) = &self.nats {
+            hmas_transport::nats::refuse_url_credentials(url).map_err(|e| anyhow!("{e}"))?;
+        }
         let nats = match &self.nats {
             Some(url) => Some(NatsOptions {
                 url: url.clone(),
@@ -452,8 +463,9 @@ fn dispatch(cmd: Cmd, allow: bool) -> Result<ExitCode> {
         Cmd::Resume {
             dir,
             generations,
+            allow_other_build,
             exec,
-        } => commands::run::resume(&dir, generations, &exec.options()?)?,
+        } => commands::run::resume(&dir, generations, allow_other_build, &exec.options()?)?,
         Cmd::Plot {
             config,
             scenario,
@@ -476,6 +488,10 @@ fn dispatch(cmd: Cmd, allow: bool) -> Result<ExitCode> {
 /// `hmas worker`: local (started by `hmas run`) or remote (`--nats URL`).
 fn worker(w: WorkerArgs) -> ExitCode {
     if let Some(url) = w.nats.clone() {
+        if let Err(e) = hmas_transport::nats::refuse_url_credentials(&url) {
+            eprintln!("hmas worker: {e}");
+            return ExitCode::from(2);
+        }
         let config = match w
             .config
             .as_deref()

@@ -47,6 +47,16 @@ pub fn load(p: &Path) -> Result<(Checkpoint, Config)> {
     let cfg = RunConfig::from_toml_str(&ck.config_toml)
         .map_err(|e| anyhow!("checkpoint's config: {e}"))?
         .model;
+    // The GA settings must be the ones its config gives (up to a resume's --generations).
+    let mut expected = RunConfig::from_toml_str(&ck.config_toml)?.ga_settings();
+    let _ = expected.set_generations(ck.state.settings.ga.generations);
+    if expected != ck.state.settings {
+        return Err(anyhow!(
+            "{}: the GA state's settings do not match its stored configuration: the file is \
+             inconsistent; restart the run",
+            path.display()
+        ));
+    }
     if cfg.model_hash() != ck.model_hash {
         return Err(anyhow!(
             "{}: the stored config does not match its hash: the file is inconsistent",
@@ -333,6 +343,7 @@ mod tests {
             config_toml: run.to_toml_string(),
             model_hash: run.model.model_hash(),
             state: RunState::new(run.ga_settings(), &[]),
+            build: "test".into(),
         };
         (ck, Evaluator::from_config(&run.model).unwrap())
     }

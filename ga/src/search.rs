@@ -106,6 +106,89 @@ impl<O: Scored> GaState<O> {
                 || self.evaluations + (s.ga.population - s.ga.elites) as u64 > s.budget)
     }
 
+    /// Whether a state read from outside (a checkpoint) is one this code could have made:
+    /// sizes, gene ranges, counters and the best individual, field by field. A state that
+    /// fails would panic or mislead the GA later; the message names the first inconsistency.
+    pub fn check(&self) -> Result<(), String> {
+        let s = &self.settings;
+        s.ga.validate().map_err(|e| e.to_string())?;
+        let max = s.max_gene();
+        let genome_ok = |g: &Genome| g.len() == N_WEIGHTS && g.iter().all(|x| *x <= max);
+        let bad = |what: String| Err(format!("inconsistent state: {what}"));
+        if !(s.w_min.is_finite() && s.w_min > 0.0 && s.w_max.is_finite() && s.w_max > s.w_min) {
+            return bad(format!("weight box [{}, {}]", s.w_min, s.w_max));
+        }
+        if !(0.0..=1.0).contains(&s.mutation_rate) {
+            return bad(format!("mutation rate {}", s.mutation_rate));
+        }
+        if s.budget != (s.ga.population as u64) * s.ga.generations as u64 {
+            return bad(format!(
+                "budget {} for {} × {}",
+                s.budget, s.ga.population, s.ga.generations
+            ));
+        }
+        if self.population.len() != s.ga.population {
+            return bad(format!(
+                "{} individuals for a population of {}",
+                self.population.len(),
+                s.ga.population
+            ));
+        }
+        if let Some(g) = self.population.iter().find(|g| !genome_ok(g)) {
+            return bad(format!(
+                "an individual with {} genes (expected {N_WEIGHTS}, each at most {max})",
+                g.len()
+            ));
+        }
+        if !self.fitness.is_empty() && self.fitness.len() != self.population.len() {
+            return bad(format!(
+                "{} fitness values for {} individuals",
+                self.fitness.len(),
+                self.population.len()
+            ));
+        }
+        if self.fitness.iter().any(|f| f.is_nan()) {
+            return bad("a NaN fitness".into());
+        }
+        if self.cache.keys().any(|g| !genome_ok(g)) {
+            return bad("a cached genome of the wrong length or range".into());
+        }
+        if (self.cache.len() as u64) > self.evaluations {
+            return bad(format!(
+                "{} cached outcomes but {} evaluations",
+                self.cache.len(),
+                self.evaluations
+            ));
+        }
+        if self.fitness.is_empty() != self.history.is_empty()
+            || (!self.history.is_empty() && self.history.len() != self.generation + 1)
+        {
+            return bad(format!(
+                "{} history rows at generation {}",
+                self.history.len(),
+                self.generation
+            ));
+        }
+        match &self.best {
+            Some((g, _)) if !genome_ok(g) || !self.cache.contains_key(g) => {
+                return bad("the best individual is not among the evaluated ones".into())
+            }
+            None if !self.fitness.is_empty() => return bad("no best individual".into()),
+            _ => {}
+        }
+        if let Some((g, step)) = &self.ls {
+            if !genome_ok(g) || !(step.is_finite() && *step >= 0.0) {
+                return bad("the pattern search's centre or step".into());
+            }
+        }
+        if self.seeded > self.population.len()
+            || !(self.elapsed_s.is_finite() && self.elapsed_s >= 0.0)
+        {
+            return bad("seeded count or elapsed time".into());
+        }
+        Ok(())
+    }
+
     pub fn best_weights(&self) -> Option<WeightSet> {
         self.best.as_ref().map(|(g, _)| self.settings.decode(g))
     }

@@ -409,3 +409,32 @@ fn a_partial_config_runs_and_resolves() {
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(stdout(&o).contains("\"k\""));
 }
+
+/// Secrets never come from the command line or the URL: the URL form is refused naming the
+/// supported ways (without echoing the password), and --nats-password is not an option.
+#[test]
+fn nats_secrets_only_from_the_environment_or_files() {
+    let o = hmas(&[
+        "run",
+        "--workers",
+        "0",
+        "--nats",
+        "nats://worker:hunter2@127.0.0.1:4222",
+    ]);
+    let err = stderr(&o);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("credentials in the NATS URL") && err.contains("HMAS_NATS_PASSWORD"),
+        "{err}"
+    );
+    assert!(!err.contains("hunter2"), "the password was echoed: {err}");
+    let o = hmas(&[
+        "worker",
+        "--nats",
+        "nats://127.0.0.1:1",
+        "--nats-password",
+        "x",
+    ]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("--nats-password"), "{}", stderr(&o));
+}

@@ -56,12 +56,18 @@ pub fn start(cfg: RunConfig, dir: &Path, exec: &ExecOptions) -> Result<()> {
         config_toml: cfg.to_toml_string(),
         model_hash: cfg.model.model_hash(),
         state,
+        build: String::new(),
     };
     session(cfg.model, dir, ck, exec, lock)
 }
 
 /// Continues (or extends to `generations`) the run in `dir`, bit for bit.
-pub fn resume(dir: &Path, generations: Option<usize>, exec: &ExecOptions) -> Result<()> {
+pub fn resume(
+    dir: &Path,
+    generations: Option<usize>,
+    allow_other_build: bool,
+    exec: &ExecOptions,
+) -> Result<()> {
     let run_dir = if dir.is_dir() {
         dir.to_path_buf()
     } else {
@@ -91,6 +97,24 @@ pub fn resume(dir: &Path, generations: Option<usize>, exec: &ExecOptions) -> Res
             .set_generations(g)
             .map_err(|e| anyhow!("--generations {g}: {e}"))?;
     }
+    let ev = Evaluator::from_config(&cfg).map_err(|e| anyhow!("{e}"))?;
+    let this = checkpoint::build_identity(&ev);
+    if ck.build != this {
+        let was = if ck.build.is_empty() {
+            "an unrecorded build (checkpoint format 1)"
+        } else {
+            ck.build.as_str()
+        };
+        if !allow_other_build {
+            bail!(
+                "{} was computed by {was}; this is {this}: its cached evaluations would mix \
+                 with this build's (the result would not be reproducible). Resume it with the \
+                 build that made it, or pass --allow-other-build to continue anyway",
+                dir.display()
+            );
+        }
+        eprintln!("hmas: warning: continuing a run of {was} with {this} (--allow-other-build)");
+    }
     if !dir.join(run::CONFIG).exists() {
         std::fs::write(dir.join(run::CONFIG), &ck.config_toml)?;
     }
@@ -113,6 +137,9 @@ fn session(
 ) -> Result<()> {
     let interrupt = interrupt_flag();
     let evaluator = std::sync::Arc::new(Evaluator::from_config(&cfg).map_err(|e| anyhow!("{e}"))?);
+    if ck.build.is_empty() || ck.state.history.is_empty() {
+        ck.build = checkpoint::build_identity(&evaluator);
+    }
     let run_cfg = RunConfig::from_toml_str(&ck.config_toml)?;
     let mut be = backend::scheduler(&run_cfg, dir, evaluator.clone(), exec, interrupt.clone())?;
     let s = &ck.state.settings;

@@ -184,6 +184,28 @@ pub fn url_has_user(url: &str) -> bool {
 }
 
 /// The URL with any password replaced by `***`, for logs.
+/// Credentials in the URL (`nats://user:pass@host`) are refused rather than half-honoured: the
+/// URL shows in `ps`, logs and messages, and one server list can carry several. The message
+/// names the supported ways.
+pub fn refuse_url_credentials(url: &str) -> Result<(), String> {
+    let has = url.split(',').any(|u| {
+        let rest = u.split_once("://").map_or(u, |(_, r)| r);
+        rest.split_once('@')
+            .is_some_and(|(cred, _)| !cred.contains('/'))
+    });
+    if has {
+        Err(format!(
+            "{}: credentials in the NATS URL are not used (a URL shows in `ps` and logs): give \
+             the user with --nats-user (or HMAS_NATS_USER) and the password in \
+             HMAS_NATS_PASSWORD, a token in HMAS_NATS_TOKEN, an nkey seed file (--nats-nkey) or \
+             a credentials file (--nats-creds), and the URL without them",
+            redact_url(url)
+        ))
+    } else {
+        Ok(())
+    }
+}
+
 pub fn redact_url(url: &str) -> String {
     url.split(',')
         .map(|u| {
@@ -208,6 +230,17 @@ pub fn redact_url(url: &str) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn url_credentials_are_refused_with_the_supported_ways() {
+        let e = refuse_url_credentials("nats://u:secret@h:4222").unwrap_err();
+        assert!(
+            !e.contains("secret") && e.contains("HMAS_NATS_PASSWORD"),
+            "{e}"
+        );
+        assert!(refuse_url_credentials("nats://a:4222,nats://tok@b:4222").is_err());
+        assert!(refuse_url_credentials("nats://h:4222,tls://k:4443").is_ok());
+    }
 
     #[test]
     fn credentials_are_required_unless_waived() {

@@ -5,5 +5,5 @@
 pub mod auth;
 pub mod link;
 
-pub use auth::NatsAuth;
+pub use auth::{refuse_url_credentials, NatsAuth};
 pub use link::{NatsLink, RemoteConfig, REMOTE_ID_BASE};
