@@ -177,7 +177,7 @@ impl<O: Scored> GaState<O> {
             _ => {}
         }
         if let Some((g, step)) = &self.ls {
-            if !genome_ok(g) || !(step.is_finite() && *step >= 0.0) {
+            if !(genome_ok(g) && step.is_finite() && *step >= 0.0) {
                 return bad("the pattern search's centre or step".into());
             }
         }
