@@ -1,7 +1,8 @@
-# Replace both passwords before applying (or create the Secret with
+# Replace the passwords before applying (or create the Secret with
 #   kubectl -n hmas create secret generic hmas-nats \
 #     --from-literal=coordinator-password="$(openssl rand -hex 24)" \
-#     --from-literal=worker-password="$(openssl rand -hex 24)"
+#     --from-literal=worker1-password="$(openssl rand -hex 24)" \
+#     --from-literal=worker2-password="$(openssl rand -hex 24)"
 # and skip this file).
 apiVersion: v1
 kind: Secret
@@ -11,4 +12,5 @@ metadata:
 type: Opaque
 stringData:
   coordinator-password: CHANGE-ME-coordinator
-  worker-password: CHANGE-ME-worker
+  worker1-password: CHANGE-ME-worker1
+  worker2-password: CHANGE-ME-worker2

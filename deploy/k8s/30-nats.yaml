@@ -18,8 +18,10 @@ spec:
           env:
             - name: HMAS_COORDINATOR_PASSWORD
               valueFrom: {secretKeyRef: {name: hmas-nats, key: coordinator-password}}
-            - name: HMAS_WORKER_PASSWORD
-              valueFrom: {secretKeyRef: {name: hmas-nats, key: worker-password}}
+            - name: HMAS_WORKER1_PASSWORD
+              valueFrom: {secretKeyRef: {name: hmas-nats, key: worker1-password}}
+            - name: HMAS_WORKER2_PASSWORD
+              valueFrom: {secretKeyRef: {name: hmas-nats, key: worker2-password}}
           ports:
             - {name: client, containerPort: 4222}
             - {name: monitor, containerPort: 8222}

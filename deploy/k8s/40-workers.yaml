@@ -23,9 +23,11 @@ spec:
           image: hmas:0.1.0
           args: ["worker", "--nats", "nats://nats:4222", "--threads", "1"]
           env:
-            - {name: HMAS_NATS_USER, value: worker}
+            # The replicas of this Deployment share the NATS user worker1 (they trust each
+            # other); a second Deployment with worker2 is kept apart from this one.
+            - {name: HMAS_NATS_USER, value: worker1}
             - name: HMAS_NATS_PASSWORD
-              valueFrom: {secretKeyRef: {name: hmas-nats, key: worker-password}}
+              valueFrom: {secretKeyRef: {name: hmas-nats, key: worker1-password}}
           resources:
             requests: {cpu: "1", memory: 64Mi}
             limits: {cpu: "1", memory: 256Mi}

@@ -17,7 +17,7 @@ use iceoryx2::prelude::*;
 pub mod nats;
 
 /// Bump whenever any type of this crate changes layout or meaning.
-pub const PROTOCOL_VERSION: u32 = 1;
+pub const PROTOCOL_VERSION: u32 = 2;
 
 /// Number of weights per candidate (`hmas_ga::N_WEIGHTS`).
 pub const N_WEIGHTS: usize = 15;

@@ -9,8 +9,14 @@
 //! | `<p>.register`          | worker → coordinator   | request [`Register`] → reply [`Registered`] (JSON) |
 //! | `<p>.heartbeat`         | worker → coordinator   | request [`Heartbeat`] → reply [`HeartbeatAck`] (JSON) |
 //! | `<p>.stop`              | coordinator → workers  | [`Stop`] (JSON), the run is over          |
-//! | the worker's own inbox  | coordinator → worker   | [`Candidate`] (bincode), reply to `<p>.result.<run>` |
-//! | `<p>.result.<run>`      | worker → coordinator   | [`Outcome`] (bincode)                     |
+//! | the worker's work subject | coordinator → worker | [`Candidate`] (bincode), reply to `<p>.result.<run>.<secret>` |
+//! | `<p>.result.<run>.<secret>` | worker → coordinator | [`Outcome`] (bincode)                   |
+//!
+//! `<secret>` is the worker's registration secret, sent only in its [`Registered`] reply: an
+//! answer is credited to the worker whose secret its subject carries (never to the id the
+//! outcome claims), and a heartbeat counts only with it. With one NATS user per worker host and
+//! a private inbox prefix (deploy/nats/nats-server.conf), no worker can read another's work,
+//! secret or replies, so none can answer in another's name.
 //!
 //! The worker subscribes to its inbox *before* it registers, so no candidate can arrive at a
 //! subject nobody listens to. The handshake is the local pool's ([`crate::check_peer`]): same
@@ -34,6 +40,37 @@ pub fn stop_subject(prefix: &str) -> String {
 }
 pub fn result_subject(prefix: &str, run_id: u64) -> String {
     format!("{prefix}.result.{run_id:016x}")
+}
+/// Where one worker's answers go: its registration secret appended to the run's result subject.
+pub fn worker_result_subject(prefix: &str, run_id: u64, secret: &str) -> String {
+    format!("{}.{secret}", result_subject(prefix, run_id))
+}
+
+/// Most evaluation threads one remote worker may announce (its share of the queue).
+pub const MAX_WORKER_THREADS: u32 = 256;
+/// Most remote workers one run accepts at a time.
+pub const MAX_REMOTE_WORKERS: usize = 256;
+
+/// A work subject a worker may ask for: `<prefix>.work.` then one or more tokens of letters,
+/// digits, `_` and `-` (no wildcards, no other subject tree), at most 200 characters.
+pub fn check_work_subject(prefix: &str, subject: &str) -> Result<(), String> {
+    let head = format!("{prefix}.work.");
+    let ok = subject.len() <= 200
+        && subject.strip_prefix(&head).is_some_and(|rest| {
+            !rest.is_empty()
+                && rest.split('.').all(|t| {
+                    !t.is_empty()
+                        && t.chars()
+                            .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-')
+                })
+        });
+    if ok {
+        Ok(())
+    } else {
+        Err(format!(
+            "work subject {subject:?} is not under {head}<token> (letters, digits, _ and -)"
+        ))
+    }
 }
 /// A worker's private work subject; `token` must be unique (the NATS client's nuid inbox).
 pub fn work_subject(prefix: &str, token: &str) -> String {
@@ -68,12 +105,18 @@ pub struct Registered {
     pub config_toml: String,
     /// How often the worker must send a heartbeat.
     pub heartbeat_ms: u64,
+    /// The worker's registration secret (see the module doc); empty when refused.
+    #[serde(default)]
+    pub secret: String,
 }
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+/// A worker's sign of life; it counts only with the worker's registration secret.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 pub struct Heartbeat {
     pub run_id: u64,
     pub worker_id: u32,
+    #[serde(default)]
+    pub secret: String,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -165,5 +208,23 @@ mod tests {
         long.push(0);
         assert!(decode_candidate(&long).unwrap_err().contains("trailing"));
         assert!(decode_json::<Register>(b"{", "register").is_err());
+    }
+
+    #[test]
+    fn work_subjects_stay_in_the_runs_tree() {
+        assert!(check_work_subject("hmas", "hmas.work.abc123").is_ok());
+        assert!(check_work_subject("hmas", "hmas.work.worker1.Xy_z-9").is_ok());
+        for bad in [
+            "evil.x",
+            "hmas.work.",
+            "hmas.work.>",
+            "hmas.work.*",
+            "hmas.work.a..b",
+            "hmas.work.a b",
+            "hmas.register",
+            "other.work.a",
+        ] {
+            assert!(check_work_subject("hmas", bad).is_err(), "{bad}");
+        }
     }
 }

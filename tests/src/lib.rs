@@ -1,5 +1,7 @@
 //! Helpers for the integration tests that run the real binaries.
 
+pub mod rogue;
+
 use std::path::PathBuf;
 use std::process::{Command, Output};
 

@@ -13,7 +13,9 @@ use std::time::{Duration, Instant};
 
 // The users of deploy/nats/nats-server.conf; their passwords are given to the server here.
 const COORDINATOR: (&str, &str) = ("coordinator", "correct-horse-coordinator");
-const WORKER: (&str, &str) = ("worker", "correct-horse-worker");
+const WORKER: (&str, &str) = ("worker1", "correct-horse-worker1");
+/// Another worker host's account: what a rogue on the cluster logs in with.
+const ROGUE: (&str, &str) = ("worker2", "correct-horse-worker2");
 const SMALL: [&str; 4] = ["--population", "24", "--generations", "30"];
 
 fn nats_server_binary() -> PathBuf {
@@ -138,7 +140,8 @@ impl NatsServer {
                 log.to_str().unwrap(),
             ])
             .env("HMAS_COORDINATOR_PASSWORD", COORDINATOR.1)
-            .env("HMAS_WORKER_PASSWORD", WORKER.1)
+            .env("HMAS_WORKER1_PASSWORD", WORKER.1)
+            .env("HMAS_WORKER2_PASSWORD", ROGUE.1)
             .stdout(Stdio::null())
             .stderr(Stdio::null())
             .spawn()
@@ -564,7 +567,10 @@ fn mismatched_remote_workers_are_refused_and_the_run_goes_on() {
     );
     let bad_proto = bad_proto.wait_with_output().unwrap();
     assert_eq!(bad_proto.status.code(), Some(3), "{}", stderr(&bad_proto));
-    assert!(stderr(&bad_proto).contains("protocol version mismatch: coordinator 1, worker 99"));
+    assert!(stderr(&bad_proto).contains(&format!(
+        "protocol version mismatch: coordinator {}, worker 99",
+        hmas_proto::PROTOCOL_VERSION
+    )));
     let status = wait_with_timeout(&mut coord, Duration::from_secs(120));
     let log = std::fs::read_to_string(&coord_log).unwrap();
     assert!(status.success(), "{log}");
@@ -661,4 +667,152 @@ fn tls_is_used_where_configured() {
         reference
     );
     let _ = wait_with_timeout(&mut w, Duration::from_secs(20));
+}
+
+/// A rogue on the cluster, logged in with another worker host's account (the text protocol by
+/// hand, `hmas_tests::rogue`), tries everything at once during a run: sniffing the others'
+/// work and inboxes, a foreign work subject, a huge thread count, a registration flood, answers
+/// with a wrong batch id, a NaN and a forged fitness, and answers in another worker's name.
+/// The run finishes with the local result bit for bit, the rogue is evicted, and the report
+/// says so.
+#[test]
+fn a_rogue_worker_account_cannot_change_a_run() {
+    use hmas_tests::rogue::{self, Rogue};
+    let base = temp_dir("nats-rogue");
+    let reference = local_reference(&base);
+    let net = Net::new(&base, 2);
+    let mut w1 = net.worker(1, &base.join("w1.log"), &[]);
+    let dir = base.join("remote");
+    let coord_log = base.join("coordinator.log");
+    let mut coord = net
+        .coordinator(&["run", "--out", dir.to_str().unwrap(), "--workers", "0"])
+        .args(["--heartbeat-timeout", "2"])
+        .args(SMALL)
+        .stdout(Stdio::null())
+        .stderr(std::fs::File::create(&coord_log).unwrap())
+        .spawn()
+        .unwrap();
+    let t0 = Instant::now();
+    while generations_done(&dir) < 2 {
+        assert!(t0.elapsed() < Duration::from_secs(60), "no progress");
+        assert!(coord.try_wait().unwrap().is_none(), "run ended early");
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    let inbox = "_INBOX_worker2";
+    let mut r = Rogue::connect(&net.server.url, ROGUE.0, ROGUE.1);
+    // Sniffing: the server refuses both subscriptions.
+    r.subscribe("hmas.work.>");
+    r.subscribe("_INBOX.>");
+    r.ping();
+    let denied = r
+        .errors
+        .iter()
+        .filter(|e| e.contains("Permissions Violation"))
+        .count();
+    assert_eq!(denied, 2, "{:?}", r.errors);
+    // A foreign work subject and a huge thread count are refused.
+    let evil = r.register(inbox, "evil.x", 1).expect("an answer");
+    assert!(
+        !evil.accepted && evil.reason.contains("work subject"),
+        "{evil:?}"
+    );
+    let greedy = r
+        .register(inbox, "hmas.work.worker2.greedy", 1_000_000)
+        .expect("an answer");
+    assert!(
+        !greedy.accepted && greedy.reason.contains("threads"),
+        "{greedy:?}"
+    );
+    // A flood of registrations is capped (the accepted ones never answer and are dropped).
+    let accepted = r.register_flood(inbox, "hmas.work.worker2", 300);
+    assert!((1..=256).contains(&accepted), "{accepted} accepted");
+    // A registered rogue answers with a wrong batch id, then a NaN, then a forged fitness.
+    // (Once the flood's workers, which never heartbeat, are dropped.)
+    let bad = "hmas.work.worker2.bad";
+    r.subscribe(bad);
+    let t1 = Instant::now();
+    let me = loop {
+        let me = r.register(inbox, bad, 1).expect("an answer");
+        if me.accepted || t1.elapsed() > Duration::from_secs(15) {
+            break me;
+        }
+        std::thread::sleep(Duration::from_millis(200));
+    };
+    assert!(me.accepted, "{me:?}");
+    let mut answered = 0;
+    let t1 = Instant::now();
+    while answered < 3 && t1.elapsed() < Duration::from_secs(20) {
+        let Some(m) = r.next_msg(Duration::from_secs(1)) else {
+            continue;
+        };
+        let (Some(c), Some(reply)) = (rogue::candidate(&m), m.reply.clone()) else {
+            continue;
+        };
+        if m.subject != bad {
+            continue;
+        }
+        let answer = match answered {
+            0 => rogue::forged(&c, me.worker_id, c.generation.wrapping_add(7), 1.0),
+            1 => rogue::forged(&c, me.worker_id, c.generation, f64::NAN),
+            _ => rogue::forged(&c, me.worker_id, c.generation, -1.0),
+        };
+        r.publish(&reply, None, &answer);
+        // And in a genuine worker's name, without its secret.
+        let fake = format!("hmas.result.{:016x}.deadbeef", me.run_id);
+        r.publish(&fake, None, &rogue::forged(&c, 1000, c.generation, -1.0));
+        answered += 1;
+    }
+    assert_eq!(answered, 3, "the rogue got no work");
+    r.ping();
+    let status = wait_with_timeout(&mut coord, Duration::from_secs(120));
+    let log = std::fs::read_to_string(&coord_log).unwrap();
+    assert!(status.success(), "coordinator failed: {log}");
+    for said in [
+        "refused remote worker rogue",
+        "work subject",
+        "threads announced",
+        "its limit",
+        "evicted after 3 bad answers",
+        "without a current worker's secret ignored",
+    ] {
+        assert!(log.contains(said), "{said:?} not in: {log}");
+    }
+    assert_eq!(
+        std::fs::read_to_string(dir.join("best.json")).unwrap(),
+        reference,
+        "the rogue changed the result"
+    );
+    let md = std::fs::read_to_string(dir.join("report.md")).unwrap();
+    assert!(md.contains("evicted after 3 bad answers"), "{md}");
+    let _ = wait_with_timeout(&mut w1, Duration::from_secs(20));
+}
+
+/// The environment of deploy/systemd/hmas-run@.service: HMAS_NATS_URL and the coordinator's
+/// credentials set, local workers as well. The local workers must stay local (they get no
+/// NATS variable, hence neither the URL nor the password) and the run must equal in-process.
+#[test]
+fn the_run_units_environment_keeps_local_workers_local() {
+    let base = temp_dir("nats-unit-env");
+    let reference = local_reference(&base);
+    let net = Net::new(&base, 1);
+    let dir = base.join("unit");
+    let o = net
+        .command(0, &bin("hmas"))
+        .args(["run", "--out", dir.to_str().unwrap(), "--workers", "1"])
+        .args(SMALL)
+        .env("HMAS_NATS_URL", &net.server.url)
+        .env("HMAS_NATS_USER", COORDINATOR.0)
+        .env("HMAS_NATS_PASSWORD", COORDINATOR.1)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(
+        std::fs::read_to_string(dir.join("best.json")).unwrap(),
+        reference
+    );
+    let wlog = std::fs::read_to_string(dir.join("worker-0.log")).unwrap_or_default();
+    assert!(
+        !wlog.contains("connected"),
+        "the local worker used NATS: {wlog}"
+    );
 }

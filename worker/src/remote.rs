@@ -140,6 +140,12 @@ async fn serve(opts: RemoteOptions) -> Result<(), RemoteError> {
         // A fresh private subject per run, subscribed before we register.
         let inbox = client.new_inbox();
         let token = inbox.rsplit('.').next().unwrap_or(&inbox).to_owned();
+        // Under the NATS user's own branch when there is one, so that per-user permissions
+        // (`<p>.work.<user>.>`) keep every worker's work private.
+        let token = match &opts.auth.user {
+            Some(u) => format!("{}.{token}", auth::subject_token(u)),
+            None => token,
+        };
         let work_subject = nats::work_subject(&opts.subject, &token);
         let mut work = client
             .subscribe(work_subject.clone())
@@ -282,6 +288,7 @@ async fn serve_run(
         Heartbeat {
             run_id: reg.run_id,
             worker_id: reg.worker_id,
+            secret: reg.secret.clone(),
         },
         Duration::from_millis(reg.heartbeat_ms.max(10)),
     ));

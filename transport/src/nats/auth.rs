@@ -91,7 +91,11 @@ impl NatsAuth {
         }
         match (&self.user, &self.password) {
             (Some(u), Some(p)) => {
-                o = o.user_and_password(u.clone(), p.clone());
+                // Replies to this client's requests come under its own inbox prefix, which the
+                // server's per-user permissions keep private (deploy/nats/nats-server.conf).
+                o = o
+                    .user_and_password(u.clone(), p.clone())
+                    .custom_inbox_prefix(format!("_INBOX_{}", subject_token(u)));
                 methods += 1;
             }
             (Some(u), None) => {
@@ -164,7 +168,14 @@ pub fn server_errors(
 /// What a server error means for an operator: `Err` (fatal) for a denied subject, which this
 /// process will never be allowed, `Ok` with a message to log for anything else.
 pub fn classify_server_error(e: &str, role: &str) -> Result<String, String> {
-    if e.to_ascii_lowercase().contains("permissions violation") {
+    let lower = e.to_ascii_lowercase();
+    // A denied publish concerns one message (e.g. a reply to a subject a client chose): it is
+    // reported and the run goes on. A denied subscription is this process's own setup.
+    if lower.contains("permissions violation") && lower.contains("publish") {
+        Ok(format!(
+            "the NATS server refused one message of this {role}: {e}"
+        ))
+    } else if lower.contains("permissions violation") {
         Err(format!(
             "the NATS server denied a subject to this {role}: {e}; use the {role}'s credentials \
              and a subject prefix that the server's permissions allow (deploy/nats/nats-server.conf)"
@@ -183,7 +194,20 @@ pub fn url_has_user(url: &str) -> bool {
     })
 }
 
-/// The URL with any password replaced by `***`, for logs.
+/// A NATS user name as one subject token (letters, digits, `_`, `-`; anything else becomes
+/// `_`): the user's branch of the work subjects and its inbox prefix `_INBOX_<token>`.
+pub fn subject_token(user: &str) -> String {
+    user.chars()
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || c == '-' {
+                c
+            } else {
+                '_'
+            }
+        })
+        .collect()
+}
+
 /// Credentials in the URL (`nats://user:pass@host`) are refused rather than half-honoured: the
 /// URL shows in `ps`, logs and messages, and one server list can carry several. The message
 /// names the supported ways.
@@ -206,6 +230,7 @@ pub fn refuse_url_credentials(url: &str) -> Result<(), String> {
     }
 }
 
+/// The URL with any password replaced by `***`, for logs.
 pub fn redact_url(url: &str) -> String {
     url.split(',')
         .map(|u| {

@@ -89,7 +89,11 @@ enum HubEvent {
         id: u32,
         reason: String,
     },
-    Result(Box<Outcome>),
+    /// An answer on the result subject of worker `id` (its secret), credited to it.
+    Result {
+        id: u32,
+        outcome: Box<Outcome>,
+    },
     /// The hub cannot go on (connection lost for good, ...).
     Failed(String),
 }
@@ -150,6 +154,7 @@ impl Hub {
                     wake,
                     workers: BTreeMap::new(),
                     next_id: REMOTE_ID_BASE,
+                    unsigned_answers: 0,
                 };
                 rt.block_on(hub.run(cmd_rx, ready_tx));
             })
@@ -211,7 +216,22 @@ impl Drop for Hub {
 
 struct Member {
     subject: String,
+    /// The registration secret: the last token of this worker's result subject.
+    secret: String,
     last_seen: Instant,
+}
+
+/// 128 unpredictable bits as hex, from the OS-seeded hasher keys of the standard library: a
+/// worker's registration secret, which no other client can guess.
+fn new_secret() -> String {
+    use std::hash::{BuildHasher, Hasher};
+    let mut out = String::new();
+    for i in 0..2u64 {
+        let mut h = std::collections::hash_map::RandomState::new().build_hasher();
+        h.write_u64(i);
+        out.push_str(&format!("{:016x}", h.finish()));
+    }
+    out
 }
 
 struct HubTask {
@@ -222,6 +242,8 @@ struct HubTask {
     wake: Arc<Doorbell>,
     workers: BTreeMap<u32, Member>,
     next_id: u32,
+    /// Answers dropped because their subject carried no current worker's secret.
+    unsigned_answers: u64,
 }
 
 impl HubTask {
@@ -258,7 +280,7 @@ impl HubTask {
             };
             let register = sub(nats::register_subject(p)).await?;
             let heartbeat = sub(nats::heartbeat_subject(p)).await?;
-            let results = sub(nats::result_subject(p, self.run_id)).await?;
+            let results = sub(format!("{}.*", nats::result_subject(p, self.run_id))).await?;
             client
                 .flush()
                 .await
@@ -275,7 +297,7 @@ impl HubTask {
                 return;
             }
         };
-        let reply_to = nats::result_subject(&self.cfg.subject, self.run_id);
+        let results_head = format!("{}.", nats::result_subject(&self.cfg.subject, self.run_id));
         let mut tick =
             tokio::time::interval((self.cfg.heartbeat / 2).max(Duration::from_millis(10)));
         tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
@@ -294,20 +316,43 @@ impl HubTask {
                     None => break self.emit(HubEvent::Failed("heartbeat subscription closed".into())),
                 },
                 m = results.next() => match m {
-                    Some(m) => match nats::decode_outcome(&m.payload) {
-                        Ok(o) => self.emit(HubEvent::Result(Box::new(o))),
-                        Err(e) => eprintln!("hmas: ignoring a malformed remote answer: {e}"),
-                    },
+                    Some(m) => {
+                        // Credited by the secret in the subject, whatever the outcome claims.
+                        let secret = m.subject.as_str().strip_prefix(results_head.as_str());
+                        let from = secret.and_then(|sec| {
+                            self.workers.iter().find(|(_, w)| w.secret == sec).map(|(id, _)| *id)
+                        });
+                        match (from, nats::decode_outcome(&m.payload)) {
+                            (Some(id), Ok(o)) => self.emit(HubEvent::Result { id, outcome: Box::new(o) }),
+                            (Some(id), Err(e)) => {
+                                eprintln!("hmas: ignoring a malformed answer of remote worker {id}: {e}")
+                            }
+                            (None, _) => {
+                                self.unsigned_answers += 1;
+                                if self.unsigned_answers.is_power_of_two() {
+                                    eprintln!(
+                                        "hmas: {} answer(s) without a current worker's secret ignored",
+                                        self.unsigned_answers
+                                    );
+                                }
+                            }
+                        }
+                    }
                     None => break self.emit(HubEvent::Failed("result subscription closed".into())),
                 },
                 c = commands.recv() => match c {
                     Some(HubCommand::Work { id, candidate }) => {
                         // A worker removed meanwhile: the scheduler gets (or got) its `Left`.
                         if let Some(w) = self.workers.get(&id) {
+                            let reply_to = nats::worker_result_subject(
+                                &self.cfg.subject,
+                                self.run_id,
+                                &w.secret,
+                            );
                             let sent = client
                                 .publish_with_reply(
                                     w.subject.clone(),
-                                    reply_to.clone(),
+                                    reply_to,
                                     nats::encode_candidate(&candidate).into(),
                                 )
                                 .await;
@@ -354,11 +399,37 @@ impl HubTask {
                 return;
             }
         };
+        // Validated before anything is sent to it: a registration must not make the
+        // coordinator publish outside the run's tree, take an unbounded share of the queue, or
+        // crowd out the real workers.
         let verdict = check_peer(
             reg.protocol_version,
             reg.config_hash.as_ref(),
             &self.config_hash,
-        );
+        )
+        .and_then(|()| nats::check_work_subject(&self.cfg.subject, &reg.work_subject))
+        .and_then(|()| {
+            if (1..=nats::MAX_WORKER_THREADS).contains(&reg.threads) {
+                Ok(())
+            } else {
+                Err(format!(
+                    "{} threads announced: a worker may have 1 to {}",
+                    reg.threads,
+                    nats::MAX_WORKER_THREADS
+                ))
+            }
+        })
+        .and_then(|()| {
+            if self.workers.len() < nats::MAX_REMOTE_WORKERS {
+                Ok(())
+            } else {
+                Err(format!(
+                    "the run already has {} remote workers, its limit",
+                    nats::MAX_REMOTE_WORKERS
+                ))
+            }
+        });
+        let secret = new_secret();
         let id = self.next_id;
         let answer = Registered {
             accepted: verdict.is_ok(),
@@ -373,6 +444,11 @@ impl HubTask {
                 String::new()
             },
             heartbeat_ms: u64::try_from(self.cfg.heartbeat.as_millis()).unwrap_or(u64::MAX),
+            secret: if verdict.is_ok() {
+                secret.clone()
+            } else {
+                String::new()
+            },
         };
         match verdict {
             Ok(()) => {
@@ -381,6 +457,7 @@ impl HubTask {
                     id,
                     Member {
                         subject: reg.work_subject.clone(),
+                        secret,
                         last_seen: Instant::now(),
                     },
                 );
@@ -406,11 +483,11 @@ impl HubTask {
         let Some(reply) = m.reply else { return };
         let known = match nats::decode_json::<Heartbeat>(&m.payload, "heartbeat") {
             Ok(b) if b.run_id == self.run_id => match self.workers.get_mut(&b.worker_id) {
-                Some(w) => {
+                Some(w) if w.secret == b.secret => {
                     w.last_seen = Instant::now();
                     true
                 }
-                None => false,
+                _ => false,
             },
             _ => false,
         };
@@ -505,12 +582,14 @@ impl Link for NatsLink {
                         events.push(LinkEvent::Lost { worker: id, reason });
                     }
                 }
-                HubEvent::Result(answer) => {
-                    let answer = *answer;
-                    events.push(LinkEvent::Answer {
-                        worker: answer.worker_id,
-                        outcome: answer,
-                    });
+                HubEvent::Result { id, outcome } => {
+                    // Only a current member's answers reach the scheduler.
+                    if self.members.contains_key(&id) {
+                        events.push(LinkEvent::Answer {
+                            worker: id,
+                            outcome: *outcome,
+                        });
+                    }
                 }
                 HubEvent::Failed(why) => return Err(LinkError(format!("remote workers: {why}"))),
             }
