@@ -228,6 +228,22 @@ fn care_cli_solves_and_rejects() {
     assert!(!o.status.success());
     assert!(stderr(&o).contains("ragged"), "{}", stderr(&o));
 
+    // A shape error is the input's fault, not a property of the equation.
+    let shape = dir.join("shape.json");
+    std::fs::write(
+        &shape,
+        r#"{"a": [[0, 1], [0, 0]], "b": [[0], [1], [2]], "q": [[1, 0], [0, 1]], "r": [[1]]}"#,
+    )
+    .unwrap();
+    let o = hmas(&["care", "--input", shape.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(
+        stderr(&o).contains("dimension mismatch: B must be 2×m")
+            && !stderr(&o).contains("no stabilising solution"),
+        "{}",
+        stderr(&o)
+    );
+
     let garbage = dir.join("garbage.json");
     std::fs::write(&garbage, "{not json").unwrap();
     let o = hmas(&["care", "--input", garbage.to_str().unwrap()]);

@@ -469,3 +469,50 @@ fn lying_workers_are_caught_and_change_nothing() {
         );
     }
 }
+
+/// A checkpoint whose checksum is right but whose contents are not (an individual with 14
+/// genes) is refused with a message, not a panic; one written by another build (its cached
+/// evaluations would mix with this one's) is refused unless the user insists.
+#[test]
+fn inconsistent_or_other_build_checkpoints_are_refused() {
+    use hmas_coordinator::checkpoint::{decode, encode};
+    let base = temp_dir("ckpt-check");
+    let dir = base.join("run");
+    run_to(&dir, "0", &["--population", "8", "--generations", "3"]);
+    let path = dir.join("checkpoint.bin");
+    let good = std::fs::read(&path).unwrap();
+    let ck = decode(&good, &path).unwrap();
+    assert!(ck.build.starts_with("hmas "), "{}", ck.build);
+    let resume = |extra: &[&str]| {
+        let mut args = vec!["resume", dir.to_str().unwrap(), "--generations", "5"];
+        args.extend_from_slice(&["--workers", "0"]);
+        args.extend_from_slice(extra);
+        hmas(&args)
+    };
+
+    let mut odd = ck.clone();
+    odd.state.population[0].pop();
+    std::fs::write(&path, encode(&odd)).unwrap();
+    let o = resume(&[]);
+    let err = stderr(&o);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("an individual with 14 genes") && !err.contains("panicked"),
+        "{err}"
+    );
+
+    let mut other = ck.clone();
+    other.build = "hmas 0.0.1 evaluator 0123456789abcdef".into();
+    std::fs::write(&path, encode(&other)).unwrap();
+    let o = resume(&[]);
+    let err = stderr(&o);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("computed by hmas 0.0.1") && err.contains("--allow-other-build"),
+        "{err}"
+    );
+    assert_eq!(std::fs::read(&path).unwrap(), encode(&other), "left alone");
+    let o = resume(&["--allow-other-build"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(generations_done(&dir), 5);
+}

@@ -61,7 +61,13 @@ pub fn run(input: &Path, json: bool) -> Result<()> {
         r.as_ref(),
         n.as_ref().map(|m| m.as_ref()),
     )
-    .map_err(|e| anyhow!("no stabilising solution: {e} [{}]", e.code()))?;
+    .map_err(|e| {
+        if e.code() == "dimension" {
+            anyhow!("{}: {e} [{}]", input.display(), e.code())
+        } else {
+            anyhow!("no stabilising solution: {e} [{}]", e.code())
+        }
+    })?;
     if json {
         let doc = serde_json::json!({
             "x": report::mat_json(&sol.x),
