@@ -17,6 +17,7 @@ pub mod config;
 pub mod control;
 pub mod evaluator;
 pub mod linalg;
+pub mod math;
 pub mod model;
 pub mod riccati;
 pub mod road;

@@ -8,6 +8,7 @@
 //! whether or not it is a whole number of time steps.
 
 use crate::config::Config;
+use crate::math as m;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
@@ -51,7 +52,7 @@ impl RoadSpectrum {
             coh_w: c.w,
             coh_p: c.p,
             coh_n_c: c.n_c,
-            coh_scale: cfg.vehicle.d.powf(c.a) / c.n_c,
+            coh_scale: m::pow(cfg.vehicle.d, c.a) / c.n_c,
         }
     }
 
@@ -68,7 +69,7 @@ impl RoadSpectrum {
     /// ∫_f^∞ G_q(f') df' in closed form, m².
     pub fn tail_variance(&self, f: f64) -> f64 {
         let f0 = self.n_00 * self.v;
-        self.g_d_n0 * self.n_0 * self.n_0 * self.v / f0 * (0.5 * PI - (f / f0).atan())
+        self.g_d_n0 * self.n_0 * self.n_0 * self.v / f0 * (0.5 * PI - m::atan(f / f0))
     }
 
     /// Variance of one track, m².
@@ -82,7 +83,7 @@ impl RoadSpectrum {
         let xw = if self.coh_w == 2.0 {
             x * x
         } else {
-            x.powf(self.coh_w)
+            m::pow(x, self.coh_w)
         };
         inv_pow(1.0 + xw, self.coh_p)
     }
@@ -105,7 +106,7 @@ fn inv_pow(b: f64, p: f64) -> f64 {
         };
         1.0 / v
     } else {
-        b.powf(-p)
+        m::pow(b, -p)
     }
 }
 
@@ -229,7 +230,7 @@ impl Bump {
         if t < t_start || t > t_start + len {
             0.0
         } else {
-            0.5 * self.h_b * (1.0 - (2.0 * PI * self.v / self.l_b * (t - t_start)).cos())
+            0.5 * self.h_b * (1.0 - m::cos(2.0 * PI * self.v / self.l_b * (t - t_start)))
         }
     }
 

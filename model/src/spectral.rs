@@ -50,7 +50,7 @@ fn cross_spectrum_with(
     let len = a.len().min(b.len());
     let seg = seg.min(len).max(2);
     let window: Vec<f64> = (0..seg)
-        .map(|i| 0.5 - 0.5 * (2.0 * PI * i as f64 / seg as f64).cos())
+        .map(|i| 0.5 - 0.5 * crate::math::cos(2.0 * PI * i as f64 / seg as f64))
         .collect();
     let wss: f64 = window.iter().map(|w| w * w).sum();
     let fft = FftPlanner::<f64>::new().plan_fft_forward(seg);

@@ -14,6 +14,7 @@ use crate::closed_loop::{ClosedLoop, Rms, N_OUT_CL};
 use crate::linalg::fma::{product, product_tn};
 use crate::linalg::schur::{real_schur, RealSchur};
 use crate::linalg::{from_colmajor, to_colmajor, LinalgError};
+use crate::math as m;
 use crate::model::N_X;
 use crate::road::RoadSpectrum;
 use std::f64::consts::PI;
@@ -65,7 +66,7 @@ impl Stationary {
     pub fn lower_limit(&self, poles: &[(f64, f64)]) -> f64 {
         let slowest = poles
             .iter()
-            .map(|&(re, im)| re.hypot(im) / (2.0 * PI))
+            .map(|&(re, im)| m::hypot(re, im) / (2.0 * PI))
             .fold(f64::INFINITY, f64::min);
         self.f_min.min(0.1 * slowest).max(1e-6 * self.f_min)
     }
@@ -78,12 +79,12 @@ impl Stationary {
     /// same place share one set.
     pub fn breakpoints(&self, poles: &[(f64, f64)]) -> Vec<f64> {
         let f_lo = self.lower_limit(poles);
-        let decades = (self.f_max / f_lo).log10();
+        let decades = m::log10(self.f_max / f_lo);
         let panels = ((decades * self.points_per_decade as f64) / GAUSS_ORDER as f64)
             .ceil()
             .max(1.0) as usize;
         let mut f: Vec<f64> = (0..=panels)
-            .map(|i| f_lo * 10f64.powf(decades * i as f64 / panels as f64))
+            .map(|i| f_lo * m::pow(10.0, decades * i as f64 / panels as f64))
             .collect();
         let mut res: Vec<(f64, f64)> = poles
             .iter()
@@ -138,7 +139,7 @@ impl Stationary {
             if kappa * h > self.filon_above {
                 let filon = filon_weights(kappa * h);
                 // e^{jκf} = e^{jκc} e^{jκh x} on f = c + h x.
-                let (sin, cos) = (kappa * c).sin_cos();
+                let (sin, cos) = m::sin_cos(kappa * c);
                 for k in 0..GAUSS_ORDER {
                     let (wr, wi) = filon[k];
                     q.filon.push((
@@ -148,10 +149,10 @@ impl Stationary {
                     ));
                 }
             } else {
-                let (ua, ub) = (a.ln(), b.ln());
+                let (ua, ub) = (m::ln(a), m::ln(b));
                 let (mid, half) = (0.5 * (ua + ub), 0.5 * (ub - ua));
                 for (x, wt) in GAUSS_X.iter().zip(GAUSS_W.iter()) {
-                    let f = (mid + half * x).exp();
+                    let f = m::exp(mid + half * x);
                     q.plain.push((f, wt * half * f));
                 }
             }
@@ -343,7 +344,7 @@ impl Response {
     fn output_psd(&self, f: f64, spec: &RoadSpectrum) -> [f64; N_OUT_CL] {
         let w = 2.0 * PI * f;
         // e^{−jωτ} = dc + j ds.
-        let (sin, dc) = (w * self.tau).sin_cos();
+        let (sin, dc) = m::sin_cos(w * self.tau);
         let ds = -sin;
         // Right-hand sides: left track (q1 + q3 delayed), right track (q2 + q4 delayed).
         let x: [[f64; 4]; N_X] = std::array::from_fn(|r| {
@@ -415,7 +416,7 @@ impl Response {
 /// (m/(jθ)) I_{m−1} (stable for θ > 1 at m ≤ 7: the error grows by m!/θ^m at most), then
 /// the basis' monomial coefficients.
 fn filon_weights(theta: f64) -> [(f64, f64); GAUSS_ORDER] {
-    let (s, c) = theta.sin_cos();
+    let (s, c) = m::sin_cos(theta);
     // e^{jθ} = c + js, e^{−jθ} = c − js; 1/(jθ) = −j/θ.
     let mut moments = [(0.0f64, 0.0f64); GAUSS_ORDER];
     // I_0 = 2 sin θ / θ.

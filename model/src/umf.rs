@@ -6,6 +6,7 @@
 //! periodic integrand. Eq. 6 as written is the force on the stator; the rotor gets its negative.
 
 use crate::config::Motor;
+use crate::math as mth;
 use std::f64::consts::PI;
 
 /// Vacuum permeability μ_0 (docs/model.md §5: the paper prints u_0).
@@ -34,8 +35,8 @@ impl Umf {
         let alpha: Vec<f64> = (0..n).map(|j| 2.0 * PI * j as f64 / n as f64).collect();
         let mut u = Umf {
             motor: motor.clone(),
-            sin_a: alpha.iter().map(|a| a.sin()).collect(),
-            cos_a: alpha.iter().map(|a| a.cos()).collect(),
+            sin_a: alpha.iter().map(|a| mth::sin(*a)).collect(),
+            cos_a: alpha.iter().map(|a| mth::cos(*a)).collect(),
             alpha,
             k_e: 0.0,
         };
@@ -58,13 +59,13 @@ impl Umf {
         let mut bt = vec![0.0; self.alpha.len()];
         for (j, a) in self.alpha.iter().enumerate() {
             let th = a - beta;
-            let mut r = m.b_ar * (p * th - m.phi_ar).cos();
+            let mut r = m.b_ar * mth::cos(p * th - m.phi_ar);
             for (k, b) in m.b_r.iter().enumerate() {
-                r += b * ((2 * k + 1) as f64 * p * th).cos();
+                r += b * mth::cos((2 * k + 1) as f64 * p * th);
             }
             let mut t = 0.0;
             for (k, b) in m.b_t.iter().enumerate() {
-                t += b * ((2 * k + 1) as f64 * p * th).sin();
+                t += b * mth::sin((2 * k + 1) as f64 * p * th);
             }
             br[j] = r;
             bt[j] = t;
@@ -76,7 +77,7 @@ impl Umf {
     /// a dynamic eccentricity `e_dyn` rotating at rotor angle `beta`, and the given field.
     pub fn force_on_stator(&self, field: &FieldSnapshot, e: f64, e_dyn: f64, beta: f64) -> f64 {
         let m = &self.motor;
-        let (sb, cb) = beta.sin_cos();
+        let (sb, cb) = mth::sin_cos(beta);
         let mut acc = 0.0;
         for j in 0..self.alpha.len() {
             let (s, c) = (self.sin_a[j], self.cos_a[j]);
@@ -194,7 +195,7 @@ mod tests {
         for beta in [0.0, 0.5, 1.2, 2.0, 4.0] {
             let f = u.field(beta);
             let fh = u.residual(&f, 0.0, beta);
-            let lin = -u.k_e() * m.e_dyn * beta.sin();
+            let lin = -u.k_e() * m.e_dyn * mth::sin(beta);
             assert!(
                 (fh - lin).abs() < 0.02 * u.k_e() * m.e_dyn,
                 "beta {beta}: {fh} vs {lin}"

@@ -1,7 +1,8 @@
 //! The `hmas` command line as a user meets it: compare, config, gain, care, bad input.
 
-use hmas_tests::{hmas, stderr, stdout, temp_dir};
+use hmas_tests::{bin, hmas, stderr, stdout, temp_dir};
 use serde_json::Value;
+use std::process::Command;
 
 const NAMES: [&str; 11] = [
     "zs_acc",
@@ -453,4 +454,54 @@ fn nats_secrets_only_from_the_environment_or_files() {
     ]);
     assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
     assert!(stderr(&o).contains("--nats-password"), "{}", stderr(&o));
+}
+
+/// The fitness does not depend on which variants of exp, log, pow, sin/cos and atan the C
+/// library picks for this CPU: with its FMA, AVX2 and AVX-512 variants switched off
+/// (GLIBC_TUNABLES), `hmas evaluate` prints the same bytes for 40 weight sets spanning the GA's
+/// box. (On a CPU without those features both runs take the same generic variants.)
+#[test]
+fn fitness_is_the_same_with_the_libms_cpu_variants_off() {
+    let dir = temp_dir("libm-variants");
+    let input = dir.join("weights.jsonl");
+    let mut state = 0x2545_f491_4f6c_dd1du64;
+    let mut text = String::new();
+    for _ in 0..40 {
+        let mut w = [0.0; 15];
+        for x in &mut w {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            *x = 10f64.powf(-2.0 + 8.0 * (state >> 11) as f64 / (1u64 << 53) as f64);
+        }
+        text.push_str(&format!(
+            "{{\"q\": {:?}, \"r\": {:?}}}\n",
+            &w[..11],
+            &w[11..]
+        ));
+    }
+    std::fs::write(&input, text).unwrap();
+    let run = |tunables: Option<&str>| {
+        let mut c = Command::new(bin("hmas"));
+        c.args([
+            "evaluate",
+            "--input",
+            input.to_str().unwrap(),
+            "--threads",
+            "1",
+        ]);
+        if let Some(t) = tunables {
+            c.env("GLIBC_TUNABLES", t);
+        }
+        let o = c.output().unwrap();
+        assert!(o.status.success(), "{}", stderr(&o));
+        o.stdout
+    };
+    let native = run(None);
+    assert_eq!(String::from_utf8_lossy(&native).lines().count(), 40);
+    let generic = run(Some("glibc.cpu.hwcaps=-FMA,-FMA4,-AVX2,-AVX512F"));
+    assert!(
+        native == generic,
+        "the fitness depends on the C library's CPU variants"
+    );
 }

@@ -314,8 +314,11 @@ fn hung_worker_is_replaced_and_changes_nothing() {
     );
 }
 
-/// The default GA (the README's first command) keeps every key of the `best.json` files
-/// recorded before the code was reorganised, byte for byte, for seeds 1 and 2.
+/// The default GA (the README's first command) keeps every key of the recorded `best.json`
+/// files byte for byte, for seeds 1 and 2. They were recorded with the portable elementary
+/// functions (`hmas_model::math`), so they hold on any x86-64 machine; the files recorded before
+/// with the C library's CPU-chosen variants had the same weights, K, generations and evaluation
+/// counts, and RMS values that differed in the last bits only (≤ 1e-13 relative).
 #[test]
 fn default_runs_reproduce_the_golden_best_json() {
     let base = temp_dir("golden");

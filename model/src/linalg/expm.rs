@@ -34,7 +34,7 @@ pub fn expm(a: MatRef<'_, f64>) -> Mat<f64> {
     let n = a.nrows();
     let nrm = norm1(a);
     let s = if nrm > THETA13 {
-        (nrm / THETA13).log2().ceil() as i32
+        crate::math::log2(nrm / THETA13).ceil() as i32
     } else {
         0
     };

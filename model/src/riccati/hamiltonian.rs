@@ -30,11 +30,11 @@ pub(super) fn symplectic_balance(a: &Cm, g: &Cm, q: &Cm) -> Vec<f64> {
                 continue;
             }
             let f = (r / c).sqrt();
-            let e = f.log2().round();
+            let e = crate::math::log2(f).round();
             if e == 0.0 {
                 continue;
             }
-            let f = 2f64.powf(e);
+            let f = crate::math::pow(2.0, e);
             if c * f + r / f < 0.95 * (c + r) {
                 d[i] *= f;
                 changed = true;

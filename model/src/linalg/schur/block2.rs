@@ -31,7 +31,7 @@ pub(super) fn lanv2(a: f64, b: f64, c: f64, d: f64) -> Lanv2 {
     const MULTPL: f64 = 4.0;
     let eps = ULP;
     // SAFMN2 = base^int(log(safmin/eps)/log(base)/2) = 2^-485.
-    let safmn2 = 2f64.powi(((SAFMIN / eps).log2() / 2.0) as i32);
+    let safmn2 = 2f64.powi((crate::math::log2(SAFMIN / eps) / 2.0) as i32);
     let safmx2 = 1.0 / safmn2;
     let (mut a, mut b, mut c, mut d) = (a, b, c, d);
     let (cs, sn);
@@ -62,7 +62,7 @@ pub(super) fn lanv2(a: f64, b: f64, c: f64, d: f64) -> Lanv2 {
             z = p + sign(scale.sqrt() * z.sqrt(), p);
             a = d + z;
             d -= (bcmax / z) * bcmis;
-            let tau = c.hypot(z);
+            let tau = crate::math::hypot(c, z);
             cs = z / tau;
             sn = c / tau;
             b -= c;
@@ -92,7 +92,7 @@ pub(super) fn lanv2(a: f64, b: f64, c: f64, d: f64) -> Lanv2 {
                 break;
             }
             p = 0.5 * temp;
-            let mut tau = sigma.hypot(temp);
+            let mut tau = crate::math::hypot(sigma, temp);
             let mut cs1 = (0.5 * (1.0 + sigma.abs() / tau)).sqrt();
             let mut sn1 = -(p / (tau * cs1)) * sign(1.0, sigma);
             // [aa bb; cc dd] = [a b; c d] [cs1 −sn1; sn1 cs1]

@@ -28,7 +28,7 @@ pub(super) fn safe_hypot(a: f64, b: f64) -> f64 {
     if ok(a.abs()) && ok(b.abs()) {
         (a * a + b * b).sqrt()
     } else {
-        a.hypot(b)
+        crate::math::hypot(a, b)
     }
 }
 
