@@ -188,7 +188,15 @@ fn main() {
     let mut busy_rows = Vec::new();
     let mut paired = Vec::new();
     for workers in [1, 2] {
-        let mut pool = local(&cfg_path, cfg.model_hash(), workers, 4);
+        let mut pool = local(
+            &cfg_path,
+            hmas_model::evaluator::evaluation_identity(
+                &cfg,
+                &Evaluator::from_config(&cfg).unwrap(),
+            ),
+            workers,
+            4,
+        );
         rows.push((pool.describe(), rate(&mut pool, &sets)));
         busy_rows.push((workers, busy(&mut pool, &sets, workers)));
         if workers == 1 {
@@ -213,7 +221,16 @@ fn main() {
     let cfg_toml = run_cfg.to_toml_string();
     if let Some((_, url)) = &nats {
         for n in [1, 2] {
-            let (mut pool, mut kids) = remote_pool(url, n, 2, &cfg_toml, cfg.model_hash());
+            let (mut pool, mut kids) = remote_pool(
+                url,
+                n,
+                2,
+                &cfg_toml,
+                hmas_model::evaluator::evaluation_identity(
+                    &cfg,
+                    &Evaluator::from_config(&cfg).unwrap(),
+                ),
+            );
             rows.push((
                 format!("NATS, {n} remote worker(s) × 1 thread, 2 queued per thread"),
                 rate(&mut pool, &sets),
@@ -271,12 +288,26 @@ fn main() {
     );
     println!("|---|---|---|");
     let ping = &sets[..600];
-    let mut pool = local(&cfg_path, cfg.model_hash(), 1, 1);
+    let mut pool = local(
+        &cfg_path,
+        hmas_model::evaluator::evaluation_identity(&cfg, &Evaluator::from_config(&cfg).unwrap()),
+        1,
+        1,
+    );
     let (o, r) = overhead_us(&mut pool, ping);
     println!("| iceoryx2, 1 local worker | {r:.0} | {o:.0} |");
     drop(pool);
     if let Some((mut server, url)) = nats {
-        let (mut pool, mut kids) = remote_pool(&url, 1, 1, &cfg_toml, cfg.model_hash());
+        let (mut pool, mut kids) = remote_pool(
+            &url,
+            1,
+            1,
+            &cfg_toml,
+            hmas_model::evaluator::evaluation_identity(
+                &cfg,
+                &Evaluator::from_config(&cfg).unwrap(),
+            ),
+        );
         let (o, r) = overhead_us(&mut pool, ping);
         println!("| NATS (loopback), 1 remote worker | {r:.0} | {o:.0} |");
         pool.shutdown();

@@ -87,7 +87,8 @@ pub fn scheduler(
 ) -> Result<Scheduler> {
     let doorbell = Arc::new(Doorbell::new());
     let run_id = new_run_id();
-    let hash = cfg.model.model_hash();
+    // Workers must share the model and the exact arithmetic of its evaluation.
+    let hash = hmas_model::evaluator::evaluation_identity(&cfg.model, &evaluator);
     let workers = exec.workers.unwrap_or_else(default_workers);
     let mut links: Vec<Box<dyn Link>> = Vec::new();
     if workers == 0 && exec.nats.is_none() {

@@ -32,27 +32,19 @@ struct CheckpointV1 {
     state: RunState,
 }
 
-/// The identity of this build's evaluation of `ev`'s configuration: the version and a
-/// fingerprint of the exact bits of one evaluation (unit weights), so that a build whose
-/// numerics differ, or a machine whose maths library rounds differently, is told apart from
-/// this one however it was built. A resume under another identity would mix cached outcomes of
-/// two evaluators.
-pub fn build_identity(ev: &hmas_model::evaluator::Evaluator) -> String {
-    let o = ev.evaluate(&[1.0; hmas_model::config::N_WEIGHTS]);
-    let mut h = Sha256::new();
-    for x in
-        o.rms
-            .iter()
-            .chain(&o.ratios)
-            .chain(&o.force_rms)
-            .chain([&o.h, &o.violation, &o.fitness])
-    {
-        h.update(x.to_bits().to_le_bytes());
-    }
+/// The identity of this build's evaluation of a configuration: the version and the evaluation
+/// identity (`hmas_model::evaluator::evaluation_identity`, which fingerprints the exact bits of
+/// one evaluation), so that a build whose numerics differ, or a machine whose arithmetic does,
+/// is told apart however it was built. A resume under another identity would mix cached
+/// outcomes of two evaluators.
+pub fn build_identity(
+    cfg: &hmas_model::config::Config,
+    ev: &hmas_model::evaluator::Evaluator,
+) -> String {
     format!(
         "hmas {} evaluator {}",
         env!("CARGO_PKG_VERSION"),
-        hmas_proto::hex(&h.finalize()[..8])
+        hmas_proto::hex(&hmas_model::evaluator::evaluation_identity(cfg, ev)[..8])
     )
 }
 

@@ -124,12 +124,17 @@ fn pid_alive(pid: u32) -> bool {
         .unwrap_or(false)
 }
 
+/// The handshake identity of a config (model and evaluation).
+fn ident(cfg: &hmas_model::config::Config) -> [u8; 32] {
+    hmas_model::evaluator::evaluation_identity(cfg, &Evaluator::from_config(cfg).unwrap())
+}
+
 fn bit_identical(test: &str, workers: usize) {
     let dir = test_dir(test);
     let cfg = default_config();
     let path = write_config(&dir, "hmas.toml", &default_text());
     let ev = Evaluator::from_config(&cfg).unwrap();
-    let mut pool = spawn(&path, cfg.model_hash(), workers, &dir).unwrap();
+    let mut pool = spawn(&path, ident(&cfg), workers, &dir).unwrap();
     let pids: Vec<u32> = pool.worker_pids().into_iter().map(Option::unwrap).collect();
     assert_eq!(pids.len(), workers);
 
@@ -191,7 +196,7 @@ fn kill_9_mid_batch_gives_identical_results_and_respawns() {
     let cfg = default_config();
     let path = write_config(&dir, "hmas.toml", &default_text());
     let ev = Evaluator::from_config(&cfg).unwrap();
-    let mut pool = spawn(&path, cfg.model_hash(), 2, &dir).unwrap();
+    let mut pool = spawn(&path, ident(&cfg), 2, &dir).unwrap();
     let victim = pool.worker_pids()[0].unwrap();
     let done = pool.completed_counter();
     let killer = std::thread::spawn(move || {
@@ -276,12 +281,12 @@ fn worker_with_another_config_is_refused() {
     assert_ne!(good.model_hash(), bad.model_hash());
     let path = write_config(&dir, "other.toml", &changed);
     expect_refused(
-        spawn(&path, good.model_hash(), 2, &dir),
+        spawn(&path, ident(&good), 2, &dir),
         &dir,
         &[
             "config hash mismatch".into(),
-            hex(&good.model_hash()),
-            hex(&bad.model_hash()),
+            hex(&ident(&good)),
+            hex(&ident(&bad)),
         ],
     );
 }
@@ -293,7 +298,7 @@ fn worker_with_another_protocol_version_is_refused() {
     let path = write_config(&dir, "hmas.toml", &default_text());
     let worker = worker_cmd(&path).arg("--protocol-version").arg("999");
     expect_refused(
-        spawn_with(worker, cfg.model_hash(), 2, &dir),
+        spawn_with(worker, ident(&cfg), 2, &dir),
         &dir,
         &[
             "protocol version mismatch".into(),
@@ -355,7 +360,7 @@ fn in_process_and_mixed_links_are_bit_identical() {
     let run_id = new_run_id();
     let ipc = IpcLink::start(
         worker_cmd(&path),
-        cfg.model_hash(),
+        ident(&cfg),
         run_id,
         IpcConfig {
             workers: 1,

@@ -83,6 +83,28 @@ impl Outcome {
     }
 }
 
+/// What a worker must share with the coordinator to be given work: the model configuration
+/// and the exact arithmetic of its evaluation. SHA-256 of the config's model hash and the bits
+/// of one evaluation (unit weights), so that a worker of another build, or on a machine whose
+/// arithmetic differs, is refused at the handshake instead of returning results that differ.
+pub fn evaluation_identity(cfg: &Config, ev: &Evaluator) -> [u8; 32] {
+    use sha2::{Digest, Sha256};
+    let o = ev.evaluate(&[1.0; crate::config::N_WEIGHTS]);
+    let mut h = Sha256::new();
+    h.update(cfg.model_hash());
+    h.update((o.status as u32).to_le_bytes());
+    for x in
+        o.rms
+            .iter()
+            .chain(&o.ratios)
+            .chain(&o.force_rms)
+            .chain([&o.h, &o.violation, &o.fitness])
+    {
+        h.update(x.to_bits().to_le_bytes());
+    }
+    h.finalize().into()
+}
+
 /// Why an evaluator could not be built or a response computed.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum EvalError {
@@ -316,5 +338,47 @@ impl Evaluator {
             feasible,
             fitness,
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The handshake identity changes with the evaluation's bits, not only with the config: a
+    /// worker whose evaluator computes anything differently (here: another plant behind the
+    /// same config hash) presents another identity and is refused.
+    #[test]
+    fn the_identity_fingerprints_the_evaluation() {
+        let cfg = Config::default();
+        let ev = Evaluator::from_config(&cfg).unwrap();
+        let id = evaluation_identity(&cfg, &ev);
+        assert_eq!(
+            id,
+            evaluation_identity(&cfg, &Evaluator::from_config(&cfg).unwrap())
+        );
+        let mut other = cfg.clone();
+        other.vehicle.m_s *= 1.0 + f64::EPSILON;
+        let odd = Evaluator::from_config(&other).unwrap();
+        assert_ne!(id, evaluation_identity(&cfg, &odd));
+    }
+
+    /// Every field of a result from outside must follow from its RMS values bit for bit.
+    #[test]
+    fn consistency_is_exact() {
+        let ev = Evaluator::from_config(&Config::default()).unwrap();
+        let o = ev.evaluate(&[1.0; crate::config::N_WEIGHTS]);
+        assert!(ev.consistent(&o).is_ok());
+        let mut f = o.clone();
+        f.fitness = f64::from_bits(f.fitness.to_bits() + 1);
+        assert!(ev.consistent(&f).is_err());
+        let mut n = o.clone();
+        n.rms[3] = f64::NAN;
+        assert!(ev.consistent(&n).is_err());
+        let failed = Outcome::failed(Status::CareFailed);
+        assert!(ev.consistent(&failed).is_ok());
+        let mut sunk = failed.clone();
+        sunk.fitness = -1.0;
+        assert!(ev.consistent(&sunk).is_err());
     }
 }

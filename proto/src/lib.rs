@@ -262,7 +262,8 @@ pub fn check_peer(
     }
     if let Some(h) = config_hash.filter(|h| *h != expected_hash) {
         problems.push(format!(
-            "config hash mismatch: coordinator {}, worker {}",
+            "config hash mismatch: coordinator {}, worker {} (model config, hmas build or \
+             machine arithmetic differ)",
             hex(expected_hash),
             hex(h)
         ));

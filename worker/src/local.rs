@@ -131,7 +131,10 @@ pub fn serve(opts: LocalOptions) -> ExitCode {
             return ExitCode::from(2);
         }
     };
-    let mut hello = Hello::new(config.model_hash(), worker_id);
+    let mut hello = Hello::new(
+        hmas_model::evaluator::evaluation_identity(&config, &evaluator),
+        worker_id,
+    );
     if let Some(v) = opts.protocol_version {
         hello.protocol_version = v;
     }

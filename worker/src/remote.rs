@@ -122,13 +122,14 @@ async fn serve(opts: RemoteOptions) -> Result<(), RemoteError> {
         .build()
         .map_err(|e| RemoteError::Nats(format!("thread pool: {e}")))?;
     let own = match &opts.config {
-        Some(cfg) => Some((
-            cfg.model_hash(),
-            Arc::new(
-                Evaluator::from_config(cfg)
-                    .map_err(|e| RemoteError::Config(format!("cannot build the evaluator: {e}")))?,
-            ),
-        )),
+        Some(cfg) => {
+            let ev = Evaluator::from_config(cfg)
+                .map_err(|e| RemoteError::Config(format!("cannot build the evaluator: {e}")))?;
+            Some((
+                hmas_model::evaluator::evaluation_identity(cfg, &ev),
+                Arc::new(ev),
+            ))
+        }
         None => None,
     };
     let mut stop_sub = client
@@ -210,15 +211,18 @@ fn evaluator_from(reg: &Registered) -> Result<Evaluator, RemoteError> {
     let cfg = Config::from_toml_sections(&reg.config_toml, crate::FOREIGN_SECTIONS)
         .map(|(c, _)| c)
         .map_err(|e| RemoteError::Config(format!("the coordinator's config is invalid: {e}")))?;
-    if cfg.model_hash() != reg.config_hash {
+    let ev = Evaluator::from_config(&cfg)
+        .map_err(|e| RemoteError::Config(format!("cannot build the evaluator: {e}")))?;
+    let here = hmas_model::evaluator::evaluation_identity(&cfg, &ev);
+    if here != reg.config_hash {
         return Err(RemoteError::Config(format!(
-            "the coordinator's config hashes to {} here, it announced {}: different hmas builds?",
-            hex(&cfg.model_hash()),
+            "config hash mismatch: the coordinator's config evaluates to {} here, it announced \
+             {}: another hmas build, or a machine whose arithmetic differs",
+            hex(&here),
             hex(&reg.config_hash)
         )));
     }
-    Evaluator::from_config(&cfg)
-        .map_err(|e| RemoteError::Config(format!("cannot build the evaluator: {e}")))
+    Ok(ev)
 }
 
 async fn register_until_answered(

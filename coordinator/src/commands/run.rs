@@ -98,7 +98,7 @@ pub fn resume(
             .map_err(|e| anyhow!("--generations {g}: {e}"))?;
     }
     let ev = Evaluator::from_config(&cfg).map_err(|e| anyhow!("{e}"))?;
-    let this = checkpoint::build_identity(&ev);
+    let this = checkpoint::build_identity(&cfg, &ev);
     if ck.build != this {
         let was = if ck.build.is_empty() {
             "an unrecorded build (checkpoint format 1)"
@@ -138,7 +138,7 @@ fn session(
     let interrupt = interrupt_flag();
     let evaluator = std::sync::Arc::new(Evaluator::from_config(&cfg).map_err(|e| anyhow!("{e}"))?);
     if ck.build.is_empty() || ck.state.history.is_empty() {
-        ck.build = checkpoint::build_identity(&evaluator);
+        ck.build = checkpoint::build_identity(&cfg, &evaluator);
     }
     let run_cfg = RunConfig::from_toml_str(&ck.config_toml)?;
     let mut be = backend::scheduler(&run_cfg, dir, evaluator.clone(), exec, interrupt.clone())?;

@@ -272,7 +272,7 @@ pub struct IpcLink {
 impl IpcLink {
     /// Clean stale resources of crashed runs, create all services, start the workers and wait
     /// until every one of them passed the handshake. `config_hash` is the coordinator's
-    /// `Config::model_hash()`; workers presenting another one are refused.
+    /// `evaluation_identity` of the run's config; workers presenting another one are refused.
     pub fn start(
         worker: WorkerCommand,
         config_hash: [u8; 32],
