@@ -369,15 +369,15 @@ mod tests {
         let ev = Evaluator::from_config(&Config::default()).unwrap();
         let o = ev.evaluate(&[1.0; crate::config::N_WEIGHTS]);
         assert!(ev.consistent(&o).is_ok());
-        let mut f = o.clone();
+        let mut f = o;
         f.fitness = f64::from_bits(f.fitness.to_bits() + 1);
         assert!(ev.consistent(&f).is_err());
-        let mut n = o.clone();
+        let mut n = o;
         n.rms[3] = f64::NAN;
         assert!(ev.consistent(&n).is_err());
         let failed = Outcome::failed(Status::CareFailed);
         assert!(ev.consistent(&failed).is_ok());
-        let mut sunk = failed.clone();
+        let mut sunk = failed;
         sunk.fitness = -1.0;
         assert!(ev.consistent(&sunk).is_err());
     }
