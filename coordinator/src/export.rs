@@ -7,7 +7,7 @@ use crate::report::{mat_json, poles_json, weights_json};
 use faer::Mat;
 use hmas_model::config::N_OUT;
 use hmas_model::control::Weights;
-use hmas_model::model::{CONTROL_NAMES, DISTURBANCE_NAMES, OUTPUT_NAMES, STATE_NAMES};
+use hmas_model::model::{Plant, CONTROL_NAMES, DISTURBANCE_NAMES, OUTPUT_NAMES, STATE_NAMES};
 use serde_json::{json, Value};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -41,22 +41,12 @@ impl Format {
     }
 }
 
-/// The open-loop plant ẋ = A x + B_u u + B_ω ω, y = C x + D_u u + D_ω ω.
-#[derive(Debug, Clone)]
-pub struct PlantData {
-    pub a: Mat<f64>,
-    pub b_u: Mat<f64>,
-    pub b_w: Mat<f64>,
-    pub c: Mat<f64>,
-    pub d_u: Mat<f64>,
-    pub d_w: Mat<f64>,
-}
-
 /// Everything exported about one LQR design.
 #[derive(Debug, Clone)]
 pub struct Design {
     pub weights: Weights,
-    pub plant: PlantData,
+    /// The open-loop plant ẋ = A x + B_u u + B_ω ω, y = C x + D_u u + D_ω ω.
+    pub plant: Plant,
     /// The state-space weights of the cost ∫ xᵀQ_c x + 2xᵀN_c u + uᵀR_c u dt.
     pub q_c: Mat<f64>,
     pub r_c: Mat<f64>,
@@ -81,17 +71,9 @@ impl Design {
     ) -> Result<Self, hmas_model::riccati::CareError> {
         let sol = ev.lqr(weights)?;
         let (q_c, r_c, n_c) = ev.design.weighting(weights);
-        let p = &ev.plant;
         Ok(Design {
             weights: *weights,
-            plant: PlantData {
-                a: p.a.clone(),
-                b_u: p.b_u.clone(),
-                b_w: p.b_w.clone(),
-                c: p.c.clone(),
-                d_u: p.d_u.clone(),
-                d_w: p.d_w.clone(),
-            },
+            plant: ev.plant.clone(),
             q_c,
             r_c,
             n_c,

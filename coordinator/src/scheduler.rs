@@ -883,16 +883,7 @@ fn own_result(checker: &dyn Checker, run_id: u64, b: &Batch, i: usize) -> Outcom
 
 /// Equal bit for bit in everything the GA uses (NaN-safe).
 fn same_result(a: &Outcome, b: &Outcome) -> bool {
-    let bits = |o: &Outcome| -> Vec<u64> {
-        o.rms
-            .iter()
-            .chain(&o.ratios)
-            .chain(&o.force_rms)
-            .chain([&o.h, &o.violation, &o.fitness])
-            .map(|x| x.to_bits())
-            .collect()
-    };
-    a.status == b.status && a.feasible == b.feasible && bits(a) == bits(b)
+    from_wire(a).bits() == from_wire(b).bits()
 }
 
 impl BatchEvaluator<Evaluated> for Scheduler {

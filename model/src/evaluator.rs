@@ -69,6 +69,18 @@ pub struct Outcome {
 }
 
 impl Outcome {
+    /// Everything the GA uses, as bits: the exact identity of a result (NaN-safe).
+    pub fn bits(&self) -> Vec<u64> {
+        self.rms
+            .iter()
+            .chain(&self.ratios)
+            .chain(&self.force_rms)
+            .chain([&self.h, &self.violation, &self.fitness])
+            .map(|x| x.to_bits())
+            .chain([self.status as u64, u64::from(self.feasible)])
+            .collect()
+    }
+
     pub fn failed(status: Status) -> Self {
         Outcome {
             status,
@@ -92,15 +104,8 @@ pub fn evaluation_identity(cfg: &Config, ev: &Evaluator) -> [u8; 32] {
     let o = ev.evaluate(&[1.0; crate::config::N_WEIGHTS]);
     let mut h = Sha256::new();
     h.update(cfg.model_hash());
-    h.update((o.status as u32).to_le_bytes());
-    for x in
-        o.rms
-            .iter()
-            .chain(&o.ratios)
-            .chain(&o.force_rms)
-            .chain([&o.h, &o.violation, &o.fitness])
-    {
-        h.update(x.to_bits().to_le_bytes());
+    for b in o.bits() {
+        h.update(b.to_le_bytes());
     }
     h.finalize().into()
 }

@@ -3,19 +3,8 @@
 //! (A test binary of its own: the switch is process-wide.)
 
 use hmas_model::config::Config;
-use hmas_model::evaluator::{Evaluator, Outcome};
+use hmas_model::evaluator::Evaluator;
 use hmas_model::linalg::dense::set_wide_kernels;
-
-fn bits(o: &Outcome) -> Vec<u64> {
-    o.rms
-        .iter()
-        .chain(&o.ratios)
-        .chain(&o.force_rms)
-        .chain([&o.h, &o.violation, &o.fitness])
-        .map(|x| x.to_bits())
-        .chain([o.status as u64, u64::from(o.feasible)])
-        .collect()
-}
 
 #[test]
 fn fitness_is_bit_identical_with_wide_kernels_off_and_on() {
@@ -33,9 +22,9 @@ fn fitness_is_bit_identical_with_wide_kernels_off_and_on() {
         })
         .collect();
     set_wide_kernels(false);
-    let portable: Vec<Vec<u64>> = sets.iter().map(|w| bits(&ev.evaluate(w))).collect();
+    let portable: Vec<Vec<u64>> = sets.iter().map(|w| ev.evaluate(w).bits()).collect();
     set_wide_kernels(true);
-    let wide: Vec<Vec<u64>> = sets.iter().map(|w| bits(&ev.evaluate(w))).collect();
+    let wide: Vec<Vec<u64>> = sets.iter().map(|w| ev.evaluate(w).bits()).collect();
     let ok = portable.iter().filter(|b| b[b.len() - 2] == 0).count();
     assert!(ok > 30, "most draws evaluate: {ok} of {}", sets.len());
     for (i, (p, w)) in portable.iter().zip(&wide).enumerate() {

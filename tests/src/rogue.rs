@@ -222,8 +222,8 @@ impl Rogue {
 
 impl Rogue {
     /// `n` registrations sent at once (work subjects `<base>.f<i>`), then their answers:
-    /// how many were accepted.
-    pub fn register_flood(&mut self, inbox_prefix: &str, base: &str, n: usize) -> usize {
+    /// (answers, accepted).
+    pub fn register_flood(&mut self, inbox_prefix: &str, base: &str, n: usize) -> (usize, usize) {
         let inbox = format!("{inbox_prefix}.flood");
         self.subscribe(&format!("{inbox}.*"));
         for i in 0..n {
@@ -255,7 +255,7 @@ impl Rogue {
                 accepted += 1;
             }
         }
-        accepted
+        (answers, accepted)
     }
 }
 

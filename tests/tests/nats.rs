@@ -380,12 +380,44 @@ fn wait_with_timeout(child: &mut Child, limit: Duration) -> std::process::ExitSt
 }
 
 fn local_reference(base: &Path) -> String {
+    local_reference_of(base, &SMALL)
+}
+
+fn local_reference_of(base: &Path, size: &[&str]) -> String {
     let dir = base.join("ref");
     let mut args = vec!["run", "--out", dir.to_str().unwrap(), "--workers", "0"];
-    args.extend_from_slice(&SMALL);
+    args.extend_from_slice(size);
     let o = hmas(&args);
     assert!(o.status.success(), "reference run: {}", stderr(&o));
     std::fs::read_to_string(dir.join("best.json")).unwrap()
+}
+
+/// `hmas run` of `size` with remote workers only, logging to `log`.
+fn remote_run(net: &Net, dir: &Path, log: &Path, size: &[&str]) -> Child {
+    net.coordinator(&["run", "--out", dir.to_str().unwrap(), "--workers", "0"])
+        .args(["--heartbeat-timeout", "2"])
+        .args(size)
+        .stdout(Stdio::null())
+        .stderr(std::fs::File::create(log).unwrap())
+        .spawn()
+        .unwrap()
+}
+
+/// Waits until the run in `dir` has `n` generations; fails if it ends or stalls first.
+fn wait_for_generations(coord: &mut Child, dir: &Path, log: &Path, n: usize) {
+    let t0 = Instant::now();
+    while generations_done(dir) < n {
+        let log = || std::fs::read_to_string(log).unwrap_or_default();
+        assert!(
+            t0.elapsed() < Duration::from_secs(60),
+            "no progress: {}",
+            log()
+        );
+        if let Some(status) = coord.try_wait().unwrap() {
+            panic!("run ended ({status}) before generation {n}: {}", log());
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
 }
 
 #[test]
@@ -397,30 +429,9 @@ fn remote_workers_over_nats_match_a_local_run_after_one_is_killed() {
     let mut w2 = net.worker(2, &base.join("w2.log"), &[]);
     let dir = base.join("remote");
     let coord_log = base.join("coordinator.log");
-    let mut coord = net
-        .coordinator(&["run", "--out", dir.to_str().unwrap(), "--workers", "0"])
-        .args(["--heartbeat-timeout", "2"])
-        .args(SMALL)
-        .stdout(Stdio::null())
-        .stderr(std::fs::File::create(&coord_log).unwrap())
-        .spawn()
-        .unwrap();
+    let mut coord = remote_run(&net, &dir, &coord_log, &SMALL);
     // Kill worker 1 once the run is under way.
-    let t0 = Instant::now();
-    while generations_done(&dir) < 4 {
-        assert!(
-            t0.elapsed() < Duration::from_secs(60),
-            "no progress: {}",
-            std::fs::read_to_string(&coord_log).unwrap_or_default()
-        );
-        if let Some(status) = coord.try_wait().unwrap() {
-            panic!(
-                "run ended ({status}) before generation 4: {}",
-                std::fs::read_to_string(&coord_log).unwrap_or_default()
-            );
-        }
-        std::thread::sleep(Duration::from_millis(5));
-    }
+    wait_for_generations(&mut coord, &dir, &coord_log, 4);
     w1.kill().unwrap();
     let _ = w1.wait();
     let status = wait_with_timeout(&mut coord, Duration::from_secs(120));
@@ -679,25 +690,15 @@ fn tls_is_used_where_configured() {
 fn a_rogue_worker_account_cannot_change_a_run() {
     use hmas_tests::rogue::{self, Rogue};
     let base = temp_dir("nats-rogue");
-    let reference = local_reference(&base);
+    // Long enough (about 10 s with one worker) for the rogue to act while it runs.
+    let size = ["--population", "24", "--generations", "300"];
+    let reference = local_reference_of(&base, &size);
     let net = Net::new(&base, 2);
     let mut w1 = net.worker(1, &base.join("w1.log"), &[]);
     let dir = base.join("remote");
     let coord_log = base.join("coordinator.log");
-    let mut coord = net
-        .coordinator(&["run", "--out", dir.to_str().unwrap(), "--workers", "0"])
-        .args(["--heartbeat-timeout", "2"])
-        .args(SMALL)
-        .stdout(Stdio::null())
-        .stderr(std::fs::File::create(&coord_log).unwrap())
-        .spawn()
-        .unwrap();
-    let t0 = Instant::now();
-    while generations_done(&dir) < 2 {
-        assert!(t0.elapsed() < Duration::from_secs(60), "no progress");
-        assert!(coord.try_wait().unwrap().is_none(), "run ended early");
-        std::thread::sleep(Duration::from_millis(5));
-    }
+    let mut coord = remote_run(&net, &dir, &coord_log, &size);
+    wait_for_generations(&mut coord, &dir, &coord_log, 2);
     let inbox = "_INBOX_worker2";
     let mut r = Rogue::connect(&net.server.url, ROGUE.0, ROGUE.1);
     // Sniffing: the server refuses both subscriptions.
@@ -724,8 +725,12 @@ fn a_rogue_worker_account_cannot_change_a_run() {
         "{greedy:?}"
     );
     // A flood of registrations is capped (the accepted ones never answer and are dropped).
-    let accepted = r.register_flood(inbox, "hmas.work.worker2", 300);
-    assert!((1..=256).contains(&accepted), "{accepted} accepted");
+    let (answers, accepted) = r.register_flood(inbox, "hmas.work.worker2", 300);
+    assert!(
+        answers == 300 && (1..=256).contains(&accepted),
+        "{accepted} of {answers} answers accepted; rogue's errors {:?}",
+        r.errors
+    );
     // A registered rogue answers with a wrong batch id, then a NaN, then a forged fitness.
     // (Once the flood's workers, which never heartbeat, are dropped.)
     let bad = "hmas.work.worker2.bad";
@@ -764,6 +769,10 @@ fn a_rogue_worker_account_cannot_change_a_run() {
     }
     assert_eq!(answered, 3, "the rogue got no work");
     r.ping();
+    assert!(
+        coord.try_wait().unwrap().is_none(),
+        "the run ended before the rogue was done: make it longer"
+    );
     let status = wait_with_timeout(&mut coord, Duration::from_secs(120));
     let log = std::fs::read_to_string(&coord_log).unwrap();
     assert!(status.success(), "coordinator failed: {log}");

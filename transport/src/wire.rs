@@ -50,16 +50,6 @@ mod tests {
     use hmas_model::config::{Config, DEFAULT_CONFIG};
     use hmas_model::evaluator::Evaluator;
 
-    fn bits(o: &Outcome) -> Vec<u64> {
-        o.rms
-            .iter()
-            .chain(&o.ratios)
-            .chain(&o.force_rms)
-            .chain([&o.h, &o.violation, &o.fitness])
-            .map(|x| x.to_bits())
-            .collect()
-    }
-
     #[test]
     fn round_trip_is_bit_exact() {
         let ev = Evaluator::from_config(&Config::from_toml_str(DEFAULT_CONFIG).unwrap()).unwrap();
@@ -69,12 +59,12 @@ mod tests {
         let back = from_wire(&to_wire(&o));
         assert_eq!(back.status, o.status);
         assert_eq!(back.feasible, o.feasible);
-        assert_eq!(bits(&back), bits(&o));
+        assert_eq!(back.bits(), o.bits());
 
         let failed = Outcome::failed(Status::CareFailed);
         let back = from_wire(&to_wire(&failed));
         assert_eq!(back.status, Status::CareFailed);
-        assert_eq!(bits(&back), bits(&failed));
+        assert_eq!(back.bits(), failed.bits());
     }
 
     #[test]
