@@ -12,6 +12,7 @@
 #![allow(clippy::needless_range_loop, clippy::neg_cmp_op_on_partial_ord)]
 
 pub mod closed_loop;
+pub mod comfort;
 pub mod compare;
 pub mod config;
 pub mod control;

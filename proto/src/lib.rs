@@ -248,7 +248,8 @@ pub fn check_hello(hello: &Hello, expected_hash: &[u8; 32]) -> Result<(), String
 }
 
 /// The handshake rule of every transport: same protocol version and, when the worker brings a
-/// config of its own (`Some`), the same model hash.
+/// config of its own (`Some`), the same evaluation identity (the model hash and the bits of one
+/// evaluation: `hmas_model::evaluator::evaluation_identity`).
 pub fn check_peer(
     protocol_version: u32,
     config_hash: Option<&[u8; 32]>,
@@ -262,8 +263,7 @@ pub fn check_peer(
     }
     if let Some(h) = config_hash.filter(|h| *h != expected_hash) {
         problems.push(format!(
-            "config hash mismatch: coordinator {}, worker {} (model config, hmas build or \
-             machine arithmetic differ)",
+            "config hash mismatch: coordinator {}, worker {}",
             hex(expected_hash),
             hex(h)
         ));

@@ -229,7 +229,9 @@ fn run_worker<F: FnMut(&Candidate) -> Outcome>(
     drop(hello_client);
     if !welcome.is_accepted() {
         return Err(WorkerError::Refused(format!(
-            "{} (worker: protocol {}, config {}; coordinator: protocol {}, config {})",
+            "{} (worker: protocol {}, config {}; coordinator: protocol {}, config {}); a config \
+                 hash covers the model and the bits of one evaluation: another config, another \
+                 hmas build or other machine arithmetic all differ",
             welcome.reason_str(),
             hello.protocol_version,
             hex(&hello.config_hash),

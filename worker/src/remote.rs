@@ -164,7 +164,9 @@ async fn serve(opts: RemoteOptions) -> Result<(), RemoteError> {
         let reg = register_until_answered(&client, &opts.subject, &register, &mut errors).await?;
         if !reg.accepted {
             return Err(RemoteError::Refused(format!(
-                "{} (worker: protocol {}, config {}; coordinator: protocol {}, config {})",
+                "{} (worker: protocol {}, config {}; coordinator: protocol {}, config {}); a config \
+                 hash covers the model and the bits of one evaluation: another config, another \
+                 hmas build or other machine arithmetic all differ",
                 reg.reason,
                 register.protocol_version,
                 register
