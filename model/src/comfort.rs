@@ -97,15 +97,16 @@ mod tests {
             (31.5, 0.405),
         ] {
             let got = Weighting::Wk.magnitude(f);
+            // The table has three significant digits.
             assert!(
-                (got - want).abs() < 6e-4,
+                (got / want - 1.0).abs() < 1e-3,
                 "W_k({f} Hz) = {got}, table {want}"
             );
         }
         for (f, want) in [(1.0, 0.880), (2.0, 0.512), (4.0, 0.253)] {
             let got = Weighting::We.magnitude(f);
             assert!(
-                (got - want).abs() < 6e-4,
+                (got / want - 1.0).abs() < 1e-3,
                 "W_e({f} Hz) = {got}, expected {want}"
             );
         }
