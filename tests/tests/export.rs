@@ -1,6 +1,6 @@
 //! The exports reproduce the design elsewhere: from each of the json, m and npz files of
 //! `hmas gain`, SciPy's `solve_continuous_are` (tests/fixtures/export_rebuild.json, made by
-//! gen_export_fixture.py) returned the exported K, and today's exports still carry the arrays
+//! gen_export_fixture.py) returned the exported K, and the current exports still carry the arrays
 //! SciPy was given.
 
 use hmas_tests::{hmas, stderr, temp_dir};
