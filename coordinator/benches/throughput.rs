@@ -180,6 +180,8 @@ fn main() {
     let cfg_path = dir.join("config.toml");
     std::fs::write(&cfg_path, default_text()).unwrap();
 
+    // The handshake identity the workers must present.
+    let identity = hmas_model::evaluator::evaluation_identity(&cfg, &ev);
     let mut rows = Vec::new();
     for threads in [1, 2] {
         let mut be = in_process(&ev, threads);
@@ -188,15 +190,7 @@ fn main() {
     let mut busy_rows = Vec::new();
     let mut paired = Vec::new();
     for workers in [1, 2] {
-        let mut pool = local(
-            &cfg_path,
-            hmas_model::evaluator::evaluation_identity(
-                &cfg,
-                &Evaluator::from_config(&cfg).unwrap(),
-            ),
-            workers,
-            4,
-        );
+        let mut pool = local(&cfg_path, identity, workers, 4);
         rows.push((pool.describe(), rate(&mut pool, &sets)));
         busy_rows.push((workers, busy(&mut pool, &sets, workers)));
         if workers == 1 {
@@ -221,16 +215,7 @@ fn main() {
     let cfg_toml = run_cfg.to_toml_string();
     if let Some((_, url)) = &nats {
         for n in [1, 2] {
-            let (mut pool, mut kids) = remote_pool(
-                url,
-                n,
-                2,
-                &cfg_toml,
-                hmas_model::evaluator::evaluation_identity(
-                    &cfg,
-                    &Evaluator::from_config(&cfg).unwrap(),
-                ),
-            );
+            let (mut pool, mut kids) = remote_pool(url, n, 2, &cfg_toml, identity);
             rows.push((
                 format!("NATS, {n} remote worker(s) × 1 thread, 2 queued per thread"),
                 rate(&mut pool, &sets),
@@ -288,26 +273,12 @@ fn main() {
     );
     println!("|---|---|---|");
     let ping = &sets[..600];
-    let mut pool = local(
-        &cfg_path,
-        hmas_model::evaluator::evaluation_identity(&cfg, &Evaluator::from_config(&cfg).unwrap()),
-        1,
-        1,
-    );
+    let mut pool = local(&cfg_path, identity, 1, 1);
     let (o, r) = overhead_us(&mut pool, ping);
     println!("| iceoryx2, 1 local worker | {r:.0} | {o:.0} |");
     drop(pool);
     if let Some((mut server, url)) = nats {
-        let (mut pool, mut kids) = remote_pool(
-            &url,
-            1,
-            1,
-            &cfg_toml,
-            hmas_model::evaluator::evaluation_identity(
-                &cfg,
-                &Evaluator::from_config(&cfg).unwrap(),
-            ),
-        );
+        let (mut pool, mut kids) = remote_pool(&url, 1, 1, &cfg_toml, identity);
         let (o, r) = overhead_us(&mut pool, ping);
         println!("| NATS (loopback), 1 remote worker | {r:.0} | {o:.0} |");
         pool.shutdown();

@@ -77,18 +77,19 @@ pub fn default_workers() -> usize {
 }
 
 /// The scheduler over the links `exec` asks for. Local workers read `dir/config.toml` and log
-/// to `dir/worker-<id>.log`; `interrupt` becomes the scheduler's interrupt flag.
+/// to `dir/worker-<id>.log`; `interrupt` becomes the scheduler's interrupt flag. `hash` is the
+/// run's `evaluation_identity`: workers must share the model and the exact arithmetic of its
+/// evaluation.
 pub fn scheduler(
     cfg: &RunConfig,
     dir: &Path,
     evaluator: Arc<Evaluator>,
+    hash: [u8; 32],
     exec: &ExecOptions,
     interrupt: Arc<AtomicBool>,
 ) -> Result<Scheduler> {
     let doorbell = Arc::new(Doorbell::new());
     let run_id = new_run_id();
-    // Workers must share the model and the exact arithmetic of its evaluation.
-    let hash = hmas_model::evaluator::evaluation_identity(&cfg.model, &evaluator);
     let workers = exec.workers.unwrap_or_else(default_workers);
     let mut links: Vec<Box<dyn Link>> = Vec::new();
     if workers == 0 && exec.nats.is_none() {

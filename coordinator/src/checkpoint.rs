@@ -37,14 +37,11 @@ struct CheckpointV1 {
 /// one evaluation), so that a build whose numerics differ, or a machine whose arithmetic does,
 /// is told apart however it was built. A resume under another identity would mix cached
 /// outcomes of two evaluators.
-pub fn build_identity(
-    cfg: &hmas_model::config::Config,
-    ev: &hmas_model::evaluator::Evaluator,
-) -> String {
+pub fn build_identity(evaluation_identity: &[u8; 32]) -> String {
     format!(
         "hmas {} evaluator {}",
         env!("CARGO_PKG_VERSION"),
-        hmas_proto::hex(&hmas_model::evaluator::evaluation_identity(cfg, ev)[..8])
+        hmas_proto::hex(&evaluation_identity[..8])
     )
 }
 

@@ -209,12 +209,8 @@ fn npy_names(names: &[&str]) -> Vec<u8> {
     let width = names.iter().map(|n| n.chars().count()).max().unwrap_or(1);
     let mut data = Vec::with_capacity(4 * width * names.len());
     for n in names {
-        let mut k = 0;
-        for ch in n.chars() {
-            data.extend_from_slice(&(ch as u32).to_le_bytes());
-            k += 1;
-        }
-        data.extend(std::iter::repeat_n(0u8, 4 * (width - k)));
+        data.extend(n.chars().flat_map(|ch| (ch as u32).to_le_bytes()));
+        data.extend(std::iter::repeat_n(0u8, 4 * (width - n.chars().count())));
     }
     npy_array(&format!("<U{width}"), &[names.len()], &data)
 }

@@ -219,12 +219,6 @@ struct NatsArgs {
     /// NATS user name (with HMAS_NATS_PASSWORD).
     #[arg(long = "nats-user", env = "HMAS_NATS_USER", value_name = "USER")]
     user: Option<String>,
-    /// HMAS_NATS_PASSWORD, read from the environment only (never the command line).
-    #[arg(skip)]
-    password: Option<String>,
-    /// HMAS_NATS_TOKEN, read from the environment only.
-    #[arg(skip)]
-    token: Option<String>,
     /// File holding an nkey seed (SU...).
     #[arg(long = "nats-nkey", env = "HMAS_NATS_NKEY", value_name = "FILE")]
     nkey_file: Option<PathBuf>,
@@ -253,15 +247,13 @@ struct NatsArgs {
 }
 
 impl NatsArgs {
+    /// The password and token come from the environment only (never the command line).
     fn auth(&self) -> NatsAuth {
         let secret = |name: &str| std::env::var(name).ok().filter(|v| !v.is_empty());
         NatsAuth {
             user: self.user.clone(),
-            password: self
-                .password
-                .clone()
-                .or_else(|| secret("HMAS_NATS_PASSWORD")),
-            token: self.token.clone().or_else(|| secret("HMAS_NATS_TOKEN")),
+            password: secret("HMAS_NATS_PASSWORD"),
+            token: secret("HMAS_NATS_TOKEN"),
             nkey_file: self.nkey_file.clone(),
             creds_file: self.creds_file.clone(),
             tls_ca: self.tls_ca.clone(),
@@ -308,16 +300,16 @@ impl Exec {
                 .filter(|d| !d.is_zero())
                 .ok_or_else(|| anyhow!("--{what} must be a positive number of seconds, got {s}"))
         };
-        if let Some(url) = &self.nats {
-            hmas_transport::nats::refuse_url_credentials(url).map_err(|e| anyhow!("{e}"))?;
-        }
         let nats = match &self.nats {
-            Some(url) => Some(NatsOptions {
-                url: url.clone(),
-                subject: self.nats_subject.clone(),
-                heartbeat_timeout: secs(self.heartbeat_timeout, "heartbeat-timeout")?,
-                auth: self.auth.auth(),
-            }),
+            Some(url) => {
+                hmas_transport::nats::refuse_url_credentials(url).map_err(|e| anyhow!("{e}"))?;
+                Some(NatsOptions {
+                    url: url.clone(),
+                    subject: self.nats_subject.clone(),
+                    heartbeat_timeout: secs(self.heartbeat_timeout, "heartbeat-timeout")?,
+                    auth: self.auth.auth(),
+                })
+            }
             None => None,
         };
         if !(0.0..=1.0).contains(&self.verify_share) {

@@ -236,37 +236,26 @@ pub fn explain(ratios: &[f64; N_OUT], c: &[f64; N_OUT]) -> Vec<String> {
         .filter(|&j| ratios[j] > c[j] * (1.0 + 5e-3))
         .map(|j| format!("{} ({:.3} > its cap {})", names[j], ratios[j], c[j]))
         .collect();
-    let none = || "none".to_string();
+    let line = |label: &str, items: &[String]| {
+        let listed = if items.is_empty() {
+            "none".to_string()
+        } else {
+            items.join(", ")
+        };
+        format!("{label}: {listed}")
+    };
     let mut out = vec![
-        format!(
-            "better than passive: {}",
-            if better.is_empty() {
-                none()
-            } else {
-                better.join(", ")
-            }
-        ),
-        format!(
-            "worse than passive: {}",
-            if worse.is_empty() {
-                none()
-            } else {
-                worse.join(", ")
-            }
-        ),
-        format!(
-            "on or within 0.5 % of their caps (the active constraints): {}",
-            if capped.is_empty() {
-                none()
-            } else {
-                capped.join(", ")
-            }
+        line("better than passive", &better),
+        line("worse than passive", &worse),
+        line(
+            "on or within 0.5 % of their caps (the active constraints)",
+            &capped,
         ),
     ];
     if !violated.is_empty() {
-        out.push(format!(
-            "beyond their caps (violated: the design is infeasible): {}",
-            violated.join(", ")
+        out.push(line(
+            "beyond their caps (violated: the design is infeasible)",
+            &violated,
         ));
     }
     if ratios[0] > 1.0 {
@@ -306,30 +295,30 @@ pub fn run_report(r: &RunSummary) -> String {
             r.passive_h
         ));
     }
-    if !r.failures.is_empty() {
-        md.push_str(
-            "## What failed\n\nThe search finished and its best design is in `best.json`; \
-             these steps after it did not complete:\n\n",
-        );
-        for f in r.failures {
-            md.push_str(&format!("- {f}\n"));
+    // A section of bullets, left out when there is nothing to say.
+    let section = |md: &mut String, head: &str, lines: &[String]| {
+        if !lines.is_empty() {
+            md.push_str(head);
+            for l in lines {
+                md.push_str(&format!("- {l}\n"));
+            }
+            md.push('\n');
         }
-        md.push('\n');
-    }
+    };
+    section(
+        &mut md,
+        "## What failed\n\nThe search finished and its best design is in `best.json`; these \
+         steps after it did not complete:\n\n",
+        r.failures,
+    );
     if let Some(o) = best {
-        md.push_str("## What the design does\n\n");
-        for l in explain(&o.ratios, &r.caps) {
-            md.push_str(&format!("- {l}\n"));
-        }
-        md.push('\n');
+        section(
+            &mut md,
+            "## What the design does\n\n",
+            &explain(&o.ratios, &r.caps),
+        );
     }
-    if !r.integrity.is_empty() {
-        md.push_str("## Integrity\n\n");
-        for l in r.integrity {
-            md.push_str(&format!("- {l}\n"));
-        }
-        md.push('\n');
-    }
+    section(&mut md, "## Integrity\n\n", r.integrity);
     md.push_str("## Comparison (Tables 3 and 4 layout)\n\n");
     for t in r.tables {
         md.push_str("```text\n");

@@ -44,11 +44,10 @@ pub fn checkpoint_path(p: &Path) -> PathBuf {
 pub fn load(p: &Path) -> Result<(Checkpoint, Config)> {
     let path = checkpoint_path(p);
     let ck = checkpoint::read(&path).map_err(|e| anyhow!("{e}"))?;
-    let cfg = RunConfig::from_toml_str(&ck.config_toml)
-        .map_err(|e| anyhow!("checkpoint's config: {e}"))?
-        .model;
+    let run = RunConfig::from_toml_str(&ck.config_toml)
+        .map_err(|e| anyhow!("checkpoint's config: {e}"))?;
     // The GA settings must be the ones its config gives (up to a resume's --generations).
-    let mut expected = RunConfig::from_toml_str(&ck.config_toml)?.ga_settings();
+    let mut expected = run.ga_settings();
     let _ = expected.set_generations(ck.state.settings.ga.generations);
     if expected != ck.state.settings {
         return Err(anyhow!(
@@ -57,6 +56,7 @@ pub fn load(p: &Path) -> Result<(Checkpoint, Config)> {
             path.display()
         ));
     }
+    let cfg = run.model;
     if cfg.model_hash() != ck.model_hash {
         return Err(anyhow!(
             "{}: the stored config does not match its hash: the file is inconsistent",

@@ -156,21 +156,35 @@ impl Batch {
         stats: &mut SchedulerStats,
     ) {
         for (k, &(index, _)) in w.in_flight.iter().enumerate().rev() {
-            let idx = index as usize;
-            if self.results[idx].is_some() {
-                continue;
-            }
-            if k < w.running {
-                self.attempts[idx] += 1;
-            }
-            if self.attempts[idx] >= max_attempts {
-                self.results[idx] = Some(Outcome::worker_lost(run_id, self.generation, index));
-                self.remaining -= 1;
-                stats.lost_candidates += 1;
-            } else {
-                self.queue.push_front(index);
-                stats.redispatched += 1;
-            }
+            self.retry(index, k < w.running, max_attempts, run_id, stats);
+        }
+    }
+
+    /// Candidate `index` goes to the front of the queue again, `attempted` counting one more
+    /// attempt; out of attempts, it gets `status::WORKER_LOST` instead. A candidate answered
+    /// meanwhile is left alone.
+    fn retry(
+        &mut self,
+        index: u32,
+        attempted: bool,
+        max_attempts: u32,
+        run_id: u64,
+        stats: &mut SchedulerStats,
+    ) {
+        let idx = index as usize;
+        if idx >= self.results.len() || self.results[idx].is_some() {
+            return;
+        }
+        if attempted {
+            self.attempts[idx] += 1;
+        }
+        if self.attempts[idx] >= max_attempts {
+            self.results[idx] = Some(Outcome::worker_lost(run_id, self.generation, index));
+            self.remaining -= 1;
+            stats.lost_candidates += 1;
+        } else {
+            self.queue.push_front(index);
+            stats.redispatched += 1;
         }
     }
 
@@ -507,8 +521,8 @@ impl Scheduler {
                 worker,
                 mut outcome,
             } => {
-                // Credited to the worker the link names (for NATS, still the id the answer
-                // claims: the link cannot tell senders apart yet).
+                // Credited to the worker the link names (NATS: by the secret in the answer's
+                // subject), whatever id the answer claims.
                 outcome.worker_id = worker;
                 let sent = self.find(link, worker).and_then(|k| {
                     let w = &mut self.workers[k];
@@ -560,20 +574,14 @@ impl Scheduler {
                         self.stats.ignored_answers += 1;
                         // The candidate it held goes again, and the bad answer counts as an
                         // attempt, so a candidate no worker answers properly ends as lost.
-                        if sent.is_some() && idx < b.results.len() && b.results[idx].is_none() {
-                            b.attempts[idx] += 1;
-                            if b.attempts[idx] >= self.cfg.max_attempts {
-                                b.results[idx] = Some(Outcome::worker_lost(
-                                    self.run_id,
-                                    b.generation,
-                                    idx as u32,
-                                ));
-                                b.remaining -= 1;
-                                self.stats.lost_candidates += 1;
-                            } else {
-                                b.queue.push_front(idx as u32);
-                                self.stats.redispatched += 1;
-                            }
+                        if sent.is_some() {
+                            b.retry(
+                                idx as u32,
+                                true,
+                                self.cfg.max_attempts,
+                                self.run_id,
+                                &mut self.stats,
+                            );
                         }
                         self.strike(link, worker, &why, Some(b));
                     }
@@ -649,18 +657,14 @@ impl Scheduler {
         let tx = self.checks.0.clone();
         self.checks_pending += 1;
         rayon::spawn(move || {
-            let mut mine = checker.evaluate(&weights);
-            mine.run_id = run_id;
-            mine.generation = generation;
-            mine.index = i as u32;
-            mine.worker_id = COORDINATOR_ID;
+            let mine = own_result(&*checker, run_id, generation, &weights, i);
             let _ = tx.send((generation, i, mine));
         });
     }
 
     /// The coordinator's own result for candidate `i` of `b`, with the batch's identity.
     fn own(&self, checker: &dyn Checker, b: &Batch, i: usize) -> Outcome {
-        own_result(checker, self.run_id, b, i)
+        own_result(checker, self.run_id, b.generation, &b.weights[i], i)
     }
 
     /// A worker's result differed from the coordinator's: evict and refuse it, and replace all
@@ -871,11 +875,17 @@ impl Scheduler {
 /// `worker_id` of a result the coordinator computed itself.
 const COORDINATOR_ID: u32 = u32::MAX - 1;
 
-/// The coordinator's own result for candidate `i` of `b`, with the batch's identity.
-fn own_result(checker: &dyn Checker, run_id: u64, b: &Batch, i: usize) -> Outcome {
-    let mut o = checker.evaluate(&b.weights[i]);
+/// The coordinator's own result for candidate `i` (`weights`) of batch `generation`.
+fn own_result(
+    checker: &dyn Checker,
+    run_id: u64,
+    generation: u32,
+    weights: &[f64; N_WEIGHTS],
+    i: usize,
+) -> Outcome {
+    let mut o = checker.evaluate(weights);
     o.run_id = run_id;
-    o.generation = b.generation;
+    o.generation = generation;
     o.index = i as u32;
     o.worker_id = COORDINATOR_ID;
     o

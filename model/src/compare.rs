@@ -50,14 +50,14 @@ pub fn gains(
         (
             ControllerKind::LqrBryson,
             ev.lqr(bryson)
-                .map_err(|e| EvalError::of(ControllerKind::LqrBryson.title())(e.into()))?
+                .map_err(EvalError::of(ControllerKind::LqrBryson.title()))?
                 .k,
         ),
     ];
     if let Some(w) = weights {
         let k = ev
             .lqr(w)
-            .map_err(|e| EvalError::of(ControllerKind::LqrWeights.title())(e.into()))?
+            .map_err(EvalError::of(ControllerKind::LqrWeights.title()))?
             .k;
         out.push((ControllerKind::LqrWeights, k));
     }

@@ -130,10 +130,11 @@ pub enum EvalError {
 }
 
 impl EvalError {
-    pub fn of(controller: &'static str) -> impl FnOnce(EvalError) -> EvalError {
+    /// `map_err(EvalError::of(name))`: the error of one named controller.
+    pub fn of<E: Into<EvalError>>(controller: &'static str) -> impl FnOnce(E) -> EvalError {
         move |e| EvalError::Controller {
             controller,
-            source: Box::new(e),
+            source: Box::new(e.into()),
         }
     }
 }
@@ -296,14 +297,7 @@ impl Evaluator {
             y: o.rms,
             u: o.force_rms,
         });
-        let same = |a: f64, b: f64| a.to_bits() == b.to_bits();
-        let ratios = o.ratios.iter().zip(&want.ratios).all(|(a, b)| same(*a, *b));
-        if !ratios
-            || !same(o.h, want.h)
-            || !same(o.violation, want.violation)
-            || o.feasible != want.feasible
-            || !same(o.fitness, want.fitness)
-        {
+        if o.bits() != want.bits() {
             return Err(format!(
                 "ratios, H, violation or fitness do not follow from its RMS values \
                  (fitness {} where its RMS values give {})",

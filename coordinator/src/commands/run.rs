@@ -58,7 +58,7 @@ pub fn start(cfg: RunConfig, dir: &Path, exec: &ExecOptions) -> Result<()> {
         state,
         build: String::new(),
     };
-    session(cfg.model, dir, ck, exec, lock)
+    session(cfg.model, dir, ck, exec, false, lock)
 }
 
 /// Continues (or extends to `generations`) the run in `dir`, bit for bit.
@@ -97,9 +97,33 @@ pub fn resume(
             .set_generations(g)
             .map_err(|e| anyhow!("--generations {g}: {e}"))?;
     }
-    let ev = Evaluator::from_config(&cfg).map_err(|e| anyhow!("{e}"))?;
-    let this = checkpoint::build_identity(&cfg, &ev);
-    if ck.build != this {
+    if !dir.join(run::CONFIG).exists() {
+        std::fs::write(dir.join(run::CONFIG), &ck.config_toml)?;
+    }
+    eprintln!(
+        "resuming {} at generation {} ({} evaluations done)",
+        dir.display(),
+        ck.state.history.len(),
+        ck.state.evaluations
+    );
+    session(cfg, &dir, ck, exec, allow_other_build, lock)
+}
+
+/// One session of a run; `_lock` (this process's hold on the directory) lives until it ends.
+/// A run with generations done must be continued by the build that made them (its cached
+/// evaluations would mix), unless `allow_other_build`.
+fn session(
+    cfg: Config,
+    dir: &Path,
+    mut ck: Checkpoint,
+    exec: &ExecOptions,
+    allow_other_build: bool,
+    _lock: RunLock,
+) -> Result<()> {
+    let evaluator = std::sync::Arc::new(Evaluator::from_config(&cfg).map_err(|e| anyhow!("{e}"))?);
+    let identity = hmas_model::evaluator::evaluation_identity(&cfg, &evaluator);
+    let this = checkpoint::build_identity(&identity);
+    if !ck.state.history.is_empty() && ck.build != this {
         let was = if ck.build.is_empty() {
             "an unrecorded build (checkpoint format 1)"
         } else {
@@ -115,33 +139,19 @@ pub fn resume(
         }
         eprintln!("hmas: warning: continuing a run of {was} with {this} (--allow-other-build)");
     }
-    if !dir.join(run::CONFIG).exists() {
-        std::fs::write(dir.join(run::CONFIG), &ck.config_toml)?;
-    }
-    eprintln!(
-        "resuming {} at generation {} ({} evaluations done)",
-        dir.display(),
-        ck.state.history.len(),
-        ck.state.evaluations
-    );
-    session(cfg, &dir, ck, exec, lock)
-}
-
-/// One session of a run; `_lock` (this process's hold on the directory) lives until it ends.
-fn session(
-    cfg: Config,
-    dir: &Path,
-    mut ck: Checkpoint,
-    exec: &ExecOptions,
-    _lock: RunLock,
-) -> Result<()> {
-    let interrupt = interrupt_flag();
-    let evaluator = std::sync::Arc::new(Evaluator::from_config(&cfg).map_err(|e| anyhow!("{e}"))?);
     if ck.build.is_empty() || ck.state.history.is_empty() {
-        ck.build = checkpoint::build_identity(&cfg, &evaluator);
+        ck.build = this;
     }
+    let interrupt = interrupt_flag();
     let run_cfg = RunConfig::from_toml_str(&ck.config_toml)?;
-    let mut be = backend::scheduler(&run_cfg, dir, evaluator.clone(), exec, interrupt.clone())?;
+    let mut be = backend::scheduler(
+        &run_cfg,
+        dir,
+        evaluator.clone(),
+        identity,
+        exec,
+        interrupt.clone(),
+    )?;
     let s = &ck.state.settings;
     eprintln!(
         "hmas run: {} × {} generations, seed {}, {} evaluator on the {} road, {}; writing {}",
@@ -231,8 +241,7 @@ fn finish(
 ) -> Result<Vec<String>> {
     let mut failures = Vec::new();
     let mut note = |what: &str, e: String| failures.push(format!("{what}: {e}"));
-    let mut tables = Vec::new();
-    let mut compared = 0;
+    let mut tables: Vec<String> = Vec::new();
     for (scenario, kind) in [
         (cfg.evaluator.scenario, cfg.evaluator.kind),
         (ScenarioKind::Bump, EvaluatorKind::Time),
@@ -240,10 +249,10 @@ fn finish(
         match compare(cfg, scenario, kind, Some(best)) {
             Ok(c) => {
                 let table = report::comparison_table_titled(&c, "LQR (GA)");
-                if compared == 0 {
+                // The first that succeeds is the one printed.
+                if tables.is_empty() {
                     println!("{table}");
                 }
-                compared += 1;
                 tables.push(table);
             }
             Err(e) => note(

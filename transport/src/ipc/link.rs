@@ -167,6 +167,18 @@ struct Slot {
     _wake_service: EventFactory<ipc::Service>,
 }
 
+impl Slot {
+    /// Kill its process (if any) and forget its work: the slot is stopped until started again.
+    fn stop(&mut self) {
+        self.in_flight.clear();
+        if let Some(mut child) = self.child.take() {
+            let _ = child.kill();
+            let _ = child.wait();
+        }
+        self.state = SlotState::Stopped;
+    }
+}
+
 /// The thread that turns iceoryx2 notifications on `<p>/coord` into doorbell rings.
 struct Waker {
     stop: Arc<AtomicBool>,
@@ -438,19 +450,14 @@ impl IpcLink {
     /// A slot that was ready is announced lost first. `failed_start` describes why a start
     /// failed (counts towards `max_failed_starts`).
     fn restart(&mut self, i: usize, failed_start: Option<String>) -> Result<(), LinkError> {
-        let slot = &mut self.slots[i];
-        slot.in_flight.clear();
-        if slot.state == SlotState::Ready {
+        if self.slots[i].state == SlotState::Ready {
             self.pending_events.push(LinkEvent::Lost {
-                worker: slot.id,
+                worker: self.slots[i].id,
                 reason: "worker process replaced".into(),
             });
         }
-        if let Some(mut child) = slot.child.take() {
-            let _ = child.kill();
-            let _ = child.wait();
-        }
-        slot.state = SlotState::Stopped;
+        self.slots[i].stop();
+        let slot = &mut self.slots[i];
         if let Some(why) = failed_start {
             slot.failed_starts += 1;
             if slot.failed_starts >= self.cfg.max_failed_starts {
@@ -665,12 +672,7 @@ impl Link for IpcLink {
     fn ban(&mut self, worker: u32, reason: &str) -> Result<(), LinkError> {
         if let Some(slot) = self.slots.iter_mut().find(|s| s.id == worker) {
             eprintln!("hmas: worker {worker} stopped for the rest of the run ({reason})");
-            slot.in_flight.clear();
-            if let Some(mut child) = slot.child.take() {
-                let _ = child.kill();
-                let _ = child.wait();
-            }
-            slot.state = SlotState::Stopped;
+            slot.stop();
         }
         Ok(())
     }
@@ -731,11 +733,7 @@ impl Link for IpcLink {
             std::thread::sleep(Duration::from_millis(5));
         }
         for slot in &mut self.slots {
-            if let Some(mut child) = slot.child.take() {
-                let _ = child.kill();
-                let _ = child.wait();
-            }
-            slot.state = SlotState::Stopped;
+            slot.stop();
         }
         self.waker = None;
         self.stats.dead_nodes_cleaned += services::cleanup_dead_nodes() as u64;
