@@ -1,9 +1,11 @@
-//! Checkpoints of a GA run: `HMASCKPT` magic, a format version, the payload length, its
-//! SHA-256, then the bincode payload (the config text, its model hash and the whole GA state).
+//! Checkpoints of a run: 8 magic bytes (`HMASCKPT` for a GA run, `HMASPRTO` for a Pareto run),
+//! a format version, the payload length, its SHA-256, then the bincode payload (the config
+//! text, its model hash and the whole search state).
 //! Written atomically (temp file, fsync, rename, fsync of the directory), so a crash at any
 //! moment leaves either the previous or the new checkpoint, never a torn one.
 
 use crate::evaluated::RunState;
+use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 use std::io::Write;
@@ -13,13 +15,64 @@ pub const MAGIC: &[u8; 8] = b"HMASCKPT";
 pub const FORMAT_VERSION: u32 = 2;
 const HEADER: usize = 8 + 4 + 8 + 32;
 
+/// A search state a checkpoint can hold: its magic bytes, what a person calls it, and the
+/// field checks a state read from outside must pass.
+pub trait Stored: Serialize + DeserializeOwned + Clone {
+    const MAGIC: &'static [u8; 8];
+    /// "GA run", "Pareto run".
+    const KIND: &'static str;
+    fn check(&self) -> Result<(), String>;
+    /// Whether format 1 exists for this kind (GA runs only, which had no `build` field).
+    const READS_V1: bool = false;
+    /// A format 1 payload.
+    fn from_v1(_payload: &[u8]) -> Option<Result<Checkpoint<Self>, String>> {
+        None
+    }
+}
+
+impl Stored for RunState {
+    const MAGIC: &'static [u8; 8] = MAGIC;
+    const KIND: &'static str = "GA run";
+    const READS_V1: bool = true;
+    fn check(&self) -> Result<(), String> {
+        hmas_ga::GaState::check(self)
+    }
+    fn from_v1(payload: &[u8]) -> Option<Result<Checkpoint<Self>, String>> {
+        Some(
+            bincode::serde::decode_from_slice::<CheckpointV1, _>(
+                payload,
+                bincode::config::standard(),
+            )
+            .map(|(c, _)| Checkpoint {
+                config_toml: c.config_toml,
+                model_hash: c.model_hash,
+                state: c.state,
+                build: String::new(),
+            })
+            .map_err(|e| e.to_string()),
+        )
+    }
+}
+
+/// Every kind of checkpoint, by magic bytes (for `hmas resume`, which continues either).
+pub const KINDS: [(&[u8; 8], &str); 2] = [(MAGIC, "GA run"), (b"HMASPRTO", "Pareto run")];
+
+/// The kind of run whose checkpoint `bytes` starts, if any.
+pub fn kind_of(bytes: &[u8]) -> Option<&'static str> {
+    KINDS
+        .iter()
+        .find(|(m, _)| bytes.len() >= 8 && &bytes[..8] == *m)
+        .map(|(_, k)| *k)
+}
+
 #[derive(Debug, Clone, Serialize, Deserialize)]
-pub struct Checkpoint {
+#[serde(bound = "S: Serialize + DeserializeOwned")]
+pub struct Checkpoint<S = RunState> {
     /// The run's configuration, as TOML.
     pub config_toml: String,
     /// `Config::model_hash` of that configuration.
     pub model_hash: [u8; 32],
-    pub state: RunState,
+    pub state: S,
     /// What computed the cached outcomes ([`build_identity`]); empty for format 1 files.
     pub build: String,
 }
@@ -54,6 +107,12 @@ pub enum CheckpointError {
     },
     #[error("{0} is not an hmas checkpoint (wrong magic bytes): give the run directory or its checkpoint.bin")]
     Foreign(String),
+    #[error("{path} holds a {found}, not a {expected}")]
+    OtherKind {
+        path: String,
+        found: &'static str,
+        expected: &'static str,
+    },
     #[error("{path} has checkpoint format {found}; this hmas reads format {FORMAT_VERSION}: resume it with the hmas version that wrote it")]
     Version { path: String, found: u32 },
     #[error("{path} is truncated ({len} bytes, expected {expected}): the run directory's previous checkpoint is gone; restart the run")]
@@ -75,11 +134,11 @@ fn io(path: &Path, source: std::io::Error) -> CheckpointError {
     }
 }
 
-pub fn encode(c: &Checkpoint) -> Vec<u8> {
+pub fn encode<S: Stored>(c: &Checkpoint<S>) -> Vec<u8> {
     let payload =
         bincode::serde::encode_to_vec(c, bincode::config::standard()).expect("encodable state");
     let mut out = Vec::with_capacity(HEADER + payload.len());
-    out.extend_from_slice(MAGIC);
+    out.extend_from_slice(S::MAGIC);
     out.extend_from_slice(&FORMAT_VERSION.to_le_bytes());
     out.extend_from_slice(&(payload.len() as u64).to_le_bytes());
     out.extend_from_slice(&Sha256::digest(&payload));
@@ -87,10 +146,23 @@ pub fn encode(c: &Checkpoint) -> Vec<u8> {
     out
 }
 
+/// A GA run's checkpoint.
 pub fn decode(bytes: &[u8], path: &Path) -> Result<Checkpoint, CheckpointError> {
+    decode_as(bytes, path)
+}
+
+/// A checkpoint of the search state `S`: header, checksum, payload and the state's own checks.
+pub fn decode_as<S: Stored>(bytes: &[u8], path: &Path) -> Result<Checkpoint<S>, CheckpointError> {
     let p = path.display().to_string();
-    if bytes.len() < 8 || &bytes[..8] != MAGIC {
-        return Err(CheckpointError::Foreign(p));
+    if bytes.len() < 8 || &bytes[..8] != S::MAGIC {
+        return Err(match kind_of(bytes) {
+            Some(found) => CheckpointError::OtherKind {
+                path: p,
+                found,
+                expected: S::KIND,
+            },
+            None => CheckpointError::Foreign(p),
+        });
     }
     if bytes.len() < HEADER {
         return Err(CheckpointError::Truncated {
@@ -100,7 +172,8 @@ pub fn decode(bytes: &[u8], path: &Path) -> Result<Checkpoint, CheckpointError> 
         });
     }
     let version = u32::from_le_bytes(bytes[8..12].try_into().expect("4 bytes"));
-    if version != FORMAT_VERSION && version != 1 {
+    let v1 = version == 1 && S::READS_V1;
+    if version != FORMAT_VERSION && !v1 {
         return Err(CheckpointError::Version {
             path: p,
             found: version,
@@ -119,23 +192,17 @@ pub fn decode(bytes: &[u8], path: &Path) -> Result<Checkpoint, CheckpointError> 
     if Sha256::digest(payload).as_slice() != &bytes[20..52] {
         return Err(CheckpointError::Corrupt(p));
     }
-    let undecodable = |e: bincode::error::DecodeError| CheckpointError::Decode {
+    let undecodable = |msg: String| CheckpointError::Decode {
         path: p.clone(),
-        msg: e.to_string(),
+        msg,
     };
-    let c = if version == 1 {
-        let (c, _): (CheckpointV1, usize) =
-            bincode::serde::decode_from_slice(payload, bincode::config::standard())
-                .map_err(undecodable)?;
-        Checkpoint {
-            config_toml: c.config_toml,
-            model_hash: c.model_hash,
-            state: c.state,
-            build: String::new(),
-        }
+    let c: Checkpoint<S> = if v1 {
+        S::from_v1(payload)
+            .unwrap_or_else(|| Err("format 1 is not readable".into()))
+            .map_err(undecodable)?
     } else {
         bincode::serde::decode_from_slice(payload, bincode::config::standard())
-            .map_err(undecodable)?
+            .map_err(|e| undecodable(e.to_string()))?
             .0
     };
     c.state.check().map_err(|msg| CheckpointError::Decode {
@@ -145,9 +212,18 @@ pub fn decode(bytes: &[u8], path: &Path) -> Result<Checkpoint, CheckpointError> 
     Ok(c)
 }
 
-pub fn read(path: &Path) -> Result<Checkpoint, CheckpointError> {
+pub fn read<S: Stored>(path: &Path) -> Result<Checkpoint<S>, CheckpointError> {
     let bytes = std::fs::read(path).map_err(|e| io(path, e))?;
-    decode(&bytes, path)
+    decode_as(&bytes, path)
+}
+
+/// The kind of run a checkpoint file holds ("GA run", "Pareto run").
+pub fn kind(path: &Path) -> Result<&'static str, CheckpointError> {
+    let mut head = [0u8; 8];
+    let mut f = std::fs::File::open(path).map_err(|e| io(path, e))?;
+    use std::io::Read;
+    let n = f.read(&mut head).map_err(|e| io(path, e))?;
+    kind_of(&head[..n]).ok_or_else(|| CheckpointError::Foreign(path.display().to_string()))
 }
 
 /// Writes `bytes` to `path` atomically: a crash leaves the old file or the new one. The temp
@@ -182,7 +258,7 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
     }
 }
 
-pub fn write(path: &Path, c: &Checkpoint) -> std::io::Result<()> {
+pub fn write<S: Stored>(path: &Path, c: &Checkpoint<S>) -> std::io::Result<()> {
     write_atomic(path, &encode(c))
 }
 

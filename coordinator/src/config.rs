@@ -1,20 +1,22 @@
 //! A run's configuration file: the model's sections (`hmas_model::config::Config`) and the
-//! search's `[ga]` (`hmas_ga::GaConfig`) in one TOML document, each part parsed and validated by
-//! its owner.
+//! searches' `[ga]` (`hmas_ga::GaConfig`) and `[pareto]` (`hmas_ga::pareto::ParetoConfig`) in
+//! one TOML document, each part parsed and validated by its owner.
 
 use std::path::Path;
 
 use anyhow::{anyhow, Result};
+use hmas_ga::pareto::{ParetoConfig, ParetoSettings, DEFAULT_PARETO};
 use hmas_ga::{GaConfig, DEFAULT_GA};
 use hmas_model::config::{Config, DEFAULT_CONFIG};
+use hmas_model::objectives::ObjectiveSpec;
 
-/// Top-level tables that belong to the search, not to the model.
-pub const SEARCH_SECTIONS: &[&str] = &["ga"];
+pub use hmas_model::config::SEARCH_SECTIONS;
 
 #[derive(Debug, Clone, PartialEq)]
 pub struct RunConfig {
     pub model: Config,
     pub ga: GaConfig,
+    pub pareto: ParetoConfig,
 }
 
 impl Default for RunConfig {
@@ -25,7 +27,7 @@ impl Default for RunConfig {
 
 /// The complete commented default file (`hmas config`).
 pub fn default_text() -> String {
-    format!("{DEFAULT_CONFIG}\n{DEFAULT_GA}")
+    format!("{DEFAULT_CONFIG}\n{DEFAULT_GA}\n{DEFAULT_PARETO}")
 }
 
 impl RunConfig {
@@ -34,7 +36,10 @@ impl RunConfig {
         let (model, rest) =
             Config::from_toml_sections(text, SEARCH_SECTIONS).map_err(|e| anyhow!("{e}"))?;
         let ga = GaConfig::from_table(rest.get("ga")).map_err(|e| anyhow!("{e}"))?;
-        Ok(Self { model, ga })
+        let pareto = ParetoConfig::from_table(rest.get("pareto")).map_err(|e| anyhow!("{e}"))?;
+        let run = Self { model, ga, pareto };
+        run.objective_spec()?;
+        Ok(run)
     }
 
     /// Reads a config file; the error names the file.
@@ -54,11 +59,16 @@ impl RunConfig {
         #[derive(serde::Serialize)]
         struct Search<'a> {
             ga: &'a GaConfig,
+            pareto: &'a ParetoConfig,
         }
+        let search = Search {
+            ga: &self.ga,
+            pareto: &self.pareto,
+        };
         format!(
             "{}\n{}",
             self.model.to_toml_string(),
-            toml::to_string(&Search { ga: &self.ga }).expect("a GaConfig always serialises")
+            toml::to_string(&search).expect("the search sections always serialise")
         )
     }
 
@@ -85,9 +95,29 @@ impl RunConfig {
         hmas_ga::GaSettings::new(&self.ga, f.w_min, f.w_max)
     }
 
+    /// The Pareto search's settings: `[pareto]` over the fitness's weight box.
+    pub fn pareto_settings(&self) -> ParetoSettings {
+        let f = &self.model.fitness;
+        ParetoSettings::new(&self.pareto, f.w_min, f.w_max)
+    }
+
+    /// `[pareto]`'s objectives resolved against the model's indices and caps.
+    pub fn objective_spec(&self) -> Result<ObjectiveSpec> {
+        let p = &self.pareto;
+        ObjectiveSpec::resolve(
+            &p.objectives,
+            &p.objective_names(),
+            &p.reference,
+            &self.model.fitness.c,
+        )
+        .map_err(|e| anyhow!("{e}"))
+    }
+
     pub fn validate(&self) -> Result<()> {
         self.model.validate().map_err(|e| anyhow!("{e}"))?;
-        self.ga.validate().map_err(|e| anyhow!("{e}"))
+        self.ga.validate().map_err(|e| anyhow!("{e}"))?;
+        self.pareto.validate().map_err(|e| anyhow!("{e}"))?;
+        self.objective_spec().map(|_| ())
     }
 }
 

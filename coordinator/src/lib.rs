@@ -13,6 +13,7 @@ pub mod config;
 pub mod evaluated;
 pub mod export;
 pub mod lock;
+pub mod pareto;
 pub mod plot;
 pub mod report;
 pub mod run;

@@ -100,7 +100,32 @@ enum Cmd {
         #[arg(long)]
         generations: Option<usize>,
     },
-    /// Continue (or extend with --generations) a checkpointed run.
+    /// Search the trade-off between the objectives of `[pareto]` (NSGA-II): the front of
+    /// feasible non-dominated designs in DIR/front.json, figures and report.md.
+    Pareto {
+        /// Configuration file (TOML); it holds only what differs from the defaults [default: the
+        /// embedded defaults].
+        #[arg(long)]
+        config: Option<PathBuf>,
+        #[command(flatten)]
+        exec: Exec,
+        /// Run directory (default runs/pareto-<seed>-<unix time>).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// NSGA-II seed [default: the config's pareto.seed, 1].
+        #[arg(long)]
+        seed: Option<u64>,
+        /// Designs per generation (even) [default: the config's pareto.population, 100].
+        #[arg(long)]
+        population: Option<usize>,
+        /// Generations [default: the config's pareto.generations, 200].
+        #[arg(long)]
+        generations: Option<usize>,
+        /// Mark this GA run's best design (a run directory or a weights file) in the figures.
+        #[arg(long, value_name = "DIR")]
+        ga: Option<PathBuf>,
+    },
+    /// Continue (or extend with --generations) a checkpointed run (GA or Pareto).
     Resume {
         /// Run directory (or its checkpoint.bin).
         dir: PathBuf,
@@ -139,6 +164,9 @@ enum Cmd {
     Export {
         /// Run directory or checkpoint file.
         run: PathBuf,
+        /// Of a Pareto run: the front's design N (numbered from 0 as in front.json).
+        #[arg(long, value_name = "N")]
+        design: Option<usize>,
         /// Output format.
         #[arg(long, value_enum, default_value = "json")]
         format: Format,
@@ -452,6 +480,31 @@ fn dispatch(cmd: Cmd, allow: bool) -> Result<ExitCode> {
             let dir = out.unwrap_or_else(|| commands::run::default_dir(cfg.ga.seed));
             commands::run::start(cfg, &dir, &exec.options()?)?
         }
+        Cmd::Pareto {
+            config,
+            exec,
+            out,
+            seed,
+            population,
+            generations,
+            ga,
+        } => {
+            let mut cfg = RunConfig::load_or_default(config.as_deref())?;
+            if let Some(s) = seed {
+                cfg.pareto.seed = s;
+            }
+            if let Some(p) = population {
+                cfg.pareto.population = p;
+            }
+            if let Some(g) = generations {
+                cfg.pareto.generations = g;
+            }
+            cfg.validate()?;
+            cfg.check_plausible(allow)?;
+            let dir =
+                out.unwrap_or_else(|| commands::run::default_dir_named("pareto", cfg.pareto.seed));
+            hmas_coordinator::pareto::start(cfg, &dir, &exec.options()?, ga.as_deref())?
+        }
         Cmd::Resume {
             dir,
             generations,
@@ -471,7 +524,12 @@ fn dispatch(cmd: Cmd, allow: bool) -> Result<ExitCode> {
             run.as_deref(),
             out,
         )?,
-        Cmd::Export { run, format, out } => commands::export::run(&run, format, out)?,
+        Cmd::Export {
+            run,
+            design,
+            format,
+            out,
+        } => commands::export::run(&run, design, format, out)?,
         Cmd::Worker(w) => return Ok(worker(w)),
     }
     Ok(ExitCode::SUCCESS)

@@ -18,6 +18,8 @@ use std::path::{Path, PathBuf};
 pub enum Axes {
     Linear,
     LogLog,
+    /// Linear axes, each series drawn as points (the first small, the others large markers).
+    Scatter,
 }
 
 /// One figure: named series of (x, y) points.
@@ -271,12 +273,16 @@ fn bounds(fig: &Figure) -> ((f64, f64), (f64, f64)) {
             let y0 = y0.max(y1 * 1e-6);
             ((x0, x1), (y0 / 2.0, y1 * 2.0))
         }
-        Axes::Linear => {
+        Axes::Linear | Axes::Scatter => {
             let pad = if y1 > y0 {
                 0.05 * (y1 - y0)
             } else {
                 y0.abs().max(1.0) * 0.05
             };
+            if fig.axes == Axes::Scatter {
+                let xpad = if x1 > x0 { 0.05 * (x1 - x0) } else { 0.05 };
+                return ((x0 - xpad, x1 + xpad), (y0 - pad, y1 + pad));
+            }
             ((x0, x1.max(x0 + 1e-9)), (y0 - pad, y1 + pad))
         }
     }
@@ -319,8 +325,8 @@ fn tick(v: f64, axes: Axes) -> String {
     match axes {
         Axes::LogLog if !(0.01..1000.0).contains(&v.abs()) => format!("{v:.0e}"),
         Axes::LogLog => format!("{}", (v * 1000.0).round() / 1000.0),
-        Axes::Linear if v.abs() < 1e-2 || v.abs() >= 1e4 => format!("{v:.1e}"),
-        Axes::Linear => format!("{}", (v * 1000.0).round() / 1000.0),
+        Axes::Linear | Axes::Scatter if v.abs() < 1e-2 || v.abs() >= 1e4 => format!("{v:.1e}"),
+        Axes::Linear | Axes::Scatter => format!("{}", (v * 1000.0).round() / 1000.0),
     }
 }
 
@@ -360,6 +366,15 @@ where
             }
             for (i, (name, pts)) in fig.series.iter().enumerate() {
                 let color = COLORS[i % COLORS.len()];
+                if fig.axes == Axes::Scatter {
+                    let size = if i == 0 { 3 } else { 8 };
+                    chart
+                        .draw_series(pts.iter().map(|p| Circle::new(*p, size, color.filled())))
+                        .map_err(|x| e(&x))?
+                        .label(name.as_str())
+                        .legend(move |(x, y)| Circle::new((x + 12, y), size, color.filled()));
+                    continue;
+                }
                 let width = if fig.file_stem.ends_with("_time") {
                     1
                 } else {
@@ -378,7 +393,8 @@ where
             }
             // The baseline (first series) again on top, dashed: where the controllers'
             // traces cover it, it still shows.
-            if let Some((_, pts)) = fig.series.first().filter(|_| fig.series.len() > 1) {
+            let dashed = fig.series.len() > 1 && fig.axes != Axes::Scatter;
+            if let Some((_, pts)) = fig.series.first().filter(|_| dashed) {
                 chart
                     .draw_series(DashedLineSeries::new(
                         pts.iter().copied(),
@@ -399,7 +415,9 @@ where
         }};
     }
     match fig.axes {
-        Axes::Linear => body!(cb.build_cartesian_2d(x0..x1, y0..y1).map_err(|x| e(&x))?),
+        Axes::Linear | Axes::Scatter => {
+            body!(cb.build_cartesian_2d(x0..x1, y0..y1).map_err(|x| e(&x))?)
+        }
         Axes::LogLog => {
             let (xb, xl) = log_ticks(x0, x1);
             let (yb, yl) = log_ticks(y0, y1);

@@ -1,14 +1,15 @@
-//! A GA run in a directory: the imperative shell around `RunState::step`. After every
-//! generation it writes `checkpoint.bin` (atomically), `history.csv` and `best.json`, so a
+//! A run in a directory: the imperative shell around a search's `step` (the GA's or the Pareto
+//! search's, each a [`Search`]). After every generation it writes `checkpoint.bin`
+//! (atomically) and the search's own files (`history.csv`, `best.json` or `front.json`), so a
 //! crash or Ctrl-C loses at most the generation in progress.
 
-use crate::checkpoint::{self, Checkpoint};
+use crate::checkpoint::{self, Checkpoint, Stored};
 use crate::config::RunConfig;
 use crate::evaluated::{Evaluated, RunState};
 use crate::export::Design;
 use crate::report;
 use anyhow::{anyhow, Context, Result};
-use hmas_ga::BatchEvaluator;
+use hmas_ga::{BatchError, BatchEvaluator};
 use hmas_model::config::{Config, N_OUT};
 use hmas_model::evaluator::Evaluator;
 use hmas_model::model::OUTPUT_NAMES;
@@ -23,6 +24,111 @@ pub const CHECKPOINT: &str = "checkpoint.bin";
 pub const CONFIG: &str = "config.toml";
 pub const HISTORY: &str = "history.csv";
 pub const BEST: &str = "best.json";
+
+/// What the run machinery needs of a search state (the GA's [`RunState`], the Pareto run's
+/// `ParetoRun`): stepping it, its counters and progress line, the files it leaves, and whether
+/// it belongs to a configuration.
+pub trait Search: Stored + Send + Sync {
+    /// One generation; a transaction (on error the state is unchanged).
+    fn step(
+        &mut self,
+        eval: &mut dyn BatchEvaluator<Evaluated>,
+        elapsed_s: f64,
+    ) -> Result<(), BatchError>;
+    fn finished(&self) -> bool;
+    /// Generations recorded (history rows) and planned.
+    fn rows(&self) -> usize;
+    fn planned(&self) -> usize;
+    /// The last completed generation.
+    fn generation(&self) -> usize;
+    fn evaluations(&self) -> u64;
+    fn elapsed_s(&self) -> f64;
+    fn set_elapsed_s(&mut self, s: f64);
+    /// The search in a few words ("100 × 200 generations, seed 1").
+    fn describe(&self) -> String;
+    /// The progress line's search-specific part ("best H …" or "hypervolume …").
+    fn progress(&self) -> String;
+    /// The files written beside the checkpoint after every generation: (name, contents).
+    fn files(&self, ev: &Evaluator) -> Result<Vec<(&'static str, Vec<u8>)>>;
+    /// Whether the state's settings are the ones `run` gives (up to the generations).
+    fn matches(&self, run: &RunConfig) -> bool;
+    /// More (or fewer) generations, for `hmas resume --generations`.
+    fn set_generations(&mut self, generations: usize) -> Result<(), String>;
+}
+
+impl Search for RunState {
+    fn step(
+        &mut self,
+        eval: &mut dyn BatchEvaluator<Evaluated>,
+        elapsed_s: f64,
+    ) -> Result<(), BatchError> {
+        hmas_ga::GaState::step(self, eval, elapsed_s)
+    }
+    fn finished(&self) -> bool {
+        hmas_ga::GaState::finished(self)
+    }
+    fn rows(&self) -> usize {
+        self.history.len()
+    }
+    fn planned(&self) -> usize {
+        self.settings.ga.generations
+    }
+    fn generation(&self) -> usize {
+        self.generation
+    }
+    fn evaluations(&self) -> u64 {
+        self.evaluations
+    }
+    fn elapsed_s(&self) -> f64 {
+        self.elapsed_s
+    }
+    fn set_elapsed_s(&mut self, s: f64) {
+        self.elapsed_s = s;
+    }
+    fn describe(&self) -> String {
+        let s = &self.settings.ga;
+        format!(
+            "{} × {} generations, seed {}",
+            s.population, s.generations, s.seed
+        )
+    }
+    fn progress(&self) -> String {
+        let Some(row) = self.history.last() else {
+            return String::new();
+        };
+        // The mean is over the feasible individuals; with none it does not exist.
+        let mean = if row.mean_h.is_finite() {
+            format!("{:.3}", row.mean_h)
+        } else {
+            "n/a".into()
+        };
+        format!(
+            "best H {:.4}  mean H {mean}  feasible {:.0}%",
+            row.best_h,
+            100.0 * row.feasible_fraction
+        )
+    }
+    fn files(&self, ev: &Evaluator) -> Result<Vec<(&'static str, Vec<u8>)>> {
+        let mut out = vec![(HISTORY, history_csv(self).into_bytes())];
+        if self.best.is_some() {
+            let d = best_design(self, ev);
+            let mut text = serde_json::to_string_pretty(&best_json(self, d))?;
+            text.push('\n');
+            out.push((BEST, text.into_bytes()));
+        }
+        Ok(out)
+    }
+    fn matches(&self, run: &RunConfig) -> bool {
+        let mut expected = run.ga_settings();
+        let _ = expected.set_generations(self.settings.ga.generations);
+        expected == self.settings
+    }
+    fn set_generations(&mut self, generations: usize) -> Result<(), String> {
+        self.settings
+            .set_generations(generations)
+            .map_err(|e| e.to_string())
+    }
+}
 
 /// How a run session ended.
 #[derive(Debug, PartialEq, Eq)]
@@ -41,18 +147,16 @@ pub fn checkpoint_path(p: &Path) -> PathBuf {
 }
 
 /// Loads a checkpoint and checks it against the directory's config.toml when present.
-pub fn load(p: &Path) -> Result<(Checkpoint, Config)> {
+pub fn load<S: Search>(p: &Path) -> Result<(Checkpoint<S>, Config)> {
     let path = checkpoint_path(p);
-    let ck = checkpoint::read(&path).map_err(|e| anyhow!("{e}"))?;
+    let ck: Checkpoint<S> = checkpoint::read(&path).map_err(|e| anyhow!("{e}"))?;
     let run = RunConfig::from_toml_str(&ck.config_toml)
         .map_err(|e| anyhow!("checkpoint's config: {e}"))?;
-    // The GA settings must be the ones its config gives (up to a resume's --generations).
-    let mut expected = run.ga_settings();
-    let _ = expected.set_generations(ck.state.settings.ga.generations);
-    if expected != ck.state.settings {
+    // The search settings must be the ones its config gives (up to a resume's --generations).
+    if !ck.state.matches(&run) {
         return Err(anyhow!(
-            "{}: the GA state's settings do not match its stored configuration: the file is \
-             inconsistent; restart the run",
+            "{}: the search state's settings do not match its stored configuration: the file \
+             is inconsistent; restart the run",
             path.display()
         ));
     }
@@ -142,15 +246,11 @@ fn history_csv(state: &RunState) -> String {
 }
 
 /// Writes the run directory's files for the current state.
-pub fn persist(dir: &Path, ck: &Checkpoint, ev: &Evaluator) -> Result<()> {
+pub fn persist<S: Search>(dir: &Path, ck: &Checkpoint<S>, ev: &Evaluator) -> Result<()> {
     checkpoint::write(&dir.join(CHECKPOINT), ck).context("writing checkpoint")?;
-    checkpoint::write_atomic(&dir.join(HISTORY), history_csv(&ck.state).as_bytes())
-        .context("writing history")?;
-    if ck.state.best.is_some() {
-        let d = best_design(&ck.state, ev);
-        let mut text = serde_json::to_string_pretty(&best_json(&ck.state, d))?;
-        text.push('\n');
-        checkpoint::write_atomic(&dir.join(BEST), text.as_bytes()).context("writing best.json")?;
+    for (name, bytes) in ck.state.files(ev)? {
+        checkpoint::write_atomic(&dir.join(name), &bytes)
+            .with_context(|| format!("writing {name}"))?;
     }
     Ok(())
 }
@@ -158,14 +258,14 @@ pub fn persist(dir: &Path, ck: &Checkpoint, ev: &Evaluator) -> Result<()> {
 /// Runs generations until the state is finished or `interrupt` is raised. The run directory's
 /// files are written by a background thread (see [`Persister`]); every generation is on disk
 /// when this returns.
-pub fn drive(
+pub fn drive<S: Search>(
     dir: &Path,
-    ck: &mut Checkpoint,
+    ck: &mut Checkpoint<S>,
     eval: &mut dyn BatchEvaluator<Evaluated>,
     ev: &Evaluator,
     interrupt: &Arc<AtomicBool>,
 ) -> Result<End> {
-    let persister = Persister::default();
+    let persister = Persister::<S>::default();
     std::thread::scope(|scope| {
         scope.spawn(|| persister.serve(dir, ev));
         let end = generations(dir, ck, eval, interrupt, &persister);
@@ -181,23 +281,35 @@ pub fn drive(
 /// of a default run's wall time when done in line). Only the newest state matters: one still
 /// waiting when a newer one arrives is replaced. Rename-based writes keep every file whole, so
 /// a crash leaves the last state that was written.
-#[derive(Default)]
-pub struct Persister {
-    slot: Mutex<Slot>,
+pub struct Persister<S = RunState> {
+    slot: Mutex<Slot<S>>,
     wake: Condvar,
 }
 
-#[derive(Default)]
-struct Slot {
-    pending: Option<Box<Checkpoint>>,
+impl<S> Default for Persister<S> {
+    fn default() -> Self {
+        Persister {
+            slot: Mutex::new(Slot {
+                pending: None,
+                busy: false,
+                closed: false,
+                error: None,
+            }),
+            wake: Condvar::new(),
+        }
+    }
+}
+
+struct Slot<S> {
+    pending: Option<Box<Checkpoint<S>>>,
     busy: bool,
     closed: bool,
     error: Option<String>,
 }
 
-impl Persister {
+impl<S: Search> Persister<S> {
     /// Queues a state to be written; fails if an earlier write failed.
-    pub fn submit(&self, ck: &Checkpoint) -> Result<()> {
+    pub fn submit(&self, ck: &Checkpoint<S>) -> Result<()> {
         let mut slot = self.slot.lock().expect("persister lock");
         if let Some(e) = &slot.error {
             return Err(anyhow!("{e}"));
@@ -245,16 +357,16 @@ impl Persister {
     }
 }
 
-fn generations(
+fn generations<S: Search>(
     dir: &Path,
-    ck: &mut Checkpoint,
+    ck: &mut Checkpoint<S>,
     eval: &mut dyn BatchEvaluator<Evaluated>,
     interrupt: &Arc<AtomicBool>,
-    persister: &Persister,
+    persister: &Persister<S>,
 ) -> Result<End> {
     let started = Instant::now();
-    let base_elapsed = ck.state.elapsed_s;
-    let total = ck.state.settings.ga.generations;
+    let base_elapsed = ck.state.elapsed_s();
+    let total = ck.state.planned();
     let tty = std::io::stderr().is_terminal();
     let bar = if tty {
         let pb = indicatif::ProgressBar::new(total as u64);
@@ -265,12 +377,12 @@ fn generations(
             .expect("template")
             .progress_chars("=> "),
         );
-        pb.set_position(ck.state.history.len() as u64);
+        pb.set_position(ck.state.rows() as u64);
         Some(pb)
     } else {
         None
     };
-    let evals_at_start = ck.state.evaluations;
+    let evals_at_start = ck.state.evaluations();
     loop {
         if ck.state.finished() {
             if let Some(pb) = &bar {
@@ -288,7 +400,7 @@ fn generations(
         // `step` is a transaction: after an interrupt `ck` still holds the last complete generation.
         match ck.state.step(eval, elapsed) {
             Ok(()) => {}
-            Err(hmas_ga::BatchError::Interrupted) => return Ok(End::Interrupted),
+            Err(BatchError::Interrupted) => return Ok(End::Interrupted),
             Err(e) => {
                 return Err(anyhow!(
                     "evaluation failed: {e}; the last checkpoint is intact: `hmas resume {}`",
@@ -296,36 +408,26 @@ fn generations(
                 ))
             }
         }
-        ck.state.elapsed_s = base_elapsed + started.elapsed().as_secs_f64();
+        ck.state
+            .set_elapsed_s(base_elapsed + started.elapsed().as_secs_f64());
         persister.submit(ck)?;
-        let row = ck.state.history.last().expect("row");
-        let rate = (ck.state.evaluations - evals_at_start) as f64
+        let rate = (ck.state.evaluations() - evals_at_start) as f64
             / started.elapsed().as_secs_f64().max(1e-9);
-        // The mean is over the feasible individuals; with none it does not exist.
-        let mean = if row.mean_h.is_finite() {
-            format!("{:.3}", row.mean_h)
-        } else {
-            "n/a".into()
-        };
         let msg = format!(
-            "best H {:.4}  mean H {mean}  feasible {:.0}%  {} evals  {:.0} evals/s",
-            row.best_h,
-            100.0 * row.feasible_fraction,
-            row.evaluations,
+            "{}  {} evals  {:.0} evals/s",
+            ck.state.progress(),
+            ck.state.evaluations(),
             rate
         );
         match &bar {
             Some(pb) => {
-                pb.set_position(ck.state.history.len() as u64);
+                pb.set_position(ck.state.rows() as u64);
                 pb.set_message(msg);
             }
             None => {
-                if row.generation.is_multiple_of(10) || ck.state.finished() {
-                    eprintln!(
-                        "gen {:>4}/{}  {msg}",
-                        row.generation,
-                        total.saturating_sub(1)
-                    );
+                let g = ck.state.generation();
+                if g.is_multiple_of(10) || ck.state.finished() {
+                    eprintln!("gen {:>4}/{}  {msg}", g, total.saturating_sub(1));
                 }
             }
         }
@@ -364,7 +466,7 @@ mod tests {
             }
             p.finish().unwrap();
         });
-        let back = checkpoint::read(&dir.join(CHECKPOINT)).unwrap();
+        let back: Checkpoint = checkpoint::read(&dir.join(CHECKPOINT)).unwrap();
         assert_eq!(back.state.generation, 4);
         std::fs::remove_dir_all(&dir).unwrap();
 

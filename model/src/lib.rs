@@ -20,6 +20,7 @@ pub mod evaluator;
 pub mod linalg;
 pub mod math;
 pub mod model;
+pub mod objectives;
 pub mod riccati;
 pub mod road;
 pub mod spectral;

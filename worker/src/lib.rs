@@ -17,7 +17,7 @@ pub mod remote;
 
 /// Top-level tables of a run's configuration file that belong to the coordinator (the search
 /// settings); a worker reads past them.
-pub const FOREIGN_SECTIONS: &[&str] = &["ga"];
+pub use hmas_model::config::SEARCH_SECTIONS as FOREIGN_SECTIONS;
 
 /// The model part of a run's configuration file; the error names the file.
 pub fn load_config(path: &Path) -> Result<Config, String> {

@@ -1,16 +1,40 @@
-//! `hmas export`: the best design of a run in a format other tools read.
+//! `hmas export`: the best design of a GA run, or design N of a Pareto run's front, in a
+//! format other tools read.
 
 use std::path::{Path, PathBuf};
 
-use anyhow::{anyhow, Result};
+use anyhow::{anyhow, bail, Result};
 use hmas_model::evaluator::Evaluator;
 
 use super::emit;
+use crate::checkpoint::Stored;
 use crate::export::Format;
+use crate::pareto::ParetoRun;
 
-pub fn run(run_dir: &Path, format: Format, out: Option<PathBuf>) -> Result<()> {
-    let (ck, cfg) = crate::run::load(run_dir)?;
-    let ev = Evaluator::from_config(&cfg).map_err(|e| anyhow!("{e}"))?;
-    let d = crate::run::best_design(&ck.state, &ev)?;
+pub fn run(
+    run_dir: &Path,
+    design: Option<usize>,
+    format: Format,
+    out: Option<PathBuf>,
+) -> Result<()> {
+    let kind = crate::checkpoint::kind(&crate::run::checkpoint_path(run_dir))
+        .map_err(|e| anyhow!("{e}"))?;
+    let d = match (kind == ParetoRun::KIND, design) {
+        (true, Some(n)) => crate::pareto::design(run_dir, n)?,
+        (true, None) => bail!(
+            "{} is a Pareto run: choose a design of its front with --design N (numbered from 0 \
+             as in front.json; report.md lists the key ones)",
+            run_dir.display()
+        ),
+        (false, Some(_)) => bail!(
+            "{} is a GA run: it has one best design; --design N is for Pareto runs",
+            run_dir.display()
+        ),
+        (false, None) => {
+            let (ck, cfg) = crate::run::load::<crate::evaluated::RunState>(run_dir)?;
+            let ev = Evaluator::from_config(&cfg).map_err(|e| anyhow!("{e}"))?;
+            crate::run::best_design(&ck.state, &ev)?
+        }
+    };
     emit(&d, format, out)
 }

@@ -72,7 +72,7 @@ pub fn run(
     };
     let (cfg, extra, history) = match run_dir {
         Some(d) => {
-            let (ck, cfg) = crate::run::load(d)?;
+            let (ck, cfg) = crate::run::load::<crate::evaluated::RunState>(d)?;
             let w = ck
                 .state
                 .best_weights()

@@ -14,12 +14,13 @@ use crate::checkpoint::{self, Checkpoint};
 use crate::config::RunConfig;
 use crate::evaluated::RunState;
 use crate::lock::RunLock;
+use crate::run::Search;
 use crate::{report, run};
 
 /// A flag that Ctrl-C, SIGTERM or SIGHUP sets (a second one aborts at once). The run then
 /// ends after the last complete generation, shuts its workers down, removes their shared
 /// memory, prints the resume command and exits with 130.
-fn interrupt_flag() -> std::sync::Arc<std::sync::atomic::AtomicBool> {
+pub(crate) fn interrupt_flag() -> std::sync::Arc<std::sync::atomic::AtomicBool> {
     let flag = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
     let f = flag.clone();
     let _ = ctrlc::set_handler(move || {
@@ -58,16 +59,19 @@ pub fn start(cfg: RunConfig, dir: &Path, exec: &ExecOptions) -> Result<()> {
         state,
         build: String::new(),
     };
-    session(cfg.model, dir, ck, exec, false, lock)
+    if cfg.ga.seed_bryson {
+        eprintln!(
+            "  generation 0 holds the \"LQR without GA\" (Bryson) design, refined first by a \
+             pattern search ({:.0} % of the budget): the best H starts low and the GA then \
+             improves on it",
+            100.0 * cfg.ga.ls_first
+        );
+    }
+    session(cfg.model, dir, ck, exec, false, lock, finish_ga)
 }
 
-/// Continues (or extends to `generations`) the run in `dir`, bit for bit.
-pub fn resume(
-    dir: &Path,
-    generations: Option<usize>,
-    allow_other_build: bool,
-    exec: &ExecOptions,
-) -> Result<()> {
+/// A run directory (a directory, or the directory of a checkpoint file).
+pub(crate) fn run_dir_of(dir: &Path) -> Result<std::path::PathBuf> {
     let run_dir = if dir.is_dir() {
         dir.to_path_buf()
     } else {
@@ -78,52 +82,93 @@ pub fn resume(
     };
     if !run_dir.is_dir() {
         bail!(
-            "{} is not a run directory: give the --out directory of an `hmas run`",
+            "{} is not a run directory: give the --out directory of an `hmas run` or `hmas pareto`",
             dir.display()
         );
     }
+    Ok(run_dir)
+}
+
+/// Continues (or extends to `generations`) the run in `dir`, bit for bit: a GA run or a
+/// Pareto run, as its checkpoint says.
+pub fn resume(
+    dir: &Path,
+    generations: Option<usize>,
+    allow_other_build: bool,
+    exec: &ExecOptions,
+) -> Result<()> {
+    let run_dir = run_dir_of(dir)?;
+    let path = run::checkpoint_path(dir);
+    let kind = checkpoint::kind(&path).map_err(|e| anyhow!("{e}"))?;
     let lock = RunLock::acquire(&run_dir)?;
-    let (mut ck, cfg) = run::load(dir)?;
-    let dir = run_dir;
+    if kind == <crate::pareto::ParetoRun as checkpoint::Stored>::KIND {
+        let (ck, cfg) = reopen::<crate::pareto::ParetoRun>(dir, &run_dir, generations)?;
+        session(
+            cfg,
+            &run_dir,
+            ck,
+            exec,
+            allow_other_build,
+            lock,
+            crate::pareto::finish,
+        )
+    } else {
+        let (ck, cfg) = reopen::<RunState>(dir, &run_dir, generations)?;
+        session(cfg, &run_dir, ck, exec, allow_other_build, lock, finish_ga)
+    }
+}
+
+/// A run's checkpoint, checked and extended to `generations`.
+fn reopen<S: Search>(
+    dir: &Path,
+    run_dir: &Path,
+    generations: Option<usize>,
+) -> Result<(Checkpoint<S>, Config)> {
+    let (mut ck, cfg) = run::load::<S>(dir)?;
     if let Some(g) = generations {
-        if g < ck.state.history.len() {
+        if g < ck.state.rows() {
             bail!(
                 "--generations {g} is below the {} generations already done",
-                ck.state.history.len()
+                ck.state.rows()
             );
         }
         ck.state
-            .settings
             .set_generations(g)
             .map_err(|e| anyhow!("--generations {g}: {e}"))?;
     }
-    if !dir.join(run::CONFIG).exists() {
-        std::fs::write(dir.join(run::CONFIG), &ck.config_toml)?;
+    if !run_dir.join(run::CONFIG).exists() {
+        std::fs::write(run_dir.join(run::CONFIG), &ck.config_toml)?;
     }
     eprintln!(
         "resuming {} at generation {} ({} evaluations done)",
-        dir.display(),
-        ck.state.history.len(),
-        ck.state.evaluations
+        run_dir.display(),
+        ck.state.rows(),
+        ck.state.evaluations()
     );
-    session(cfg, &dir, ck, exec, allow_other_build, lock)
+    Ok((ck, cfg))
 }
+
+/// What a search does once its generations are done: (config, directory, final checkpoint,
+/// evaluator, backend description, integrity lines).
+pub(crate) type Finisher<S> =
+    fn(&Config, &Path, &Checkpoint<S>, &Evaluator, &str, &[String]) -> Result<()>;
 
 /// One session of a run; `_lock` (this process's hold on the directory) lives until it ends.
 /// A run with generations done must be continued by the build that made them (its cached
 /// evaluations would mix), unless `allow_other_build`.
-fn session(
+pub(crate) fn session<S: Search>(
     cfg: Config,
     dir: &Path,
-    mut ck: Checkpoint,
+    mut ck: Checkpoint<S>,
     exec: &ExecOptions,
     allow_other_build: bool,
     _lock: RunLock,
+    finisher: Finisher<S>,
 ) -> Result<()> {
     let evaluator = std::sync::Arc::new(Evaluator::from_config(&cfg).map_err(|e| anyhow!("{e}"))?);
     let identity = hmas_model::evaluator::evaluation_identity(&cfg, &evaluator);
     let this = checkpoint::build_identity(&identity);
-    if !ck.state.history.is_empty() && ck.build != this {
+    if ck.state.rows() > 0 && ck.build != this {
         let was = if ck.build.is_empty() {
             "an unrecorded build (checkpoint format 1)"
         } else {
@@ -139,7 +184,7 @@ fn session(
         }
         eprintln!("hmas: warning: continuing a run of {was} with {this} (--allow-other-build)");
     }
-    if ck.build.is_empty() || ck.state.history.is_empty() {
+    if ck.build.is_empty() || ck.state.rows() == 0 {
         ck.build = this;
     }
     let interrupt = interrupt_flag();
@@ -152,25 +197,15 @@ fn session(
         exec,
         interrupt.clone(),
     )?;
-    let s = &ck.state.settings;
     eprintln!(
-        "hmas run: {} × {} generations, seed {}, {} evaluator on the {} road, {}; writing {}",
-        s.ga.population,
-        s.ga.generations,
-        s.ga.seed,
+        "hmas {}: {}, {} evaluator on the {} road, {}; writing {}",
+        if S::KIND == "GA run" { "run" } else { "pareto" },
+        ck.state.describe(),
         cfg.evaluator.kind.name(),
         cfg.evaluator.scenario.name(),
         be.describe(),
         dir.display()
     );
-    if s.ga.seed_bryson && ck.state.history.is_empty() {
-        eprintln!(
-            "  generation 0 holds the \"LQR without GA\" (Bryson) design, refined first by a \
-             pattern search ({:.0} % of the budget): the best H starts low and the GA then \
-             improves on it",
-            100.0 * s.ga.ls_first
-        );
-    }
     let backend_name = be.describe();
     let end = run::drive(dir, &mut ck, &mut be, &evaluator, &interrupt)?;
     let integrity = integrity_lines(&be);
@@ -180,47 +215,59 @@ fn session(
             run::persist(dir, &ck, &evaluator).ok();
             eprintln!(
                 "interrupted after generation {}: continue with `hmas resume {}`",
-                ck.state.generation,
+                ck.state.generation(),
                 dir.display()
             );
             std::process::exit(130);
         }
         run::End::Finished => {
-            // Also when a finished run is resumed: best.json always matches the checkpoint.
+            // Also when a finished run is resumed: the files always match the checkpoint.
             run::persist(dir, &ck, &evaluator)?;
-            let best = ck.state.best_weights().expect("finished run has a best");
-            let o = ck.state.best.as_ref().expect("best").1 .0;
-            eprintln!(
-                "done: best H = {:.4} ({}; passive = {}), {} evaluations, {:.1} s",
-                o.h,
-                if o.feasible { "feasible" } else { "infeasible" },
-                cfg.fitness.w.iter().sum::<f64>(),
-                ck.state.evaluations,
-                ck.state.elapsed_s
-            );
-            let st = &ck.state;
-            if st.generation + 1 < st.settings.ga.generations {
-                eprintln!(
-                    "  stopped after generation {} of {}: the budget of {} evaluations \
-                     (population × generations; the pattern-search steps count in it) was spent",
-                    st.generation,
-                    st.settings.ga.generations - 1,
-                    st.settings.budget
-                );
-            }
-            for l in report::explain(&o.ratios, &cfg.fitness.c) {
-                eprintln!("  {l}");
-            }
-            let failures = finish(&cfg, dir, &ck, &evaluator, &backend_name, &integrity, &best)?;
-            println!("results in {} (report.md, plots/)", dir.display());
-            if !failures.is_empty() {
-                bail!(
-                    "the search finished and best.json, history.csv and report.md are written, \
-                     but steps after it failed (listed in report.md):\n  {}",
-                    failures.join("\n  ")
-                );
-            }
+            finisher(&cfg, dir, &ck, &evaluator, &backend_name, &integrity)
         }
+    }
+}
+
+/// A finished GA run: the summary on the terminal, then the tables, figures and report.
+fn finish_ga(
+    cfg: &Config,
+    dir: &Path,
+    ck: &Checkpoint,
+    evaluator: &Evaluator,
+    backend_name: &str,
+    integrity: &[String],
+) -> Result<()> {
+    let best = ck.state.best_weights().expect("finished run has a best");
+    let o = ck.state.best.as_ref().expect("best").1 .0;
+    eprintln!(
+        "done: best H = {:.4} ({}; passive = {}), {} evaluations, {:.1} s",
+        o.h,
+        if o.feasible { "feasible" } else { "infeasible" },
+        cfg.fitness.w.iter().sum::<f64>(),
+        ck.state.evaluations,
+        ck.state.elapsed_s
+    );
+    let st = &ck.state;
+    if st.generation + 1 < st.settings.ga.generations {
+        eprintln!(
+            "  stopped after generation {} of {}: the budget of {} evaluations \
+             (population × generations; the pattern-search steps count in it) was spent",
+            st.generation,
+            st.settings.ga.generations - 1,
+            st.settings.budget
+        );
+    }
+    for l in report::explain(&o.ratios, &cfg.fitness.c) {
+        eprintln!("  {l}");
+    }
+    let failures = finish(cfg, dir, ck, evaluator, backend_name, integrity, &best)?;
+    println!("results in {} (report.md, plots/)", dir.display());
+    if !failures.is_empty() {
+        bail!(
+            "the search finished and best.json, history.csv and report.md are written, \
+             but steps after it failed (listed in report.md):\n  {}",
+            failures.join("\n  ")
+        );
     }
     Ok(())
 }
@@ -311,7 +358,7 @@ fn finish(
 
 /// What the scheduler checked of the workers' results in this session, for the report:
 /// nothing when every evaluation ran in this process.
-fn integrity_lines(be: &crate::scheduler::Scheduler) -> Vec<String> {
+pub(crate) fn integrity_lines(be: &crate::scheduler::Scheduler) -> Vec<String> {
     let st = be.stats();
     let mut out = Vec::new();
     if st.verified > 0 || !be.integrity_log().is_empty() {
@@ -328,9 +375,14 @@ fn integrity_lines(be: &crate::scheduler::Scheduler) -> Vec<String> {
 
 /// `runs/seed-<seed>-<unix time>`.
 pub fn default_dir(seed: u64) -> std::path::PathBuf {
+    default_dir_named("seed", seed)
+}
+
+/// `runs/<what>-<seed>-<unix time>`.
+pub fn default_dir_named(what: &str, seed: u64) -> std::path::PathBuf {
     let t = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
         .map(|d| d.as_secs())
         .unwrap_or(0);
-    std::path::PathBuf::from(format!("runs/seed-{seed}-{t}"))
+    std::path::PathBuf::from(format!("runs/{what}-{seed}-{t}"))
 }

@@ -190,6 +190,10 @@ pub struct Fitness {
     pub w_max: f64,
 }
 
+/// Top-level tables of a run's file that belong to the searches (`[ga]`, `[pareto]`), not to
+/// the model: the coordinator parses them, a worker reads past them.
+pub const SEARCH_SECTIONS: &[&str] = &["ga", "pareto"];
+
 /// A configuration error: one line naming the field, the value and what is allowed.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 #[error("{0}")]

@@ -1,0 +1,150 @@
+//! The objectives of the Pareto search (SPEC §12): groups of index names, each objective the
+//! mean of its group's ratios to passive, or `force`, the mean actuator force RMS over the
+//! corners in kN; and the hypervolume's reference point, from the caps of each group's
+//! indices unless configured.
+
+use crate::config::N_OUT;
+use crate::evaluator::Outcome;
+use crate::model::OUTPUT_NAMES;
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+
+/// The name of the force objective.
+pub const FORCE: &str = "force";
+
+/// What one objective averages.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub enum Group {
+    /// Mean of these indices' ratios to passive.
+    Ratios(Vec<usize>),
+    /// Mean of the four actuator force RMS values, kN.
+    Force,
+}
+
+/// The resolved objectives of a run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ObjectiveSpec {
+    pub names: Vec<String>,
+    pub groups: Vec<Group>,
+    /// The hypervolume's reference point, one value per objective.
+    pub reference: Vec<f64>,
+}
+
+impl ObjectiveSpec {
+    /// Resolves groups of index names against the model's indices and the caps `c`; the error
+    /// names the unknown index or the objective that needs a `reference`.
+    pub fn resolve(
+        groups: &[Vec<String>],
+        names: &[String],
+        reference: &BTreeMap<String, f64>,
+        c: &[f64; N_OUT],
+    ) -> Result<Self, String> {
+        let mut out = ObjectiveSpec {
+            names: names.to_vec(),
+            groups: Vec::new(),
+            reference: Vec::new(),
+        };
+        for (k, g) in groups.iter().enumerate() {
+            let name = &names[k];
+            let group = if g.iter().any(|n| n == FORCE) {
+                if g.len() != 1 {
+                    return Err(format!(
+                        "config field `pareto.objectives[{k}]`: `force` (kN) cannot be averaged \
+                         with ratios; give it a group of its own"
+                    ));
+                }
+                Group::Force
+            } else {
+                let mut idx = Vec::new();
+                for n in g {
+                    let j = OUTPUT_NAMES.iter().position(|o| o == n).ok_or_else(|| {
+                        format!(
+                            "config field `pareto.objectives[{k}]`: unknown index `{n}` (the \
+                             indices are {}, and `force`)",
+                            OUTPUT_NAMES.join(" ")
+                        )
+                    })?;
+                    if idx.contains(&j) {
+                        return Err(format!(
+                            "config field `pareto.objectives[{k}]`: `{n}` is listed twice"
+                        ));
+                    }
+                    idx.push(j);
+                }
+                Group::Ratios(idx)
+            };
+            let r = match (reference.get(name), &group) {
+                (Some(r), _) => *r,
+                (None, Group::Ratios(idx)) => idx.iter().map(|&j| c[j]).fold(0.0, f64::max),
+                (None, Group::Force) => {
+                    return Err(format!(
+                        "the objective `{name}` (actuator force, kN) has no cap to take a \
+                         hypervolume reference from: set `pareto.reference = {{ {name} = ... }}`"
+                    ))
+                }
+            };
+            if !(r.is_finite() && r > 0.0) {
+                return Err(format!(
+                    "the objective `{name}` has no finite reference point ({r}): set \
+                     `pareto.reference = {{ {name} = ... }}`"
+                ));
+            }
+            out.groups.push(group);
+            out.reference.push(r);
+        }
+        Ok(out)
+    }
+
+    /// The objectives of an outcome (NaN for a failed evaluation).
+    pub fn objectives(&self, o: &Outcome) -> Vec<f64> {
+        self.groups
+            .iter()
+            .map(|g| match g {
+                Group::Ratios(idx) => {
+                    idx.iter().map(|&j| o.ratios[j]).sum::<f64>() / idx.len() as f64
+                }
+                Group::Force => o.force_rms.iter().sum::<f64>() / o.force_rms.len() as f64 / 1e3,
+            })
+            .collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::Config;
+    use crate::evaluator::Evaluator;
+
+    fn s(v: &[&str]) -> Vec<String> {
+        v.iter().map(|x| x.to_string()).collect()
+    }
+
+    #[test]
+    fn objectives_are_group_means_and_references_come_from_the_caps() {
+        let mut cfg = Config::default();
+        cfg.fitness.c[1] = 1.5;
+        let groups = vec![s(&["zs_acc"]), s(&["e1", "e2", "e3", "e4"]), s(&["force"])];
+        let names = s(&["comfort", "motor", "force"]);
+        let mut refs = BTreeMap::new();
+        let e = ObjectiveSpec::resolve(&groups, &names, &refs, &cfg.fitness.c).unwrap_err();
+        assert!(e.contains("pareto.reference") && e.contains("force"), "{e}");
+        refs.insert("force".to_string(), 1.0);
+        let spec = ObjectiveSpec::resolve(&groups, &names, &refs, &cfg.fitness.c).unwrap();
+        assert_eq!(spec.reference, vec![1.2, 1.5, 1.0]);
+        let ev = Evaluator::from_config(&cfg).unwrap();
+        let o = ev.evaluate(&[1.0; 15]);
+        let f = spec.objectives(&o);
+        assert_eq!(f[0], o.ratios[0]);
+        assert_eq!(
+            f[1],
+            (o.ratios[1] + o.ratios[2] + o.ratios[3] + o.ratios[4]) / 4.0
+        );
+        assert_eq!(f[2], o.force_rms.iter().sum::<f64>() / 4e3);
+        let bad = vec![s(&["zs_acc"]), s(&["e5"])];
+        let e = ObjectiveSpec::resolve(&bad, &s(&["a", "b"]), &refs, &cfg.fitness.c).unwrap_err();
+        assert!(e.contains("unknown index `e5`"), "{e}");
+        let mixed = vec![s(&["zs_acc", "force"]), s(&["e1"])];
+        let e = ObjectiveSpec::resolve(&mixed, &s(&["a", "b"]), &refs, &cfg.fitness.c).unwrap_err();
+        assert!(e.contains("group of its own"), "{e}");
+    }
+}
