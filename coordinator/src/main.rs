@@ -79,48 +79,12 @@ enum Cmd {
         out: Option<PathBuf>,
     },
     /// Run the GA (the paper's 100 × 200 on the embedded defaults) with a local worker pool.
-    Run {
-        /// Configuration file (TOML); it holds only what differs from the defaults [default: the
-        /// embedded defaults].
-        #[arg(long)]
-        config: Option<PathBuf>,
-        #[command(flatten)]
-        exec: Exec,
-        /// Run directory (default runs/seed-<seed>-<unix time>).
-        #[arg(long)]
-        out: Option<PathBuf>,
-        /// GA seed [default: the config's ga.seed, 1].
-        #[arg(long)]
-        seed: Option<u64>,
-        /// Individuals per generation [default: the config's ga.population, 100].
-        #[arg(long)]
-        population: Option<usize>,
-        /// Generations; the budget is population × generations evaluations [default: the
-        /// config's ga.generations, 200].
-        #[arg(long)]
-        generations: Option<usize>,
-    },
+    Run(SearchArgs),
     /// Search the trade-off between the objectives of `[pareto]` (NSGA-II): the front of
     /// feasible non-dominated designs in DIR/front.json, figures and report.md.
     Pareto {
-        /// Configuration file (TOML); it holds only what differs from the defaults [default: the
-        /// embedded defaults].
-        #[arg(long)]
-        config: Option<PathBuf>,
         #[command(flatten)]
-        exec: Exec,
-        /// Run directory (default runs/pareto-<seed>-<unix time>).
-        #[arg(long)]
-        out: Option<PathBuf>,
-        /// NSGA-II seed [default: the config's pareto.seed, 1].
-        #[arg(long)]
-        seed: Option<u64>,
-        /// Designs per generation (even) [default: the config's pareto.population, 100].
-        #[arg(long)]
-        population: Option<usize>,
-        /// Generations [default: the config's pareto.generations, 200].
-        #[arg(long)]
-        generations: Option<usize>,
+        search: SearchArgs,
         /// Mark this GA run's best design (a run directory or a weights file) in the figures.
         #[arg(long, value_name = "DIR")]
         ga: Option<PathBuf>,
@@ -200,6 +164,48 @@ enum Cmd {
     /// Serve evaluations: started by `hmas run` as a local worker, or on a worker host with
     /// --nats URL to join runs over NATS.
     Worker(WorkerArgs),
+}
+
+/// What `hmas run` and `hmas pareto` share: the config, where to evaluate, where to write, and
+/// the search's seed and size (`[ga]` for the GA, `[pareto]` for the Pareto search).
+#[derive(clap::Args)]
+struct SearchArgs {
+    /// Configuration file (TOML); it holds only what differs from the defaults [default: the
+    /// embedded defaults].
+    #[arg(long)]
+    config: Option<PathBuf>,
+    #[command(flatten)]
+    exec: Exec,
+    /// Run directory [default: runs/seed-<seed>-<unix time>, runs/pareto-<seed>-<unix time>].
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Seed [default: the config's ga.seed or pareto.seed, 1].
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Designs per generation [default: the config's ga.population or pareto.population, 100].
+    #[arg(long)]
+    population: Option<usize>,
+    /// Generations; the budget is population × generations evaluations [default: the config's
+    /// ga.generations or pareto.generations, 200].
+    #[arg(long)]
+    generations: Option<usize>,
+}
+
+impl SearchArgs {
+    /// The run's configuration with the command line's overrides applied by `set` (seed,
+    /// population, generations) to the search's own section, validated and checked for
+    /// plausibility.
+    fn config(
+        &self,
+        allow: bool,
+        set: impl FnOnce(&mut RunConfig, Option<u64>, Option<usize>, Option<usize>),
+    ) -> Result<RunConfig> {
+        let mut cfg = RunConfig::load_or_default(self.config.as_deref())?;
+        set(&mut cfg, self.seed, self.population, self.generations);
+        cfg.validate()?;
+        cfg.check_plausible(allow)?;
+        Ok(cfg)
+    }
 }
 
 #[derive(clap::Args)]
@@ -457,53 +463,29 @@ fn dispatch(cmd: Cmd, allow: bool) -> Result<ExitCode> {
             plausible(config.as_deref(), allow)?;
             commands::evaluate::run(&input, config.as_deref(), threads)?
         }
-        Cmd::Run {
-            config,
-            exec,
-            out,
-            seed,
-            population,
-            generations,
-        } => {
-            let mut cfg = RunConfig::load_or_default(config.as_deref())?;
-            if let Some(s) = seed {
-                cfg.ga.seed = s;
-            }
-            if let Some(p) = population {
-                cfg.ga.population = p;
-            }
-            if let Some(g) = generations {
-                cfg.ga.generations = g;
-            }
-            cfg.validate()?;
-            cfg.check_plausible(allow)?;
-            let dir = out.unwrap_or_else(|| commands::run::default_dir(cfg.ga.seed));
-            commands::run::start(cfg, &dir, &exec.options()?)?
+        Cmd::Run(args) => {
+            let cfg = args.config(allow, |c, seed, population, generations| {
+                c.ga.seed = seed.unwrap_or(c.ga.seed);
+                c.ga.population = population.unwrap_or(c.ga.population);
+                c.ga.generations = generations.unwrap_or(c.ga.generations);
+            })?;
+            let dir = args
+                .out
+                .clone()
+                .unwrap_or_else(|| commands::run::default_dir(cfg.ga.seed));
+            commands::run::start(cfg, &dir, &args.exec.options()?)?
         }
-        Cmd::Pareto {
-            config,
-            exec,
-            out,
-            seed,
-            population,
-            generations,
-            ga,
-        } => {
-            let mut cfg = RunConfig::load_or_default(config.as_deref())?;
-            if let Some(s) = seed {
-                cfg.pareto.seed = s;
-            }
-            if let Some(p) = population {
-                cfg.pareto.population = p;
-            }
-            if let Some(g) = generations {
-                cfg.pareto.generations = g;
-            }
-            cfg.validate()?;
-            cfg.check_plausible(allow)?;
-            let dir =
-                out.unwrap_or_else(|| commands::run::default_dir_named("pareto", cfg.pareto.seed));
-            hmas_coordinator::pareto::start(cfg, &dir, &exec.options()?, ga.as_deref())?
+        Cmd::Pareto { search, ga } => {
+            let cfg = search.config(allow, |c, seed, population, generations| {
+                c.pareto.seed = seed.unwrap_or(c.pareto.seed);
+                c.pareto.population = population.unwrap_or(c.pareto.population);
+                c.pareto.generations = generations.unwrap_or(c.pareto.generations);
+            })?;
+            let dir = search
+                .out
+                .clone()
+                .unwrap_or_else(|| commands::run::default_dir_named("pareto", cfg.pareto.seed));
+            hmas_coordinator::pareto::start(cfg, &dir, &search.exec.options()?, ga.as_deref())?
         }
         Cmd::Resume {
             dir,

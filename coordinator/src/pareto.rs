@@ -294,7 +294,8 @@ pub fn start(cfg: RunConfig, dir: &Path, exec: &ExecOptions, ga: Option<&Path>) 
     }
     let spec = cfg.objective_spec()?;
     let seeds = if cfg.pareto.seed_bryson {
-        vec![hmas_model::compare::bryson_for(&cfg.model).map_err(|e| anyhow!("{e}"))?]
+        let b = hmas_model::compare::bryson_for(&cfg.model).map_err(|e| anyhow!("{e}"))?;
+        spec.seeds(&b, cfg.pareto.seed_decades)
     } else {
         vec![]
     };
@@ -555,17 +556,8 @@ fn report_md(
             .collect::<Vec<_>>()
             .join(", ")
     ));
-    let section = |md: &mut String, head: &str, lines: &[String]| {
-        if !lines.is_empty() {
-            md.push_str(head);
-            for l in lines {
-                md.push_str(&format!("- {l}\n"));
-            }
-            md.push('\n');
-        }
-    };
-    section(&mut md, "## What failed\n\n", failures);
-    section(&mut md, "## Integrity\n\n", integrity);
+    report::section(&mut md, "## What failed\n\n", failures);
+    report::section(&mut md, "## Integrity\n\n", integrity);
     md.push_str(
         "## Key designs of the front\n\nRatios to passive (below 1 = better than passive); \
          force RMS per corner in N. Export one with `hmas export DIR --design N`.\n\n",
@@ -614,6 +606,12 @@ fn report_md(
             }
             md.push('\n');
         }
+    }
+    if !marks.iter().any(|(label, _)| label.starts_with("GA")) {
+        md.push_str(
+            "\nTo mark a GA run's design here and in the figures, start the search with \
+             `hmas pareto --ga DIR` (DIR: the GA's run directory).\n",
+        );
     }
     if let Some(k) = knee {
         let w = designs[k].weights;

@@ -269,6 +269,17 @@ pub fn explain(ratios: &[f64; N_OUT], c: &[f64; N_OUT]) -> Vec<String> {
     out
 }
 
+/// A Markdown section of bullets under `head`, left out when there is nothing to say.
+pub fn section(md: &mut String, head: &str, lines: &[String]) {
+    if !lines.is_empty() {
+        md.push_str(head);
+        for l in lines {
+            md.push_str(&format!("- {l}\n"));
+        }
+        md.push('\n');
+    }
+}
+
 /// A Markdown report of a finished run: tables, figures, best weights and K, config, timing.
 pub fn run_report(r: &RunSummary) -> String {
     let s = &r.state.settings;
@@ -295,16 +306,6 @@ pub fn run_report(r: &RunSummary) -> String {
             r.passive_h
         ));
     }
-    // A section of bullets, left out when there is nothing to say.
-    let section = |md: &mut String, head: &str, lines: &[String]| {
-        if !lines.is_empty() {
-            md.push_str(head);
-            for l in lines {
-                md.push_str(&format!("- {l}\n"));
-            }
-            md.push('\n');
-        }
-    };
     section(
         &mut md,
         "## What failed\n\nThe search finished and its best design is in `best.json`; these \

@@ -4,6 +4,7 @@
 //! indices unless configured.
 
 use crate::config::N_OUT;
+use crate::control::Weights;
 use crate::evaluator::Outcome;
 use crate::model::OUTPUT_NAMES;
 use serde::{Deserialize, Serialize};
@@ -95,6 +96,27 @@ impl ObjectiveSpec {
         Ok(out)
     }
 
+    /// Starting designs around `bryson` (the "LQR without GA" weights): Bryson itself, then for
+    /// each ratio objective its group's output weights raised by 1, 2, …, `decades` decades.
+    /// Bryson's design is infeasible with the default caps (z̈_s 1.23× passive), so alone it
+    /// is soon dominated by the first feasible designs and lost; the raised variants point the
+    /// search at each objective's end of the front, and some of them are feasible.
+    pub fn seeds(&self, bryson: &Weights, decades: u32) -> Vec<Weights> {
+        let mut out = vec![*bryson];
+        for g in &self.groups {
+            if let Group::Ratios(idx) = g {
+                for k in 1..=decades {
+                    let mut w = *bryson;
+                    for &j in idx {
+                        w[j] *= crate::math::pow(10.0, f64::from(k));
+                    }
+                    out.push(w);
+                }
+            }
+        }
+        out
+    }
+
     /// The objectives of an outcome (NaN for a failed evaluation).
     pub fn objectives(&self, o: &Outcome) -> Vec<f64> {
         self.groups
@@ -143,6 +165,13 @@ mod tests {
         let bad = vec![s(&["zs_acc"]), s(&["e5"])];
         let e = ObjectiveSpec::resolve(&bad, &s(&["a", "b"]), &refs, &cfg.fitness.c).unwrap_err();
         assert!(e.contains("unknown index `e5`"), "{e}");
+        // Seeds: Bryson, then each ratio group raised by 1..=2 decades (force has no q).
+        let seeds = spec.seeds(&[1.0; 15], 2);
+        assert_eq!(seeds.len(), 1 + 2 * 2);
+        assert_eq!(seeds[1][0], 10.0);
+        assert_eq!(seeds[2][0], 100.0);
+        assert_eq!(&seeds[3][1..5], &[10.0; 4]);
+        assert_eq!(seeds[3].iter().filter(|w| **w != 1.0).count(), 4);
         let mixed = vec![s(&["zs_acc", "force"]), s(&["e1"])];
         let e = ObjectiveSpec::resolve(&mixed, &s(&["a", "b"]), &refs, &cfg.fitness.c).unwrap_err();
         assert!(e.contains("group of its own"), "{e}");

@@ -34,6 +34,7 @@ from pymoo.util.nds.non_dominated_sorting import NonDominatedSorting
 
 GROUPS = [["zs_acc"], ["e1", "e2", "e3", "e4"], ["fd1", "fd2", "fd3", "fd4"]]
 REF = np.array([1.2, 1.2, 1.2])
+BUDGETS = (5000, 10000, 20000)
 
 
 class HmasProblem(Problem):
@@ -91,7 +92,14 @@ def hmas_front(hmas, seed, bryson, workdir):
     with open(os.path.join(out, "front.json")) as fh:
         fr = json.load(fh)
     pts = np.array([d["objectives"] for d in fr["designs"]])
-    return fr["hypervolume"], float(HV(ref_point=REF)(pts)), len(pts)
+    # The hypervolume after the last generation within each budget (history.csv).
+    at = {}
+    with open(os.path.join(out, "history.csv")) as fh:
+        rows = [r.split(",") for r in fh.read().splitlines()[1:]]
+    for budget in BUDGETS:
+        within = [float(r[1]) for r in rows if int(r[4]) <= budget]
+        at[budget] = within[-1] if within else 0.0
+    return fr["hypervolume"], float(HV(ref_point=REF)(pts)), len(pts), at
 
 
 def main():
@@ -109,19 +117,24 @@ def main():
                 ok = np.atleast_2d(res.F)[np.atleast_1d(res.CV).ravel() <= 0.0]
                 final = float(HV(ref_point=REF)(ok)) if len(ok) else 0.0
             arch, n_arch = archive_hv(prob.seen_f, prob.seen_g)
+            arch_at = {
+                b: archive_hv(prob.seen_f[:b], prob.seen_g[:b])[0] for b in BUDGETS
+            }
             row = {
                 "seed": seed,
                 "pymoo_evaluations": len(prob.seen_f),
                 "pymoo_result_hv": final,
                 "pymoo_archive_hv": arch,
                 "pymoo_archive_size": n_arch,
+                "pymoo_archive_hv_at": arch_at,
             }
             for bryson in (False, True):
-                hv, hv_pymoo, n = hmas_front(a.hmas, seed, bryson, work)
+                hv, hv_pymoo, n, at = hmas_front(a.hmas, seed, bryson, work)
                 key = "hmas_bryson" if bryson else "hmas"
                 row[f"{key}_hv"] = hv
                 row[f"{key}_hv_by_pymoo"] = hv_pymoo
                 row[f"{key}_front_size"] = n
+                row[f"{key}_hv_at"] = at
             rows.append(row)
             print(json.dumps(row), flush=True)
     json.dump(rows, sys.stdout, indent=1)

@@ -825,3 +825,35 @@ fn the_run_units_environment_keeps_local_workers_local() {
         "the local worker used NATS: {wlog}"
     );
 }
+
+/// `hmas pareto` over remote workers gives the in-process front byte for byte: the Pareto
+/// search uses the same cluster as the GA.
+#[test]
+fn a_pareto_front_over_nats_matches_the_local_one() {
+    let base = temp_dir("nats-pareto");
+    let size = ["--population", "16", "--generations", "8"];
+    let local = base.join("local");
+    let mut args = vec!["pareto", "--out", local.to_str().unwrap(), "--workers", "0"];
+    args.extend_from_slice(&size);
+    let o = hmas(&args);
+    assert!(o.status.success(), "local front: {}", stderr(&o));
+    let net = Net::new(&base, 2);
+    let mut w1 = net.worker(1, &base.join("w1.log"), &[]);
+    let dir = base.join("remote");
+    let log = base.join("coordinator.log");
+    let mut coord = net
+        .coordinator(&["pareto", "--out", dir.to_str().unwrap(), "--workers", "0"])
+        .args(size)
+        .stdout(Stdio::null())
+        .stderr(std::fs::File::create(&log).unwrap())
+        .spawn()
+        .unwrap();
+    let status = wait_with_timeout(&mut coord, Duration::from_secs(120));
+    let text = std::fs::read_to_string(&log).unwrap();
+    assert!(status.success(), "coordinator failed: {text}");
+    assert!(text.contains("joined"), "{text}");
+    let want = std::fs::read_to_string(local.join("front.json")).unwrap();
+    let got = std::fs::read_to_string(dir.join("front.json")).unwrap();
+    assert!(got == want, "the remote front differs from the local one");
+    let _ = wait_with_timeout(&mut w1, Duration::from_secs(20));
+}

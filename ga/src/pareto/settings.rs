@@ -18,6 +18,7 @@ pub struct ParetoConfig {
     pub generations: usize,
     pub seed: u64,
     pub seed_bryson: bool,
+    pub seed_decades: u32,
     pub crossover: f64,
     pub eta_c: f64,
     pub mutation: f64,
@@ -95,6 +96,12 @@ impl ParetoConfig {
         }
         if self.generations < 1 {
             return err("config field `pareto.generations` = 0: must be at least 1".into());
+        }
+        if self.seed_decades > 15 {
+            return err(format!(
+                "config field `pareto.seed_decades` = {}: must be in 0..=15 (decades of weight)",
+                self.seed_decades
+            ));
         }
         if (self.population as u64)
             .checked_mul(self.generations as u64)
