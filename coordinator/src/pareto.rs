@@ -266,7 +266,7 @@ pub fn front_json(r: &ParetoRun) -> Value {
     json!({
         "objectives": r.spec.names,
         "reference_point": r.spec.reference,
-        "hypervolume": r.state.hypervolume(),
+        "hypervolume": r.state.hypervolume,
         "generation": r.state.generation,
         "evaluations": r.state.evaluations,
         "seed": r.state.settings.pareto.seed,
@@ -427,7 +427,7 @@ pub fn finish(
 ) -> Result<()> {
     let r = &ck.state;
     let (designs, knee) = front_designs(r);
-    let hv = r.state.hypervolume();
+    let hv = r.state.hypervolume;
     eprintln!(
         "done: {} front designs, hypervolume {:.5} (reference {:?}), {} evaluations, {:.1} s",
         designs.len(),
@@ -548,7 +548,7 @@ fn report_md(
         "- front: {} feasible non-dominated designs of all evaluated; hypervolume {:.5} against \
          the reference point ({})\n\n",
         designs.len(),
-        r.state.hypervolume(),
+        r.state.hypervolume,
         r.spec
             .reference
             .iter()

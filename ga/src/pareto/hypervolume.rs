@@ -21,6 +21,49 @@ pub fn hypervolume(points: &[Vec<f64>], reference: &[f64]) -> f64 {
     slab(&inside, reference, d)
 }
 
+/// The hypervolume that `p` adds to `set`: the volume of [p, r] that no point of `set`
+/// dominates, i.e. HV(set ∪ {p}) − HV(set). It is the box of p less the hypervolume of the
+/// points of `set` raised to p (q ∨ p, componentwise max), of which only the non-dominated
+/// ones matter; near a front that set is far smaller than `set`, which makes adding designs
+/// one by one cheap where recomputing the whole front is not (four objectives and more).
+pub fn contribution(p: &[f64], set: &[Vec<f64>], reference: &[f64]) -> f64 {
+    let d = reference.len();
+    if p.len() != d || !p.iter().zip(reference).all(|(x, r)| x < r) {
+        return 0.0;
+    }
+    let boxed: f64 = p.iter().zip(reference).map(|(x, r)| r - x).product();
+    let mut raised: Vec<Vec<f64>> = set
+        .iter()
+        .filter(|q| q.len() == d)
+        .map(|q| {
+            q.iter()
+                .zip(p)
+                .map(|(a, b)| a.max(*b))
+                .collect::<Vec<f64>>()
+        })
+        .filter(|q| q.iter().zip(reference).all(|(x, r)| x < r))
+        .collect();
+    if raised.iter().any(|q| q.as_slice() == p) {
+        return 0.0;
+    }
+    // Non-dominated filter: in lexicographic order a point can only be dominated by one
+    // before it.
+    raised.sort_by(|a, b| {
+        a.iter()
+            .zip(b)
+            .map(|(x, y)| x.total_cmp(y))
+            .find(|o| o.is_ne())
+            .unwrap_or(std::cmp::Ordering::Equal)
+    });
+    let mut kept: Vec<Vec<f64>> = Vec::new();
+    for q in raised {
+        if !kept.iter().any(|k| k.iter().zip(&q).all(|(a, b)| a <= b)) {
+            kept.push(q);
+        }
+    }
+    (boxed - hypervolume(&kept, reference)).max(0.0)
+}
+
 /// Hypervolume in the first `d` coordinates.
 fn slab(points: &[&[f64]], r: &[f64], d: usize) -> f64 {
     match d {
@@ -118,6 +161,28 @@ mod tests {
             break;
         }
         total
+    }
+
+    #[test]
+    fn contributions_add_up_to_the_hypervolume() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        for d in 2..=5 {
+            let r = vec![1.2; d];
+            let pts: Vec<Vec<f64>> = (0..40)
+                .map(|_| (0..d).map(|_| rng.random::<f64>() * 1.3).collect())
+                .collect();
+            let mut sum = 0.0;
+            for k in 0..pts.len() {
+                sum += contribution(&pts[k], &pts[..k], &r);
+            }
+            let whole = hypervolume(&pts, &r);
+            assert!(
+                (sum - whole).abs() <= 1e-12 * whole,
+                "d {d}: {sum} vs {whole}"
+            );
+            // A point already present, or dominated, adds nothing.
+            assert_eq!(contribution(&pts[3], &pts, &r), 0.0);
+        }
     }
 
     #[test]

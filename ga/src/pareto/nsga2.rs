@@ -9,7 +9,7 @@
 //! serialised state resumes bit for bit; a step that fails leaves the state as it was.
 
 use super::dominance::{crowding_distance, dominates, non_dominated_sort, Point};
-use super::hypervolume::hypervolume;
+use super::hypervolume::{contribution, hypervolume};
 use super::settings::ParetoSettings;
 use crate::batch::{BatchError, BatchEvaluator, WeightSet, N_WEIGHTS};
 use rand::{RngExt, SeedableRng};
@@ -65,6 +65,9 @@ pub struct ParetoState<O> {
     pub initial: Vec<Genes>,
     /// The feasible non-dominated designs of every evaluation, in order of discovery.
     pub archive: Vec<Member<O>>,
+    /// The archive's hypervolume, kept up to date design by design (each new design adds its
+    /// exclusive contribution; designs it dominates add nothing to remove).
+    pub hypervolume: f64,
     pub evaluations: u64,
     pub history: Vec<ParetoRow>,
     pub seeded: usize,
@@ -95,6 +98,7 @@ impl<O: MultiScored> ParetoState<O> {
             crowding: Vec::new(),
             initial,
             archive: Vec::new(),
+            hypervolume: 0.0,
             evaluations: 0,
             history: Vec::new(),
             elapsed_s: 0.0,
@@ -122,7 +126,9 @@ impl<O: MultiScored> ParetoState<O> {
             .collect()
     }
 
-    pub fn hypervolume(&self) -> f64 {
+    /// The archive's hypervolume computed afresh (the state keeps it incrementally in
+    /// `hypervolume`; with three objectives or fewer `check` compares the two).
+    pub fn exact_hypervolume(&self) -> f64 {
         hypervolume(&self.front(), &self.reference)
     }
 
@@ -169,6 +175,18 @@ impl<O: MultiScored> ParetoState<O> {
                 && a.outcome.objectives().iter().all(|x| x.is_finite());
             if !fine {
                 return bad(format!("archive design {i}"));
+            }
+        }
+        if !(self.hypervolume.is_finite() && self.hypervolume >= 0.0) {
+            return bad(format!("hypervolume {}", self.hypervolume));
+        }
+        if m <= 3 {
+            let exact = self.exact_hypervolume();
+            if (exact - self.hypervolume).abs() > 1e-9 * exact.max(1e-300) {
+                return bad(format!(
+                    "hypervolume {} for an archive whose hypervolume is {exact}",
+                    self.hypervolume
+                ));
             }
         }
         if (self.archive.len() as u64) > self.evaluations {
@@ -298,6 +316,7 @@ impl<O: MultiScored> ParetoState<O> {
         }) {
             return;
         }
+        self.hypervolume += contribution(o, &self.front(), &self.reference);
         self.archive
             .retain(|a| !dominates(o, a.outcome.objectives()));
         self.archive.push(m.clone());
@@ -344,7 +363,7 @@ impl<O: MultiScored> ParetoState<O> {
             .count();
         self.history.push(ParetoRow {
             generation: self.generation,
-            hypervolume: self.hypervolume(),
+            hypervolume: self.hypervolume,
             front_size: self.archive.len(),
             feasible_fraction: feasible as f64 / self.population.len() as f64,
             evaluations: self.evaluations,
@@ -541,7 +560,8 @@ mod tests {
         // The true front's hypervolume against (1.1, 1.1): f1 in [0.1, 1] under
         // 1.1 − (1 − √f1), plus the strip f1 in [1, 1.1] under the design (1, 0).
         let exact = 0.9 * 0.1 + 2.0 / 3.0 * (1.0 - 0.1f64.powf(1.5)) + 0.1 * 1.1;
-        let hv = st.hypervolume();
+        let hv = st.hypervolume;
+        assert!((hv - st.exact_hypervolume()).abs() < 1e-12 * hv);
         assert!(
             hv > 0.97 * exact && hv <= exact * (1.0 + 1e-9),
             "{hv} vs {exact}"
