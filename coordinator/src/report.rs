@@ -2,6 +2,7 @@
 //! Pure formatting: strings and JSON values, no I/O.
 
 use faer::Mat;
+use hmas_model::comfort::{COMFORT_NAMES, COMFORT_UNITS};
 use hmas_model::compare::Comparison;
 use hmas_model::config::{ScenarioKind, N_OUT};
 use hmas_model::control::Weights;
@@ -45,7 +46,7 @@ pub fn comparison_table(c: &Comparison) -> String {
 pub fn comparison_table_titled(c: &Comparison, weights_title: &str) -> String {
     let mut out = String::new();
     out.push_str(&format!("== {} ==\n", scenario_title(c)));
-    let w0 = 18;
+    let w0 = 22;
     let wc = 24;
     out.push_str(&format!("{:<w0$}", "index (unit)"));
     for col in &c.columns {
@@ -72,7 +73,27 @@ pub fn comparison_table_titled(c: &Comparison, weights_title: &str) -> String {
         }
         out.push('\n');
     }
+    for (i, name) in COMFORT_NAMES.iter().enumerate() {
+        let label = format!("{name} ({})", COMFORT_UNITS[i]);
+        out.push_str(&format!("{label:<w0$}"));
+        for (k, col) in c.columns.iter().enumerate() {
+            let v = col.comfort.values[i];
+            let cell = if k == 0 {
+                num(v)
+            } else if c.columns[0].comfort.values[i] == 0.0 {
+                format!("{} (   -   )", num(v))
+            } else {
+                format!("{} ({:+.2}%)", num(v), col.comfort_improvement[i])
+            };
+            out.push_str(&format!("{cell:>wc$}"));
+        }
+        out.push('\n');
+    }
     out.push_str("improvement: (passive − RMS)/passive, positive = better; 0 (-): not excited by this road\n");
+    out.push_str(
+        "*_wk, *_we: ISO 2631-1 frequency-weighted RMS at the centre of mass; comfort_av: the \
+         overall value (roll × 0.63, pitch × 0.4 m/rad)\n",
+    );
     for (i, name) in CONTROL_NAMES.iter().enumerate() {
         let label = format!("{name} (N)");
         out.push_str(&format!("{label:<w0$}"));
@@ -88,17 +109,47 @@ pub fn comparison_table_titled(c: &Comparison, weights_title: &str) -> String {
 /// The comparison as JSON with the index and controller names of the CLI contract.
 pub fn comparison_json(c: &Comparison) -> Value {
     let mut ctrls = serde_json::Map::new();
+    let passive = &c.columns[0];
     for col in &c.columns {
-        let rms: serde_json::Map<String, Value> = (0..N_OUT)
-            .map(|j| (OUTPUT_NAMES[j].to_string(), json!(col.rms.y[j])))
-            .collect();
-        let imp: serde_json::Map<String, Value> = (0..N_OUT)
-            .map(|j| (OUTPUT_NAMES[j].to_string(), json!(col.improvement[j])))
+        // The 11 indices, then the ISO 2631-1 ones.
+        let values = |col: &hmas_model::compare::Column| -> Vec<(String, f64, f64)> {
+            (0..N_OUT)
+                .map(|j| {
+                    (
+                        OUTPUT_NAMES[j].to_string(),
+                        col.rms.y[j],
+                        col.improvement[j],
+                    )
+                })
+                .chain((0..COMFORT_NAMES.len()).map(|i| {
+                    (
+                        COMFORT_NAMES[i].to_string(),
+                        col.comfort.values[i],
+                        col.comfort_improvement[i],
+                    )
+                }))
+                .collect()
+        };
+        let mine = values(col);
+        let reference = values(passive);
+        let rms: serde_json::Map<String, Value> =
+            mine.iter().map(|(n, v, _)| (n.clone(), json!(v))).collect();
+        let imp: serde_json::Map<String, Value> =
+            mine.iter().map(|(n, _, i)| (n.clone(), json!(i))).collect();
+        // Ratio to passive; an index the scenario does not excite has none (null).
+        let ratios: serde_json::Map<String, Value> = mine
+            .iter()
+            .zip(&reference)
+            .map(|((n, v, _), (_, p, _))| {
+                let r = if *p > 0.0 { json!(v / p) } else { Value::Null };
+                (n.clone(), r)
+            })
             .collect();
         ctrls.insert(
             col.kind.name().to_string(),
             json!({
                 "rms": rms,
+                "ratios": ratios,
                 "improvement_pct": imp,
                 "force_rms": col.rms.u.to_vec(),
             }),
@@ -107,8 +158,8 @@ pub fn comparison_json(c: &Comparison) -> Value {
     json!({
         "scenario": c.scenario.name(),
         "evaluator": c.evaluator.name(),
-        "indices": OUTPUT_NAMES.to_vec(),
-        "units": OUTPUT_UNITS.to_vec(),
+        "indices": OUTPUT_NAMES.iter().chain(&COMFORT_NAMES).collect::<Vec<_>>(),
+        "units": OUTPUT_UNITS.iter().chain(&COMFORT_UNITS).collect::<Vec<_>>(),
         "controllers": ctrls,
         "bryson_weights": weights_json(&c.bryson),
     })

@@ -4,8 +4,46 @@
 //! analogue filters W = H_h H_l H_t H_s (band limits, acceleration–velocity transition, upward
 //! step). Their magnitude weighs the PSD of an index in the stationary integral.
 
+use crate::closed_loop::N_OUT_CL;
+use crate::linalg::expm::expm;
+use faer::Mat;
 use rustfft::num_complex::Complex64;
 use std::f64::consts::{FRAC_1_SQRT_2, PI};
+
+/// The comfort indices, in report order.
+pub const COMFORT_NAMES: [&str; 4] = ["zs_acc_wk", "roll_acc_we", "pitch_acc_we", "comfort_av"];
+pub const COMFORT_UNITS: [&str; 4] = ["m/s²", "rad/s²", "rad/s²", "m/s²"];
+
+/// Which closed-loop output each weighted index weighs: z̈_s (0) by W_k, φ̈ (9) and θ̈ (10)
+/// by W_e.
+pub const WEIGHTED: [(usize, Weighting); 3] =
+    [(0, Weighting::Wk), (9, Weighting::We), (10, Weighting::We)];
+
+/// ISO 2631-1 weighted RMS of the body at the centre of mass, and the overall value.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Comfort {
+    /// `COMFORT_NAMES` order: a_wz, a_w,roll, a_w,pitch, a_v.
+    pub values: [f64; 4],
+}
+
+impl Comfort {
+    /// From the three weighted RMS values.
+    pub fn new(zs: f64, roll: f64, pitch: f64) -> Self {
+        Comfort {
+            values: [zs, roll, pitch, overall(zs, roll, pitch)],
+        }
+    }
+}
+
+/// |W(j2πf)|² for each closed-loop output: the weighting of the weighted indices, 0 for the
+/// others (their weighted mean square is not used).
+pub fn weights_squared(f: f64) -> [f64; N_OUT_CL] {
+    let mut w = [0.0; N_OUT_CL];
+    for (j, kind) in WEIGHTED {
+        w[j] = kind.magnitude(f).powi(2);
+    }
+    w
+}
 
 /// Multiplying factors of ISO 2631-1 for the rotational axes at the seat (m/rad).
 pub const ROLL_FACTOR: f64 = 0.63;
@@ -75,6 +113,119 @@ impl Weighting {
     }
 }
 
+/// A weighting as a filter for sampled signals: the state-space cascade of its four sections,
+/// discretised exactly for an input that is linear between samples (as the time domain holds
+/// the road), x_{k+1} = Φ x_k + γ₀ u_k + γ₁ u_{k+1}, z_k = c x_k + d u_k.
+#[derive(Debug, Clone)]
+pub struct Filter {
+    phi: Vec<f64>,
+    g0: Vec<f64>,
+    g1: Vec<f64>,
+    c: Vec<f64>,
+    d: f64,
+}
+
+/// One section b(s)/a(s) with deg b ≤ deg a = 2 (coefficients of s², s, 1).
+type Section = ([f64; 3], [f64; 3]);
+
+impl Weighting {
+    /// The four sections of W = H_h H_l H_t H_s.
+    fn sections(self) -> Vec<Section> {
+        let p = self.params();
+        let w = |f: f64| 2.0 * PI * f;
+        let q1 = FRAC_1_SQRT_2;
+        let den = |wn: f64, q: f64| [1.0, wn / q, wn * wn];
+        let (w1, w2, w3, w4) = (w(p.f1), w(p.f2), w(p.f3), w(p.f4));
+        let mut out = vec![
+            ([1.0, 0.0, 0.0], den(w1, q1)),
+            ([0.0, 0.0, w2 * w2], den(w2, q1)),
+            ([0.0, w4 * w4 / w3, w4 * w4], den(w4, p.q4)),
+        ];
+        if let Some((f5, q5, f6, q6)) = p.step {
+            out.push((den(w(f5), q5), den(w(f6), q6)));
+        }
+        out
+    }
+
+    /// The weighting as a filter for samples `dt` apart.
+    pub fn filter(self, dt: f64) -> Filter {
+        // Controllable canonical form of each section, cascaded: x' = A x + B u, z = C x + D u.
+        let secs = self.sections();
+        let n = 2 * secs.len();
+        let mut a = vec![0.0; n * n];
+        let mut b = vec![0.0; n];
+        let mut c = vec![0.0; n];
+        let mut d = 1.0;
+        for (k, (num, den)) in secs.iter().enumerate() {
+            // b(s)/a(s) = num[0] + (r1 s + r0)/(s² + a1 s + a0).
+            let (a1, a0) = (den[1], den[2]);
+            let d_k = num[0];
+            let (r1, r0) = (num[1] - d_k * a1, num[2] - d_k * a0);
+            let i = 2 * k;
+            // States (s_1, s_2): s_1' = s_2, s_2' = −a0 s_1 − a1 s_2 + v, out = r0 s_1 + r1 s_2 + d_k v,
+            // where v (this section's input) = previous output = c x + d u.
+            a[i * n + i + 1] = 1.0;
+            a[(i + 1) * n + i] = -a0;
+            a[(i + 1) * n + i + 1] = -a1;
+            for j in 0..n {
+                a[(i + 1) * n + j] += c[j];
+            }
+            b[i + 1] += d;
+            let mut c_new: Vec<f64> = c.iter().map(|x| d_k * x).collect();
+            c_new[i] += r0;
+            c_new[i + 1] += r1;
+            c = c_new;
+            d *= d_k;
+        }
+        // exp of [[A h, B h, 0], [0, 0, 1], [0, 0, 0]]: Φ, then γ₀ + γ₁ and γ₁ from its blocks.
+        let m = n + 2;
+        let big = Mat::from_fn(m, m, |i, j| {
+            if i < n && j < n {
+                a[i * n + j] * dt
+            } else if i < n && j == n {
+                b[i] * dt
+            } else if i == n && j == n + 1 {
+                1.0
+            } else {
+                0.0
+            }
+        });
+        let e = expm(big.as_ref());
+        let phi = (0..n * n).map(|k| e[(k / n, k % n)]).collect();
+        let g1: Vec<f64> = (0..n).map(|i| e[(i, n + 1)]).collect();
+        let g0 = (0..n).map(|i| e[(i, n)] - g1[i]).collect();
+        Filter { phi, g0, g1, c, d }
+    }
+}
+
+impl Filter {
+    /// RMS of the filtered samples, the filter starting at rest.
+    pub fn rms(&self, u: impl Iterator<Item = f64>) -> f64 {
+        let n = self.c.len();
+        let mut x = vec![0.0; n];
+        let mut next = vec![0.0; n];
+        let mut prev: Option<f64> = None;
+        let (mut sum, mut count) = (0.0, 0usize);
+        for v in u {
+            if let Some(p) = prev {
+                for i in 0..n {
+                    let mut s = self.g0[i] * p + self.g1[i] * v;
+                    for j in 0..n {
+                        s += self.phi[i * n + j] * x[j];
+                    }
+                    next[i] = s;
+                }
+                std::mem::swap(&mut x, &mut next);
+            }
+            let z: f64 = self.c.iter().zip(&x).map(|(c, x)| c * x).sum::<f64>() + self.d * v;
+            sum += z * z;
+            count += 1;
+            prev = Some(v);
+        }
+        (sum / count.max(1) as f64).sqrt()
+    }
+}
+
 /// The overall value a_v = √(a_wz² + (0.63 a_w,roll)² + (0.4 a_w,pitch)²).
 pub fn overall(a_wz: f64, a_w_roll: f64, a_w_pitch: f64) -> f64 {
     (a_wz * a_wz + (ROLL_FACTOR * a_w_roll).powi(2) + (PITCH_FACTOR * a_w_pitch).powi(2)).sqrt()
@@ -113,6 +264,32 @@ mod tests {
         // Band limits: nothing passes at DC, little far above 100 Hz.
         assert!(Weighting::Wk.magnitude(1e-4) < 1e-6);
         assert!(Weighting::We.magnitude(1e4) < 1e-3);
+    }
+
+    /// The filter's steady-state response to a sampled sine has the gain |W| at that
+    /// frequency (after its transient, over whole periods).
+    #[test]
+    fn the_sampled_filter_has_the_weightings_gain() {
+        let dt = 1e-3;
+        for kind in [Weighting::Wk, Weighting::We] {
+            let filt = kind.filter(dt);
+            for f in [0.5, 2.0, 5.0, 20.0] {
+                let n = (60.0 / dt) as usize;
+                let skip = (30.0 / dt) as usize;
+                let sig = (0..n).map(|k| (2.0 * PI * f * k as f64 * dt).sin());
+                // RMS over the last 30 s minus the first 30 s, via two runs.
+                let all = filt.rms(sig.clone());
+                let head = filt.rms(sig.take(skip));
+                let tail_ms =
+                    (all * all * n as f64 - head * head * skip as f64) / (n - skip) as f64;
+                let gain = (2.0 * tail_ms).sqrt();
+                let want = kind.magnitude(f);
+                assert!(
+                    (gain / want - 1.0).abs() < 2e-3,
+                    "{kind:?} {f} Hz: {gain} vs {want}"
+                );
+            }
+        }
     }
 
     #[test]

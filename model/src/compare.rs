@@ -2,6 +2,7 @@
 //! and optionally an LQR with given weights, on one scenario with one evaluator.
 
 use crate::closed_loop::Rms;
+use crate::comfort::Comfort;
 use crate::config::{Config, EvaluatorKind, ScenarioKind, N_OUT};
 use crate::control::{bryson_weights, passive_gain, skyhook_gain, ControllerKind, Weights};
 use crate::evaluator::{EvalError, Evaluator};
@@ -15,6 +16,9 @@ pub struct Column {
     pub rms: Rms,
     /// (RMS_passive − RMS) / RMS_passive in %, positive = better.
     pub improvement: [f64; N_OUT],
+    /// ISO 2631-1 weighted RMS (`comfort::COMFORT_NAMES`) and their improvement in %.
+    pub comfort: Comfort,
+    pub comfort_improvement: [f64; 4],
     pub gain: Mat<f64>,
 }
 
@@ -73,6 +77,19 @@ pub fn compare(
     let bryson = bryson_for(cfg)?;
     let ev = Evaluator::new(cfg, kind, scenario)?;
     let excited = excited(&ev.passive);
+    // What the scenario does not excite (roll on the symmetric bump) is reported as 0.
+    let comfort_of = |gain: &Mat<f64>, who: ControllerKind| {
+        let c = ev
+            .comfort_for_gain(gain)
+            .map_err(EvalError::of(who.title()))?;
+        let [z, r, p, _] = c.values;
+        Ok::<_, EvalError>(Comfort::new(
+            z,
+            if excited[9] { r } else { 0.0 },
+            if excited[10] { p } else { 0.0 },
+        ))
+    };
+    let passive_comfort = comfort_of(&passive_gain(), ControllerKind::Passive)?;
     let mut columns = Vec::new();
     for (k, gain) in gains(cfg, &ev.plant, &bryson, weights, &ev)? {
         let named = EvalError::of(k.title());
@@ -90,10 +107,21 @@ pub fn compare(
                 0.0
             }
         });
+        let comfort = comfort_of(&gain, k)?;
+        let comfort_improvement = std::array::from_fn(|i| {
+            let p = passive_comfort.values[i];
+            if p > 0.0 {
+                100.0 * (p - comfort.values[i]) / p
+            } else {
+                0.0
+            }
+        });
         columns.push(Column {
             kind: k,
             rms,
             improvement,
+            comfort,
+            comfort_improvement,
             gain,
         });
     }

@@ -245,6 +245,32 @@ impl Evaluator {
         self.response.rms(&ClosedLoop::new(&self.plant, k))
     }
 
+    /// ISO 2631-1 comfort of the closed loop under gain `k`: stationary, the weighted
+    /// integral of the PSD; in the time domain, the sampled outputs filtered by the weightings
+    /// (from rest, so a short run slightly underestimates the low frequencies).
+    pub fn comfort_for_gain(&self, k: &Mat<f64>) -> Result<crate::comfort::Comfort, LinalgError> {
+        use crate::comfort::{weights_squared, Comfort, WEIGHTED};
+        let cl = ClosedLoop::new(&self.plant, k);
+        let v: [f64; 3] = match &self.response {
+            Response::Stationary(s) => {
+                let ms = s.mean_squares(&cl, weights_squared)?;
+                std::array::from_fn(|i| ms[WEIGHTED[i].0].max(0.0).sqrt())
+            }
+            Response::Time(t) => {
+                let tr = t.trajectory(&cl)?;
+                std::array::from_fn(|i| {
+                    let (j, kind) = WEIGHTED[i];
+                    kind.filter(tr.dt).rms(tr.y.iter().map(|y| y[j]))
+                })
+            }
+        };
+        let c = Comfort::new(v[0], v[1], v[2]);
+        if !c.values.iter().all(|x| x.is_finite()) {
+            return Err(LinalgError::NotFinite);
+        }
+        Ok(c)
+    }
+
     /// The fitness of one weight set. Never panics; failures are a status.
     pub fn evaluate(&self, w: &Weights) -> Outcome {
         if !w.iter().all(|x| x.is_finite() && *x > 0.0) {

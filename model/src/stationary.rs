@@ -162,6 +162,22 @@ impl Stationary {
 
     /// Stationary RMS of the 11 indices and 4 forces; an unstable closed loop has none.
     pub fn rms(&self, cl: &ClosedLoop) -> Result<Rms, LinalgError> {
+        let ms = self.mean_squares(cl, |_| [1.0; N_OUT_CL])?;
+        let rms = Rms::from_mean_squares(&ms);
+        if !rms.is_finite() {
+            return Err(LinalgError::NotFinite);
+        }
+        Ok(rms)
+    }
+
+    /// Mean squares of the outputs with each output's PSD weighted by `weight(f)[j]` (e.g.
+    /// |W(j2πf)|² of an ISO 2631 weighting; 1 for the plain RMS, which multiplies exactly). The
+    /// tail beyond f_max is weighted by its value at f_max: the ISO weightings fall there.
+    pub fn mean_squares(
+        &self,
+        cl: &ClosedLoop,
+        weight: impl Fn(f64) -> [f64; N_OUT_CL],
+    ) -> Result<[f64; N_OUT_CL], LinalgError> {
         let sch = real_schur(&to_colmajor(cl.a.as_ref()), N_X)?;
         let poles = sch.eigenvalues();
         let max_re = poles.iter().map(|p| p.0).fold(f64::NEG_INFINITY, f64::max);
@@ -173,33 +189,37 @@ impl Stationary {
         let mut ms = [0.0f64; N_OUT_CL];
         // Below the grid's start the PSD is flat (road) or vanishing (accelerations): a rectangle.
         let head = resp.output_psd(quad.start, &self.spectrum);
+        let wt = weight(quad.start);
         for j in 0..N_OUT_CL {
-            ms[j] += head[j] * quad.start;
+            ms[j] += head[j] * wt[j] * quad.start;
         }
         for &(f, w) in &quad.plain {
             let p = resp.output_psd(f, &self.spectrum);
+            let wt = weight(f);
             for j in 0..N_OUT_CL {
-                ms[j] += w * p[j];
+                ms[j] += w * (p[j] * wt[j]);
             }
         }
         for &(f, w, (wr, wi)) in &quad.filon {
             let (smooth, cross) = resp.split_psd(f, &self.spectrum);
+            let wt = weight(f);
             for j in 0..N_OUT_CL {
-                ms[j] += w * smooth[j] + 2.0 * (wr * cross[j].0 - wi * cross[j].1);
+                let (cr, ci) = (cross[j].0 * wt[j], cross[j].1 * wt[j]);
+                ms[j] += w * (smooth[j] * wt[j]) + 2.0 * (wr * cr - wi * ci);
             }
         }
         // Tail beyond f_max: only direct feedthrough of the road survives (|H| → |D|); the
         // coherence has vanished there, and the front/rear cross terms oscillate away.
         let tail = self.spectrum.tail_variance(self.f_max);
+        let wt = weight(self.f_max);
         for j in 0..N_OUT_CL {
             let d2: f64 = (0..4).map(|i| cl.d[(j, i)] * cl.d[(j, i)]).sum();
-            ms[j] += d2 * tail;
+            ms[j] += d2 * tail * wt[j];
         }
-        let rms = Rms::from_mean_squares(&ms);
-        if !rms.is_finite() {
+        if !ms.iter().all(|v| v.is_finite()) {
             return Err(LinalgError::NotFinite);
         }
-        Ok(rms)
+        Ok(ms)
     }
 }
 

@@ -228,5 +228,19 @@ fn time_domain_agrees_with_stationary() {
                 100.0 * e
             );
         }
+        // The ISO 2631-1 indices: |W|² in the frequency integral against the sampled
+        // outputs through the weightings' exact discretisation, two independent routes.
+        let a = st.comfort_for_gain(&k).unwrap();
+        let b = td.comfort_for_gain(&k).unwrap();
+        for (i, n) in hmas_model::comfort::COMFORT_NAMES.iter().enumerate() {
+            let e = (b.values[i] / a.values[i] - 1.0).abs();
+            assert!(
+                e < 0.03,
+                "{name} {n}: time {} vs stationary {} ({:.2} %)",
+                b.values[i],
+                a.values[i],
+                100.0 * e
+            );
+        }
     }
 }

@@ -61,6 +61,31 @@ fn compare_json_has_both_scenarios_and_spec_levels() {
     assert_eq!(bump["evaluator"], "time");
     let bp = &bump["controllers"]["passive"]["rms"];
     assert_eq!(bp["roll_acc"].as_f64().unwrap(), 0.0);
+    // The ISO 2631-1 indices are reported beside the 11, with ratios to passive; on the bump
+    // roll is not excited, so its weighted RMS is 0 and has no ratio.
+    for doc in docs {
+        for (c, ctrl) in doc["controllers"].as_object().unwrap() {
+            for n in ["zs_acc_wk", "roll_acc_we", "pitch_acc_we", "comfort_av"] {
+                let v = ctrl["rms"][n].as_f64().unwrap();
+                assert!(v.is_finite() && v >= 0.0, "{c} {n}");
+                if c == "passive" && !ctrl["ratios"][n].is_null() {
+                    assert_eq!(ctrl["ratios"][n].as_f64().unwrap(), 1.0, "{c} {n}");
+                }
+            }
+            assert!(ctrl["ratios"]["zs_acc"].as_f64().unwrap() > 0.0);
+        }
+    }
+    assert!(bump["controllers"]["skyhook"]["ratios"]["roll_acc_we"].is_null());
+    assert_eq!(bp["roll_acc_we"].as_f64().unwrap(), 0.0);
+    // The weighted body acceleration is below the unweighted one (|W_k| ≤ 1.04, and < 0.5
+    // below 1 Hz), and the overall value is at least the vertical one.
+    let rp = &random["controllers"]["passive"]["rms"];
+    let (wk, raw, av) = (
+        rp["zs_acc_wk"].as_f64().unwrap(),
+        rp["zs_acc"].as_f64().unwrap(),
+        rp["comfort_av"].as_f64().unwrap(),
+    );
+    assert!(wk < raw && av >= wk, "{wk} {raw} {av}");
     assert!((bp["zs_acc"].as_f64().unwrap() / 1.18 - 1.0).abs() < 0.1);
     assert!((bp["pitch_acc"].as_f64().unwrap() / 0.81 - 1.0).abs() < 0.1);
 }
