@@ -393,6 +393,7 @@ fn figures(r: &ParetoRun, marks: &[(String, Vec<f64>)]) -> Vec<Figure> {
                 axes: Axes::Scatter,
                 band: None,
                 series,
+                thin_from: None,
             });
         }
     }
@@ -411,6 +412,7 @@ fn figures(r: &ParetoRun, marks: &[(String, Vec<f64>)]) -> Vec<Figure> {
                 .map(|h| (h.evaluations as f64, h.hypervolume))
                 .collect(),
         )],
+        thin_from: None,
     });
     figs
 }

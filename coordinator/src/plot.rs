@@ -33,6 +33,9 @@ pub struct Figure {
     /// Shade this x band (the 4–8 Hz band of human sensitivity on PSDs).
     pub band: Option<(f64, f64)>,
     pub series: Vec<(String, Vec<(f64, f64)>)>,
+    /// Series from this index on are drawn thin, in the colours of the first ones (the Welch
+    /// estimates beside the exact PSDs).
+    pub thin_from: Option<usize>,
 }
 
 /// Plain-text names of the indices for figures (fonts rarely combine the diaeresis of z̈_s).
@@ -126,8 +129,52 @@ fn decimate(t0: f64, dt: f64, y: &[f64], n: usize) -> Vec<(f64, f64)> {
     out
 }
 
-/// Time-history and PSD figures of the plotted indices for the simulated runs.
-pub fn figures_for(runs: &Runs, scenario: ScenarioKind) -> Vec<Figure> {
+/// Frequencies of the exact PSD curves: 0.2–100 Hz, 600 log-spaced points (≈ 1 % apart:
+/// the lightly damped stator mode near 80 Hz spans several of them).
+pub fn psd_frequencies() -> Vec<f64> {
+    let n = 600;
+    let (a, b) = (0.2f64.ln(), 100f64.ln());
+    (0..n)
+        .map(|k| (a + (b - a) * k as f64 / (n - 1) as f64).exp())
+        .collect()
+}
+
+/// One controller's stationary RMS and exact PSD on the random road (at `psd_frequencies`).
+pub type ExactPsd = (hmas_model::closed_loop::Rms, Vec<[f64; 15]>);
+
+/// Every controller's [`ExactPsd`].
+pub type ExactPsds = Vec<ExactPsd>;
+
+/// The exact stationary PSD of each controller's closed loop on the random road, at
+/// `psd_frequencies`, and its stationary RMS.
+pub fn exact_psds(
+    cfg: &Config,
+    controllers: &[(String, Mat<f64>)],
+) -> Result<ExactPsds, EvalError> {
+    let plant = Plant::from_config(cfg)?;
+    let Response::Stationary(st) =
+        Response::new(cfg, EvaluatorKind::Stationary, ScenarioKind::Random)?
+    else {
+        unreachable!("stationary evaluator requested")
+    };
+    let f = psd_frequencies();
+    controllers
+        .iter()
+        .map(|(_, k)| {
+            let cl = ClosedLoop::new(&plant, k);
+            Ok((st.rms(&cl)?, st.psd(&cl, &f)?))
+        })
+        .collect()
+}
+
+/// Time-history and PSD figures of the plotted indices for the simulated runs. With `exact`
+/// (the random road), each PSD figure shows the exact stationary PSD of every controller and
+/// the Welch estimate of its time record beside it, thinner.
+pub fn figures_for(
+    runs: &Runs,
+    scenario: ScenarioKind,
+    exact: Option<&[ExactPsd]>,
+) -> Vec<Figure> {
     let mut figs = Vec::new();
     let road = match scenario {
         ScenarioKind::Random => "random road",
@@ -137,6 +184,7 @@ pub fn figures_for(runs: &Runs, scenario: ScenarioKind) -> Vec<Figure> {
         let label = format!("{} ({})", PLOT_LABELS[j], OUTPUT_UNITS[j]);
         let mut time = Vec::new();
         let mut psd = Vec::new();
+        let mut welch = Vec::new();
         // Four overlaid 20 s records are a wall of colour: show 4 s of the random road.
         let (t0, t1) = match scenario {
             ScenarioKind::Random => (2.0, 6.0),
@@ -167,8 +215,31 @@ pub fn figures_for(runs: &Runs, scenario: ScenarioKind) -> Vec<Figure> {
                 .filter(|(f, p)| **f >= 0.2 && **f <= 100.0 && **p > 0.0)
                 .map(|(a, b)| (*a, *b))
                 .collect();
-            psd.push((name, pts));
+            match exact {
+                Some(_) => welch.push((format!("{name} (Welch, 20 s record)"), pts)),
+                None => psd.push((name, pts)),
+            }
         }
+        let thin_from = exact.map(|ex| {
+            let f = psd_frequencies();
+            for ((rms, c), (name, _, _)) in ex.iter().zip(runs) {
+                let pts: Vec<(f64, f64)> = f
+                    .iter()
+                    .zip(c)
+                    .filter(|(_, p)| p[j] > 0.0)
+                    .map(|(f, p)| (*f, p[j]))
+                    .collect();
+                let label = format!(
+                    "{name}: exact, RMS {} {}",
+                    crate::report::num(rms.y[j]),
+                    OUTPUT_UNITS[j]
+                );
+                psd.push((label, pts));
+            }
+            let n = psd.len();
+            psd.append(&mut welch);
+            n
+        });
         figs.push(Figure {
             file_stem: format!("{}_{}_time", scenario.name(), OUTPUT_NAMES[j]),
             title: format!(
@@ -180,15 +251,26 @@ pub fn figures_for(runs: &Runs, scenario: ScenarioKind) -> Vec<Figure> {
             axes: Axes::Linear,
             band: None,
             series: time,
+            thin_from: None,
         });
         figs.push(Figure {
             file_stem: format!("{}_{}_psd", scenario.name(), OUTPUT_NAMES[j]),
-            title: format!("{}, {}: PSD (4–8 Hz shaded)", PLOT_LABELS[j], road),
+            title: format!(
+                "{}, {}: PSD (4–8 Hz shaded){}",
+                PLOT_LABELS[j],
+                road,
+                if exact.is_some() {
+                    ", exact and Welch"
+                } else {
+                    ""
+                }
+            ),
             x_label: "f (Hz)".into(),
             y_label: format!("PSD ({}/Hz)", squared(OUTPUT_UNITS[j])),
             axes: Axes::LogLog,
             band: Some((4.0, 8.0)),
             series: psd,
+            thin_from,
         });
     }
     figs
@@ -230,6 +312,7 @@ pub fn convergence_figures(history: &[HistoryRow], passive_h: f64) -> Vec<Figure
                 ("best H".into(), best),
                 ("mean H of the feasible".into(), mean),
             ],
+            thin_from: None,
         },
         Figure {
             file_stem: "convergence_feasible".into(),
@@ -239,6 +322,7 @@ pub fn convergence_figures(history: &[HistoryRow], passive_h: f64) -> Vec<Figure
             axes: Axes::Linear,
             band: None,
             series: vec![("feasible".into(), feas)],
+            thin_from: None,
         },
     ]
 }
@@ -365,7 +449,12 @@ where
                     .map_err(|x| e(&x))?;
             }
             for (i, (name, pts)) in fig.series.iter().enumerate() {
-                let color = COLORS[i % COLORS.len()];
+                let thin = fig.thin_from.is_some_and(|t| i >= t);
+                let group = match fig.thin_from {
+                    Some(t) if i >= t => i - t,
+                    _ => i,
+                };
+                let color = COLORS[group % COLORS.len()];
                 if fig.axes == Axes::Scatter {
                     let size = if i == 0 { 3 } else { 8 };
                     chart
@@ -375,7 +464,7 @@ where
                         .legend(move |(x, y)| Circle::new((x + 12, y), size, color.filled()));
                     continue;
                 }
-                let width = if fig.file_stem.ends_with("_time") {
+                let width = if fig.file_stem.ends_with("_time") || thin {
                     1
                 } else {
                     2
@@ -493,6 +582,43 @@ mod tests {
         }
     }
 
+    /// On the random road each PSD figure holds every controller's exact curve (labelled with
+    /// its stationary RMS) and, after them, the Welch estimates drawn thin.
+    #[test]
+    fn random_road_psds_show_the_exact_curve_and_the_estimate() {
+        let cfg = Config::default();
+        let plant = Plant::from_config(&cfg).unwrap();
+        let ctrls = vec![
+            ("passive".to_string(), passive_gain()),
+            (
+                "skyhook".to_string(),
+                skyhook_gain(&plant, cfg.control.c_sky),
+            ),
+        ];
+        let runs = simulate(&cfg, ScenarioKind::Random, &ctrls).unwrap();
+        let exact = exact_psds(&cfg, &ctrls).unwrap();
+        let figs = figures_for(&runs, ScenarioKind::Random, Some(&exact));
+        let psd: Vec<&Figure> = figs
+            .iter()
+            .filter(|f| f.file_stem.ends_with("_psd"))
+            .collect();
+        assert_eq!(psd.len(), plotted_indices(ScenarioKind::Random).len());
+        for f in psd {
+            assert_eq!(f.series.len(), 4);
+            assert_eq!(f.thin_from, Some(2));
+            assert!(f.series[0].0.starts_with("passive: exact, RMS "));
+            assert!(f.series[2].0.contains("Welch"));
+            assert_eq!(f.series[0].1.len(), psd_frequencies().len());
+        }
+        let zs = &figs
+            .iter()
+            .find(|f| f.file_stem == "random_zs_acc_psd")
+            .unwrap()
+            .series[0]
+            .0;
+        assert!(zs.contains(&crate::report::num(exact[0].0.y[0])), "{zs}");
+    }
+
     #[test]
     fn log_axes_label_every_decade() {
         let (bold, light) = log_ticks(0.2, 100.0);
@@ -507,7 +633,7 @@ mod tests {
     fn files_are_valid_with_one_line_per_controller() {
         let dir = std::env::temp_dir().join(format!("hmas-plot-test-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
-        let figs = figures_for(&runs(ScenarioKind::Bump), ScenarioKind::Bump);
+        let figs = figures_for(&runs(ScenarioKind::Bump), ScenarioKind::Bump, None);
         assert_eq!(figs.len(), 8); // 4 indices × (time, PSD); no roll on the bump
         for fig in &figs[..2] {
             let (svg, png) = write_figure(&dir, fig).unwrap();

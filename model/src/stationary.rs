@@ -170,6 +170,25 @@ impl Stationary {
         Ok(rms)
     }
 
+    /// The exact one-sided PSD of every output at each frequency of `freqs` (Hz): the curve
+    /// whose integral the RMS is. An unstable closed loop has none.
+    pub fn psd(&self, cl: &ClosedLoop, freqs: &[f64]) -> Result<Vec<[f64; N_OUT_CL]>, LinalgError> {
+        let sch = real_schur(&to_colmajor(cl.a.as_ref()), N_X)?;
+        let max_re = sch
+            .eigenvalues()
+            .iter()
+            .map(|p| p.0)
+            .fold(f64::NEG_INFINITY, f64::max);
+        if !(max_re < 0.0) {
+            return Err(LinalgError::Unstable(max_re));
+        }
+        let resp = Response::new(cl, &sch, self.spectrum.delay());
+        Ok(freqs
+            .iter()
+            .map(|&f| resp.output_psd(f, &self.spectrum))
+            .collect())
+    }
+
     /// Mean squares of the outputs with each output's PSD weighted by `weight(f)[j]` (e.g.
     /// |W(j2πf)|² of an ISO 2631 weighting; 1 for the plain RMS, which multiplies exactly). The
     /// tail beyond f_max is weighted by its value at f_max: the ISO weightings fall there.
@@ -635,6 +654,37 @@ mod tests {
 
     /// Positive velocity feedback (a "negative skyhook") destabilises the body: the stationary
     /// response refuses it instead of integrating a frequency response that has no meaning.
+    /// The exact PSD integrates to the stationary mean square (a fine log grid from the
+    /// quadrature's start to f_max, the flat head and the feedthrough tail added as in `rms`).
+    #[test]
+    fn the_exact_psd_integrates_to_the_mean_square() {
+        let (_, ev, st) = defaults();
+        let cl = ClosedLoop::new(&ev.plant, &ev.lqr(&[1.0; 15]).unwrap().k);
+        let ms = st
+            .mean_squares(&cl, |_| [1.0; crate::closed_loop::N_OUT_CL])
+            .unwrap();
+        let n = 60_000;
+        let (a, b) = (st.f_min.ln(), st.f_max.ln());
+        let f: Vec<f64> = (0..=n)
+            .map(|k| (a + (b - a) * k as f64 / n as f64).exp())
+            .collect();
+        let p = st.psd(&cl, &f).unwrap();
+        let tail = st.spectrum.tail_variance(st.f_max);
+        for j in 0..crate::closed_loop::N_OUT_CL {
+            let mut v = p[0][j] * f[0];
+            for k in 0..n {
+                v += 0.5 * (p[k][j] + p[k + 1][j]) * (f[k + 1] - f[k]);
+            }
+            let d2: f64 = (0..4).map(|i| cl.d[(j, i)] * cl.d[(j, i)]).sum();
+            v += d2 * tail;
+            assert!(
+                (v / ms[j] - 1.0).abs() < 2e-3,
+                "output {j}: {v} vs {}",
+                ms[j]
+            );
+        }
+    }
+
     #[test]
     fn an_unstable_closed_loop_has_no_stationary_rms() {
         let cfg = Config::default();

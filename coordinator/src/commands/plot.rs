@@ -8,7 +8,7 @@ use hmas_model::control::{ControllerKind, Weights};
 use hmas_model::evaluator::Evaluator;
 
 use crate::config::RunConfig;
-use crate::plot::{convergence_figures, figures_for, simulate, write_figure};
+use crate::plot::{convergence_figures, exact_psds, figures_for, simulate, write_figure};
 use std::path::{Path, PathBuf};
 
 /// Draws every figure into `out` and returns the PNG paths (SVGs sit beside them).
@@ -36,7 +36,13 @@ pub fn make_plots(
     let mut files = Vec::new();
     for &sc in scenarios {
         let runs = simulate(cfg, sc, &controllers).map_err(|e| anyhow!("{e}"))?;
-        for fig in figures_for(&runs, sc) {
+        let exact = match sc {
+            ScenarioKind::Random => {
+                Some(exact_psds(cfg, &controllers).map_err(|e| anyhow!("{e}"))?)
+            }
+            ScenarioKind::Bump => None,
+        };
+        for fig in figures_for(&runs, sc, exact.as_deref()) {
             files.push(
                 write_figure(out, &fig)
                     .map_err(|e| anyhow!("drawing {}: {e}", fig.file_stem))?
