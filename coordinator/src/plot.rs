@@ -170,11 +170,7 @@ pub fn exact_psds(
 /// Time-history and PSD figures of the plotted indices for the simulated runs. With `exact`
 /// (the random road), each PSD figure shows the exact stationary PSD of every controller and
 /// the Welch estimate of its time record beside it, thinner.
-pub fn figures_for(
-    runs: &Runs,
-    scenario: ScenarioKind,
-    exact: Option<&[ExactPsd]>,
-) -> Vec<Figure> {
+pub fn figures_for(runs: &Runs, scenario: ScenarioKind, exact: Option<&[ExactPsd]>) -> Vec<Figure> {
     let mut figs = Vec::new();
     let road = match scenario {
         ScenarioKind::Random => "random road",

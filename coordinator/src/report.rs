@@ -2,6 +2,7 @@
 //! Pure formatting: strings and JSON values, no I/O.
 
 use faer::Mat;
+use hmas_model::actuator::ActuatorSheet;
 use hmas_model::comfort::{COMFORT_NAMES, COMFORT_UNITS};
 use hmas_model::compare::Comparison;
 use hmas_model::config::{ScenarioKind, N_OUT};
@@ -103,6 +104,49 @@ pub fn comparison_table_titled(c: &Comparison, weights_title: &str) -> String {
         out.push('\n');
     }
     out.push_str("F_u: RMS of the actuator forces (not part of H)\n");
+    // The actuator sheet: per corner, in the columns' order; peaks 3σ (stationary) or the
+    // run's largest |F_u| (time domain).
+    type PerCorner = fn(&ActuatorSheet) -> [f64; 4];
+    let rows: [(&str, PerCorner); 4] = [
+        ("peak", |a| a.force_peak),
+        ("rate RMS (N/s)", |a| a.rate_rms),
+        ("P_net (W)", |a| a.power_net),
+        ("P_pos (W)", |a| a.power_pos),
+    ];
+    for (what, get) in rows {
+        for (i, name) in CONTROL_NAMES.iter().enumerate() {
+            let label = if what == "peak" {
+                format!("{name} peak (N)")
+            } else {
+                format!("{name} {what}")
+            };
+            out.push_str(&format!("{label:<w0$}"));
+            for col in &c.columns {
+                out.push_str(&format!("{:>wc$}", num(get(&col.actuators)[i])));
+            }
+            out.push('\n');
+        }
+    }
+    for (what, get) in [
+        (
+            "P_net total (W)",
+            hmas_model::actuator::ActuatorSheet::power_net_total as fn(&_) -> f64,
+        ),
+        (
+            "P_pos total (W)",
+            hmas_model::actuator::ActuatorSheet::power_pos_total,
+        ),
+    ] {
+        out.push_str(&format!("{what:<w0$}"));
+        for col in &c.columns {
+            out.push_str(&format!("{:>wc$}", num(get(&col.actuators))));
+        }
+        out.push('\n');
+    }
+    out.push_str(
+        "actuators: peak 3σ (stationary) or max |F_u| (time domain); power p = F_u × stroke \
+         velocity, P_net its mean (ideal recovery), P_pos the mean of its positive part\n",
+    );
     out
 }
 
@@ -152,6 +196,12 @@ pub fn comparison_json(c: &Comparison) -> Value {
                 "ratios": ratios,
                 "improvement_pct": imp,
                 "force_rms": col.rms.u.to_vec(),
+                "force_peak": col.actuators.force_peak.to_vec(),
+                "force_rate_rms": col.actuators.rate_rms.to_vec(),
+                "power_net": col.actuators.power_net.to_vec(),
+                "power_pos": col.actuators.power_pos.to_vec(),
+                "power_net_total": col.actuators.power_net_total(),
+                "power_pos_total": col.actuators.power_pos_total(),
             }),
         );
     }

@@ -1,6 +1,7 @@
 //! The paper's comparison (Tables 3 and 4): passive, Skyhook, LQR without GA (Bryson's rule)
 //! and optionally an LQR with given weights, on one scenario with one evaluator.
 
+use crate::actuator::ActuatorSheet;
 use crate::closed_loop::Rms;
 use crate::comfort::Comfort;
 use crate::config::{Config, EvaluatorKind, ScenarioKind, N_OUT};
@@ -19,6 +20,8 @@ pub struct Column {
     /// ISO 2631-1 weighted RMS (`comfort::COMFORT_NAMES`) and their improvement in %.
     pub comfort: Comfort,
     pub comfort_improvement: [f64; 4],
+    /// What the design asks of its actuators (force, peak, rate, power per corner).
+    pub actuators: ActuatorSheet,
     pub gain: Mat<f64>,
 }
 
@@ -116,12 +119,16 @@ pub fn compare(
                 0.0
             }
         });
+        let actuators = ev
+            .actuators_for_gain(&gain)
+            .map_err(|e| EvalError::of(k.title())(EvalError::from(e)))?;
         columns.push(Column {
             kind: k,
             rms,
             improvement,
             comfort,
             comfort_improvement,
+            actuators,
             gain,
         });
     }

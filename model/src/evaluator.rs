@@ -271,6 +271,18 @@ impl Evaluator {
         Ok(c)
     }
 
+    /// The actuator sheet (force, peak, rate, power per corner) of the closed loop under `k`.
+    pub fn actuators_for_gain(
+        &self,
+        k: &Mat<f64>,
+    ) -> Result<crate::actuator::ActuatorSheet, LinalgError> {
+        let cl = ClosedLoop::new(&self.plant, k);
+        match &self.response {
+            Response::Stationary(s) => crate::actuator::stationary(s, &self.plant, &cl),
+            Response::Time(t) => crate::actuator::time_domain(t, &self.plant, &cl),
+        }
+    }
+
     /// The fitness of one weight set. Never panics; failures are a status.
     pub fn evaluate(&self, w: &Weights) -> Outcome {
         if !w.iter().all(|x| x.is_finite() && *x > 0.0) {

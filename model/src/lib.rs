@@ -11,6 +11,7 @@
 // a check on purpose.
 #![allow(clippy::needless_range_loop, clippy::neg_cmp_op_on_partial_ord)]
 
+pub mod actuator;
 pub mod closed_loop;
 pub mod comfort;
 pub mod compare;

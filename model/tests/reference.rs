@@ -244,3 +244,66 @@ fn time_domain_agrees_with_stationary() {
         }
     }
 }
+
+/// The actuator sheet against independent computations: the stationary force-rate RMS
+/// against (2πf)² times the exact force PSD integrated on a fine grid (the rate is the
+/// force's derivative), and the Gaussian power formulas and the force RMS against a long
+/// time-domain run's signals (means over 600 s). The time domain's rate is lower: its road is
+/// sampled at 1 ms, while the rate's road feedthrough −K B_ω q keeps a PSD falling only as 1/f²,
+/// so about 7 % of the rate's variance lies beyond the 500 Hz the samples can carry.
+#[test]
+fn actuator_metrics_agree_with_independent_computations() {
+    let mut cfg = Config::default();
+    cfg.scenario.random.duration = 600.0;
+    cfg.scenario.random.seed = 11;
+    let st = Evaluator::new(&cfg, EvaluatorKind::Stationary, ScenarioKind::Random).unwrap();
+    let td = Evaluator::new(&cfg, EvaluatorKind::Time, ScenarioKind::Random).unwrap();
+    let w = bryson_weights(&st.passive.y, cfg.control.u_ref);
+    let k = st.lqr(&w).unwrap().k;
+    let a = st.actuators_for_gain(&k).unwrap();
+    let b = td.actuators_for_gain(&k).unwrap();
+    let rms = st.rms_for_gain(&k).unwrap();
+    // (2πf)² S_F(f) on a fine log grid, plus the feedthrough's closed-form tail.
+    let hmas_model::evaluator::Response::Stationary(s) = &st.response else {
+        unreachable!()
+    };
+    let cl = hmas_model::closed_loop::ClosedLoop::new(&st.plant, &k);
+    let n = 80_000;
+    let (lo, hi) = (s.f_min.ln(), s.f_max.ln());
+    let f: Vec<f64> = (0..=n)
+        .map(|i| (lo + (hi - lo) * i as f64 / n as f64).exp())
+        .collect();
+    let p = s.psd(&cl, &f).unwrap();
+    let kb = hmas_model::linalg::fma::product(k.as_ref(), cl.b.as_ref());
+    let tail = s.spectrum.tail_variance(s.f_max);
+    for i in 0..4 {
+        let g = |k: usize| (2.0 * std::f64::consts::PI * f[k]).powi(2) * p[k][11 + i];
+        let mut v: f64 = (0..n)
+            .map(|k| 0.5 * (g(k) + g(k + 1)) * (f[k + 1] - f[k]))
+            .sum();
+        v += (0..4).map(|j| kb[(i, j)].powi(2)).sum::<f64>() * tail;
+        let r = v.sqrt() / a.rate_rms[i];
+        assert!(
+            (r - 1.0).abs() < 5e-3,
+            "corner {i}: rate from the force PSD / sheet = {r}"
+        );
+        assert!((a.force_rms[i] / rms.u[i] - 1.0).abs() < 1e-12);
+        assert_eq!(a.force_peak[i], 3.0 * a.force_rms[i]);
+        let close = |what: &str, x: f64, y: f64, tol: f64| {
+            assert!(
+                (x / y - 1.0).abs() < tol,
+                "corner {i} {what}: stationary {y}, time domain {x}"
+            );
+        };
+        close("force RMS", b.force_rms[i], a.force_rms[i], 0.03);
+        close("P_net", b.power_net[i], a.power_net[i], 0.03);
+        close("P_pos", b.power_pos[i], a.power_pos[i], 0.03);
+        let rate = b.rate_rms[i] / a.rate_rms[i];
+        assert!(
+            (0.94..1.0).contains(&rate),
+            "corner {i}: time-domain rate / stationary {rate}"
+        );
+        assert!(a.power_pos[i] >= a.power_net[i].max(0.0));
+        assert!(b.force_peak[i] > 2.5 * b.force_rms[i]);
+    }
+}

@@ -76,6 +76,32 @@ fn compare_json_has_both_scenarios_and_spec_levels() {
         }
     }
     assert!(bump["controllers"]["skyhook"]["ratios"]["roll_acc_we"].is_null());
+    // The actuator sheet: 4 values per metric, totals the sums; passive asks nothing; the
+    // LQR's positive power is at least its net power, its stationary peak 3σ.
+    for doc in docs {
+        for (c, ctrl) in doc["controllers"].as_object().unwrap() {
+            let four = |k: &str| -> Vec<f64> {
+                let v = ctrl[k].as_array().unwrap_or_else(|| panic!("{c} {k}"));
+                assert_eq!(v.len(), 4, "{c} {k}");
+                v.iter().map(|x| x.as_f64().unwrap()).collect()
+            };
+            let (net, pos) = (four("power_net"), four("power_pos"));
+            let total = |k: &str| ctrl[k].as_f64().unwrap();
+            assert!((total("power_net_total") - net.iter().sum::<f64>()).abs() < 1e-9);
+            assert!((total("power_pos_total") - pos.iter().sum::<f64>()).abs() < 1e-9);
+            for i in 0..4 {
+                assert!(pos[i] >= net[i].max(0.0) - 1e-12, "{c}");
+            }
+            if c == "passive" {
+                assert!(four("force_rate_rms").iter().chain(&pos).all(|x| *x == 0.0));
+            }
+            if c == "lqr_bryson" && doc["evaluator"] == "stationary" {
+                let (peak, f) = (four("force_peak"), four("force_rms"));
+                assert_eq!(peak[0], 3.0 * f[0]);
+                assert!(four("force_rate_rms")[0] > 0.0);
+            }
+        }
+    }
     assert_eq!(bp["roll_acc_we"].as_f64().unwrap(), 0.0);
     // The weighted body acceleration is below the unweighted one (|W_k| ≤ 1.04, and < 0.5
     // below 1 Hz), and the overall value is at least the vertical one.
