@@ -206,15 +206,21 @@ fn passive_fitness_is_eleven() {
 
 /// Time-domain RMS over a long run approaches the stationary RMS (docs/model.md §9), every index,
 /// for passive and for an LQR. 600 s leaves margin over the ~2 % scatter of a 400 s record.
-#[test]
-fn time_domain_agrees_with_stationary() {
+/// The stationary and time-domain evaluators of a 600 s random road, and the Bryson gain.
+fn long_run() -> (Evaluator, Evaluator, Mat<f64>) {
     let mut cfg = Config::default();
     cfg.scenario.random.duration = 600.0;
     cfg.scenario.random.seed = 11;
     let st = Evaluator::new(&cfg, EvaluatorKind::Stationary, ScenarioKind::Random).unwrap();
     let td = Evaluator::new(&cfg, EvaluatorKind::Time, ScenarioKind::Random).unwrap();
     let w = bryson_weights(&st.passive.y, cfg.control.u_ref);
-    let k_lqr = st.lqr(&w).unwrap().k;
+    let k = st.lqr(&w).unwrap().k;
+    (st, td, k)
+}
+
+#[test]
+fn time_domain_agrees_with_stationary() {
+    let (st, td, k_lqr) = long_run();
     for (name, k) in [("passive", Mat::zeros(4, 22)), ("lqr_bryson", k_lqr)] {
         let a = st.rms_for_gain(&k).unwrap();
         let b = td.rms_for_gain(&k).unwrap();
@@ -253,13 +259,7 @@ fn time_domain_agrees_with_stationary() {
 /// so about 7 % of the rate's variance lies beyond the 500 Hz the samples can carry.
 #[test]
 fn actuator_metrics_agree_with_independent_computations() {
-    let mut cfg = Config::default();
-    cfg.scenario.random.duration = 600.0;
-    cfg.scenario.random.seed = 11;
-    let st = Evaluator::new(&cfg, EvaluatorKind::Stationary, ScenarioKind::Random).unwrap();
-    let td = Evaluator::new(&cfg, EvaluatorKind::Time, ScenarioKind::Random).unwrap();
-    let w = bryson_weights(&st.passive.y, cfg.control.u_ref);
-    let k = st.lqr(&w).unwrap().k;
+    let (st, td, k) = long_run();
     let a = st.actuators_for_gain(&k).unwrap();
     let b = td.actuators_for_gain(&k).unwrap();
     let rms = st.rms_for_gain(&k).unwrap();
