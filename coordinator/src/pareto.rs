@@ -8,7 +8,7 @@
 
 use std::path::Path;
 
-use anyhow::{anyhow, bail, Context, Result};
+use anyhow::{anyhow, bail, Result};
 use hmas_ga::pareto::{knee, MultiScored, ParetoState};
 use hmas_ga::{BatchError, BatchEvaluator, WeightSet};
 use hmas_model::config::{Config, N_OUT};
@@ -23,10 +23,9 @@ use crate::checkpoint::{self, Checkpoint, Stored};
 use crate::config::RunConfig;
 use crate::evaluated::Evaluated;
 use crate::export::Design;
-use crate::lock::RunLock;
 use crate::plot::{Axes, Figure};
 use crate::report;
-use crate::run::{self, Search, CHECKPOINT, CONFIG, HISTORY};
+use crate::run::{self, Search, HISTORY};
 
 pub const FRONT: &str = "front.json";
 /// A GA design to mark in the figures (`hmas pareto --ga DIR` copies its weights here).
@@ -277,17 +276,9 @@ pub fn front_json(r: &ParetoRun) -> Value {
 
 /// `hmas pareto`: a new Pareto run in `dir`; `ga` marks a GA run's best design in the figures.
 pub fn start(cfg: RunConfig, dir: &Path, exec: &ExecOptions, ga: Option<&Path>) -> Result<()> {
-    let lock = RunLock::acquire(dir)?;
-    if dir.join(CHECKPOINT).exists() {
-        bail!(
-            "{} already holds a run: continue it with `hmas resume {}` or choose another --out",
-            dir.display(),
-            dir.display()
-        );
-    }
+    // A bad --ga is refused before the directory is made.
     let ga_weights = ga.map(crate::commands::load_weights).transpose()?;
-    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
-    std::fs::write(dir.join(CONFIG), cfg.to_toml_string())?;
+    let lock = crate::commands::run::new_run_dir(&cfg, dir)?;
     if let Some(w) = ga_weights {
         let text = serde_json::to_string_pretty(&report::weights_json(&w))?;
         std::fs::write(dir.join(GA_DESIGN), text + "\n")?;

@@ -173,15 +173,7 @@ impl Stationary {
     /// The exact one-sided PSD of every output at each frequency of `freqs` (Hz): the curve
     /// whose integral the RMS is. An unstable closed loop has none.
     pub fn psd(&self, cl: &ClosedLoop, freqs: &[f64]) -> Result<Vec<[f64; N_OUT_CL]>, LinalgError> {
-        let sch = real_schur(&to_colmajor(cl.a.as_ref()), N_X)?;
-        let max_re = sch
-            .eigenvalues()
-            .iter()
-            .map(|p| p.0)
-            .fold(f64::NEG_INFINITY, f64::max);
-        if !(max_re < 0.0) {
-            return Err(LinalgError::Unstable(max_re));
-        }
+        let (sch, _) = stable_schur(cl)?;
         let resp = Response::new(cl, &sch, self.spectrum.delay());
         Ok(freqs
             .iter()
@@ -197,12 +189,7 @@ impl Stationary {
         cl: &ClosedLoop,
         weight: impl Fn(f64) -> [f64; N_OUT_CL],
     ) -> Result<[f64; N_OUT_CL], LinalgError> {
-        let sch = real_schur(&to_colmajor(cl.a.as_ref()), N_X)?;
-        let poles = sch.eigenvalues();
-        let max_re = poles.iter().map(|p| p.0).fold(f64::NEG_INFINITY, f64::max);
-        if !(max_re < 0.0) {
-            return Err(LinalgError::Unstable(max_re));
-        }
+        let (sch, poles) = stable_schur(cl)?;
         let quad = self.quadrature(&poles);
         let resp = Response::new(cl, &sch, self.spectrum.delay());
         let mut ms = [0.0f64; N_OUT_CL];
@@ -240,6 +227,17 @@ impl Stationary {
         }
         Ok(ms)
     }
+}
+
+/// The real Schur form of A_cl and its eigenvalues; an unstable loop has no stationary response.
+fn stable_schur(cl: &ClosedLoop) -> Result<(RealSchur, Vec<(f64, f64)>), LinalgError> {
+    let sch = real_schur(&to_colmajor(cl.a.as_ref()), N_X)?;
+    let poles = sch.eigenvalues();
+    let max_re = poles.iter().map(|p| p.0).fold(f64::NEG_INFINITY, f64::max);
+    if !(max_re < 0.0) {
+        return Err(LinalgError::Unstable(max_re));
+    }
+    Ok((sch, poles))
 }
 
 /// Gauss–Legendre order of every panel.

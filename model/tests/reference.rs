@@ -254,9 +254,10 @@ fn time_domain_agrees_with_stationary() {
 /// The actuator sheet against independent computations: the stationary force-rate RMS
 /// against (2πf)² times the exact force PSD integrated on a fine grid (the rate is the
 /// force's derivative), and the Gaussian power formulas and the force RMS against a long
-/// time-domain run's signals (means over 600 s). The time domain's rate is lower: its road is
-/// sampled at 1 ms, while the rate's road feedthrough −K B_ω q keeps a PSD falling only as 1/f²,
-/// so about 7 % of the rate's variance lies beyond the 500 Hz the samples can carry.
+/// time-domain run's signals (means over 600 s). The time domain's rate is lower (3–4 %): its
+/// road is sampled at 1 ms, while the rate's road feedthrough −K B_ω q keeps a PSD falling only
+/// as 1/f², so 3.4 % of the Bryson design's rate variance lies beyond the 500 Hz the samples
+/// can carry, and more of it near that limit, where the sampled road is least faithful.
 #[test]
 fn actuator_metrics_agree_with_independent_computations() {
     let (st, td, k) = long_run();

@@ -36,16 +36,7 @@ pub(crate) fn interrupt_flag() -> std::sync::Arc<std::sync::atomic::AtomicBool> 
 
 /// A new run in `dir` (which must not hold one).
 pub fn start(cfg: RunConfig, dir: &Path, exec: &ExecOptions) -> Result<()> {
-    let lock = RunLock::acquire(dir)?;
-    if dir.join(run::CHECKPOINT).exists() {
-        bail!(
-            "{} already holds a run: continue it with `hmas resume {}` or choose another --out",
-            dir.display(),
-            dir.display()
-        );
-    }
-    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
-    std::fs::write(dir.join(run::CONFIG), cfg.to_toml_string())?;
+    let lock = new_run_dir(&cfg, dir)?;
     // The GA starts from random individuals plus the "LQR without GA" design (Bryson's rule).
     let seeds = if cfg.ga.seed_bryson {
         vec![bryson_for(&cfg.model).map_err(|e| anyhow!("{e}"))?]
@@ -68,6 +59,22 @@ pub fn start(cfg: RunConfig, dir: &Path, exec: &ExecOptions) -> Result<()> {
         );
     }
     session(cfg.model, dir, ck, exec, false, lock, finish_ga)
+}
+
+/// A directory for a new run (GA or Pareto): locked by this process, refused if it already
+/// holds a run, created, with the run's `config.toml`.
+pub(crate) fn new_run_dir(cfg: &RunConfig, dir: &Path) -> Result<RunLock> {
+    let lock = RunLock::acquire(dir)?;
+    if dir.join(run::CHECKPOINT).exists() {
+        bail!(
+            "{} already holds a run: continue it with `hmas resume {}` or choose another --out",
+            dir.display(),
+            dir.display()
+        );
+    }
+    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    std::fs::write(dir.join(run::CONFIG), cfg.to_toml_string())?;
+    Ok(lock)
 }
 
 /// A run directory (a directory, or the directory of a checkpoint file).

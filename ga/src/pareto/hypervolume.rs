@@ -26,14 +26,18 @@ pub fn hypervolume(points: &[Vec<f64>], reference: &[f64]) -> f64 {
 /// points of `set` raised to p (q ∨ p, componentwise max), of which only the non-dominated
 /// ones matter; near a front that set is far smaller than `set`, which makes adding designs
 /// one by one cheap where recomputing the whole front is not (four objectives and more).
-pub fn contribution(p: &[f64], set: &[Vec<f64>], reference: &[f64]) -> f64 {
+pub fn contribution<'a>(
+    p: &[f64],
+    set: impl IntoIterator<Item = &'a [f64]>,
+    reference: &[f64],
+) -> f64 {
     let d = reference.len();
     if p.len() != d || !p.iter().zip(reference).all(|(x, r)| x < r) {
         return 0.0;
     }
     let boxed: f64 = p.iter().zip(reference).map(|(x, r)| r - x).product();
     let mut raised: Vec<Vec<f64>> = set
-        .iter()
+        .into_iter()
         .filter(|q| q.len() == d)
         .map(|q| {
             q.iter()
@@ -173,7 +177,7 @@ mod tests {
                 .collect();
             let mut sum = 0.0;
             for k in 0..pts.len() {
-                sum += contribution(&pts[k], &pts[..k], &r);
+                sum += contribution(&pts[k], pts[..k].iter().map(|q| q.as_slice()), &r);
             }
             let whole = hypervolume(&pts, &r);
             assert!(
@@ -181,7 +185,10 @@ mod tests {
                 "d {d}: {sum} vs {whole}"
             );
             // A point already present, or dominated, adds nothing.
-            assert_eq!(contribution(&pts[3], &pts, &r), 0.0);
+            assert_eq!(
+                contribution(&pts[3], pts.iter().map(|q| q.as_slice()), &r),
+                0.0
+            );
         }
     }
 

@@ -228,7 +228,7 @@ impl<O: MultiScored> ParetoState<O> {
         if self.population.is_empty() {
             let genes = std::mem::take(&mut self.initial);
             let members = self.evaluate(genes, &[], eval, 0)?;
-            let (rank, crowding) = ranks(&members, &(0..members.len()).collect::<Vec<_>>());
+            let (rank, crowding) = ranks(&members);
             self.population = members;
             self.rank = rank;
             self.crowding = crowding;
@@ -316,7 +316,8 @@ impl<O: MultiScored> ParetoState<O> {
         }) {
             return;
         }
-        self.hypervolume += contribution(o, &self.front(), &self.reference);
+        let archived = self.archive.iter().map(|a| a.outcome.objectives());
+        self.hypervolume += contribution(o, archived, &self.reference);
         self.archive
             .retain(|a| !dominates(o, a.outcome.objectives()));
         self.archive.push(m.clone());
@@ -382,10 +383,9 @@ fn points<O: MultiScored>(members: &[Member<O>]) -> Vec<Point<'_>> {
         .collect()
 }
 
-/// Rank and crowding of `members[idx]` among themselves.
-fn ranks<O: MultiScored>(members: &[Member<O>], idx: &[usize]) -> (Vec<usize>, Vec<f64>) {
-    let all = points(members);
-    let p: Vec<Point> = idx.iter().map(|&i| all[i]).collect();
+/// Rank and crowding of each member among `members`.
+fn ranks<O: MultiScored>(members: &[Member<O>]) -> (Vec<usize>, Vec<f64>) {
+    let p = points(members);
     let mut rank = vec![0; p.len()];
     let mut crowd = vec![0.0; p.len()];
     for (r, front) in non_dominated_sort(&p).iter().enumerate() {
