@@ -539,7 +539,7 @@ pub fn write_figure(dir: &Path, fig: &Figure) -> Result<(PathBuf, PathBuf), Stri
 #[cfg(test)]
 mod tests {
     use super::*;
-    use hmas_model::control::{passive_gain, skyhook_gain};
+    use hmas_model::control::skyhook_gain;
 
     fn runs(scenario: ScenarioKind) -> Runs {
         let mut cfg = Config::default();
@@ -548,7 +548,7 @@ mod tests {
         cfg.scenario.random.duration = 200.0;
         let plant = Plant::from_config(&cfg).unwrap();
         let ctrls = vec![
-            ("passive".to_string(), passive_gain()),
+            ("passive".to_string(), plant.passive_gain()),
             (
                 "skyhook".to_string(),
                 skyhook_gain(&plant, cfg.control.c_sky),
@@ -585,7 +585,7 @@ mod tests {
         let cfg = Config::default();
         let plant = Plant::from_config(&cfg).unwrap();
         let ctrls = vec![
-            ("passive".to_string(), passive_gain()),
+            ("passive".to_string(), plant.passive_gain()),
             (
                 "skyhook".to_string(),
                 skyhook_gain(&plant, cfg.control.c_sky),

@@ -85,13 +85,13 @@ fn main() {
     }
     if std::env::var_os("BEST").is_some() {
         let sol = st.lqr(&best).unwrap();
-        let r = st
+        let m = st
             .response
-            .rms(&ClosedLoop::new(&st.plant, &sol.k))
+            .measure(&st.plant, &ClosedLoop::new(&st.plant, &sol.k), false)
             .unwrap();
-        let o = st.score(&r);
+        let o = st.score(&m);
         println!("H {:.12} passive {:?}", o.h, st.passive.y);
-        println!("rms {:?}", r.y);
+        println!("rms {:?}", m.rms.y);
         return;
     }
     let mut cands = vec![best, bryson_for(&cfg).unwrap()];
@@ -130,8 +130,8 @@ fn main() {
             };
             let dk = (&s1.k - &s0.k).norm_l2() / s1.k.norm_l2();
             let h = |k: &faer::Mat<f64>| {
-                st.rms_for_gain(k)
-                    .map(|r| st.score(&r).h)
+                st.measure_gain(k, false)
+                    .map(|m| st.score(&m).h)
                     .unwrap_or(f64::NAN)
             };
             let (h0, h1) = (h(&s0.k), h(&s1.k));
@@ -185,7 +185,7 @@ fn main() {
             };
             let t1 = Instant::now();
             let cl = ClosedLoop::new(&st.plant, &sol.k);
-            let r = st.response.rms(&cl);
+            let r = st.response.measure(&st.plant, &cl, false);
             let t2 = Instant::now();
             t_care += (t1 - t0).as_secs_f64();
             t_st += (t2 - t1).as_secs_f64();

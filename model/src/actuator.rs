@@ -8,7 +8,7 @@
 use crate::closed_loop::{ClosedLoop, N_OUT_CL};
 use crate::linalg::fma::product;
 use crate::linalg::LinalgError;
-use crate::model::{dof_ms, Plant, N_DOF, N_U, N_W, N_X};
+use crate::model::{dof_ms, Plant, N_DOF, N_U, N_W, N_Y};
 use crate::stationary::Stationary;
 use crate::timedomain::TimeDomain;
 use faer::Mat;
@@ -55,16 +55,24 @@ fn stroke_velocity_rows(plant: &Plant) -> Mat<f64> {
     m
 }
 
-/// The loop `cl` with its outputs replaced by `rows` (C, D of up to N_OUT_CL outputs).
-fn with_outputs(cl: &ClosedLoop, rows: &[(Vec<f64>, Vec<f64>)]) -> ClosedLoop {
-    let mut c = Mat::zeros(N_OUT_CL, N_X);
+/// One output row: its coefficients on the state, the road/UMF inputs and the saturation excess.
+type Row = (Vec<f64>, Vec<f64>, Vec<f64>);
+
+/// The loop `cl` with its outputs replaced by `rows` (up to N_OUT_CL outputs).
+fn with_outputs(cl: &ClosedLoop, rows: &[Row]) -> ClosedLoop {
+    let n = cl.n_x();
+    let mut c = Mat::zeros(N_OUT_CL, n);
     let mut d = Mat::zeros(N_OUT_CL, N_W);
-    for (r, (cr, dr)) in rows.iter().enumerate() {
-        for j in 0..N_X {
+    let mut d_s = Mat::zeros(N_OUT_CL, N_U);
+    for (r, (cr, dr, sr)) in rows.iter().enumerate() {
+        for j in 0..n {
             c[(r, j)] = cr[j];
         }
         for j in 0..N_W {
             d[(r, j)] = dr[j];
+        }
+        for j in 0..N_U {
+            d_s[(r, j)] = sr[j];
         }
     }
     ClosedLoop {
@@ -73,28 +81,30 @@ fn with_outputs(cl: &ClosedLoop, rows: &[(Vec<f64>, Vec<f64>)]) -> ClosedLoop {
         c,
         d,
         k: cl.k.clone(),
+        b_s: cl.b_s.clone(),
+        d_s,
     }
 }
 
-/// Rows of F_u (−K x), its rate (−K A_cl x − K B_ω ω) and the stroke velocity, by corner.
-fn rows(plant: &Plant, cl: &ClosedLoop) -> [Vec<(Vec<f64>, Vec<f64>)>; 3] {
-    let k = &cl.k;
-    let ka = product(k.as_ref(), cl.a.as_ref());
-    let kb = product(k.as_ref(), cl.b.as_ref());
+/// Rows of F_u (the loop's force outputs), its rate (their derivative along the loop,
+/// c_F (A_cl x + B_ω ω + B_s s)) and the stroke velocity, by corner. For an ideal actuator the
+/// rate is −K(A_cl x + B_ω ω), the command's; with a bandwidth it is the lag state's.
+fn rows(plant: &Plant, cl: &ClosedLoop) -> [Vec<Row>; 3] {
+    let n = cl.n_x();
+    let cf = cl.c.subrows(N_Y, N_U).to_owned();
+    let ca = product(cf.as_ref(), cl.a.as_ref());
+    let cb = product(cf.as_ref(), cl.b.as_ref());
+    let cs = product(cf.as_ref(), cl.b_s.as_ref());
     let s = stroke_velocity_rows(plant);
+    let row = |m: &Mat<f64>, i: usize, len: usize| (0..len).map(|j| m[(i, j)]).collect::<Vec<_>>();
     let force = (0..N_U)
-        .map(|i| ((0..N_X).map(|j| -k[(i, j)]).collect(), vec![0.0; N_W]))
+        .map(|i| (row(&cf, i, n), vec![0.0; N_W], row(&cl.d_s, N_Y + i, N_U)))
         .collect();
     let rate = (0..N_U)
-        .map(|i| {
-            (
-                (0..N_X).map(|j| -ka[(i, j)]).collect(),
-                (0..N_W).map(|j| -kb[(i, j)]).collect(),
-            )
-        })
+        .map(|i| (row(&ca, i, n), row(&cb, i, N_W), row(&cs, i, N_U)))
         .collect();
     let stroke = (0..N_U)
-        .map(|i| ((0..N_X).map(|j| s[(i, j)]).collect(), vec![0.0; N_W]))
+        .map(|i| (row(&s, i, n), vec![0.0; N_W], vec![0.0; N_U]))
         .collect();
     [force, rate, stroke]
 }
@@ -126,7 +136,7 @@ pub fn stationary(
     let sr: [f64; N_U] = std::array::from_fn(|i| ms[N_U + i].max(0.0).sqrt());
     let sv: [f64; N_U] = std::array::from_fn(|i| ms[2 * N_U + i].max(0.0).sqrt());
     let alpha: [f64; N_U] = std::array::from_fn(|i| if sv[i] > 0.0 { sf[i] / sv[i] } else { 0.0 });
-    let mixed = |sign: f64| -> Vec<(Vec<f64>, Vec<f64>)> {
+    let mixed = |sign: f64| -> Vec<Row> {
         (0..N_U)
             .map(|i| {
                 let c = force[i]
@@ -135,7 +145,7 @@ pub fn stationary(
                     .zip(&stroke[i].0)
                     .map(|(f, v)| f + sign * alpha[i] * v)
                     .collect();
-                (c, vec![0.0; N_W])
+                (c, vec![0.0; N_W], force[i].2.clone())
             })
             .collect()
     };

@@ -6,7 +6,7 @@
 use crate::linalg::fma::product;
 use crate::linalg::schur::eigenvalues_only;
 use crate::linalg::{to_colmajor, LinalgError};
-use crate::model::{Plant, N_U, N_W, N_X, N_Y};
+use crate::model::{Plant, N_U, N_W, N_Y};
 use faer::Mat;
 
 /// Outputs of the closed loop: 11 indices then 4 forces.
@@ -39,17 +39,23 @@ pub struct ClosedLoop {
     pub c: Mat<f64>,
     pub d: Mat<f64>,
     pub k: Mat<f64>,
+    /// How a change s of the applied command (saturation's clip(F_cmd) − F_cmd) enters the
+    /// state (B_u) and the outputs (D_u for the indices; D_F for the forces).
+    pub b_s: Mat<f64>,
+    pub d_s: Mat<f64>,
 }
 
 impl ClosedLoop {
     pub fn new(plant: &Plant, k: &Mat<f64>) -> Self {
+        let n = plant.n_x();
         let a = &plant.a - product(plant.b_u.as_ref(), k.as_ref());
         let cy = &plant.c - product(plant.d_u.as_ref(), k.as_ref());
-        let c = Mat::from_fn(N_OUT_CL, N_X, |i, j| {
+        let cf = &plant.c_f - product(plant.d_f.as_ref(), k.as_ref());
+        let c = Mat::from_fn(N_OUT_CL, n, |i, j| {
             if i < N_Y {
                 cy[(i, j)]
             } else {
-                -k[(i - N_Y, j)]
+                cf[(i - N_Y, j)]
             }
         });
         let d = Mat::from_fn(
@@ -57,17 +63,31 @@ impl ClosedLoop {
             N_W,
             |i, j| if i < N_Y { plant.d_w[(i, j)] } else { 0.0 },
         );
+        let d_s = Mat::from_fn(N_OUT_CL, N_U, |i, j| {
+            if i < N_Y {
+                plant.d_u[(i, j)]
+            } else {
+                plant.d_f[(i - N_Y, j)]
+            }
+        });
         ClosedLoop {
             a,
             b: plant.b_w.clone(),
             c,
             d,
             k: k.clone(),
+            b_s: plant.b_u.clone(),
+            d_s,
         }
+    }
+
+    /// Number of states.
+    pub fn n_x(&self) -> usize {
+        self.a.nrows()
     }
 
     /// Eigenvalues of A − B_u K, `(re, im)`.
     pub fn poles(&self) -> Result<Vec<(f64, f64)>, LinalgError> {
-        Ok(eigenvalues_only(&to_colmajor(self.a.as_ref()), N_X)?)
+        Ok(eigenvalues_only(&to_colmajor(self.a.as_ref()), self.n_x())?)
     }
 }

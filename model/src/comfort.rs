@@ -201,28 +201,60 @@ impl Weighting {
 impl Filter {
     /// RMS of the filtered samples, the filter starting at rest.
     pub fn rms(&self, u: impl Iterator<Item = f64>) -> f64 {
-        let n = self.c.len();
-        let mut x = vec![0.0; n];
-        let mut next = vec![0.0; n];
-        let mut prev: Option<f64> = None;
-        let (mut sum, mut count) = (0.0, 0usize);
+        let mut f = self.start();
         for v in u {
-            if let Some(p) = prev {
-                for i in 0..n {
-                    let mut s = self.g0[i] * p + self.g1[i] * v;
-                    for j in 0..n {
-                        s += self.phi[i * n + j] * x[j];
-                    }
-                    next[i] = s;
-                }
-                std::mem::swap(&mut x, &mut next);
-            }
-            let z: f64 = self.c.iter().zip(&x).map(|(c, x)| c * x).sum::<f64>() + self.d * v;
-            sum += z * z;
-            count += 1;
-            prev = Some(v);
+            f.push(v);
         }
-        (sum / count.max(1) as f64).sqrt()
+        f.rms()
+    }
+
+    /// A running filter at rest, fed one sample at a time.
+    pub fn start(&self) -> Running<'_> {
+        let n = self.c.len();
+        Running {
+            f: self,
+            x: vec![0.0; n],
+            next: vec![0.0; n],
+            prev: None,
+            sum: 0.0,
+            count: 0,
+        }
+    }
+}
+
+/// A [`Filter`] in the middle of a record: its state and the running mean square.
+#[derive(Debug, Clone)]
+pub struct Running<'a> {
+    f: &'a Filter,
+    x: Vec<f64>,
+    next: Vec<f64>,
+    prev: Option<f64>,
+    sum: f64,
+    count: usize,
+}
+
+impl Running<'_> {
+    pub fn push(&mut self, v: f64) {
+        let (f, n) = (self.f, self.x.len());
+        if let Some(p) = self.prev {
+            for i in 0..n {
+                let mut s = f.g0[i] * p + f.g1[i] * v;
+                for j in 0..n {
+                    s += f.phi[i * n + j] * self.x[j];
+                }
+                self.next[i] = s;
+            }
+            std::mem::swap(&mut self.x, &mut self.next);
+        }
+        let z: f64 = f.c.iter().zip(&self.x).map(|(c, x)| c * x).sum::<f64>() + f.d * v;
+        self.sum += z * z;
+        self.count += 1;
+        self.prev = Some(v);
+    }
+
+    /// RMS of the filtered samples so far.
+    pub fn rms(&self) -> f64 {
+        (self.sum / self.count.max(1) as f64).sqrt()
     }
 }
 

@@ -5,8 +5,8 @@ use crate::actuator::ActuatorSheet;
 use crate::closed_loop::Rms;
 use crate::comfort::Comfort;
 use crate::config::{Config, EvaluatorKind, ScenarioKind, N_OUT};
-use crate::control::{bryson_weights, passive_gain, skyhook_gain, ControllerKind, Weights};
-use crate::evaluator::{EvalError, Evaluator};
+use crate::control::{bryson_weights, skyhook_gain, ControllerKind, Weights};
+use crate::evaluator::{EvalError, Evaluator, Response};
 use crate::model::Plant;
 use faer::Mat;
 
@@ -22,6 +22,9 @@ pub struct Column {
     pub comfort_improvement: [f64; 4],
     /// What the design asks of its actuators (force, peak, rate, power per corner).
     pub actuators: ActuatorSheet,
+    /// With `[actuator] saturate` in the time domain: the RMS of the same run without
+    /// saturation (`rms` is the saturated one).
+    pub unsaturated: Option<Rms>,
     pub gain: Mat<f64>,
 }
 
@@ -49,7 +52,7 @@ pub fn gains(
     ev: &Evaluator,
 ) -> Result<Vec<(ControllerKind, Mat<f64>)>, EvalError> {
     let mut out = vec![
-        (ControllerKind::Passive, passive_gain()),
+        (ControllerKind::Passive, plant.passive_gain()),
         (
             ControllerKind::Skyhook,
             skyhook_gain(plant, cfg.control.c_sky),
@@ -92,7 +95,18 @@ pub fn compare(
             if excited[10] { p } else { 0.0 },
         ))
     };
-    let passive_comfort = comfort_of(&passive_gain(), ControllerKind::Passive)?;
+    let passive_comfort = comfort_of(&ev.plant.passive_gain(), ControllerKind::Passive)?;
+    // With saturation, the same run without it, so that the report shows what the limit costs.
+    let linear = match &ev.response {
+        Response::Time(t) if t.saturation.is_some() => {
+            let mut lin = ev.clone();
+            if let Response::Time(t) = &mut lin.response {
+                t.saturation = None;
+            }
+            Some(lin)
+        }
+        _ => None,
+    };
     let mut columns = Vec::new();
     for (k, gain) in gains(cfg, &ev.plant, &bryson, weights, &ev)? {
         let named = EvalError::of(k.title());
@@ -122,8 +136,13 @@ pub fn compare(
         let actuators = ev
             .actuators_for_gain(&gain)
             .map_err(|e| EvalError::of(k.title())(EvalError::from(e)))?;
+        let unsaturated = match &linear {
+            Some(lin) => Some(lin.rms_for_gain(&gain).map_err(|e| named_again(k, e))?),
+            None => None,
+        };
         columns.push(Column {
             kind: k,
+            unsaturated,
             rms,
             improvement,
             comfort,
@@ -138,6 +157,10 @@ pub fn compare(
         columns,
         bryson,
     })
+}
+
+fn named_again(k: ControllerKind, e: crate::linalg::LinalgError) -> EvalError {
+    EvalError::of(k.title())(EvalError::from(e))
 }
 
 fn stable_rms(ev: &Evaluator, gain: &Mat<f64>) -> Result<Rms, EvalError> {

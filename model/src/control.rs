@@ -3,7 +3,7 @@
 
 use crate::config::{N_OUT, N_WEIGHTS};
 use crate::linalg::fma::product_tn;
-use crate::model::{Plant, N_U, N_X};
+use crate::model::{Plant, N_U};
 use crate::riccati::{care_with, CareError, CareOptions, CareSolution};
 use faer::Mat;
 
@@ -58,11 +58,6 @@ impl ControllerKind {
     }
 }
 
-/// u = 0.
-pub fn passive_gain() -> Mat<f64> {
-    Mat::zeros(N_U, N_X)
-}
-
 /// Skyhook (Eq. 36): F_u,i = −c_sky ż_s,i with ż_s,i the body-corner velocity.
 pub fn skyhook_gain(plant: &Plant, c_sky: f64) -> Mat<f64> {
     plant.corner_velocity_rows() * c_sky
@@ -92,7 +87,7 @@ impl LqrDesign {
     pub fn weighting(&self, w: &Weights) -> (Mat<f64>, Mat<f64>, Mat<f64>) {
         let p = &w[..N_OUT];
         let s = &w[N_OUT..];
-        let qc_half = Mat::from_fn(N_OUT, N_X, |i, j| self.c[(i, j)] * p[i]); // Q C
+        let qc_half = Mat::from_fn(N_OUT, self.c.ncols(), |i, j| self.c[(i, j)] * p[i]); // Q C
         let qd = Mat::from_fn(N_OUT, N_U, |i, j| self.d[(i, j)] * p[i]); // Q D
         let qc = product_tn(self.c.as_ref(), qc_half.as_ref());
         let mut rc = product_tn(self.d.as_ref(), qd.as_ref());

@@ -5,10 +5,13 @@
 //! once in `Evaluator::new`, so `evaluate` is cheap to call 20 000 times.
 
 use crate::closed_loop::{ClosedLoop, Rms};
-use crate::config::{Config, ConfigError, EvaluatorKind, Fitness, Penalty, ScenarioKind, N_OUT};
-use crate::control::{passive_gain, LqrDesign, Weights};
+use crate::comfort::{weights_squared, Comfort, WEIGHTED};
+use crate::config::{
+    Actuator, Config, ConfigError, EvaluatorKind, Fitness, Penalty, ScenarioKind, N_COMFORT, N_OUT,
+};
+use crate::control::{LqrDesign, Weights};
 use crate::linalg::LinalgError;
-use crate::model::{Plant, N_U};
+use crate::model::{Plant, N_U, N_Y};
 use crate::riccati::{CareError, CareOptions, CareSolution};
 use crate::road::{steps_for, Bump, RandomRoad, RoadSpectrum};
 use crate::stationary::Stationary;
@@ -59,9 +62,18 @@ pub struct Outcome {
     pub ratios: [f64; N_OUT],
     /// RMS of the four actuator forces, N.
     pub force_rms: [f64; N_U],
-    /// H = Σ w_j ratio_j (Eq. 34).
+    /// ISO 2631-1 values (`COMFORT_NAMES` order) and their ratios to passive.
+    pub comfort: [f64; N_COMFORT],
+    pub comfort_ratios: [f64; N_COMFORT],
+    /// Per corner: 3σ_F (stationary) or the run's max |F_u| (time domain), N.
+    pub force_peak: [f64; N_U],
+    /// Per corner force-rate RMS (N/s) and P_pos (W). They take a second response pass, so
+    /// they are NaN unless an `[actuator]` limit needs them.
+    pub force_rate_rms: [f64; N_U],
+    pub power_pos: [f64; N_U],
+    /// H = Σ w_j ratio_j (Eq. 34), comfort indices included.
     pub h: f64,
-    /// Σ_j max(0, ratio_j / c_j − 1) (Eq. 35).
+    /// Σ_j max(0, ratio_j / c_j − 1) (Eq. 35), plus the actuator limits' terms.
     pub violation: f64,
     pub feasible: bool,
     /// What the GA minimises: H when feasible, penalised otherwise.
@@ -75,6 +87,11 @@ impl Outcome {
             .iter()
             .chain(&self.ratios)
             .chain(&self.force_rms)
+            .chain(&self.comfort)
+            .chain(&self.comfort_ratios)
+            .chain(&self.force_peak)
+            .chain(&self.force_rate_rms)
+            .chain(&self.power_pos)
             .chain([&self.h, &self.violation, &self.fitness])
             .map(|x| x.to_bits())
             .chain([self.status as u64, u64::from(self.feasible)])
@@ -87,6 +104,11 @@ impl Outcome {
             rms: [f64::NAN; N_OUT],
             ratios: [f64::NAN; N_OUT],
             force_rms: [f64::NAN; N_U],
+            comfort: [f64::NAN; N_COMFORT],
+            comfort_ratios: [f64::NAN; N_COMFORT],
+            force_peak: [f64::NAN; N_U],
+            force_rate_rms: [f64::NAN; N_U],
+            power_pos: [f64::NAN; N_U],
             h: f64::NAN,
             violation: f64::INFINITY,
             feasible: false,
@@ -186,7 +208,14 @@ impl Response {
                     }
                 };
                 let umf = if e.umf_harmonics { Some((Umf::new(&cfg.motor), v)) } else { None };
-                Ok(Response::Time(TimeDomain { road, start, umf }))
+                let a = &cfg.actuator;
+                let saturation = a.saturate.then_some(a.f_sat);
+                Ok(Response::Time(TimeDomain {
+                    road,
+                    start,
+                    umf,
+                    saturation,
+                }))
             }
         }
     }
@@ -196,6 +225,94 @@ impl Response {
         match self {
             Response::Stationary(s) => s.rms(cl),
             Response::Time(t) => t.rms(cl),
+        }
+    }
+
+    /// Everything the fitness can use of a closed loop, from one response pass (two when
+    /// `sheet`: the force rate and the power need other output rows). The RMS values are bit
+    /// for bit those of [`Self::rms`].
+    pub fn measure(
+        &self,
+        plant: &Plant,
+        cl: &ClosedLoop,
+        sheet: bool,
+    ) -> Result<Measures, LinalgError> {
+        let (rms, weighted, force_peak) = match self {
+            Response::Stationary(s) => {
+                let (ms, mw) = s.moments(cl, weights_squared)?;
+                let rms = Rms::from_mean_squares(&ms);
+                let weighted: [f64; 3] = std::array::from_fn(|i| mw[WEIGHTED[i].0].max(0.0).sqrt());
+                (rms, weighted, rms.u.map(|f| 3.0 * f))
+            }
+            Response::Time(t) => {
+                let filters = WEIGHTED.map(|(_, kind)| kind.filter(t.road.dt));
+                let mut running = filters.each_ref().map(|f| f.start());
+                let mut ms = [0.0f64; crate::closed_loop::N_OUT_CL];
+                let mut peak = [0.0f64; N_U];
+                let count = t.run(cl, |y| {
+                    for j in 0..ms.len() {
+                        ms[j] += y[j] * y[j];
+                    }
+                    for (i, p) in peak.iter_mut().enumerate() {
+                        *p = p.max(y[N_Y + i].abs());
+                    }
+                    for (r, (j, _)) in running.iter_mut().zip(WEIGHTED) {
+                        r.push(y[j]);
+                    }
+                })?;
+                for v in ms.iter_mut() {
+                    *v /= count as f64;
+                }
+                let rms = Rms::from_mean_squares(&ms);
+                (rms, running.each_ref().map(|r| r.rms()), peak)
+            }
+        };
+        let (force_rate_rms, power_pos) = if sheet {
+            let a = match self {
+                Response::Stationary(s) => crate::actuator::stationary(s, plant, cl)?,
+                Response::Time(t) => crate::actuator::time_domain(t, plant, cl)?,
+            };
+            (a.rate_rms, a.power_pos)
+        } else {
+            ([f64::NAN; N_U], [f64::NAN; N_U])
+        };
+        let m = Measures {
+            rms,
+            comfort: Comfort::new(weighted[0], weighted[1], weighted[2]).values,
+            force_peak,
+            force_rate_rms,
+            power_pos,
+        };
+        if !(m.rms.is_finite() && m.comfort.iter().chain(&m.force_peak).all(|v| v.is_finite())) {
+            return Err(LinalgError::NotFinite);
+        }
+        Ok(m)
+    }
+}
+
+/// What one response pass measures of a closed loop: the fitness's inputs.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Measures {
+    pub rms: Rms,
+    pub comfort: [f64; N_COMFORT],
+    pub force_peak: [f64; N_U],
+    /// NaN unless measured (see [`Outcome::force_rate_rms`]).
+    pub force_rate_rms: [f64; N_U],
+    pub power_pos: [f64; N_U],
+}
+
+impl Measures {
+    /// The measures an outcome carries (the inverse of [`Evaluator::score`]).
+    pub fn of(o: &Outcome) -> Self {
+        Measures {
+            rms: Rms {
+                y: o.rms,
+                u: o.force_rms,
+            },
+            comfort: o.comfort,
+            force_peak: o.force_peak,
+            force_rate_rms: o.force_rate_rms,
+            power_pos: o.power_pos,
         }
     }
 }
@@ -208,7 +325,11 @@ pub struct Evaluator {
     pub response: Response,
     /// Passive RMS: the reference of every ratio.
     pub passive: Rms,
+    /// Passive ISO 2631-1 values: the reference of the comfort ratios.
+    pub passive_comfort: [f64; N_COMFORT],
     pub fitness: Fitness,
+    /// The actuator limits of the fitness.
+    pub actuator: Actuator,
 }
 
 impl Evaluator {
@@ -225,13 +346,19 @@ impl Evaluator {
         let plant = Plant::from_config(cfg)?;
         let design = LqrDesign::new(&plant);
         let response = Response::new(cfg, kind, scenario)?;
-        let passive = response.rms(&ClosedLoop::new(&plant, &passive_gain()))?;
+        let passive = response.measure(
+            &plant,
+            &ClosedLoop::new(&plant, &plant.passive_gain()),
+            false,
+        )?;
         Ok(Evaluator {
             plant,
             design,
             response,
-            passive,
+            passive: passive.rms,
+            passive_comfort: passive.comfort,
             fitness: cfg.fitness.clone(),
+            actuator: cfg.actuator.clone(),
         })
     }
 
@@ -248,27 +375,15 @@ impl Evaluator {
     /// ISO 2631-1 comfort of the closed loop under gain `k`: stationary, the weighted
     /// integral of the PSD; in the time domain, the sampled outputs filtered by the weightings
     /// (from rest, so a short run slightly underestimates the low frequencies).
-    pub fn comfort_for_gain(&self, k: &Mat<f64>) -> Result<crate::comfort::Comfort, LinalgError> {
-        use crate::comfort::{weights_squared, Comfort, WEIGHTED};
-        let cl = ClosedLoop::new(&self.plant, k);
-        let v: [f64; 3] = match &self.response {
-            Response::Stationary(s) => {
-                let ms = s.mean_squares(&cl, weights_squared)?;
-                std::array::from_fn(|i| ms[WEIGHTED[i].0].max(0.0).sqrt())
-            }
-            Response::Time(t) => {
-                let tr = t.trajectory(&cl)?;
-                std::array::from_fn(|i| {
-                    let (j, kind) = WEIGHTED[i];
-                    kind.filter(tr.dt).rms(tr.y.iter().map(|y| y[j]))
-                })
-            }
-        };
-        let c = Comfort::new(v[0], v[1], v[2]);
-        if !c.values.iter().all(|x| x.is_finite()) {
-            return Err(LinalgError::NotFinite);
-        }
-        Ok(c)
+    pub fn comfort_for_gain(&self, k: &Mat<f64>) -> Result<Comfort, LinalgError> {
+        let m = self.measure_gain(k, false)?;
+        Ok(Comfort { values: m.comfort })
+    }
+
+    /// What the response measures of the closed loop under `k`.
+    pub fn measure_gain(&self, k: &Mat<f64>, sheet: bool) -> Result<Measures, LinalgError> {
+        self.response
+            .measure(&self.plant, &ClosedLoop::new(&self.plant, k), sheet)
     }
 
     /// The actuator sheet (force, peak, rate, power per corner) of the closed loop under `k`.
@@ -298,8 +413,12 @@ impl Evaluator {
             Ok(s) => s,
             Err(_) => return Outcome::failed(Status::CareFailed),
         };
-        match self.rms_for_gain(&sol.k) {
-            Ok(rms) => self.score(&rms),
+        let cl = ClosedLoop::new(&self.plant, &sol.k);
+        match self
+            .response
+            .measure(&self.plant, &cl, self.actuator.needs_sheet())
+        {
+            Ok(m) => self.score(&m),
             // A non-stabilising K is the Riccati solve's failure, whoever detected it.
             Err(LinalgError::Unstable(_)) => Outcome::failed(Status::CareFailed),
             Err(_) => Outcome::failed(Status::ResponseFailed),
@@ -327,14 +446,23 @@ impl Evaluator {
             .rms
             .iter()
             .chain(&o.force_rms)
+            .chain(&o.comfort)
+            .chain(&o.force_peak)
             .find(|v| !(v.is_finite() && **v >= 0.0))
         {
             return Err(format!("an RMS value {v} (RMS values are finite and >= 0)"));
         }
-        let want = self.score(&Rms {
-            y: o.rms,
-            u: o.force_rms,
-        });
+        let sheet = o.force_rate_rms.iter().chain(&o.power_pos);
+        if self.actuator.needs_sheet() {
+            if let Some(v) = sheet.clone().find(|v| !(v.is_finite() && **v >= 0.0)) {
+                return Err(format!(
+                    "a force-rate RMS or power {v} (the actuator limits need finite values >= 0)"
+                ));
+            }
+        } else if !sheet.clone().all(|v| v.is_nan()) {
+            return Err("a force rate or power that this evaluation does not compute".into());
+        }
+        let want = self.score(&Measures::of(o));
         if o.bits() != want.bits() {
             return Err(format!(
                 "ratios, H, violation or fitness do not follow from its RMS values \
@@ -345,17 +473,32 @@ impl Evaluator {
         Ok(())
     }
 
-    /// Ratios, H, constraints and the penalised fitness of an RMS result.
-    pub fn score(&self, rms: &Rms) -> Outcome {
+    /// Ratios, H, constraints and the penalised fitness of what a response measured. Terms
+    /// that are off (a comfort index of weight 0 or without a cap, a limit of 0) are not added
+    /// at all, so the paper's fitness is bit for bit the same with or without them.
+    pub fn score(&self, m: &Measures) -> Outcome {
         let f = &self.fitness;
+        let rms = &m.rms;
         let ratios: [f64; N_OUT] = std::array::from_fn(|j| rms.y[j] / self.passive.y[j]);
-        let h: f64 = (0..N_OUT).map(|j| f.w[j] * ratios[j]).sum();
-        let violation: f64 = (0..N_OUT)
+        let comfort_ratios: [f64; N_COMFORT] =
+            std::array::from_fn(|j| m.comfort[j] / self.passive_comfort[j]);
+        let mut h: f64 = (0..N_OUT).map(|j| f.w[j] * ratios[j]).sum();
+        let mut violation: f64 = (0..N_OUT)
             .map(|j| (ratios[j] / f.c[j] - 1.0).max(0.0))
             .sum();
-        let feasible = violation == 0.0;
         // Any feasible H is at most Σ w_j c_j; infeasible candidates rank above that.
-        let h_cap: f64 = (0..N_OUT).map(|j| f.w[j] * f.c[j]).sum();
+        let mut h_cap: f64 = (0..N_OUT).map(|j| f.w[j] * f.c[j]).sum();
+        for j in 0..N_COMFORT {
+            if f.w_comfort[j] != 0.0 {
+                h += f.w_comfort[j] * comfort_ratios[j];
+                h_cap += f.w_comfort[j] * f.c_comfort[j];
+            }
+            if f.c_comfort[j].is_finite() {
+                violation += (comfort_ratios[j] / f.c_comfort[j] - 1.0).max(0.0);
+            }
+        }
+        violation += self.limit_violation(m);
+        let feasible = violation == 0.0;
         let fitness = if feasible {
             h
         } else {
@@ -370,11 +513,43 @@ impl Evaluator {
             rms: rms.y,
             ratios,
             force_rms: rms.u,
+            comfort: m.comfort,
+            comfort_ratios,
+            force_peak: m.force_peak,
+            force_rate_rms: m.force_rate_rms,
+            power_pos: m.power_pos,
             h,
             violation,
             feasible,
             fitness,
         }
+    }
+
+    /// Σ max(0, value/limit − 1) over the `[actuator]` limits that are set (per corner for the
+    /// force limits, on the total for the power). A value that is not finite violates its limit.
+    fn limit_violation(&self, m: &Measures) -> f64 {
+        let a = &self.actuator;
+        let over = |v: f64, limit: f64| {
+            if v.is_finite() {
+                (v / limit - 1.0).max(0.0)
+            } else {
+                f64::INFINITY
+            }
+        };
+        let mut v = 0.0;
+        for (limit, values) in [
+            (a.f_rms_max, &m.rms.u),
+            (a.f_peak_max, &m.force_peak),
+            (a.rate_rms_max, &m.force_rate_rms),
+        ] {
+            if limit > 0.0 {
+                v += values.iter().map(|x| over(*x, limit)).sum::<f64>();
+            }
+        }
+        if a.power_max > 0.0 {
+            v += over(m.power_pos.iter().sum(), a.power_max);
+        }
+        v
     }
 }
 

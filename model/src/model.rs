@@ -45,6 +45,8 @@ pub const STATE_NAMES: [&str; N_X] = [
 ];
 /// Names of the controls.
 pub const CONTROL_NAMES: [&str; N_U] = ["F_u1", "F_u2", "F_u3", "F_u4"];
+/// The actuator lag states of a plant with a bandwidth (SPEC §10.3).
+pub const LAG_STATE_NAMES: [&str; N_U] = ["Fu1", "Fu2", "Fu3", "Fu4"];
 /// Names of the disturbance inputs ω (the columns of B_ω and D_ω): the road heights q_i under
 /// the tyres, then the harmonic UMF residual force of each motor.
 pub const DISTURBANCE_NAMES: [&str; N_W] = [
@@ -111,13 +113,81 @@ pub struct Plant {
     pub corners: Corners,
     /// UMF negative stiffness used in A, N/m.
     pub k_e: f64,
+    /// The applied actuator forces F_u = C_F x + D_F u: u itself for an ideal actuator
+    /// (C_F = 0, D_F = I); the four lag states with a bandwidth (C_F = [0 I], D_F = 0).
+    pub c_f: Mat<f64>,
+    pub d_f: Mat<f64>,
+    /// The actuator bandwidth f_a (Hz) of the lag states; 0 for an ideal actuator.
+    pub bandwidth_hz: f64,
 }
 
 impl Plant {
     /// Assembles the model; k_e comes from the UMF quadrature of the configured motor.
     pub fn from_config(cfg: &Config) -> Result<Self, ConfigError> {
         let k_e = Umf::new(&cfg.motor).k_e();
-        Self::with_k_e(cfg, k_e)
+        let plant = Self::with_k_e(cfg, k_e)?;
+        Ok(match cfg.actuator.bandwidth_hz {
+            f if f > 0.0 => plant.with_bandwidth(f),
+            _ => plant,
+        })
+    }
+
+    /// Number of states: 22, or 26 with an actuator bandwidth.
+    pub fn n_x(&self) -> usize {
+        self.a.nrows()
+    }
+
+    /// The plant with each actuator following its command through a first-order lag,
+    /// Ḟ_u,i = 2π f_a (F_cmd,i − F_u,i) (SPEC §10.3): x_a = [x; F_u1..F_u4], u = F_cmd. The
+    /// outputs see F_u through the former D_u columns and F_cmd not at all, so the output
+    /// weighting has no cross term and R alone weighs the command.
+    pub fn with_bandwidth(&self, f_a: f64) -> Plant {
+        let n = self.n_x();
+        let na = n + N_U;
+        let wa = 2.0 * std::f64::consts::PI * f_a;
+        let a = Mat::from_fn(na, na, |i, j| match (i < n, j < n) {
+            (true, true) => self.a[(i, j)],
+            (true, false) => self.b_u[(i, j - n)],
+            (false, false) if i == j => -wa,
+            _ => 0.0,
+        });
+        let b_u = Mat::from_fn(na, N_U, |i, j| if i >= n && i - n == j { wa } else { 0.0 });
+        let b_w = Mat::from_fn(na, N_W, |i, j| if i < n { self.b_w[(i, j)] } else { 0.0 });
+        let c = Mat::from_fn(N_Y, na, |i, j| {
+            if j < n {
+                self.c[(i, j)]
+            } else {
+                self.d_u[(i, j - n)]
+            }
+        });
+        Plant {
+            a,
+            b_u,
+            b_w,
+            c,
+            d_u: Mat::zeros(N_Y, N_U),
+            d_w: self.d_w.clone(),
+            air: self.air,
+            corners: self.corners,
+            k_e: self.k_e,
+            c_f: Mat::from_fn(N_U, na, |i, j| if j >= n && j - n == i { 1.0 } else { 0.0 }),
+            d_f: Mat::zeros(N_U, N_U),
+            bandwidth_hz: f_a,
+        }
+    }
+
+    /// The names of the states: the 22 of the vehicle, then `Fu1..Fu4` with a bandwidth.
+    pub fn state_names(&self) -> Vec<&'static str> {
+        let mut v = STATE_NAMES.to_vec();
+        if self.n_x() > N_X {
+            v.extend(LAG_STATE_NAMES);
+        }
+        v
+    }
+
+    /// u = 0 on this plant.
+    pub fn passive_gain(&self) -> Mat<f64> {
+        Mat::zeros(N_U, self.n_x())
     }
 
     /// Assembles the model with an explicit UMF stiffness (k_e = 0 turns the UMF off).
@@ -223,12 +293,15 @@ impl Plant {
             air,
             corners,
             k_e,
+            c_f: Mat::zeros(N_U, N_X),
+            d_f: Mat::identity(N_U, N_U),
+            bandwidth_hz: 0.0,
         })
     }
 
     /// Body-corner velocity map: ż_s,i = (row i) · x. Used by Skyhook.
     pub fn corner_velocity_rows(&self) -> Mat<f64> {
-        let mut m = Mat::<f64>::zeros(4, N_X);
+        let mut m = Mat::<f64>::zeros(4, self.n_x());
         for i in 0..4 {
             m[(i, N_DOF)] = 1.0;
             m[(i, N_DOF + 1)] = self.corners.roll_arm[i];

@@ -15,7 +15,6 @@ use crate::linalg::fma::{product, product_tn};
 use crate::linalg::schur::{real_schur, RealSchur};
 use crate::linalg::{from_colmajor, to_colmajor, LinalgError};
 use crate::math as m;
-use crate::model::N_X;
 use crate::road::RoadSpectrum;
 use std::f64::consts::PI;
 
@@ -162,7 +161,7 @@ impl Stationary {
 
     /// Stationary RMS of the 11 indices and 4 forces; an unstable closed loop has none.
     pub fn rms(&self, cl: &ClosedLoop) -> Result<Rms, LinalgError> {
-        let ms = self.mean_squares(cl, |_| [1.0; N_OUT_CL])?;
+        let (ms, _) = self.integrate(cl, None)?;
         let rms = Rms::from_mean_squares(&ms);
         if !rms.is_finite() {
             return Err(LinalgError::NotFinite);
@@ -175,63 +174,103 @@ impl Stationary {
     pub fn psd(&self, cl: &ClosedLoop, freqs: &[f64]) -> Result<Vec<[f64; N_OUT_CL]>, LinalgError> {
         let (sch, _) = stable_schur(cl)?;
         let resp = Response::new(cl, &sch, self.spectrum.delay());
+        let mut x = Vec::new();
         Ok(freqs
             .iter()
-            .map(|&f| resp.output_psd(f, &self.spectrum))
+            .map(|&f| resp.output_psd(f, &self.spectrum, &mut x))
             .collect())
     }
 
     /// Mean squares of the outputs with each output's PSD weighted by `weight(f)[j]` (e.g.
-    /// |W(j2πf)|² of an ISO 2631 weighting; 1 for the plain RMS, which multiplies exactly). The
-    /// tail beyond f_max is weighted by its value at f_max: the ISO weightings fall there.
+    /// |W(j2πf)|² of an ISO 2631 weighting). The tail beyond f_max is weighted by its value at
+    /// f_max: the ISO weightings fall there.
     pub fn mean_squares(
         &self,
         cl: &ClosedLoop,
         weight: impl Fn(f64) -> [f64; N_OUT_CL],
     ) -> Result<[f64; N_OUT_CL], LinalgError> {
+        Ok(self.moments(cl, weight)?.1)
+    }
+
+    /// The plain and the weighted mean squares of every output from one pass over the
+    /// quadrature: the evaluator's RMS and ISO 2631 values cost one Schur form and one set of
+    /// frequency responses. The plain ones are bit for bit those of [`Self::rms`].
+    pub fn moments(
+        &self,
+        cl: &ClosedLoop,
+        weight: impl Fn(f64) -> [f64; N_OUT_CL],
+    ) -> Result<([f64; N_OUT_CL], [f64; N_OUT_CL]), LinalgError> {
+        let (plain, weighted) = self.integrate(cl, Some(&weight))?;
+        Ok((plain, weighted.expect("asked for")))
+    }
+
+    #[allow(clippy::type_complexity)]
+    fn integrate(
+        &self,
+        cl: &ClosedLoop,
+        weight: Option<&dyn Fn(f64) -> [f64; N_OUT_CL]>,
+    ) -> Result<([f64; N_OUT_CL], Option<[f64; N_OUT_CL]>), LinalgError> {
         let (sch, poles) = stable_schur(cl)?;
         let quad = self.quadrature(&poles);
         let resp = Response::new(cl, &sch, self.spectrum.delay());
+        let mut x = Vec::with_capacity(cl.n_x());
         let mut ms = [0.0f64; N_OUT_CL];
+        let mut mw = [0.0f64; N_OUT_CL];
+        let wt_at = |f: f64| weight.map(|g| g(f));
         // Below the grid's start the PSD is flat (road) or vanishing (accelerations): a rectangle.
-        let head = resp.output_psd(quad.start, &self.spectrum);
-        let wt = weight(quad.start);
+        let head = resp.output_psd(quad.start, &self.spectrum, &mut x);
+        let wt = wt_at(quad.start);
         for j in 0..N_OUT_CL {
-            ms[j] += head[j] * wt[j] * quad.start;
+            ms[j] += head[j] * quad.start;
+            if let Some(wt) = &wt {
+                mw[j] += head[j] * wt[j] * quad.start;
+            }
         }
         for &(f, w) in &quad.plain {
-            let p = resp.output_psd(f, &self.spectrum);
-            let wt = weight(f);
+            let p = resp.output_psd(f, &self.spectrum, &mut x);
             for j in 0..N_OUT_CL {
-                ms[j] += w * (p[j] * wt[j]);
+                ms[j] += w * p[j];
+            }
+            if let Some(wt) = wt_at(f) {
+                for j in 0..N_OUT_CL {
+                    mw[j] += w * (p[j] * wt[j]);
+                }
             }
         }
         for &(f, w, (wr, wi)) in &quad.filon {
-            let (smooth, cross) = resp.split_psd(f, &self.spectrum);
-            let wt = weight(f);
+            let (smooth, cross) = resp.split_psd(f, &self.spectrum, &mut x);
             for j in 0..N_OUT_CL {
-                let (cr, ci) = (cross[j].0 * wt[j], cross[j].1 * wt[j]);
-                ms[j] += w * (smooth[j] * wt[j]) + 2.0 * (wr * cr - wi * ci);
+                let (cr, ci) = cross[j];
+                ms[j] += w * smooth[j] + 2.0 * (wr * cr - wi * ci);
+            }
+            if let Some(wt) = wt_at(f) {
+                for j in 0..N_OUT_CL {
+                    let (cr, ci) = (cross[j].0 * wt[j], cross[j].1 * wt[j]);
+                    mw[j] += w * (smooth[j] * wt[j]) + 2.0 * (wr * cr - wi * ci);
+                }
             }
         }
         // Tail beyond f_max: only direct feedthrough of the road survives (|H| → |D|); the
         // coherence has vanished there, and the front/rear cross terms oscillate away.
         let tail = self.spectrum.tail_variance(self.f_max);
-        let wt = weight(self.f_max);
+        let wt = wt_at(self.f_max);
         for j in 0..N_OUT_CL {
             let d2: f64 = (0..4).map(|i| cl.d[(j, i)] * cl.d[(j, i)]).sum();
-            ms[j] += d2 * tail * wt[j];
+            ms[j] += d2 * tail;
+            if let Some(wt) = &wt {
+                mw[j] += d2 * tail * wt[j];
+            }
         }
-        if !ms.iter().all(|v| v.is_finite()) {
+        if !ms.iter().chain(&mw).all(|v| v.is_finite()) {
             return Err(LinalgError::NotFinite);
         }
-        Ok(ms)
+        Ok((ms, weight.map(|_| mw)))
     }
 }
 
 /// The real Schur form of A_cl and its eigenvalues; an unstable loop has no stationary response.
 fn stable_schur(cl: &ClosedLoop) -> Result<(RealSchur, Vec<(f64, f64)>), LinalgError> {
-    let sch = real_schur(&to_colmajor(cl.a.as_ref()), N_X)?;
+    let sch = real_schur(&to_colmajor(cl.a.as_ref()), cl.n_x())?;
     let poles = sch.eigenvalues();
     let max_re = poles.iter().map(|p| p.0).fold(f64::NEG_INFINITY, f64::max);
     if !(max_re < 0.0) {
@@ -273,7 +312,7 @@ struct Response {
     /// Diagonal blocks (first row, size 1 or 2), bottom to top.
     blocks: Vec<(usize, usize)>,
     /// Zᵀ b_i of the four wheel inputs.
-    zb: [[f64; N_X]; 4],
+    zb: [Vec<f64>; 4],
     /// C Z by state: `cz[r][j]` is output j's coefficient on Schur coordinate r.
     cz: Vec<[f64; N_OUT_CL]>,
     d: Vec<[f64; 4]>,
@@ -282,11 +321,11 @@ struct Response {
 
 impl Response {
     fn new(cl: &ClosedLoop, sch: &RealSchur, tau: f64) -> Self {
-        let n = N_X;
+        let n = cl.n_x();
         let z = from_colmajor(&sch.z, n, n);
         let zb_m = product_tn(z.as_ref(), cl.b.as_ref());
         let cz_m = product(cl.c.as_ref(), z.as_ref());
-        let zb = std::array::from_fn(|i| std::array::from_fn(|r| zb_m[(r, i)]));
+        let zb = std::array::from_fn(|i| (0..n).map(|r| zb_m[(r, i)]).collect());
         let cz = (0..n)
             .map(|r| std::array::from_fn(|j| cz_m[(j, r)]))
             .collect();
@@ -316,10 +355,10 @@ impl Response {
         }
     }
 
-    /// C Z (jωI − T)⁻¹ r for the two complex right-hand sides packed in the lanes of `x`
-    /// (the direct feedthrough is the caller's).
-    fn respond(&self, w: f64, mut x: [[f64; 4]; N_X]) -> [[f64; 4]; N_OUT_CL] {
-        let n = N_X;
+    /// C Z (jωI − T)⁻¹ r for the two complex right-hand sides packed in the lanes of `x`,
+    /// solved in place (the direct feedthrough is the caller's).
+    fn respond(&self, w: f64, x: &mut [[f64; 4]]) -> [[f64; 4]; N_OUT_CL] {
+        let n = self.zb[0].len();
         // (jωI − T) x = r, bottom block first; a solved block moves T[0..k, block] x_block
         // to the right-hand sides above it.
         let t = &self.t;
@@ -367,7 +406,7 @@ impl Response {
             }
         }
         let mut y = [[0.0f64; 4]; N_OUT_CL];
-        for (cr, xr) in self.cz.iter().zip(&x) {
+        for (cr, xr) in self.cz.iter().zip(x.iter()) {
             for (yj, &c) in y.iter_mut().zip(cr) {
                 for l in 0..4 {
                     yj[l] += c * xr[l];
@@ -378,16 +417,17 @@ impl Response {
     }
 
     /// One-sided PSD of every output at frequency f.
-    fn output_psd(&self, f: f64, spec: &RoadSpectrum) -> [f64; N_OUT_CL] {
+    fn output_psd(&self, f: f64, spec: &RoadSpectrum, x: &mut Vec<[f64; 4]>) -> [f64; N_OUT_CL] {
         let w = 2.0 * PI * f;
         // e^{−jωτ} = dc + j ds.
         let (sin, dc) = m::sin_cos(w * self.tau);
         let ds = -sin;
         // Right-hand sides: left track (q1 + q3 delayed), right track (q2 + q4 delayed).
-        let x: [[f64; 4]; N_X] = std::array::from_fn(|r| {
+        x.clear();
+        x.extend((0..self.zb[0].len()).map(|r| {
             let (b1, b2, b3, b4) = (self.zb[0][r], self.zb[1][r], self.zb[2][r], self.zb[3][r]);
             [b1 + dc * b3, ds * b3, b2 + dc * b4, ds * b4]
-        });
+        }));
         let mut y = self.respond(w, x);
         // y_j += D_j (q1 + q3 delayed, q2 + q4 delayed).
         for (yj, d) in y.iter_mut().zip(&self.d) {
@@ -407,14 +447,20 @@ impl Response {
     /// The PSD at f split as g·S + 2 Re(e^{jωτ} g·C): S and C from the four wheels' responses
     /// H_1..H_4, S = Σ|H_i|² + 2γ Re(H_1 H_2* + H_3 H_4*), C = H_1 H_3* + H_2 H_4* +
     /// γ (H_1 H_4* + H_2 H_3*). Returns g·S and g·C (re, im).
-    fn split_psd(&self, f: f64, spec: &RoadSpectrum) -> ([f64; N_OUT_CL], [(f64, f64); N_OUT_CL]) {
+    fn split_psd(
+        &self,
+        f: f64,
+        spec: &RoadSpectrum,
+        x: &mut Vec<[f64; 4]>,
+    ) -> ([f64; N_OUT_CL], [(f64, f64); N_OUT_CL]) {
         let w = 2.0 * PI * f;
-        let front: [[f64; 4]; N_X] =
-            std::array::from_fn(|r| [self.zb[0][r], 0.0, self.zb[1][r], 0.0]);
-        let rear: [[f64; 4]; N_X] =
-            std::array::from_fn(|r| [self.zb[2][r], 0.0, self.zb[3][r], 0.0]);
-        let yf = self.respond(w, front);
-        let yr = self.respond(w, rear);
+        let n = self.zb[0].len();
+        x.clear();
+        x.extend((0..n).map(|r| [self.zb[0][r], 0.0, self.zb[1][r], 0.0]));
+        let yf = self.respond(w, x);
+        x.clear();
+        x.extend((0..n).map(|r| [self.zb[2][r], 0.0, self.zb[3][r], 0.0]));
+        let yr = self.respond(w, x);
         let g = spec.g_q(f);
         let coh = spec.coherence(f / spec.v);
         let mut smooth = [0.0; N_OUT_CL];
@@ -715,7 +761,7 @@ mod tests {
             assert_eq!(o.status, Status::Ok);
             let sol = ev.lqr(&w).unwrap();
             assert!(sol.closed_loop_poles.iter().all(|p| p.0 < 0.0));
-            let checked = ev.score(&ev.rms_for_gain(&sol.k).unwrap());
+            let checked = ev.score(&ev.measure_gain(&sol.k, false).unwrap());
             assert_eq!(o.h.to_bits(), checked.h.to_bits());
             assert_eq!(o.fitness.to_bits(), checked.fitness.to_bits());
         }

@@ -11,7 +11,7 @@
 use crate::closed_loop::{ClosedLoop, Rms, N_OUT_CL};
 use crate::linalg::expm::expm;
 use crate::linalg::LinalgError;
-use crate::model::{dof_ms, dof_t, N_X};
+use crate::model::{dof_ms, dof_t};
 use crate::road::RoadSamples;
 use crate::umf::Umf;
 use faer::linalg::solvers::Solve;
@@ -26,22 +26,26 @@ pub enum Start {
     Rest,
 }
 
-/// A time-domain scenario: sampled road, start, and optionally the UMF harmonics.
+/// A time-domain scenario: sampled road, start, and optionally the UMF harmonics and
+/// actuator saturation.
 #[derive(Debug, Clone)]
 pub struct TimeDomain {
     pub road: RoadSamples,
     pub start: Start,
     /// The motor model and the vehicle speed (m/s) for the harmonic UMF residual.
     pub umf: Option<(Umf, f64)>,
+    /// Actuator saturation f_sat (N): the applied command is clip(−K x, ±f_sat). The excess
+    /// s = clip(u) − u depends on the state, so, like F_h, it is held over each step.
+    pub saturation: Option<f64>,
 }
 
 /// Exact FOH discretisation of one closed loop.
 struct Discrete {
     m: usize,
-    phi: Vec<f64>, // row-major N_X × N_X
-    g0: Vec<f64>,  // row-major N_X × m
+    phi: Vec<f64>, // row-major n × n
+    g0: Vec<f64>,  // row-major n × m
     g1: Vec<f64>,
-    c: Vec<f64>, // row-major N_OUT_CL × N_X
+    c: Vec<f64>, // row-major N_OUT_CL × n
     d: Vec<f64>, // row-major N_OUT_CL × m
 }
 
@@ -52,18 +56,47 @@ pub struct Trajectory {
     pub y: Vec<[f64; N_OUT_CL]>,
 }
 
+/// Where each group of inputs sits in the input vector w = [q (4); F_h (4)?; s (4)?].
+#[derive(Debug, Clone, Copy)]
+struct Inputs {
+    umf: Option<usize>,
+    sat: Option<usize>,
+    m: usize,
+}
+
 impl TimeDomain {
-    fn inputs(&self) -> usize {
-        if self.umf.is_some() {
-            8
-        } else {
-            4
-        }
+    fn inputs(&self) -> Inputs {
+        let mut m = 4;
+        let umf = self.umf.as_ref().map(|_| {
+            m += 4;
+            m - 4
+        });
+        let sat = self.saturation.map(|_| {
+            m += 4;
+            m - 4
+        });
+        Inputs { umf, sat, m }
+    }
+
+    /// Column `j` of the input map and of the output feedthrough for input `j`.
+    fn input_column(&self, cl: &ClosedLoop, inp: Inputs, j: usize) -> (Vec<f64>, Vec<f64>) {
+        let n = cl.n_x();
+        let (b, d, col) = match (inp.umf, inp.sat) {
+            (Some(u), _) if j >= u && j < u + 4 => (&cl.b, &cl.d, 4 + j - u),
+            (_, Some(s)) if j >= s => (&cl.b_s, &cl.d_s, j - s),
+            _ => (&cl.b, &cl.d, j),
+        };
+        (
+            (0..n).map(|i| b[(i, col)]).collect(),
+            (0..N_OUT_CL).map(|i| d[(i, col)]).collect(),
+        )
     }
 
     fn discretise(&self, cl: &ClosedLoop) -> Result<Discrete, LinalgError> {
-        let n = N_X;
-        let m = self.inputs();
+        let n = cl.n_x();
+        let inp = self.inputs();
+        let m = inp.m;
+        let cols: Vec<_> = (0..m).map(|j| self.input_column(cl, inp, j)).collect();
         let h = self.road.dt;
         let big = n + 2 * m;
         let mut blk = Mat::<f64>::zeros(big, big);
@@ -72,7 +105,7 @@ impl TimeDomain {
                 blk[(i, j)] = cl.a[(i, j)] * h;
             }
             for j in 0..m {
-                blk[(i, n + j)] = cl.b[(i, j)] * h;
+                blk[(i, n + j)] = cols[j].0[i] * h;
             }
         }
         for j in 0..m {
@@ -103,7 +136,7 @@ impl TimeDomain {
                 c[i * n + j] = cl.c[(i, j)];
             }
             for j in 0..m {
-                d[i * m + j] = cl.d[(i, j)];
+                d[i * m + j] = cols[j].1[i];
             }
         }
         Ok(Discrete {
@@ -116,16 +149,17 @@ impl TimeDomain {
         })
     }
 
-    fn initial_state(&self, cl: &ClosedLoop) -> [f64; N_X] {
+    fn initial_state(&self, cl: &ClosedLoop) -> Vec<f64> {
+        let n = cl.n_x();
         match self.start {
-            Start::Rest => [0.0; N_X],
+            Start::Rest => vec![0.0; n],
             Start::Equilibrium => {
                 let q0 = self.road.q[0];
-                let bq = Mat::from_fn(N_X, 1, |i, _| {
+                let bq = Mat::from_fn(n, 1, |i, _| {
                     (0..4).map(|j| cl.b[(i, j)] * q0[j]).sum::<f64>()
                 });
                 let x = cl.a.partial_piv_lu().solve(&bq);
-                std::array::from_fn(|i| -x[(i, 0)])
+                (0..n).map(|i| -x[(i, 0)]).collect()
             }
         }
     }
@@ -158,32 +192,56 @@ impl TimeDomain {
         })
     }
 
-    /// Steps the closed loop through the road, calling `sink` with the outputs at every sample.
-    fn run(
+    /// Steps the closed loop through the road, calling `sink` with the outputs at every
+    /// sample; returns the number of samples.
+    pub fn run(
+        &self,
+        cl: &ClosedLoop,
+        sink: impl FnMut(&[f64; N_OUT_CL]),
+    ) -> Result<usize, LinalgError> {
+        match cl.n_x() {
+            n if n <= 24 => self.run_padded::<24>(cl, sink),
+            n if n <= 32 => self.run_padded::<32>(cl, sink),
+            n if n <= 64 => self.run_padded::<64>(cl, sink),
+            n => Err(LinalgError::TooManyStates(n)),
+        }
+    }
+
+    /// [`Self::run`] with the state columns padded to `XP` (a multiple of the SIMD width).
+    fn run_padded<const XP: usize>(
         &self,
         cl: &ClosedLoop,
         mut sink: impl FnMut(&[f64; N_OUT_CL]),
     ) -> Result<usize, LinalgError> {
         let dsc = self.discretise(cl)?;
-        let n = N_X;
+        let n = cl.n_x();
         let m = dsc.m;
+        let inp = self.inputs();
         let mut x = self.initial_state(cl);
-        let mut w = [0.0f64; 8];
-        let mut w_next = [0.0f64; 8];
+        let mut w = [0.0f64; MAX_INPUTS];
+        let mut w_next = [0.0f64; MAX_INPUTS];
         let steps = self.road.q.len();
-        let fh = |x: &[f64; N_X], k: usize, out: &mut [f64; 8]| {
-            if let Some((umf, v)) = &self.umf {
+        // The state-dependent inputs at sample k: F_h from the air-gap integral, and the
+        // saturation excess of the command −K x.
+        let held = |x: &[f64], k: usize, out: &mut [f64; MAX_INPUTS]| {
+            if let (Some((umf, v)), Some(o)) = (&self.umf, inp.umf) {
                 let t = k as f64 * self.road.dt;
                 let beta = umf.rotor_angle(*v, t);
                 let field = umf.field(beta);
                 for i in 0..4 {
                     let e = x[dof_ms(i)] - x[dof_t(i)];
-                    out[4 + i] = umf.residual(&field, e, beta);
+                    out[o + i] = umf.residual(&field, e, beta);
+                }
+            }
+            if let (Some(f_sat), Some(o)) = (self.saturation, inp.sat) {
+                for i in 0..4 {
+                    let u: f64 = -(0..n).map(|j| cl.k[(i, j)] * x[j]).sum::<f64>();
+                    out[o + i] = u.clamp(-f_sat, f_sat) - u;
                 }
             }
         };
         w[..4].copy_from_slice(&self.road.q[0]);
-        fh(&x, 0, &mut w);
+        held(&x, 0, &mut w);
         // Column-major, padded copies so that each update is a sum of fixed-length axpys, which
         // the compiler vectorises (a row-wise dot product is a sequential FP reduction).
         let sc: Vec<[f64; XP]> = (0..n + 2 * m)
@@ -229,8 +287,8 @@ impl TimeDomain {
                 break;
             }
             w_next[..4].copy_from_slice(&self.road.q[k + 1]);
-            // F_h is held over the step (zero-order), see the module comment.
-            w_next[4..].copy_from_slice(&w[4..]);
+            // F_h and s are held over the step (zero-order), see the module comment.
+            w_next[4..m].copy_from_slice(&w[4..m]);
             let mut xn = [0.0f64; XP];
             for (j, col) in sc.iter().enumerate() {
                 let zj = if j < n {
@@ -244,9 +302,9 @@ impl TimeDomain {
                     xn[i] += col[i] * zj;
                 }
             }
-            x.copy_from_slice(&xn[..N_X]);
+            x.copy_from_slice(&xn[..n]);
             w = w_next;
-            fh(&x, k + 1, &mut w);
+            held(&x, k + 1, &mut w);
         }
         if !x.iter().all(|v| v.is_finite()) {
             return Err(LinalgError::NotFinite);
@@ -255,6 +313,7 @@ impl TimeDomain {
     }
 }
 
-/// Padded lengths of the state and output columns (multiples of the SIMD width).
-const XP: usize = 24;
+/// The largest input vector: road, UMF residual, saturation excess.
+const MAX_INPUTS: usize = 12;
+/// Padded length of the output columns (a multiple of the SIMD width).
 const YP: usize = 16;

@@ -199,9 +199,10 @@ fn care_cases_that_must_fail() {
 fn passive_fitness_is_eleven() {
     let cfg = Config::default();
     let ev = Evaluator::from_config(&cfg).unwrap();
-    let o = ev.score(&ev.passive);
+    let o = ev.score(&ev.measure_gain(&ev.plant.passive_gain(), false).unwrap());
     assert_eq!(o.h, 11.0);
     assert!(o.feasible);
+    assert_eq!(o.comfort_ratios, [1.0; 4]);
 }
 
 /// Time-domain RMS over a long run approaches the stationary RMS (docs/model.md §9), every index,

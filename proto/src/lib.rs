@@ -17,7 +17,7 @@ use iceoryx2::prelude::*;
 pub mod nats;
 
 /// Bump whenever any type of this crate changes layout or meaning.
-pub const PROTOCOL_VERSION: u32 = 2;
+pub const PROTOCOL_VERSION: u32 = 3;
 
 /// Number of weights per candidate (`hmas_ga::N_WEIGHTS`).
 pub const N_WEIGHTS: usize = 15;
@@ -25,6 +25,8 @@ pub const N_WEIGHTS: usize = 15;
 pub const N_OUTPUTS: usize = 11;
 /// Number of actuator forces per outcome (`hmas_model::model::N_U`).
 pub const N_FORCES: usize = 4;
+/// Number of ISO 2631-1 comfort values per outcome (`hmas_model::config::N_COMFORT`).
+pub const N_COMFORT: usize = 4;
 /// Capacity of the human readable refusal reason of a [`Welcome`].
 pub const REASON_LEN: usize = 256;
 
@@ -47,7 +49,7 @@ pub mod status {
 #[cfg_attr(
     feature = "iceoryx2",
     derive(ZeroCopySend),
-    type_name("hmas::proto::Candidate.v1")
+    type_name("hmas::proto::Candidate.v3")
 )]
 pub struct Candidate {
     pub run_id: u64,
@@ -62,7 +64,7 @@ pub struct Candidate {
 #[cfg_attr(
     feature = "iceoryx2",
     derive(ZeroCopySend),
-    type_name("hmas::proto::Outcome.v1")
+    type_name("hmas::proto::Outcome.v3")
 )]
 pub struct Outcome {
     pub run_id: u64,
@@ -79,6 +81,12 @@ pub struct Outcome {
     pub rms: [f64; N_OUTPUTS],
     pub ratios: [f64; N_OUTPUTS],
     pub force_rms: [f64; N_FORCES],
+    pub comfort: [f64; N_COMFORT],
+    pub comfort_ratios: [f64; N_COMFORT],
+    pub force_peak: [f64; N_FORCES],
+    /// NaN unless the run's actuator limits need them.
+    pub force_rate_rms: [f64; N_FORCES],
+    pub power_pos: [f64; N_FORCES],
     pub h: f64,
     pub violation: f64,
     pub fitness: f64,
@@ -100,6 +108,11 @@ impl Outcome {
             rms: [0.0; N_OUTPUTS],
             ratios: [0.0; N_OUTPUTS],
             force_rms: [0.0; N_FORCES],
+            comfort: [0.0; N_COMFORT],
+            comfort_ratios: [0.0; N_COMFORT],
+            force_peak: [0.0; N_FORCES],
+            force_rate_rms: [0.0; N_FORCES],
+            power_pos: [0.0; N_FORCES],
             h: 0.0,
             violation: 0.0,
             fitness: 0.0,
@@ -120,6 +133,11 @@ impl Outcome {
             rms: [f64::NAN; N_OUTPUTS],
             ratios: [f64::NAN; N_OUTPUTS],
             force_rms: [f64::NAN; N_FORCES],
+            comfort: [f64::NAN; N_COMFORT],
+            comfort_ratios: [f64::NAN; N_COMFORT],
+            force_peak: [f64::NAN; N_FORCES],
+            force_rate_rms: [f64::NAN; N_FORCES],
+            power_pos: [f64::NAN; N_FORCES],
             h: f64::NAN,
             violation: f64::INFINITY,
             fitness: f64::NAN,

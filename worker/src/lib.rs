@@ -59,10 +59,9 @@ pub(crate) fn evaluate_as_asked(
     match lie {
         None => honest,
         Some(Lie::Forge) if honest.status == hmas_model::evaluator::Status::Ok => {
-            ev.score(&hmas_model::closed_loop::Rms {
-                y: honest.rms.map(|v| 0.9 * v),
-                u: honest.force_rms,
-            })
+            let mut m = hmas_model::evaluator::Measures::of(&honest);
+            m.rms.y = m.rms.y.map(|v| 0.9 * v);
+            ev.score(&m)
         }
         Some(Lie::Forge) => honest,
         Some(Lie::Garbage) => hmas_model::evaluator::Outcome {

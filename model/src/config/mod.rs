@@ -8,8 +8,11 @@
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 
+mod fitness;
 mod plausible;
 mod validate;
+
+pub use fitness::{Actuator, Fitness, Penalty, N_COMFORT};
 
 pub use plausible::{Range, RANGES};
 
@@ -31,6 +34,8 @@ pub struct Config {
     pub control: Control,
     pub evaluator: EvaluatorCfg,
     pub fitness: Fitness,
+    #[serde(default)]
+    pub actuator: Actuator,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -170,26 +175,6 @@ pub struct EvaluatorCfg {
     pub umf_harmonics: bool,
 }
 
-/// How an infeasible candidate is ranked.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Penalty {
-    /// The paper: a fitness worse than any feasible one, growing with the violation.
-    Paper,
-    /// Deb's feasibility rules: feasible beats infeasible; among infeasible, less violation wins.
-    Deb,
-}
-
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct Fitness {
-    pub w: [f64; N_OUT],
-    pub c: [f64; N_OUT],
-    pub penalty: Penalty,
-    pub w_min: f64,
-    pub w_max: f64,
-}
-
 /// Top-level tables of a run's file that belong to the searches (`[ga]`, `[pareto]`), not to
 /// the model: the coordinator parses them, a worker reads past them.
 pub const SEARCH_SECTIONS: &[&str] = &["ga", "pareto"];
@@ -242,7 +227,12 @@ impl Config {
             serde_path_to_error::deserialize(toml::Value::Table(merged)).map_err(|e| {
                 let path = e.path().to_string();
                 let inner = one_line(&e.inner().to_string());
-                ConfigError(format!("config field `{path}`: {inner}"))
+                // A section that resolves its own fields (`[fitness]`) names them itself.
+                if inner.starts_with("config field `") {
+                    ConfigError(inner)
+                } else {
+                    ConfigError(format!("config field `{path}`: {inner}"))
+                }
             })?;
         cfg.validate()?;
         Ok((cfg, rest))
@@ -265,6 +255,7 @@ impl Config {
             &c.control,
             &c.evaluator,
             &c.fitness,
+            &c.actuator,
         ))
         .expect("serialisable");
         Sha256::digest(&json).into()

@@ -158,7 +158,7 @@ impl Config {
         for (j, w) in f.w.iter().enumerate() {
             non_negative(&format!("fitness.w[{j}]"), *w, "-")?;
         }
-        if f.w.iter().all(|w| *w == 0.0) {
+        if f.w.iter().chain(&f.w_comfort).all(|w| *w == 0.0) {
             return Err(ConfigError(
                 "config field `fitness.w`: at least one weight must be > 0".into(),
             ));
@@ -166,12 +166,52 @@ impl Config {
         for (j, c) in f.c.iter().enumerate() {
             positive(&format!("fitness.c[{j}]"), *c, "-")?;
         }
+        for (j, name) in crate::comfort::COMFORT_NAMES.iter().enumerate() {
+            let (w, c) = (f.w_comfort[j], f.c_comfort[j]);
+            non_negative(&format!("fitness.w.{name}"), w, "-")?;
+            if !(c > 0.0) {
+                return Err(ConfigError(format!(
+                    "config field `fitness.c.{name}` = {c}: must be > 0 (or absent: no cap)"
+                )));
+            }
+            if w > 0.0 && !c.is_finite() {
+                return Err(ConfigError(format!(
+                    "config field `fitness.w.{name}` = {w}: a weighted index needs a cap, because \
+                     the penalty ranks infeasible designs above the largest feasible H, Σ w_j c_j; \
+                     set `fitness.c.{name}` (e.g. c = {{ {name} = 1.2 }})"
+                )));
+            }
+        }
         positive("fitness.w_min", f.w_min, "-")?;
         positive("fitness.w_max", f.w_max, "-")?;
         if f.w_max <= f.w_min {
             return Err(ConfigError(format!(
                 "config field `fitness.w_max` = {}: must exceed fitness.w_min = {}",
                 f.w_max, f.w_min
+            )));
+        }
+
+        let a = &self.actuator;
+        for (name, val, unit) in [
+            ("actuator.f_rms_max", a.f_rms_max, "N, 0 = no limit"),
+            ("actuator.f_peak_max", a.f_peak_max, "N, 0 = no limit"),
+            ("actuator.rate_rms_max", a.rate_rms_max, "N/s, 0 = no limit"),
+            ("actuator.power_max", a.power_max, "W, 0 = no limit"),
+            ("actuator.f_sat", a.f_sat, "N"),
+            ("actuator.bandwidth_hz", a.bandwidth_hz, "Hz, 0 = ideal"),
+        ] {
+            non_negative(name, val, unit)?;
+        }
+        if a.saturate && a.f_sat <= 0.0 {
+            return Err(ConfigError(format!(
+                "config field `actuator.f_sat` = {}: saturate = true needs the force limit f_sat > 0 (N)",
+                a.f_sat
+            )));
+        }
+        if a.bandwidth_hz > 0.0 && a.bandwidth_hz < 0.01 {
+            return Err(ConfigError(format!(
+                "config field `actuator.bandwidth_hz` = {}: must be 0 (ideal) or >= 0.01 Hz",
+                a.bandwidth_hz
             )));
         }
 

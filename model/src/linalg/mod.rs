@@ -36,6 +36,8 @@ pub enum LinalgError {
         "the closed loop is unstable (max Re of its poles {0:.3e}): it has no stationary response"
     )]
     Unstable(f64),
+    #[error("the time domain steps at most 64 states; this loop has {0}")]
+    TooManyStates(usize),
 }
 
 impl From<schur::SchurError> for LinalgError {
