@@ -108,7 +108,7 @@ impl RunConfig {
             &p.objectives,
             &p.objective_names(),
             &p.reference,
-            &self.model.fitness.c,
+            &self.model.fitness,
         )
         .map_err(|e| anyhow!("{e}"))
     }

@@ -1,13 +1,13 @@
 //! Export of a designed controller, complete enough to rebuild it elsewhere: the plant
 //! (A, B_u, B_ω, C, D_u, D_ω, labelled), the state-space weights Q_c, R_c, N_c that
-//! `lqr(A, B_u, Q_c, R_c, N_c)` takes, K (4×22), X, the closed-loop poles and the RMS table,
+//! `lqr(A, B_u, Q_c, R_c, N_c)` takes, K (4×22, or 4×26 with an actuator bandwidth), X, the closed-loop poles and the RMS table,
 //! as JSON, a MATLAB/Octave `.m` script or a NumPy `.npz` archive; CSV and `.npy` hold K alone.
 
 use crate::report::{mat_json, poles_json, weights_json};
 use faer::Mat;
 use hmas_model::config::N_OUT;
 use hmas_model::control::Weights;
-use hmas_model::model::{Plant, CONTROL_NAMES, DISTURBANCE_NAMES, OUTPUT_NAMES, STATE_NAMES};
+use hmas_model::model::{state_names_of, Plant, CONTROL_NAMES, DISTURBANCE_NAMES, OUTPUT_NAMES};
 use serde_json::{json, Value};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -104,7 +104,7 @@ pub fn render(d: &Design, format: Format) -> Vec<u8> {
 pub fn json_doc(d: &Design) -> Value {
     let mut v = json!({
         "weights": weights_json(&d.weights),
-        "states": STATE_NAMES.to_vec(),
+        "states": d.plant.state_names(),
         "controls": CONTROL_NAMES.to_vec(),
         "k": mat_json(&d.k),
         "x": mat_json(&d.x),
@@ -113,7 +113,7 @@ pub fn json_doc(d: &Design) -> Value {
         "control_law": "u = -K x",
         "plant": {
             "equations": "dx/dt = A x + B_u u + B_w w,  y = C x + D_u u + D_w w",
-            "states": STATE_NAMES.to_vec(),
+            "states": d.plant.state_names(),
             "controls": CONTROL_NAMES.to_vec(),
             "disturbances": DISTURBANCE_NAMES.to_vec(),
             "outputs": OUTPUT_NAMES.to_vec(),
@@ -147,7 +147,7 @@ pub fn json_doc(d: &Design) -> Value {
 /// K with a header row of state names and a first column of control names.
 pub fn csv(k: &Mat<f64>) -> String {
     let mut s = String::from("control");
-    for n in STATE_NAMES {
+    for n in state_names_of(k.ncols()) {
         s.push(',');
         s.push_str(n);
     }
@@ -251,7 +251,7 @@ pub fn npz(d: &Design) -> Vec<u8> {
                 &f64_bytes(&d.poles.iter().flat_map(|p| [p.0, p.1]).collect::<Vec<_>>()),
             ),
         ),
-        ("states", npy_names(&STATE_NAMES)),
+        ("states", npy_names(&d.plant.state_names())),
         ("controls", npy_names(&CONTROL_NAMES)),
         ("disturbances", npy_names(&DISTURBANCE_NAMES)),
         ("outputs", npy_names(&OUTPUT_NAMES)),
@@ -301,7 +301,7 @@ pub fn matlab(d: &Design) -> String {
          %   Qc = C'*Qy*C,  Rc = Du'*Qy*Du + Ry,  Nc = C'*Qy*Du  (Qy = diag(q), Ry = diag(r)).\n\
          % Check: K2 = lqr(A, Bu, Qc, Rc, Nc); norm(K2 - K) / norm(K)\n",
     );
-    s.push_str(&m_names("states", &STATE_NAMES));
+    s.push_str(&m_names("states", &d.plant.state_names()));
     s.push_str(&m_names("controls", &CONTROL_NAMES));
     s.push_str(&m_names("disturbances", &DISTURBANCE_NAMES));
     s.push_str(&m_names("outputs", &OUTPUT_NAMES));

@@ -7,7 +7,7 @@ use hmas_model::comfort::{COMFORT_NAMES, COMFORT_UNITS};
 use hmas_model::compare::Comparison;
 use hmas_model::config::{ScenarioKind, N_OUT};
 use hmas_model::control::Weights;
-use hmas_model::model::{CONTROL_NAMES, OUTPUT_NAMES, OUTPUT_UNITS, STATE_NAMES};
+use hmas_model::model::{state_names_of, CONTROL_NAMES, OUTPUT_NAMES, OUTPUT_UNITS};
 use serde_json::{json, Value};
 
 /// Scientific or fixed notation with 5 significant digits, as the paper prints RMS values.
@@ -91,6 +91,25 @@ pub fn comparison_table_titled(c: &Comparison, weights_title: &str) -> String {
         out.push('\n');
     }
     out.push_str("improvement: (passive − RMS)/passive, positive = better; 0 (-): not excited by this road\n");
+    if c.columns.iter().any(|col| col.unsaturated.is_some()) {
+        // What the force limit costs: the same runs without it.
+        for j in 0..N_OUT {
+            let label = format!("{} linear", OUTPUT_NAMES[j]);
+            out.push_str(&format!("{label:<w0$}"));
+            for col in &c.columns {
+                let cell = match &col.unsaturated {
+                    Some(u) => num(u.y[j]),
+                    None => "-".into(),
+                };
+                out.push_str(&format!("{cell:>wc$}"));
+            }
+            out.push('\n');
+        }
+        out.push_str(
+            "saturated: the index rows above apply clip(F_cmd, ±f_sat); the `linear` rows are the \
+             same runs without the limit\n",
+        );
+    }
     out.push_str(
         "*_wk, *_we: ISO 2631-1 frequency-weighted RMS at the centre of mass; comfort_av: the \
          overall value (roll × 0.63, pitch × 0.4 m/rad)\n",
@@ -189,9 +208,7 @@ pub fn comparison_json(c: &Comparison) -> Value {
                 (n.clone(), r)
             })
             .collect();
-        ctrls.insert(
-            col.kind.name().to_string(),
-            json!({
+        let mut entry = json!({
                 "rms": rms,
                 "ratios": ratios,
                 "improvement_pct": imp,
@@ -202,8 +219,16 @@ pub fn comparison_json(c: &Comparison) -> Value {
                 "power_pos": col.actuators.power_pos.to_vec(),
                 "power_net_total": col.actuators.power_net_total(),
                 "power_pos_total": col.actuators.power_pos_total(),
-            }),
-        );
+        });
+        if let Some(u) = &col.unsaturated {
+            entry["rms_unsaturated"] = Value::Object(
+                (0..N_OUT)
+                    .map(|j| (OUTPUT_NAMES[j].to_string(), json!(u.y[j])))
+                    .collect(),
+            );
+            entry["force_rms_unsaturated"] = json!(u.u.to_vec());
+        }
+        ctrls.insert(col.kind.name().to_string(), entry);
     }
     json!({
         "scenario": c.scenario.name(),
@@ -281,7 +306,7 @@ pub fn poles_json(p: &[(f64, f64)]) -> Value {
 pub fn gain_table(k: &Mat<f64>) -> String {
     let mut out = String::new();
     out.push_str(&format!("{:<6}", "K"));
-    for s in STATE_NAMES {
+    for s in state_names_of(k.ncols()) {
         out.push_str(&format!("{s:>12}"));
     }
     out.push('\n');

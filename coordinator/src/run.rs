@@ -220,6 +220,9 @@ fn best_json(state: &RunState, d: Result<Design>) -> serde_json::Value {
         "rms": named(&o.rms),
         "ratios": named(&o.ratios),
         "force_rms": o.force_rms.to_vec(),
+        "force_peak": o.force_peak.to_vec(),
+        "comfort": named_comfort(&o.comfort),
+        "comfort_ratios": named_comfort(&o.comfort_ratios),
         "k": null,
         "states": hmas_model::model::STATE_NAMES.to_vec(),
         "controls": hmas_model::model::CONTROL_NAMES.to_vec(),
@@ -228,7 +231,10 @@ fn best_json(state: &RunState, d: Result<Design>) -> serde_json::Value {
         "seed": state.settings.ga.seed,
     });
     match d {
-        Ok(d) => v["k"] = report::mat_json(&d.k),
+        Ok(d) => {
+            v["k"] = report::mat_json(&d.k);
+            v["states"] = json!(d.plant.state_names());
+        }
         Err(e) => v["k_error"] = json!(format!("{e:#}")),
     }
     v
@@ -480,4 +486,13 @@ mod tests {
             assert!(p.submit(&ck).is_err());
         });
     }
+}
+
+/// The ISO 2631-1 values keyed by index name.
+pub fn named_comfort(v: &[f64; 4]) -> serde_json::Map<String, serde_json::Value> {
+    hmas_model::comfort::COMFORT_NAMES
+        .iter()
+        .zip(v)
+        .map(|(n, x)| ((*n).to_string(), json!(x)))
+        .collect()
 }

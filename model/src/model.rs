@@ -47,6 +47,16 @@ pub const STATE_NAMES: [&str; N_X] = [
 pub const CONTROL_NAMES: [&str; N_U] = ["F_u1", "F_u2", "F_u3", "F_u4"];
 /// The actuator lag states of a plant with a bandwidth (SPEC §10.3).
 pub const LAG_STATE_NAMES: [&str; N_U] = ["Fu1", "Fu2", "Fu3", "Fu4"];
+
+/// The state names of a plant (or the columns of a gain) with `n` states: the vehicle's 22,
+/// then the actuator lags' `Fu1..Fu4` when there are 26.
+pub fn state_names_of(n: usize) -> Vec<&'static str> {
+    let mut v = STATE_NAMES.to_vec();
+    if n > N_X {
+        v.extend(LAG_STATE_NAMES);
+    }
+    v
+}
 /// Names of the disturbance inputs ω (the columns of B_ω and D_ω): the road heights q_i under
 /// the tyres, then the harmonic UMF residual force of each motor.
 pub const DISTURBANCE_NAMES: [&str; N_W] = [
@@ -178,11 +188,7 @@ impl Plant {
 
     /// The names of the states: the 22 of the vehicle, then `Fu1..Fu4` with a bandwidth.
     pub fn state_names(&self) -> Vec<&'static str> {
-        let mut v = STATE_NAMES.to_vec();
-        if self.n_x() > N_X {
-            v.extend(LAG_STATE_NAMES);
-        }
-        v
+        state_names_of(self.n_x())
     }
 
     /// u = 0 on this plant.

@@ -3,7 +3,8 @@
 //! corners in kN; and the hypervolume's reference point, from the caps of each group's
 //! indices unless configured.
 
-use crate::config::N_OUT;
+use crate::comfort::COMFORT_NAMES;
+use crate::config::{Fitness, N_OUT};
 use crate::control::Weights;
 use crate::evaluator::Outcome;
 use crate::model::OUTPUT_NAMES;
@@ -16,7 +17,8 @@ pub const FORCE: &str = "force";
 /// What one objective averages.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub enum Group {
-    /// Mean of these indices' ratios to passive.
+    /// Mean of these indices' ratios to passive: 0..11 the paper's indices (`OUTPUT_NAMES`),
+    /// 11.. the ISO 2631-1 ones (`COMFORT_NAMES`).
     Ratios(Vec<usize>),
     /// Mean of the four actuator force RMS values, kN.
     Force,
@@ -38,8 +40,15 @@ impl ObjectiveSpec {
         groups: &[Vec<String>],
         names: &[String],
         reference: &BTreeMap<String, f64>,
-        c: &[f64; N_OUT],
+        fitness: &Fitness,
     ) -> Result<Self, String> {
+        let cap = |j: usize| {
+            if j < N_OUT {
+                fitness.c[j]
+            } else {
+                fitness.c_comfort[j - N_OUT]
+            }
+        };
         let mut out = ObjectiveSpec {
             names: names.to_vec(),
             groups: Vec::new(),
@@ -58,13 +67,18 @@ impl ObjectiveSpec {
             } else {
                 let mut idx = Vec::new();
                 for n in g {
-                    let j = OUTPUT_NAMES.iter().position(|o| o == n).ok_or_else(|| {
-                        format!(
-                            "config field `pareto.objectives[{k}]`: unknown index `{n}` (the \
-                             indices are {}, and `force`)",
-                            OUTPUT_NAMES.join(" ")
-                        )
-                    })?;
+                    let j = OUTPUT_NAMES
+                        .iter()
+                        .chain(&COMFORT_NAMES)
+                        .position(|o| o == n)
+                        .ok_or_else(|| {
+                            format!(
+                                "config field `pareto.objectives[{k}]`: unknown index `{n}` (the \
+                                 indices are {} {}, and `force`)",
+                                OUTPUT_NAMES.join(" "),
+                                COMFORT_NAMES.join(" ")
+                            )
+                        })?;
                     if idx.contains(&j) {
                         return Err(format!(
                             "config field `pareto.objectives[{k}]`: `{n}` is listed twice"
@@ -76,7 +90,7 @@ impl ObjectiveSpec {
             };
             let r = match (reference.get(name), &group) {
                 (Some(r), _) => *r,
-                (None, Group::Ratios(idx)) => idx.iter().map(|&j| c[j]).fold(0.0, f64::max),
+                (None, Group::Ratios(idx)) => idx.iter().map(|&j| cap(j)).fold(0.0, f64::max),
                 (None, Group::Force) => {
                     return Err(format!(
                         "the objective `{name}` (actuator force, kN) has no cap to take a \
@@ -105,9 +119,20 @@ impl ObjectiveSpec {
         let mut out = vec![*bryson];
         for g in &self.groups {
             if let Group::Ratios(idx) = g {
+                // An ISO index has no weight of its own: raise those of the motions it weighs.
+                let mut q: Vec<usize> = idx
+                    .iter()
+                    .flat_map(|&j| match j {
+                        j if j < N_OUT => vec![j],
+                        j if j == N_OUT + 3 => vec![0, 9, 10],
+                        j => vec![crate::comfort::WEIGHTED[j - N_OUT].0],
+                    })
+                    .collect();
+                q.sort_unstable();
+                q.dedup();
                 for k in 1..=decades {
                     let mut w = *bryson;
-                    for &j in idx {
+                    for &j in &q {
                         w[j] *= crate::math::pow(10.0, f64::from(k));
                     }
                     out.push(w);
@@ -123,7 +148,16 @@ impl ObjectiveSpec {
             .iter()
             .map(|g| match g {
                 Group::Ratios(idx) => {
-                    idx.iter().map(|&j| o.ratios[j]).sum::<f64>() / idx.len() as f64
+                    idx.iter()
+                        .map(|&j| {
+                            if j < N_OUT {
+                                o.ratios[j]
+                            } else {
+                                o.comfort_ratios[j - N_OUT]
+                            }
+                        })
+                        .sum::<f64>()
+                        / idx.len() as f64
                 }
                 Group::Force => o.force_rms.iter().sum::<f64>() / o.force_rms.len() as f64 / 1e3,
             })
@@ -148,10 +182,10 @@ mod tests {
         let groups = vec![s(&["zs_acc"]), s(&["e1", "e2", "e3", "e4"]), s(&["force"])];
         let names = s(&["comfort", "motor", "force"]);
         let mut refs = BTreeMap::new();
-        let e = ObjectiveSpec::resolve(&groups, &names, &refs, &cfg.fitness.c).unwrap_err();
+        let e = ObjectiveSpec::resolve(&groups, &names, &refs, &cfg.fitness).unwrap_err();
         assert!(e.contains("pareto.reference") && e.contains("force"), "{e}");
         refs.insert("force".to_string(), 1.0);
-        let spec = ObjectiveSpec::resolve(&groups, &names, &refs, &cfg.fitness.c).unwrap();
+        let spec = ObjectiveSpec::resolve(&groups, &names, &refs, &cfg.fitness).unwrap();
         assert_eq!(spec.reference, vec![1.2, 1.5, 1.0]);
         let ev = Evaluator::from_config(&cfg).unwrap();
         let o = ev.evaluate(&[1.0; 15]);
@@ -163,7 +197,7 @@ mod tests {
         );
         assert_eq!(f[2], o.force_rms.iter().sum::<f64>() / 4e3);
         let bad = vec![s(&["zs_acc"]), s(&["e5"])];
-        let e = ObjectiveSpec::resolve(&bad, &s(&["a", "b"]), &refs, &cfg.fitness.c).unwrap_err();
+        let e = ObjectiveSpec::resolve(&bad, &s(&["a", "b"]), &refs, &cfg.fitness).unwrap_err();
         assert!(e.contains("unknown index `e5`"), "{e}");
         // Seeds: Bryson, then each ratio group raised by 1..=2 decades (force has no q).
         let seeds = spec.seeds(&[1.0; 15], 2);
@@ -173,7 +207,19 @@ mod tests {
         assert_eq!(&seeds[3][1..5], &[10.0; 4]);
         assert_eq!(seeds[3].iter().filter(|w| **w != 1.0).count(), 4);
         let mixed = vec![s(&["zs_acc", "force"]), s(&["e1"])];
-        let e = ObjectiveSpec::resolve(&mixed, &s(&["a", "b"]), &refs, &cfg.fitness.c).unwrap_err();
+        let e = ObjectiveSpec::resolve(&mixed, &s(&["a", "b"]), &refs, &cfg.fitness).unwrap_err();
         assert!(e.contains("group of its own"), "{e}");
+        // An ISO index: its ratio, a reference from its cap (none by default), seeds that
+        // raise the weights of the motions it weighs.
+        let iso = vec![s(&["comfort_av"]), s(&["fd1"])];
+        let e = ObjectiveSpec::resolve(&iso, &s(&["av", "fd"]), &refs, &cfg.fitness).unwrap_err();
+        assert!(e.contains("no finite reference") && e.contains("av"), "{e}");
+        cfg.fitness.c_comfort[3] = 1.1;
+        let spec = ObjectiveSpec::resolve(&iso, &s(&["av", "fd"]), &refs, &cfg.fitness).unwrap();
+        assert_eq!(spec.reference, vec![1.1, 1.2]);
+        assert_eq!(spec.objectives(&o)[0], o.comfort_ratios[3]);
+        let seeds = spec.seeds(&[1.0; 15], 1);
+        assert_eq!(seeds[1].iter().filter(|w| **w == 10.0).count(), 3);
+        assert_eq!((seeds[1][0], seeds[1][9], seeds[1][10]), (10.0, 10.0, 10.0));
     }
 }

@@ -97,33 +97,44 @@ impl TimeDomain {
         let inp = self.inputs();
         let m = inp.m;
         let cols: Vec<_> = (0..m).map(|j| self.input_column(cl, inp, j)).collect();
-        let h = self.road.dt;
-        let big = n + 2 * m;
-        let mut blk = Mat::<f64>::zeros(big, big);
-        for i in 0..n {
-            for j in 0..n {
-                blk[(i, j)] = cl.a[(i, j)] * h;
-            }
-            for j in 0..m {
-                blk[(i, n + j)] = cols[j].0[i] * h;
-            }
-        }
-        for j in 0..m {
-            blk[(n + j, n + m + j)] = 1.0;
-        }
-        let e = expm(blk.as_ref());
         let mut phi = vec![0.0; n * n];
         let mut g0 = vec![0.0; n * m];
         let mut g1 = vec![0.0; n * m];
-        for i in 0..n {
-            for j in 0..n {
-                phi[i * n + j] = e[(i, j)];
+        // The saturation columns get an exponential of their own, so that a limit the run
+        // never reaches leaves every bit of the unsaturated run unchanged.
+        let split = inp.sat.unwrap_or(m);
+        for (range, first) in [(0..split, true), (split..m, false)] {
+            if range.is_empty() {
+                continue;
             }
-            for j in 0..m {
-                let ga = e[(i, n + j)]; // ∫₀ʰ e^{Aτ} dτ B
-                let gb = e[(i, n + m + j)]; // ∫₀ʰ e^{Aτ} (h−τ)/h dτ B
-                g0[i * m + j] = ga - gb;
-                g1[i * m + j] = gb;
+            let r = range.len();
+            let h = self.road.dt;
+            let big = n + 2 * r;
+            let mut blk = Mat::<f64>::zeros(big, big);
+            for i in 0..n {
+                for j in 0..n {
+                    blk[(i, j)] = cl.a[(i, j)] * h;
+                }
+                for (jj, j) in range.clone().enumerate() {
+                    blk[(i, n + jj)] = cols[j].0[i] * h;
+                }
+            }
+            for jj in 0..r {
+                blk[(n + jj, n + r + jj)] = 1.0;
+            }
+            let e = expm(blk.as_ref());
+            for i in 0..n {
+                if first {
+                    for j in 0..n {
+                        phi[i * n + j] = e[(i, j)];
+                    }
+                }
+                for (jj, j) in range.clone().enumerate() {
+                    let ga = e[(i, n + jj)]; // ∫₀ʰ e^{Aτ} dτ B
+                    let gb = e[(i, n + r + jj)]; // ∫₀ʰ e^{Aτ} (h−τ)/h dτ B
+                    g0[i * m + j] = ga - gb;
+                    g1[i * m + j] = gb;
+                }
             }
         }
         if !phi.iter().chain(&g0).chain(&g1).all(|v| v.is_finite()) {

@@ -34,6 +34,9 @@ pub fn outcome_json(o: &Outcome) -> Value {
         "ratios": keyed(&o.ratios),
         "rms": keyed(&o.rms),
         "force_rms": o.force_rms.to_vec(),
+        "force_peak": o.force_peak.to_vec(),
+        "comfort": crate::run::named_comfort(&o.comfort),
+        "comfort_ratios": crate::run::named_comfort(&o.comfort_ratios),
         "violation": o.violation,
     })
 }
