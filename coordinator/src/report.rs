@@ -93,8 +93,8 @@ pub fn comparison_table_titled(c: &Comparison, weights_title: &str) -> String {
     out.push_str("improvement: (passive − RMS)/passive, positive = better; 0 (-): not excited by this road\n");
     if c.columns.iter().any(|col| col.unsaturated.is_some()) {
         // What the force limit costs: the same runs without it.
-        for j in 0..N_OUT {
-            let label = format!("{} linear", OUTPUT_NAMES[j]);
+        for (j, name) in OUTPUT_NAMES.iter().enumerate() {
+            let label = format!("{name} linear");
             out.push_str(&format!("{label:<w0$}"));
             for col in &c.columns {
                 let cell = match &col.unsaturated {

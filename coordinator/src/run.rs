@@ -440,6 +440,15 @@ fn generations<S: Search>(
     }
 }
 
+/// The ISO 2631-1 values keyed by index name.
+pub fn named_comfort(v: &[f64; 4]) -> serde_json::Map<String, serde_json::Value> {
+    hmas_model::comfort::COMFORT_NAMES
+        .iter()
+        .zip(v)
+        .map(|(n, x)| ((*n).to_string(), json!(x)))
+        .collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -486,13 +495,4 @@ mod tests {
             assert!(p.submit(&ck).is_err());
         });
     }
-}
-
-/// The ISO 2631-1 values keyed by index name.
-pub fn named_comfort(v: &[f64; 4]) -> serde_json::Map<String, serde_json::Value> {
-    hmas_model::comfort::COMFORT_NAMES
-        .iter()
-        .zip(v)
-        .map(|(n, x)| ((*n).to_string(), json!(x)))
-        .collect()
 }
