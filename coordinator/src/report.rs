@@ -336,32 +336,32 @@ pub struct RunSummary<'a> {
     pub backend: &'a str,
     /// H of the passive suspension under the run's weights (Σ w_j).
     pub passive_h: f64,
-    /// The caps `[fitness] c` of the run.
-    pub caps: [f64; N_OUT],
+    /// What the design does, index by index (see [`explain`]).
+    pub explained: Vec<String>,
 }
 
 /// What a design does against the passive suspension, in a few lines: which indices improved,
 /// which got worse, which sit on their cap (the active constraints of Eq. 35), and how to ask
 /// for another trade-off. `c` are the caps of `[fitness] c`.
-pub fn explain(ratios: &[f64; N_OUT], c: &[f64; N_OUT]) -> Vec<String> {
-    let names = hmas_model::model::OUTPUT_NAMES;
+pub fn explain(items: &[(&str, f64, f64)]) -> Vec<String> {
     let pct = |r: f64| format!("{:+.1} %", 100.0 * (r - 1.0));
-    let list = |pick: &dyn Fn(usize) -> bool| -> Vec<String> {
-        (0..N_OUT)
-            .filter(|&j| pick(j))
-            .map(|j| format!("{} {}", names[j], pct(ratios[j])))
-            .collect()
+    let list = |pick: &dyn Fn(f64, f64) -> bool, show: &dyn Fn(&str, f64, f64) -> String| {
+        items
+            .iter()
+            .filter(|(_, r, c)| pick(*r, *c))
+            .map(|(n, r, c)| show(n, *r, *c))
+            .collect::<Vec<String>>()
     };
-    let better = list(&|j| ratios[j] < 0.995);
-    let worse = list(&|j| ratios[j] > 1.005);
-    let capped: Vec<String> = (0..N_OUT)
-        .filter(|&j| ratios[j] >= c[j] * (1.0 - 5e-3) && ratios[j] <= c[j] * (1.0 + 5e-3))
-        .map(|j| format!("{} ({:.3} of its cap {})", names[j], ratios[j], c[j]))
-        .collect();
-    let violated: Vec<String> = (0..N_OUT)
-        .filter(|&j| ratios[j] > c[j] * (1.0 + 5e-3))
-        .map(|j| format!("{} ({:.3} > its cap {})", names[j], ratios[j], c[j]))
-        .collect();
+    let better = list(&|r, _| r < 0.995, &|n, r, _| format!("{n} {}", pct(r)));
+    let worse = list(&|r, _| r > 1.005, &|n, r, _| format!("{n} {}", pct(r)));
+    let capped = list(
+        &|r, c| r >= c * (1.0 - 5e-3) && r <= c * (1.0 + 5e-3),
+        &|n, r, c| format!("{n} ({r:.3} of its cap {c})"),
+    );
+    let violated = list(
+        &|r, c| r > c * (1.0 + 5e-3),
+        &|n, r, c| format!("{n} ({r:.3} > its cap {c})"),
+    );
     let line = |label: &str, items: &[String]| {
         let listed = if items.is_empty() {
             "none".to_string()
@@ -384,11 +384,11 @@ pub fn explain(ratios: &[f64; N_OUT], c: &[f64; N_OUT]) -> Vec<String> {
             &violated,
         ));
     }
-    if ratios[0] > 1.0 {
+    if items.first().is_some_and(|(n, r, _)| *n == "zs_acc" && *r > 1.0) {
         out.push(
             "this design spends ride comfort (zs_acc) to gain elsewhere: to put comfort first, \
-             lower its cap, e.g. `[fitness] c = [0.8, 1.2, 1.2, 1.2, 1.2, 1.2, 1.2, 1.2, 1.2, \
-             1.2, 1.2]` (README, \"Results\"), or weigh it more in `[fitness] w`"
+             lower its cap, e.g. `[fitness] c = { zs_acc = 0.8 }` (README, \"Results\"), weigh \
+             it more in `[fitness] w`, or tune for the ISO 2631-1 rating (examples/comfort.toml)"
                 .to_string(),
         );
     }
@@ -438,12 +438,8 @@ pub fn run_report(r: &RunSummary) -> String {
          steps after it did not complete:\n\n",
         r.failures,
     );
-    if let Some(o) = best {
-        section(
-            &mut md,
-            "## What the design does\n\n",
-            &explain(&o.ratios, &r.caps),
-        );
+    if best.is_some() {
+        section(&mut md, "## What the design does\n\n", &r.explained);
     }
     section(&mut md, "## Integrity\n\n", r.integrity);
     md.push_str("## Comparison (Tables 3 and 4 layout)\n\n");
@@ -492,7 +488,12 @@ mod tests {
         r[0] = 1.2;
         r[9] = 1.197;
         r[10] = 1.0;
-        let lines = explain(&r, &[1.2; N_OUT]);
+        let items: Vec<_> = hmas_model::model::OUTPUT_NAMES
+            .iter()
+            .zip(r)
+            .map(|(n, r)| (*n, r, 1.2))
+            .collect();
+        let lines = explain(&items);
         assert!(
             lines[0].starts_with("better than passive: e1 -25.0 %"),
             "{lines:?}"

@@ -268,7 +268,7 @@ mod tests {
     use super::*;
 
     /// |W_k| against the factors ISO 2631-1 tabulates at nominal frequencies (three decimals),
-    /// and |W_e| against the values its formula gives there.
+    /// |W_e| against the values its formula gives there and ISO 8041's reference value.
     #[test]
     fn magnitudes_match_the_standards_tables() {
         for (f, want) in [
@@ -293,6 +293,9 @@ mod tests {
                 "W_e({f} Hz) = {got}, expected {want}"
             );
         }
+        // ISO 8041's reference value of W_e at its reference frequency 100 rad/s (15.915 Hz).
+        let we = Weighting::We.magnitude(100.0 / (2.0 * PI));
+        assert!((we / 0.06287 - 1.0).abs() < 1e-3, "W_e(100 rad/s) = {we}");
         // Band limits: nothing passes at DC, little far above 100 Hz.
         assert!(Weighting::Wk.magnitude(1e-4) < 1e-6);
         assert!(Weighting::We.magnitude(1e4) < 1e-3);

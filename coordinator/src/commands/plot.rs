@@ -51,7 +51,7 @@ pub fn make_plots(
         }
     }
     if !history.is_empty() {
-        let passive_h: f64 = cfg.fitness.w.iter().sum();
+        let passive_h = cfg.fitness.passive_h();
         for fig in convergence_figures(history, passive_h) {
             files.push(
                 write_figure(out, &fig)

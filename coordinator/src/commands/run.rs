@@ -250,7 +250,7 @@ fn finish_ga(
         "done: best H = {:.4} ({}; passive = {}), {} evaluations, {:.1} s",
         o.h,
         if o.feasible { "feasible" } else { "infeasible" },
-        cfg.fitness.w.iter().sum::<f64>(),
+        cfg.fitness.passive_h(),
         ck.state.evaluations,
         ck.state.elapsed_s
     );
@@ -264,7 +264,7 @@ fn finish_ga(
             st.settings.budget
         );
     }
-    for l in report::explain(&o.ratios, &cfg.fitness.c) {
+    for l in report::explain(&cfg.fitness.indexed(&o.ratios, &o.comfort_ratios)) {
         eprintln!("  {l}");
     }
     let failures = finish(cfg, dir, ck, evaluator, backend_name, integrity, &best)?;
@@ -356,8 +356,16 @@ fn finish(
         state: &ck.state,
         config_toml: &ck.config_toml,
         backend: backend_name,
-        passive_h: cfg.fitness.w.iter().sum(),
-        caps: cfg.fitness.c,
+        passive_h: cfg.fitness.passive_h(),
+        explained: ck
+            .state
+            .best
+            .as_ref()
+            .map(|b| {
+                let o = &b.1 .0;
+                report::explain(&cfg.fitness.indexed(&o.ratios, &o.comfort_ratios))
+            })
+            .unwrap_or_default(),
     });
     checkpoint::write_atomic(&dir.join("report.md"), md.as_bytes())?;
     Ok(failures)

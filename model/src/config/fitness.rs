@@ -44,6 +44,26 @@ pub struct Fitness {
 }
 
 impl Fitness {
+    /// H of the passive suspension: every ratio is 1, so Σ w_j over all weighted indices.
+    pub fn passive_h(&self) -> f64 {
+        self.w.iter().sum::<f64>() + self.w_comfort.iter().sum::<f64>()
+    }
+
+    /// Every index the fitness can see, with its cap: the 11, then the comfort indices
+    /// (an uncapped one has c = ∞).
+    pub fn indexed<'a>(
+        &self,
+        ratios: &'a [f64; N_OUT],
+        comfort_ratios: &'a [f64; N_COMFORT],
+    ) -> Vec<(&'static str, f64, f64)> {
+        OUTPUT_NAMES
+            .iter()
+            .zip(ratios.iter().zip(&self.c))
+            .chain(COMFORT_NAMES.iter().zip(comfort_ratios.iter().zip(&self.c_comfort)))
+            .map(|(n, (r, c))| (*n, *r, *c))
+            .collect()
+    }
+
     /// Whether the comfort indices enter the fitness at all.
     pub fn uses_comfort(&self) -> bool {
         self.w_comfort.iter().any(|w| *w != 0.0) || self.c_comfort.iter().any(|c| c.is_finite())
