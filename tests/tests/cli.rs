@@ -556,3 +556,93 @@ fn fitness_is_the_same_with_the_libms_cpu_variants_off() {
         "the fitness depends on the C library's CPU variants"
     );
 }
+
+/// An actuator bandwidth: K is 4×26 in every export, the lag states labelled `Fu1..Fu4`, and the
+/// exported plant is the 26-state one whose LQR gives that K.
+#[test]
+fn a_bandwidth_labels_26_states_in_every_export() {
+    let dir = temp_dir("bandwidth");
+    let cfg = dir.join("bw.toml");
+    std::fs::write(&cfg, "[actuator]\nbandwidth_hz = 5.0\n").unwrap();
+    let w = dir.join("w.json");
+    std::fs::write(
+        &w,
+        r#"{"q": [1e4, 1e10, 1e10, 1e10, 1e10, 1, 1, 1, 1, 1e3, 1e3], "r": [1, 1, 1, 1]}"#,
+    )
+    .unwrap();
+    let (w, cfg) = (w.to_str().unwrap(), cfg.to_str().unwrap());
+    let o = hmas(&["gain", "--weights", w, "--config", cfg]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: Value = serde_json::from_str(&stdout(&o)).unwrap();
+    assert_eq!(v["k"][0].as_array().unwrap().len(), 26);
+    let states: Vec<&str> = v["states"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|s| s.as_str().unwrap())
+        .collect();
+    assert_eq!(states.len(), 26);
+    assert_eq!(&states[22..], &["Fu1", "Fu2", "Fu3", "Fu4"]);
+    assert_eq!(v["plant"]["a"].as_array().unwrap().len(), 26);
+    assert_eq!(v["plant"]["states"], v["states"]);
+    for (fmt, check) in [("csv", ",Fu4\n"), ("m", "'Fu1', 'Fu2', 'Fu3', 'Fu4'")] {
+        let o = hmas(&["gain", "--weights", w, "--config", cfg, "--format", fmt]);
+        assert!(o.status.success(), "{}", stderr(&o));
+        assert!(stdout(&o).contains(check), "{fmt}: {}", stdout(&o));
+    }
+    // Without the bandwidth the same weights give the 22-state gain.
+    let o = hmas(&["gain", "--weights", w]);
+    let v: Value = serde_json::from_str(&stdout(&o)).unwrap();
+    assert_eq!(v["k"][0].as_array().unwrap().len(), 22);
+}
+
+/// Saturation in the time domain: the comparison gives the RMS with and without the limit, the
+/// peaks stay within it, and a design that never reaches it is unchanged.
+#[test]
+fn compare_shows_saturation_with_and_without_the_limit() {
+    let dir = temp_dir("saturate");
+    let cfg = dir.join("sat.toml");
+    std::fs::write(
+        &cfg,
+        "[scenario.random]\nduration = 5.0\n[actuator]\nsaturate = true\nf_sat = 400.0\n",
+    )
+    .unwrap();
+    let o = hmas(&[
+        "compare",
+        "--config",
+        cfg.to_str().unwrap(),
+        "--scenario",
+        "random",
+        "--evaluator",
+        "time",
+        "--json",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: Value = serde_json::from_str(&stdout(&o)).unwrap();
+    let v = if v.is_array() { v[0].clone() } else { v };
+    let c = &v["controllers"];
+    let b = &c["lqr_bryson"];
+    let peaks: Vec<f64> = b["force_peak"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_f64().unwrap())
+        .collect();
+    assert!(peaks.iter().all(|p| *p <= 400.0 * (1.0 + 1e-12)), "{peaks:?}");
+    let sat = b["rms"]["zs_acc"].as_f64().unwrap();
+    let lin = b["rms_unsaturated"]["zs_acc"].as_f64().unwrap();
+    assert!(sat != lin, "Bryson asks ~1.2 kN RMS: the 400 N limit changes it");
+    // The passive suspension applies no force: saturated or not, the same run.
+    let p = &c["passive"];
+    assert_eq!(p["rms"]["zs_acc"], p["rms_unsaturated"]["zs_acc"]);
+    let o = hmas(&[
+        "compare",
+        "--config",
+        cfg.to_str().unwrap(),
+        "--scenario",
+        "random",
+        "--evaluator",
+        "time",
+    ]);
+    assert!(stdout(&o).contains("zs_acc linear"), "{}", stdout(&o));
+}
