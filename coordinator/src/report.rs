@@ -358,10 +358,9 @@ pub fn explain(items: &[(&str, f64, f64)]) -> Vec<String> {
         &|r, c| r >= c * (1.0 - 5e-3) && r <= c * (1.0 + 5e-3),
         &|n, r, c| format!("{n} ({r:.3} of its cap {c})"),
     );
-    let violated = list(
-        &|r, c| r > c * (1.0 + 5e-3),
-        &|n, r, c| format!("{n} ({r:.3} > its cap {c})"),
-    );
+    let violated = list(&|r, c| r > c * (1.0 + 5e-3), &|n, r, c| {
+        format!("{n} ({r:.3} > its cap {c})")
+    });
     let line = |label: &str, items: &[String]| {
         let listed = if items.is_empty() {
             "none".to_string()
@@ -384,7 +383,10 @@ pub fn explain(items: &[(&str, f64, f64)]) -> Vec<String> {
             &violated,
         ));
     }
-    if items.first().is_some_and(|(n, r, _)| *n == "zs_acc" && *r > 1.0) {
+    if items
+        .first()
+        .is_some_and(|(n, r, _)| *n == "zs_acc" && *r > 1.0)
+    {
         out.push(
             "this design spends ride comfort (zs_acc) to gain elsewhere: to put comfort first, \
              lower its cap, e.g. `[fitness] c = { zs_acc = 0.8 }` (README, \"Results\"), weigh \

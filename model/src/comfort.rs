@@ -39,8 +39,15 @@ impl Comfort {
 /// others (their weighted mean square is not used).
 pub fn weights_squared(f: f64) -> [f64; N_OUT_CL] {
     let mut w = [0.0; N_OUT_CL];
+    let (wk, we) = (
+        Weighting::Wk.magnitude_squared(f),
+        Weighting::We.magnitude_squared(f),
+    );
     for (j, kind) in WEIGHTED {
-        w[j] = kind.magnitude(f).powi(2);
+        w[j] = match kind {
+            Weighting::Wk => wk,
+            Weighting::We => we,
+        };
     }
     w
 }
@@ -109,7 +116,31 @@ impl Weighting {
 
     /// |W(j 2π f)|.
     pub fn magnitude(self, f_hz: f64) -> f64 {
-        self.response(f_hz).norm()
+        self.magnitude_squared(f_hz).sqrt()
+    }
+
+    /// |W(j 2π f)|² in real arithmetic, section by section (|s² + a s + b|² at s = jω is
+    /// (b − ω²)² + (a ω)²): the stationary integral evaluates it at every node.
+    pub fn magnitude_squared(self, f_hz: f64) -> f64 {
+        let p = self.params();
+        let w = 2.0 * PI * f_hz;
+        let w2 = w * w;
+        let rad = |f: f64| 2.0 * PI * f;
+        let q1 = FRAC_1_SQRT_2;
+        let second = |wn: f64, q: f64| {
+            let re = wn * wn - w2;
+            let im = wn * w / q;
+            re * re + im * im
+        };
+        let (w1, w2n, w3, w4) = (rad(p.f1), rad(p.f2), rad(p.f3), rad(p.f4));
+        let h_h = w2 * w2 / second(w1, q1);
+        let h_l = (w2n * w2n) * (w2n * w2n) / second(w2n, q1);
+        let h_t = (w2 + w3 * w3) * (w4 * w4) * (w4 * w4) / (second(w4, p.q4) * (w3 * w3));
+        let h_s = match p.step {
+            Some((f5, q5, f6, q6)) => second(rad(f5), q5) / second(rad(f6), q6),
+            None => 1.0,
+        };
+        h_h * h_l * h_t * h_s
     }
 }
 
@@ -323,6 +354,18 @@ mod tests {
                     (gain / want - 1.0).abs() < 2e-3,
                     "{kind:?} {f} Hz: {gain} vs {want}"
                 );
+            }
+        }
+    }
+
+    /// The real-arithmetic |W|² is the squared modulus of the complex response.
+    #[test]
+    fn the_squared_magnitude_is_that_of_the_response() {
+        for kind in [Weighting::Wk, Weighting::We] {
+            for k in 0..200 {
+                let f = 1e-3 * 10f64.powf(k as f64 * 6.0 / 200.0);
+                let (a, b) = (kind.magnitude_squared(f), kind.response(f).norm_sqr());
+                assert!((a / b - 1.0).abs() < 1e-12, "{kind:?} {f} Hz: {a} vs {b}");
             }
         }
     }

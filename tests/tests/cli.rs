@@ -628,10 +628,16 @@ fn compare_shows_saturation_with_and_without_the_limit() {
         .iter()
         .map(|x| x.as_f64().unwrap())
         .collect();
-    assert!(peaks.iter().all(|p| *p <= 400.0 * (1.0 + 1e-12)), "{peaks:?}");
+    assert!(
+        peaks.iter().all(|p| *p <= 400.0 * (1.0 + 1e-12)),
+        "{peaks:?}"
+    );
     let sat = b["rms"]["zs_acc"].as_f64().unwrap();
     let lin = b["rms_unsaturated"]["zs_acc"].as_f64().unwrap();
-    assert!(sat != lin, "Bryson asks ~1.2 kN RMS: the 400 N limit changes it");
+    assert!(
+        sat != lin,
+        "Bryson asks ~1.2 kN RMS: the 400 N limit changes it"
+    );
     // The passive suspension applies no force: saturated or not, the same run.
     let p = &c["passive"];
     assert_eq!(p["rms"]["zs_acc"], p["rms_unsaturated"]["zs_acc"]);

@@ -59,7 +59,11 @@ impl Fitness {
         OUTPUT_NAMES
             .iter()
             .zip(ratios.iter().zip(&self.c))
-            .chain(COMFORT_NAMES.iter().zip(comfort_ratios.iter().zip(&self.c_comfort)))
+            .chain(
+                COMFORT_NAMES
+                    .iter()
+                    .zip(comfort_ratios.iter().zip(&self.c_comfort)),
+            )
             .map(|(n, (r, c))| (*n, *r, *c))
             .collect()
     }
