@@ -490,12 +490,14 @@ mod tests {
         r[0] = 1.2;
         r[9] = 1.197;
         r[10] = 1.0;
-        let items: Vec<_> = hmas_model::model::OUTPUT_NAMES
-            .iter()
-            .zip(r)
-            .map(|(n, r)| (*n, r, 1.2))
-            .collect();
-        let lines = explain(&items);
+        let items = |r: &[f64; N_OUT]| -> Vec<(&str, f64, f64)> {
+            hmas_model::model::OUTPUT_NAMES
+                .iter()
+                .zip(r)
+                .map(|(n, r)| (*n, *r, 1.2))
+                .collect()
+        };
+        let lines = explain(&items(&r));
         assert!(
             lines[0].starts_with("better than passive: e1 -25.0 %"),
             "{lines:?}"
@@ -509,12 +511,12 @@ mod tests {
             lines[2].contains("zs_acc (1.200 of its cap 1.2)") && lines[2].contains("roll_acc")
         );
         assert!(lines[3].contains("comfort first"));
-        let calm = explain(&[0.9; N_OUT], &[1.2; N_OUT]);
+        let calm = explain(&items(&[0.9; N_OUT]));
         assert_eq!(calm[1], "worse than passive: none");
         assert_eq!(calm.len(), 3);
         let mut over = [0.9; N_OUT];
         over[0] = 3.167;
-        let lines = explain(&over, &[1.2; N_OUT]);
+        let lines = explain(&items(&over));
         assert_eq!(
             lines[2],
             "on or within 0.5 % of their caps (the active constraints): none"
