@@ -43,14 +43,88 @@ pub fn comparison_table(c: &Comparison) -> String {
     comparison_table_titled(c, "LQR (weights)")
 }
 
-/// The table with the title of the LQR-with-weights column (e.g. "LQR (GA)").
+/// The table with the title of the LQR-with-weights column (e.g. "LQR (GA)"); with several
+/// operating conditions, one table per condition and a summary of H in each.
 pub fn comparison_table_titled(c: &Comparison, weights_title: &str) -> String {
+    if c.conditions.is_empty() {
+        return columns_table(&scenario_title(c), &c.columns, weights_title);
+    }
     let mut out = String::new();
-    out.push_str(&format!("== {} ==\n", scenario_title(c)));
+    for (i, (cond, cols)) in c.conditions.iter().enumerate() {
+        let head = format!(
+            "{} — condition {}: {}",
+            scenario_title(c),
+            i + 1,
+            condition_label(cond)
+        );
+        out.push_str(&columns_table(&head, cols, weights_title));
+        out.push('\n');
+    }
+    out.push_str(&conditions_summary(c, weights_title));
+    out
+}
+
+/// `72 km/h, G_d 2.56e-4 m³, +350 kg`.
+pub fn condition_label(c: &hmas_model::config::Condition) -> String {
+    format!(
+        "{} km/h, G_d(n0) {:.3e} m³, payload {} kg, weight {}",
+        c.v_kmh, c.g_d_n0, c.payload, c.weight
+    )
+}
+
+/// H of every controller in every condition (as the fitness counts it), its aggregate and
+/// whether it meets every cap everywhere.
+pub fn conditions_summary(c: &Comparison, weights_title: &str) -> String {
+    let title = |k: hmas_model::control::ControllerKind| {
+        if k == hmas_model::control::ControllerKind::LqrWeights {
+            weights_title.to_string()
+        } else {
+            k.title().to_string()
+        }
+    };
+    let (w0, wc) = (44, 18);
+    let mut out = format!("== {}: H in each condition ==\n", scenario_title(c));
+    out.push_str(&format!("{:<w0$}", "condition"));
+    for col in &c.columns {
+        out.push_str(&format!("{:>wc$}", title(col.kind)));
+    }
+    out.push('\n');
+    let cell = |o: &hmas_model::evaluator::Outcome| {
+        if o.status == hmas_model::evaluator::Status::Ok {
+            format!("{:.4}{}", o.h, if o.feasible { "" } else { " *" })
+        } else {
+            "unstable".to_string()
+        }
+    };
+    for (i, (cond, _)) in c.conditions.iter().enumerate() {
+        let label = format!("{} km/h, +{} kg", cond.v_kmh, cond.payload);
+        out.push_str(&format!("{label:<w0$}"));
+        for (agg, each) in &c.scores {
+            let v = each.get(i).map(cell).unwrap_or_else(|| cell(agg));
+            out.push_str(&format!("{v:>wc$}"));
+        }
+        out.push('\n');
+    }
+    out.push_str(&format!("{:<w0$}", "aggregate H"));
+    for (agg, _) in &c.scores {
+        out.push_str(&format!("{:>wc$}", cell(agg)));
+    }
+    out.push_str("\n*: beyond a cap or a limit in that condition (infeasible); unstable: the gain does not stabilise some condition's plant\n");
+    out
+}
+
+/// One table of the columns at one condition.
+fn columns_table(
+    head: &str,
+    columns: &[hmas_model::compare::Column],
+    weights_title: &str,
+) -> String {
+    let mut out = String::new();
+    out.push_str(&format!("== {head} ==\n"));
     let w0 = 22;
     let wc = 24;
     out.push_str(&format!("{:<w0$}", "index (unit)"));
-    for col in &c.columns {
+    for col in columns {
         let t = if col.kind == hmas_model::control::ControllerKind::LqrWeights {
             weights_title
         } else {
@@ -62,10 +136,10 @@ pub fn comparison_table_titled(c: &Comparison, weights_title: &str) -> String {
     for j in 0..N_OUT {
         let label = format!("{} ({})", OUTPUT_NAMES[j], OUTPUT_UNITS[j]);
         out.push_str(&format!("{label:<w0$}"));
-        for (i, col) in c.columns.iter().enumerate() {
+        for (i, col) in columns.iter().enumerate() {
             let cell = if i == 0 {
                 num(col.rms.y[j])
-            } else if c.columns[0].rms.y[j] == 0.0 {
+            } else if columns[0].rms.y[j] == 0.0 {
                 format!("{} (   -   )", num(col.rms.y[j]))
             } else {
                 format!("{} ({:+.2}%)", num(col.rms.y[j]), col.improvement[j])
@@ -77,11 +151,11 @@ pub fn comparison_table_titled(c: &Comparison, weights_title: &str) -> String {
     for (i, name) in COMFORT_NAMES.iter().enumerate() {
         let label = format!("{name} ({})", COMFORT_UNITS[i]);
         out.push_str(&format!("{label:<w0$}"));
-        for (k, col) in c.columns.iter().enumerate() {
+        for (k, col) in columns.iter().enumerate() {
             let v = col.comfort.values[i];
             let cell = if k == 0 {
                 num(v)
-            } else if c.columns[0].comfort.values[i] == 0.0 {
+            } else if columns[0].comfort.values[i] == 0.0 {
                 format!("{} (   -   )", num(v))
             } else {
                 format!("{} ({:+.2}%)", num(v), col.comfort_improvement[i])
@@ -91,12 +165,12 @@ pub fn comparison_table_titled(c: &Comparison, weights_title: &str) -> String {
         out.push('\n');
     }
     out.push_str("improvement: (passive − RMS)/passive, positive = better; 0 (-): not excited by this road\n");
-    if c.columns.iter().any(|col| col.unsaturated.is_some()) {
+    if columns.iter().any(|col| col.unsaturated.is_some()) {
         // What the force limit costs: the same runs without it.
         for (j, name) in OUTPUT_NAMES.iter().enumerate() {
             let label = format!("{name} linear");
             out.push_str(&format!("{label:<w0$}"));
-            for col in &c.columns {
+            for col in columns {
                 let cell = match &col.unsaturated {
                     Some(u) => num(u.y[j]),
                     None => "-".into(),
@@ -117,7 +191,7 @@ pub fn comparison_table_titled(c: &Comparison, weights_title: &str) -> String {
     for (i, name) in CONTROL_NAMES.iter().enumerate() {
         let label = format!("{name} (N)");
         out.push_str(&format!("{label:<w0$}"));
-        for col in &c.columns {
+        for col in columns {
             out.push_str(&format!("{:>wc$}", num(col.rms.u[i])));
         }
         out.push('\n');
@@ -140,7 +214,7 @@ pub fn comparison_table_titled(c: &Comparison, weights_title: &str) -> String {
                 format!("{name} {what}")
             };
             out.push_str(&format!("{label:<w0$}"));
-            for col in &c.columns {
+            for col in columns {
                 out.push_str(&format!("{:>wc$}", num(get(&col.actuators)[i])));
             }
             out.push('\n');
@@ -157,7 +231,7 @@ pub fn comparison_table_titled(c: &Comparison, weights_title: &str) -> String {
         ),
     ] {
         out.push_str(&format!("{what:<w0$}"));
-        for col in &c.columns {
+        for col in columns {
             out.push_str(&format!("{:>wc$}", num(get(&col.actuators))));
         }
         out.push('\n');
@@ -169,11 +243,54 @@ pub fn comparison_table_titled(c: &Comparison, weights_title: &str) -> String {
     out
 }
 
+/// The 11 ratios and the ISO ones keyed by name.
+fn named_ratios(r: &[f64; N_OUT], c: &[f64; 4]) -> serde_json::Map<String, Value> {
+    OUTPUT_NAMES
+        .iter()
+        .zip(r)
+        .chain(COMFORT_NAMES.iter().zip(c))
+        .map(|(n, v)| ((*n).to_string(), json!(v)))
+        .collect()
+}
+
+/// One condition of one controller: the condition, its RMS values (the column) and the
+/// fitness's ratios and H there (`null` when the gain does not stabilise that plant).
+fn condition_json(
+    cond: &hmas_model::config::Condition,
+    col: &hmas_model::compare::Column,
+    o: Option<&hmas_model::evaluator::Outcome>,
+) -> Value {
+    let o = o.filter(|o| o.status == hmas_model::evaluator::Status::Ok);
+    let rms: serde_json::Map<String, Value> = OUTPUT_NAMES
+        .iter()
+        .zip(&col.rms.y)
+        .chain(COMFORT_NAMES.iter().zip(&col.comfort.values))
+        .map(|(n, v)| ((*n).to_string(), json!(v)))
+        .collect();
+    json!({
+        "v_kmh": cond.v_kmh,
+        "payload": cond.payload,
+        "g_d_n0": cond.g_d_n0,
+        "weight": cond.weight,
+        "rms": rms,
+        "ratios": o.map(|o| Value::Object(named_ratios(&o.ratios, &o.comfort_ratios))).unwrap_or(Value::Null),
+        "h": o.map(|o| json!(o.h)).unwrap_or(Value::Null),
+        "feasible": o.is_some_and(|o| o.feasible),
+        "force_rms": col.rms.u.to_vec(),
+        "force_peak": col.actuators.force_peak.to_vec(),
+        "force_rate_rms": col.actuators.rate_rms.to_vec(),
+        "power_net": col.actuators.power_net.to_vec(),
+        "power_pos": col.actuators.power_pos.to_vec(),
+        "power_net_total": col.actuators.power_net_total(),
+        "power_pos_total": col.actuators.power_pos_total(),
+    })
+}
+
 /// The comparison as JSON with the index and controller names of the CLI contract.
 pub fn comparison_json(c: &Comparison) -> Value {
     let mut ctrls = serde_json::Map::new();
     let passive = &c.columns[0];
-    for col in &c.columns {
+    for (ci, col) in c.columns.iter().enumerate() {
         // The 11 indices, then the ISO 2631-1 ones.
         let values = |col: &hmas_model::compare::Column| -> Vec<(String, f64, f64)> {
             (0..N_OUT)
@@ -220,6 +337,28 @@ pub fn comparison_json(c: &Comparison) -> Value {
                 "power_net_total": col.actuators.power_net_total(),
                 "power_pos_total": col.actuators.power_pos_total(),
         });
+        // The fitness's view: H and feasibility over the conditions, the aggregate ratios.
+        let (agg, each) = &c.scores[ci];
+        let ok = agg.status == hmas_model::evaluator::Status::Ok;
+        entry["h"] = if ok { json!(agg.h) } else { Value::Null };
+        entry["feasible"] = json!(ok && agg.feasible);
+        if !c.conditions.is_empty() {
+            entry["ratios"] = if ok {
+                Value::Object(named_ratios(&agg.ratios, &agg.comfort_ratios))
+            } else {
+                Value::Null
+            };
+        }
+        let per: Vec<Value> = if c.conditions.is_empty() {
+            vec![condition_json(&c.condition0(), col, Some(agg))]
+        } else {
+            c.conditions
+                .iter()
+                .enumerate()
+                .map(|(i, (cond, cols))| condition_json(cond, &cols[ci], each.get(i)))
+                .collect()
+        };
+        entry["conditions"] = Value::Array(per);
         if let Some(u) = &col.unsaturated {
             entry["rms_unsaturated"] = Value::Object(
                 (0..N_OUT)

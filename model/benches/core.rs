@@ -31,10 +31,10 @@ fn benches(c: &mut Criterion) {
     });
     let cl = ClosedLoop::new(plant, &sol.k);
     c.bench_function("stationary RMS (one closed loop)", |b| {
-        b.iter(|| st.response.rms(black_box(&cl)).unwrap())
+        b.iter(|| st.nominal().response.rms(black_box(&cl)).unwrap())
     });
     c.bench_function("time-domain RMS (20 s at 1 ms)", |b| {
-        b.iter(|| td.response.rms(black_box(&cl)).unwrap())
+        b.iter(|| td.nominal().response.rms(black_box(&cl)).unwrap())
     });
     c.bench_function("fitness evaluate (CARE + stationary)", |b| {
         b.iter(|| st.evaluate(black_box(&w)))

@@ -25,14 +25,14 @@ fn main() {
     }
     let filon_env: Option<f64> = std::env::var("FILON").ok().and_then(|s| s.parse().ok());
     let mut st = Evaluator::new(&cfg, EvaluatorKind::Stationary, ScenarioKind::Random).unwrap();
-    if let (Some(t), Response::Stationary(s)) = (filon_env, &mut st.response) {
+    if let (Some(t), Response::Stationary(s)) = (filon_env, &mut st.conditions[0].response) {
         s.filon_above = t;
     }
     let best = hmas_model::control::REFERENCE_DESIGN;
     if std::env::var_os("BANDS").is_some() {
         let sol = st.lqr(&best).unwrap();
         let cl = ClosedLoop::new(&st.plant, &sol.k);
-        let Response::Stationary(base) = &st.response else {
+        let Response::Stationary(base) = &st.nominal().response else {
             unreachable!()
         };
         let poles = cl.poles().unwrap();
@@ -63,7 +63,8 @@ fn main() {
                 .map(|j| {
                     format!(
                         "{:.0e}",
-                        (a.y[j] * a.y[j] - b.y[j] * b.y[j]) / (st.passive.y[j] * st.passive.y[j])
+                        (a.y[j] * a.y[j] - b.y[j] * b.y[j])
+                            / (st.nominal().passive.y[j] * st.nominal().passive.y[j])
                     )
                 })
                 .collect();
@@ -86,11 +87,12 @@ fn main() {
     if std::env::var_os("BEST").is_some() {
         let sol = st.lqr(&best).unwrap();
         let m = st
+            .nominal()
             .response
             .measure(&st.plant, &ClosedLoop::new(&st.plant, &sol.k), false)
             .unwrap();
         let o = st.score(&m);
-        println!("H {:.12} passive {:?}", o.h, st.passive.y);
+        println!("H {:.12} passive {:?}", o.h, st.nominal().passive.y);
         println!("rms {:?}", m.rms.y);
         return;
     }
@@ -185,11 +187,11 @@ fn main() {
             };
             let t1 = Instant::now();
             let cl = ClosedLoop::new(&st.plant, &sol.k);
-            let r = st.response.measure(&st.plant, &cl, false);
+            let r = st.nominal().response.measure(&st.plant, &cl, false);
             let t2 = Instant::now();
             t_care += (t1 - t0).as_secs_f64();
             t_st += (t2 - t1).as_secs_f64();
-            if let (Ok(r), Response::Stationary(sp)) = (r, &st.response) {
+            if let (Ok(r), Response::Stationary(sp)) = (r, &st.nominal().response) {
                 ok += 1;
                 nodes += sp.quadrature(&sol.closed_loop_poles).len();
                 let h = st.score(&r).h;

@@ -4,9 +4,9 @@
 use crate::actuator::ActuatorSheet;
 use crate::closed_loop::Rms;
 use crate::comfort::Comfort;
-use crate::config::{Config, EvaluatorKind, ScenarioKind, N_OUT};
+use crate::config::{Condition, Config, EvaluatorKind, ScenarioKind, N_OUT};
 use crate::control::{bryson_weights, skyhook_gain, ControllerKind, Weights};
-use crate::evaluator::{EvalError, Evaluator, Response};
+use crate::evaluator::{EvalError, Evaluator, Outcome, Response};
 use crate::model::Plant;
 use faer::Mat;
 
@@ -32,15 +32,45 @@ pub struct Column {
 pub struct Comparison {
     pub scenario: ScenarioKind,
     pub evaluator: EvaluatorKind,
+    /// The columns at the nominal (first) condition.
     pub columns: Vec<Column>,
     pub bryson: Weights,
+    /// With several conditions: the columns at each of them (the same gains).
+    pub conditions: Vec<(Condition, Vec<Column>)>,
+    /// Per controller, in the columns' order: its outcome as the fitness sees it (ratios, H,
+    /// feasibility aggregated over the conditions) and each condition's own.
+    pub scores: Vec<(Outcome, Vec<Outcome>)>,
+    /// The nominal condition.
+    pub nominal: Condition,
 }
 
 /// The Bryson ("LQR without GA") weights: y_ref is the passive stationary RMS on the random
-/// road, whatever scenario is evaluated, so that one controller is compared on both roads.
+/// road of the design plant at the first condition, whatever scenario is evaluated, so that one
+/// controller is compared on both roads and in every condition.
 pub fn bryson_for(cfg: &Config) -> Result<Weights, EvalError> {
-    let st = Evaluator::new(cfg, EvaluatorKind::Stationary, ScenarioKind::Random)?;
-    Ok(bryson_weights(&st.passive.y, cfg.control.u_ref))
+    let mut c0 = cfg.clone();
+    if !cfg.conditions.is_empty() {
+        let first = cfg.conditions()[0];
+        c0.conditions = vec![crate::config::ConditionCfg {
+            v_kmh: first.v_kmh,
+            class: None,
+            g_d_n0: Some(first.g_d_n0),
+            payload: cfg.fitness.design_payload,
+            weight: 1.0,
+        }];
+    }
+    let st = Evaluator::new(&c0, EvaluatorKind::Stationary, ScenarioKind::Random)?;
+    Ok(bryson_weights(&st.nominal().passive.y, cfg.control.u_ref))
+}
+
+impl Comparison {
+    /// The condition of the columns (the nominal one).
+    pub fn condition0(&self) -> Condition {
+        match self.conditions.first() {
+            Some((c, _)) => *c,
+            None => self.nominal,
+        }
+    }
 }
 
 /// The gains of the compared controllers.
@@ -82,7 +112,38 @@ pub fn compare(
 ) -> Result<Comparison, EvalError> {
     let bryson = bryson_for(cfg)?;
     let ev = Evaluator::new(cfg, kind, scenario)?;
-    let excited = excited(&ev.passive);
+    let gains = gains(cfg, &ev.plant, &bryson, weights, &ev)?;
+    let columns = columns_at(&ev.for_condition(0), &gains)?;
+    let conditions = if ev.conditions.len() > 1 {
+        (0..ev.conditions.len())
+            .map(|i| {
+                Ok((
+                    ev.conditions[i].condition,
+                    columns_at(&ev.for_condition(i), &gains)?,
+                ))
+            })
+            .collect::<Result<Vec<_>, EvalError>>()?
+    } else {
+        Vec::new()
+    };
+    let scores = gains.iter().map(|(_, k)| ev.score_gain(k)).collect();
+    Ok(Comparison {
+        scenario,
+        evaluator: kind,
+        columns,
+        bryson,
+        conditions,
+        scores,
+        nominal: ev.nominal().condition,
+    })
+}
+
+/// The columns of every controller at the single condition of `ev`.
+fn columns_at(
+    ev: &Evaluator,
+    gains: &[(ControllerKind, Mat<f64>)],
+) -> Result<Vec<Column>, EvalError> {
+    let excited = excited(&ev.nominal().passive);
     // What the scenario does not excite (roll on the symmetric bump) is reported as 0.
     let comfort_of = |gain: &Mat<f64>, who: ControllerKind| {
         let c = ev
@@ -97,27 +158,30 @@ pub fn compare(
     };
     let passive_comfort = comfort_of(&ev.plant.passive_gain(), ControllerKind::Passive)?;
     // With saturation, the same run without it, so that the report shows what the limit costs.
-    let linear = match &ev.response {
+    let linear = match &ev.nominal().response {
         Response::Time(t) if t.saturation.is_some() => {
             let mut lin = ev.clone();
-            if let Response::Time(t) = &mut lin.response {
-                t.saturation = None;
+            for c in &mut lin.conditions {
+                if let Response::Time(t) = &mut c.response {
+                    t.saturation = None;
+                }
             }
             Some(lin)
         }
         _ => None,
     };
     let mut columns = Vec::new();
-    for (k, gain) in gains(cfg, &ev.plant, &bryson, weights, &ev)? {
+    for (k, gain) in gains {
+        let (k, gain) = (*k, gain.clone());
         let named = EvalError::of(k.title());
-        let mut rms = stable_rms(&ev, &gain).map_err(named)?;
+        let mut rms = stable_rms(ev, &gain).map_err(named)?;
         for j in 0..N_OUT {
             if !excited[j] {
                 rms.y[j] = 0.0;
             }
         }
         let improvement = std::array::from_fn(|j| {
-            let p = ev.passive.y[j];
+            let p = ev.nominal().passive.y[j];
             if excited[j] {
                 100.0 * (p - rms.y[j]) / p
             } else {
@@ -151,12 +215,7 @@ pub fn compare(
             gain,
         });
     }
-    Ok(Comparison {
-        scenario,
-        evaluator: kind,
-        columns,
-        bryson,
-    })
+    Ok(columns)
 }
 
 fn named_again(k: ControllerKind, e: crate::linalg::LinalgError) -> EvalError {

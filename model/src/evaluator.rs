@@ -7,7 +7,8 @@
 use crate::closed_loop::{ClosedLoop, Rms};
 use crate::comfort::{weights_squared, Comfort, WEIGHTED};
 use crate::config::{
-    Actuator, Config, ConfigError, EvaluatorKind, Fitness, Penalty, ScenarioKind, N_COMFORT, N_OUT,
+    Actuator, Aggregate, Condition, Config, ConfigError, EvaluatorKind, Fitness, Penalty,
+    ScenarioKind, N_COMFORT, N_OUT,
 };
 use crate::control::{LqrDesign, Weights};
 use crate::linalg::LinalgError;
@@ -240,9 +241,7 @@ impl Response {
         let (rms, weighted, force_peak) = match self {
             Response::Stationary(s) => {
                 let (ms, mw) = s.moments(cl, weights_squared)?;
-                let rms = Rms::from_mean_squares(&ms);
-                let weighted: [f64; 3] = std::array::from_fn(|i| mw[WEIGHTED[i].0].max(0.0).sqrt());
-                (rms, weighted, rms.u.map(|f| 3.0 * f))
+                stationary_values(&ms, &mw)
             }
             Response::Time(t) => {
                 let filters = WEIGHTED.map(|(_, kind)| kind.filter(t.road.dt));
@@ -267,6 +266,18 @@ impl Response {
                 (rms, running.each_ref().map(|r| r.rms()), peak)
             }
         };
+        self.complete(plant, cl, sheet, (rms, weighted, force_peak))
+    }
+
+    /// The measures from the values of the response pass, with the force rate and power of a
+    /// second pass when `sheet`.
+    fn complete(
+        &self,
+        plant: &Plant,
+        cl: &ClosedLoop,
+        sheet: bool,
+        (rms, weighted, force_peak): (Rms, [f64; 3], [f64; N_U]),
+    ) -> Result<Measures, LinalgError> {
         let (force_rate_rms, power_pos) = if sheet {
             let a = match self {
                 Response::Stationary(s) => crate::actuator::stationary(s, plant, cl)?,
@@ -288,6 +299,16 @@ impl Response {
         }
         Ok(m)
     }
+}
+
+/// RMS, weighted RMS and 3σ peaks from the stationary plain and weighted mean squares.
+fn stationary_values(
+    ms: &[f64; crate::closed_loop::N_OUT_CL],
+    mw: &[f64; crate::closed_loop::N_OUT_CL],
+) -> (Rms, [f64; 3], [f64; N_U]) {
+    let rms = Rms::from_mean_squares(ms);
+    let weighted: [f64; 3] = std::array::from_fn(|i| mw[WEIGHTED[i].0].max(0.0).sqrt());
+    (rms, weighted, rms.u.map(|f| 3.0 * f))
 }
 
 /// What one response pass measures of a closed loop: the fitness's inputs.
@@ -317,16 +338,27 @@ impl Measures {
     }
 }
 
-/// Fitness evaluator for one (config, evaluator kind, scenario).
+/// One operating condition inside an evaluator: its plant, its road, its passive references.
 #[derive(Debug, Clone)]
-pub struct Evaluator {
+pub struct ConditionEval {
+    pub condition: Condition,
+    /// The plant with this condition's payload (K comes from the design plant).
     pub plant: Plant,
-    pub design: LqrDesign,
     pub response: Response,
-    /// Passive RMS: the reference of every ratio.
+    /// Passive RMS at this condition: the reference of every ratio.
     pub passive: Rms,
     /// Passive ISO 2631-1 values: the reference of the comfort ratios.
     pub passive_comfort: [f64; N_COMFORT],
+}
+
+/// Fitness evaluator for one (config, evaluator kind, scenario).
+#[derive(Debug, Clone)]
+pub struct Evaluator {
+    /// The design plant (payload `fitness.design_payload`): K is the LQR of this plant.
+    pub plant: Plant,
+    pub design: LqrDesign,
+    /// The operating conditions, the first one the nominal (SPEC §9).
+    pub conditions: Vec<ConditionEval>,
     pub fitness: Fitness,
     /// The actuator limits of the fitness.
     pub actuator: Actuator,
@@ -338,28 +370,66 @@ impl Evaluator {
         Self::new(cfg, cfg.evaluator.kind, cfg.evaluator.scenario)
     }
 
+    /// Builds the design plant and, once per run, every condition's plant, road and passive
+    /// references: nothing of that depends on the candidate. Conditions with the same payload
+    /// share one plant.
     pub fn new(
         cfg: &Config,
         kind: EvaluatorKind,
         scenario: ScenarioKind,
     ) -> Result<Self, EvalError> {
-        let plant = Plant::from_config(cfg)?;
+        let design_payload = cfg.fitness.design_payload;
+        let plant = Plant::from_config(&cfg.with_payload(design_payload))?;
         let design = LqrDesign::new(&plant);
-        let response = Response::new(cfg, kind, scenario)?;
-        let passive = response.measure(
-            &plant,
-            &ClosedLoop::new(&plant, &plant.passive_gain()),
-            false,
-        )?;
+        let mut plants: Vec<(f64, Plant)> = vec![(design_payload, plant.clone())];
+        let mut conditions = Vec::new();
+        for c in cfg.conditions() {
+            let cfg_c = cfg.for_condition(&c);
+            let p = match plants.iter().find(|(m, _)| *m == c.payload) {
+                Some((_, p)) => p.clone(),
+                None => {
+                    let p = Plant::from_config(&cfg_c)?;
+                    plants.push((c.payload, p.clone()));
+                    p
+                }
+            };
+            let response = Response::new(&cfg_c, kind, scenario)?;
+            let passive = response.measure(&p, &ClosedLoop::new(&p, &p.passive_gain()), false)?;
+            conditions.push(ConditionEval {
+                condition: c,
+                plant: p,
+                response,
+                passive: passive.rms,
+                passive_comfort: passive.comfort,
+            });
+        }
         Ok(Evaluator {
             plant,
             design,
-            response,
-            passive: passive.rms,
-            passive_comfort: passive.comfort,
+            conditions,
             fitness: cfg.fitness.clone(),
             actuator: cfg.actuator.clone(),
         })
+    }
+
+    /// The first condition (the only one without `[[conditions]]`).
+    pub fn nominal(&self) -> &ConditionEval {
+        &self.conditions[0]
+    }
+
+    /// The evaluator of condition `i` alone, with the same design plant: what a per-condition
+    /// table compares.
+    pub fn for_condition(&self, i: usize) -> Evaluator {
+        Evaluator {
+            conditions: vec![self.conditions[i].clone()],
+            ..self.clone()
+        }
+    }
+
+    /// Whether the evaluation is the paper's single one: one condition on the design plant.
+    fn single(&self) -> bool {
+        self.conditions.len() == 1
+            && self.conditions[0].condition.payload == self.fitness.design_payload
     }
 
     /// The checked LQR solution of a weight set.
@@ -367,9 +437,10 @@ impl Evaluator {
         self.design.solve(w)
     }
 
-    /// RMS of the closed loop under gain K.
+    /// RMS of the closed loop under gain K (at the nominal condition).
     pub fn rms_for_gain(&self, k: &Mat<f64>) -> Result<Rms, LinalgError> {
-        self.response.rms(&ClosedLoop::new(&self.plant, k))
+        let c = self.nominal();
+        c.response.rms(&ClosedLoop::new(&c.plant, k))
     }
 
     /// ISO 2631-1 comfort of the closed loop under gain `k`: stationary, the weighted
@@ -380,21 +451,24 @@ impl Evaluator {
         Ok(Comfort { values: m.comfort })
     }
 
-    /// What the response measures of the closed loop under `k`.
+    /// What the response measures of the closed loop under `k` (at the nominal condition).
     pub fn measure_gain(&self, k: &Mat<f64>, sheet: bool) -> Result<Measures, LinalgError> {
-        self.response
-            .measure(&self.plant, &ClosedLoop::new(&self.plant, k), sheet)
+        let c = self.nominal();
+        c.response
+            .measure(&c.plant, &ClosedLoop::new(&c.plant, k), sheet)
     }
 
-    /// The actuator sheet (force, peak, rate, power per corner) of the closed loop under `k`.
+    /// The actuator sheet (force, peak, rate, power per corner) of the closed loop under `k`
+    /// (at the nominal condition).
     pub fn actuators_for_gain(
         &self,
         k: &Mat<f64>,
     ) -> Result<crate::actuator::ActuatorSheet, LinalgError> {
-        let cl = ClosedLoop::new(&self.plant, k);
-        match &self.response {
-            Response::Stationary(s) => crate::actuator::stationary(s, &self.plant, &cl),
-            Response::Time(t) => crate::actuator::time_domain(t, &self.plant, &cl),
+        let c = self.nominal();
+        let cl = ClosedLoop::new(&c.plant, k);
+        match &c.response {
+            Response::Stationary(s) => crate::actuator::stationary(s, &c.plant, &cl),
+            Response::Time(t) => crate::actuator::time_domain(t, &c.plant, &cl),
         }
     }
 
@@ -406,22 +480,132 @@ impl Evaluator {
         // The stationary response computes the closed loop's Schur form and refuses an unstable
         // one, so the Riccati solver's own eigenvalue check would be the same work twice.
         let opt = CareOptions {
-            check_poles: !matches!(self.response, Response::Stationary(_)),
+            check_poles: !matches!(self.nominal().response, Response::Stationary(_))
+                || !self.single(),
             ..CareOptions::default()
         };
         let sol = match self.design.solve_with(w, opt) {
             Ok(s) => s,
             Err(_) => return Outcome::failed(Status::CareFailed),
         };
-        let cl = ClosedLoop::new(&self.plant, &sol.k);
-        match self
-            .response
-            .measure(&self.plant, &cl, self.actuator.needs_sheet())
-        {
-            Ok(m) => self.score(&m),
-            // A non-stabilising K is the Riccati solve's failure, whoever detected it.
-            Err(LinalgError::Unstable(_)) => Outcome::failed(Status::CareFailed),
-            Err(_) => Outcome::failed(Status::ResponseFailed),
+        self.score_gain(&sol.k).0
+    }
+
+    /// The outcome of gain `k` (aggregated over the conditions) and, with several conditions,
+    /// each condition's own outcome. A loop unstable in any condition is a failed evaluation,
+    /// as a non-stabilising K is the Riccati solve's failure.
+    pub fn score_gain(&self, k: &Mat<f64>) -> (Outcome, Vec<Outcome>) {
+        let sheet = self.actuator.needs_sheet();
+        let mut shared = if self.single() {
+            Vec::new()
+        } else {
+            self.shared_measures(k, sheet)
+        };
+        shared.resize_with(self.conditions.len(), || None);
+        let mut each = Vec::with_capacity(self.conditions.len());
+        for (c, pre) in self.conditions.iter().zip(shared) {
+            let cl = ClosedLoop::new(&c.plant, k);
+            let m = match pre {
+                Some(m) => m,
+                None => c.response.measure(&c.plant, &cl, sheet),
+            };
+            match m {
+                Ok(m) => each.push(self.score_in(c, &m)),
+                Err(LinalgError::Unstable(_)) => {
+                    return (Outcome::failed(Status::CareFailed), Vec::new())
+                }
+                Err(_) => return (Outcome::failed(Status::ResponseFailed), Vec::new()),
+            }
+        }
+        if self.single() {
+            return (each[0], each);
+        }
+        (self.aggregate(&each), each)
+    }
+
+    /// The stationary measures of the conditions that share a plant with another, from one
+    /// Schur form and one set of wheel responses per plant (`stationary::moments_on_roads`);
+    /// `None` for the others.
+    fn shared_measures(
+        &self,
+        k: &Mat<f64>,
+        sheet: bool,
+    ) -> Vec<Option<Result<Measures, LinalgError>>> {
+        let mut out: Vec<Option<Result<Measures, LinalgError>>> =
+            (0..self.conditions.len()).map(|_| None).collect();
+        let mut groups: Vec<(f64, Vec<usize>)> = Vec::new();
+        for (i, c) in self.conditions.iter().enumerate() {
+            if !matches!(c.response, Response::Stationary(_)) {
+                continue;
+            }
+            match groups.iter_mut().find(|(p, _)| *p == c.condition.payload) {
+                Some((_, v)) => v.push(i),
+                None => groups.push((c.condition.payload, vec![i])),
+            }
+        }
+        for (_, idx) in groups.into_iter().filter(|(_, v)| v.len() > 1) {
+            let c0 = &self.conditions[idx[0]];
+            let cl = ClosedLoop::new(&c0.plant, k);
+            let roads: Vec<&crate::stationary::Stationary> = idx
+                .iter()
+                .map(|&i| match &self.conditions[i].response {
+                    Response::Stationary(s) => s,
+                    Response::Time(_) => unreachable!("grouped stationary conditions only"),
+                })
+                .collect();
+            match crate::stationary::moments_on_roads(&roads, &cl, weights_squared) {
+                Ok(v) => {
+                    for (&i, (ms, mw)) in idx.iter().zip(v) {
+                        let c = &self.conditions[i];
+                        out[i] = Some(c.response.complete(
+                            &c.plant,
+                            &cl,
+                            sheet,
+                            stationary_values(&ms, &mw),
+                        ));
+                    }
+                }
+                Err(e) => {
+                    for &i in &idx {
+                        out[i] = Some(Err(e.clone()));
+                    }
+                }
+            }
+        }
+        out
+    }
+
+    /// The outcome over the conditions (SPEC §9.2): H the weighted mean (or the max) of the
+    /// conditions' H_c, each ratio the same aggregate of its per-condition ratios, the violation
+    /// the sum of theirs (every cap and limit holds in every condition). The RMS values, peaks,
+    /// rates and powers are those of the nominal condition.
+    pub fn aggregate(&self, each: &[Outcome]) -> Outcome {
+        let weights: Vec<f64> = self.conditions.iter().map(|c| c.condition.weight).collect();
+        let total: f64 = weights.iter().sum();
+        let agg = |v: &dyn Fn(&Outcome) -> f64| -> f64 {
+            match self.fitness.aggregate {
+                Aggregate::Mean => {
+                    each.iter()
+                        .zip(&weights)
+                        .map(|(o, w)| w * v(o))
+                        .sum::<f64>()
+                        / total
+                }
+                Aggregate::Max => each.iter().map(v).fold(f64::NEG_INFINITY, f64::max),
+            }
+        };
+        let first = each[0];
+        let violation: f64 = each.iter().map(|o| o.violation).sum();
+        let h = agg(&|o| o.h);
+        let (feasible, fitness) = self.penalised(h, violation);
+        Outcome {
+            ratios: std::array::from_fn(|j| agg(&|o| o.ratios[j])),
+            comfort_ratios: std::array::from_fn(|j| agg(&|o| o.comfort_ratios[j])),
+            h,
+            violation,
+            feasible,
+            fitness,
+            ..first
         }
     }
 
@@ -462,6 +646,23 @@ impl Evaluator {
         } else if !sheet.clone().all(|v| v.is_nan()) {
             return Err("a force rate or power that this evaluation does not compute".into());
         }
+        if !self.single() {
+            // Several conditions: the per-condition values stay with the worker, so only what
+            // follows from the aggregate is checked here; the coordinator's re-evaluations
+            // (every would-be best among them) check the rest.
+            if !(o.h.is_finite() && o.violation.is_finite() && o.violation >= 0.0) {
+                return Err(format!("H {} or violation {} not finite", o.h, o.violation));
+            }
+            let (feasible, fitness) = self.penalised(o.h, o.violation);
+            if feasible != o.feasible || fitness.to_bits() != o.fitness.to_bits() {
+                return Err(format!(
+                    "feasibility or fitness do not follow from its H and violation (fitness {} \
+                     where they give {fitness})",
+                    o.fitness
+                ));
+            }
+            return Ok(());
+        }
         let want = self.score(&Measures::of(o));
         if o.bits() != want.bits() {
             return Err(format!(
@@ -473,32 +674,22 @@ impl Evaluator {
         Ok(())
     }
 
-    /// Ratios, H, constraints and the penalised fitness of what a response measured. Terms
-    /// that are off (a comfort index of weight 0 or without a cap, a limit of 0) are not added
-    /// at all, so the paper's fitness is bit for bit the same with or without them.
+    /// The single-condition score of what a response measured at the nominal condition.
     pub fn score(&self, m: &Measures) -> Outcome {
+        self.score_in(self.nominal(), m)
+    }
+
+    /// Feasibility and the penalised fitness of an aggregate H and violation.
+    fn penalised(&self, h: f64, violation: f64) -> (bool, f64) {
         let f = &self.fitness;
-        let rms = &m.rms;
-        let ratios: [f64; N_OUT] = std::array::from_fn(|j| rms.y[j] / self.passive.y[j]);
-        let comfort_ratios: [f64; N_COMFORT] =
-            std::array::from_fn(|j| m.comfort[j] / self.passive_comfort[j]);
-        let mut h: f64 = (0..N_OUT).map(|j| f.w[j] * ratios[j]).sum();
-        let mut violation: f64 = (0..N_OUT)
-            .map(|j| (ratios[j] / f.c[j] - 1.0).max(0.0))
-            .sum();
+        let feasible = violation == 0.0;
         // Any feasible H is at most Σ w_j c_j; infeasible candidates rank above that.
         let mut h_cap: f64 = (0..N_OUT).map(|j| f.w[j] * f.c[j]).sum();
         for j in 0..N_COMFORT {
             if f.w_comfort[j] != 0.0 {
-                h += f.w_comfort[j] * comfort_ratios[j];
                 h_cap += f.w_comfort[j] * f.c_comfort[j];
             }
-            if f.c_comfort[j].is_finite() {
-                violation += (comfort_ratios[j] / f.c_comfort[j] - 1.0).max(0.0);
-            }
         }
-        violation += self.limit_violation(m);
-        let feasible = violation == 0.0;
         let fitness = if feasible {
             h
         } else {
@@ -507,7 +698,33 @@ impl Evaluator {
                 Penalty::Deb => h_cap + 1.0 + violation,
             }
         };
-        let fitness = fitness.min(FAILED_FITNESS * 0.5);
+        (feasible, fitness.min(FAILED_FITNESS * 0.5))
+    }
+
+    /// Ratios, H, constraints and the penalised fitness of what a response measured at
+    /// condition `c`. Terms that are off (a comfort index of weight 0 or without a cap, a limit
+    /// of 0) are not added at all, so the paper's fitness is bit for bit the same with or
+    /// without them.
+    pub fn score_in(&self, c: &ConditionEval, m: &Measures) -> Outcome {
+        let f = &self.fitness;
+        let rms = &m.rms;
+        let ratios: [f64; N_OUT] = std::array::from_fn(|j| rms.y[j] / c.passive.y[j]);
+        let comfort_ratios: [f64; N_COMFORT] =
+            std::array::from_fn(|j| m.comfort[j] / c.passive_comfort[j]);
+        let mut h: f64 = (0..N_OUT).map(|j| f.w[j] * ratios[j]).sum();
+        let mut violation: f64 = (0..N_OUT)
+            .map(|j| (ratios[j] / f.c[j] - 1.0).max(0.0))
+            .sum();
+        for j in 0..N_COMFORT {
+            if f.w_comfort[j] != 0.0 {
+                h += f.w_comfort[j] * comfort_ratios[j];
+            }
+            if f.c_comfort[j].is_finite() {
+                violation += (comfort_ratios[j] / f.c_comfort[j] - 1.0).max(0.0);
+            }
+        }
+        violation += self.limit_violation(m);
+        let (feasible, fitness) = self.penalised(h, violation);
         Outcome {
             status: Status::Ok,
             rms: rms.y,

@@ -268,6 +268,154 @@ impl Stationary {
     }
 }
 
+/// The plain and the weighted mean squares of every output.
+pub type Moments = ([f64; N_OUT_CL], [f64; N_OUT_CL]);
+
+/// The plain and weighted mean squares of one closed loop on several roads (the conditions of
+/// one plant: other speeds and roughness, the same evaluator settings), sharing what does not
+/// depend on the road: the Schur form, the panels, and at every node the four wheels' frequency
+/// responses, from which each road's PSD is a few products (its delay, coherence and G_q). The
+/// values agree with [`Stationary::moments`] of each road to rounding (not bit for bit: the
+/// single-road path folds the delay into the right-hand side).
+pub fn moments_on_roads(
+    roads: &[&Stationary],
+    cl: &ClosedLoop,
+    weight: impl Fn(f64) -> [f64; N_OUT_CL],
+) -> Result<Vec<Moments>, LinalgError> {
+    let (sch, poles) = stable_schur(cl)?;
+    let first = roads[0];
+    let bp = first.breakpoints(&poles);
+    let resp = Response::new(cl, &sch, 0.0);
+    let n = cl.n_x();
+    let mut x = Vec::with_capacity(n);
+    // The wheel responses at f: (front: H1, H2 in lanes; rear: H3, H4), feedthrough included.
+    let mut wheels = |f: f64| {
+        let w = 2.0 * PI * f;
+        x.clear();
+        x.extend((0..n).map(|r| [resp.zb[0][r], 0.0, resp.zb[1][r], 0.0]));
+        let mut yf = resp.respond(w, &mut x);
+        x.clear();
+        x.extend((0..n).map(|r| [resp.zb[2][r], 0.0, resp.zb[3][r], 0.0]));
+        let mut yr = resp.respond(w, &mut x);
+        for j in 0..N_OUT_CL {
+            let d = &resp.d[j];
+            yf[j][0] += d[0];
+            yf[j][2] += d[1];
+            yr[j][0] += d[2];
+            yr[j][2] += d[3];
+        }
+        (yf, yr)
+    };
+    // One road's PSD at f from the wheel responses, with its delay folded in.
+    let psd = |st: &Stationary, f: f64, yf: &[[f64; 4]; N_OUT_CL], yr: &[[f64; 4]; N_OUT_CL]| {
+        let spec = &st.spectrum;
+        let (sin, dc) = m::sin_cos(2.0 * PI * f * spec.delay());
+        let ds = -sin;
+        let g = spec.g_q(f);
+        let coh = spec.coherence(f / spec.v);
+        let out: [f64; N_OUT_CL] = std::array::from_fn(|j| {
+            let ([f1r, f1i, f2r, f2i], [r3r, r3i, r4r, r4i]) = (yf[j], yr[j]);
+            // H_L = H1 + e^{−jωτ} H3, H_R = H2 + e^{−jωτ} H4.
+            let (lr, li) = (f1r + dc * r3r - ds * r3i, f1i + dc * r3i + ds * r3r);
+            let (rr, ri) = (f2r + dc * r4r - ds * r4i, f2i + dc * r4i + ds * r4r);
+            g * (lr * lr + li * li + rr * rr + ri * ri + 2.0 * coh * (lr * rr + li * ri))
+        });
+        out
+    };
+    let mut acc: Vec<Moments> = vec![([0.0; N_OUT_CL], [0.0; N_OUT_CL]); roads.len()];
+    // Head: the flat rectangle below the grid's start.
+    let start = bp[0];
+    let (yf, yr) = wheels(start);
+    let wt = weight(start);
+    for (st, (ms, mw)) in roads.iter().zip(acc.iter_mut()) {
+        let head = psd(st, start, &yf, &yr);
+        for j in 0..N_OUT_CL {
+            ms[j] += head[j] * start;
+            mw[j] += head[j] * wt[j] * start;
+        }
+    }
+    let kappas: Vec<f64> = roads
+        .iter()
+        .map(|st| 2.0 * PI * st.spectrum.delay())
+        .collect();
+    for w in bp.windows(2) {
+        let (a, b) = (w[0], w[1]);
+        let (c, h) = (0.5 * (a + b), 0.5 * (b - a));
+        let filon: Vec<bool> = roads
+            .iter()
+            .zip(&kappas)
+            .map(|(st, k)| k * h > st.filon_above)
+            .collect();
+        if filon.iter().any(|f| !f) {
+            // Gauss–Legendre in ln f for the roads whose delay is slow against this panel.
+            let (ua, ub) = (m::ln(a), m::ln(b));
+            let (mid, half) = (0.5 * (ua + ub), 0.5 * (ub - ua));
+            for (xg, wg) in GAUSS_X.iter().zip(GAUSS_W.iter()) {
+                let f = m::exp(mid + half * xg);
+                let wq = wg * half * f;
+                let (yf, yr) = wheels(f);
+                let wt = weight(f);
+                for (i, st) in roads.iter().enumerate() {
+                    if filon[i] {
+                        continue;
+                    }
+                    let p = psd(st, f, &yf, &yr);
+                    let (ms, mw) = &mut acc[i];
+                    for j in 0..N_OUT_CL {
+                        ms[j] += wq * p[j];
+                        mw[j] += wq * (p[j] * wt[j]);
+                    }
+                }
+            }
+        }
+        if filon.iter().any(|f| *f) {
+            // Filon's rule against e^{jκf} for the others: the smooth part and the cross part
+            // of each road from the same wheel responses.
+            let nodes: Vec<(f64, _)> = (0..GAUSS_ORDER)
+                .map(|k| {
+                    let f = c + h * GAUSS_X[k];
+                    (f, wheels(f))
+                })
+                .collect();
+            for (i, st) in roads.iter().enumerate() {
+                if !filon[i] {
+                    continue;
+                }
+                let kappa = kappas[i];
+                let fw = filon_weights(kappa * h);
+                let (sin, cos) = m::sin_cos(kappa * c);
+                let (ms, mw) = &mut acc[i];
+                for (k, (f, (yf, yr))) in nodes.iter().enumerate() {
+                    let (wr0, wi0) = fw[k];
+                    let (wr, wi) = (h * (wr0 * cos - wi0 * sin), h * (wr0 * sin + wi0 * cos));
+                    let wq = h * GAUSS_W[k];
+                    let (smooth, cross) = split_from_wheels(&st.spectrum, *f, yf, yr);
+                    let wt = weight(*f);
+                    for j in 0..N_OUT_CL {
+                        let (cr, ci) = cross[j];
+                        ms[j] += wq * smooth[j] + 2.0 * (wr * cr - wi * ci);
+                        let (cr, ci) = (cr * wt[j], ci * wt[j]);
+                        mw[j] += wq * (smooth[j] * wt[j]) + 2.0 * (wr * cr - wi * ci);
+                    }
+                }
+            }
+        }
+    }
+    for (st, (ms, mw)) in roads.iter().zip(acc.iter_mut()) {
+        let tail = st.spectrum.tail_variance(st.f_max);
+        let wt = weight(st.f_max);
+        for j in 0..N_OUT_CL {
+            let d2: f64 = (0..4).map(|i| cl.d[(j, i)] * cl.d[(j, i)]).sum();
+            ms[j] += d2 * tail;
+            mw[j] += d2 * tail * wt[j];
+        }
+        if !ms.iter().chain(mw.iter()).all(|v| v.is_finite()) {
+            return Err(LinalgError::NotFinite);
+        }
+    }
+    Ok(acc)
+}
+
 /// The real Schur form of A_cl and its eigenvalues; an unstable loop has no stationary response.
 fn stable_schur(cl: &ClosedLoop) -> Result<(RealSchur, Vec<(f64, f64)>), LinalgError> {
     let sch = real_schur(&to_colmajor(cl.a.as_ref()), cl.n_x())?;
@@ -460,38 +608,57 @@ impl Response {
         let yf = self.respond(w, x);
         x.clear();
         x.extend((0..n).map(|r| [self.zb[2][r], 0.0, self.zb[3][r], 0.0]));
-        let yr = self.respond(w, x);
-        let g = spec.g_q(f);
-        let coh = spec.coherence(f / spec.v);
-        let mut smooth = [0.0; N_OUT_CL];
-        let mut cross = [(0.0, 0.0); N_OUT_CL];
+        let mut yr = self.respond(w, x);
+        let mut yf = yf;
         for j in 0..N_OUT_CL {
             let d = &self.d[j];
-            let (h1r, h1i, h2r, h2i) = (yf[j][0] + d[0], yf[j][1], yf[j][2] + d[1], yf[j][3]);
-            let (h3r, h3i, h4r, h4i) = (yr[j][0] + d[2], yr[j][1], yr[j][2] + d[3], yr[j][3]);
-            // a b* = (ar br + ai bi) + j (ai br − ar bi).
-            let dot = |ar: f64, ai: f64, br: f64, bi: f64| (ar * br + ai * bi, ai * br - ar * bi);
-            let s = h1r * h1r
-                + h1i * h1i
-                + h2r * h2r
-                + h2i * h2i
-                + h3r * h3r
-                + h3i * h3i
-                + h4r * h4r
-                + h4i * h4i
-                + 2.0 * coh * (dot(h1r, h1i, h2r, h2i).0 + dot(h3r, h3i, h4r, h4i).0);
-            let c13 = dot(h1r, h1i, h3r, h3i);
-            let c24 = dot(h2r, h2i, h4r, h4i);
-            let c14 = dot(h1r, h1i, h4r, h4i);
-            let c23 = dot(h2r, h2i, h3r, h3i);
-            smooth[j] = g * s;
-            cross[j] = (
-                g * (c13.0 + c24.0 + coh * (c14.0 + c23.0)),
-                g * (c13.1 + c24.1 + coh * (c14.1 + c23.1)),
-            );
+            yf[j][0] += d[0];
+            yf[j][2] += d[1];
+            yr[j][0] += d[2];
+            yr[j][2] += d[3];
         }
-        (smooth, cross)
+        split_from_wheels(spec, f, &yf, &yr)
     }
+}
+
+/// The PSD at f split as g·S + 2 Re(e^{jωτ} g·C): S and C from the four wheels' responses
+/// H_1..H_4 (feedthrough included; front pair in `yf`, rear pair in `yr`), S = Σ|H_i|² +
+/// 2γ Re(H_1 H_2* + H_3 H_4*), C = H_1 H_3* + H_2 H_4* + γ (H_1 H_4* + H_2 H_3*).
+fn split_from_wheels(
+    spec: &RoadSpectrum,
+    f: f64,
+    yf: &[[f64; 4]; N_OUT_CL],
+    yr: &[[f64; 4]; N_OUT_CL],
+) -> ([f64; N_OUT_CL], [(f64, f64); N_OUT_CL]) {
+    let g = spec.g_q(f);
+    let coh = spec.coherence(f / spec.v);
+    let mut smooth = [0.0; N_OUT_CL];
+    let mut cross = [(0.0, 0.0); N_OUT_CL];
+    for j in 0..N_OUT_CL {
+        let (h1r, h1i, h2r, h2i) = (yf[j][0], yf[j][1], yf[j][2], yf[j][3]);
+        let (h3r, h3i, h4r, h4i) = (yr[j][0], yr[j][1], yr[j][2], yr[j][3]);
+        // a b* = (ar br + ai bi) + j (ai br − ar bi).
+        let dot = |ar: f64, ai: f64, br: f64, bi: f64| (ar * br + ai * bi, ai * br - ar * bi);
+        let s = h1r * h1r
+            + h1i * h1i
+            + h2r * h2r
+            + h2i * h2i
+            + h3r * h3r
+            + h3i * h3i
+            + h4r * h4r
+            + h4i * h4i
+            + 2.0 * coh * (dot(h1r, h1i, h2r, h2i).0 + dot(h3r, h3i, h4r, h4i).0);
+        let c13 = dot(h1r, h1i, h3r, h3i);
+        let c24 = dot(h2r, h2i, h4r, h4i);
+        let c14 = dot(h1r, h1i, h4r, h4i);
+        let c23 = dot(h2r, h2i, h3r, h3i);
+        smooth[j] = g * s;
+        cross[j] = (
+            g * (c13.0 + c24.0 + coh * (c14.0 + c23.0)),
+            g * (c13.1 + c24.1 + coh * (c14.1 + c23.1)),
+        );
+    }
+    (smooth, cross)
 }
 
 /// ∫_{−1}^{1} ℓ_k(x) e^{jθx} dx for the Lagrange basis ℓ_k of the Gauss–Legendre nodes, θ > 1:
@@ -572,7 +739,7 @@ mod tests {
     fn defaults() -> (Config, Evaluator, super::Stationary) {
         let cfg = Config::default();
         let ev = Evaluator::new(&cfg, EvaluatorKind::Stationary, ScenarioKind::Random).unwrap();
-        let crate::evaluator::Response::Stationary(base) = &ev.response else {
+        let crate::evaluator::Response::Stationary(base) = &ev.nominal().response else {
             unreachable!()
         };
         let base = base.clone();

@@ -337,12 +337,12 @@ fn saturation_clips_the_applied_force() {
 fn one_pass_measures_equal_separate_ones() {
     let cfg = Config::default();
     let ev = Evaluator::from_config(&cfg).unwrap();
-    let w = bryson_weights(&ev.passive.y, cfg.control.u_ref);
+    let w = bryson_weights(&ev.nominal().passive.y, cfg.control.u_ref);
     let k = ev.lqr(&w).unwrap().k;
     let m = ev.measure_gain(&k, false).unwrap();
     assert_eq!(m.rms, ev.rms_for_gain(&k).unwrap());
     let cl = hmas_model::closed_loop::ClosedLoop::new(&ev.plant, &k);
-    let hmas_model::evaluator::Response::Stationary(st) = &ev.response else {
+    let hmas_model::evaluator::Response::Stationary(st) = &ev.nominal().response else {
         unreachable!()
     };
     let ms = st

@@ -78,7 +78,7 @@ fn stationary_rms_matches_the_independent_integration() {
             "lqr_bryson" => {
                 // Our Bryson weights come from our passive RMS; they agree with the reference's
                 // to the accuracy of the two integrations (weights ∝ 1/RMS²).
-                let w = bryson_weights(&ev.passive.y, cfg.control.u_ref);
+                let w = bryson_weights(&ev.nominal().passive.y, cfg.control.u_ref);
                 let wr = &case["weights"];
                 let w_ref: Weights = std::array::from_fn(|i| {
                     if i < 11 {
@@ -214,7 +214,7 @@ fn long_run() -> (Evaluator, Evaluator, Mat<f64>) {
     cfg.scenario.random.seed = 11;
     let st = Evaluator::new(&cfg, EvaluatorKind::Stationary, ScenarioKind::Random).unwrap();
     let td = Evaluator::new(&cfg, EvaluatorKind::Time, ScenarioKind::Random).unwrap();
-    let w = bryson_weights(&st.passive.y, cfg.control.u_ref);
+    let w = bryson_weights(&st.nominal().passive.y, cfg.control.u_ref);
     let k = st.lqr(&w).unwrap().k;
     (st, td, k)
 }
@@ -266,7 +266,7 @@ fn actuator_metrics_agree_with_independent_computations() {
     let b = td.actuators_for_gain(&k).unwrap();
     let rms = st.rms_for_gain(&k).unwrap();
     // (2πf)² S_F(f) on a fine log grid, plus the feedthrough's closed-form tail.
-    let hmas_model::evaluator::Response::Stationary(s) = &st.response else {
+    let hmas_model::evaluator::Response::Stationary(s) = &st.nominal().response else {
         unreachable!()
     };
     let cl = hmas_model::closed_loop::ClosedLoop::new(&st.plant, &k);

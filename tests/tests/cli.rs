@@ -652,3 +652,94 @@ fn compare_shows_saturation_with_and_without_the_limit() {
     ]);
     assert!(stdout(&o).contains("zs_acc linear"), "{}", stdout(&o));
 }
+
+/// With `[[conditions]]`, `compare --json` gives each controller's H over the conditions, its
+/// feasibility, and one entry per condition; the controller-level H is their weighted mean.
+#[test]
+fn compare_json_over_operating_conditions() {
+    let dir = temp_dir("conditions");
+    let cfg = dir.join("c.toml");
+    std::fs::write(
+        &cfg,
+        "[[conditions]]\nv_kmh = 30.0\nclass = \"C\"\n[[conditions]]\nv_kmh = 120.0\nclass = \"D\"\n\
+         payload = 350.0\nweight = 3.0\n",
+    )
+    .unwrap();
+    let o = hmas(&[
+        "compare",
+        "--config",
+        cfg.to_str().unwrap(),
+        "--scenario",
+        "random",
+        "--json",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: Value = serde_json::from_str(&stdout(&o)).unwrap();
+    for (name, c) in v["controllers"].as_object().unwrap() {
+        let conds = c["conditions"].as_array().unwrap();
+        assert_eq!(conds.len(), 2, "{name}");
+        assert_eq!(conds[1]["v_kmh"], 120.0);
+        assert_eq!(conds[1]["payload"], 350.0);
+        assert_eq!(conds[1]["g_d_n0"], 1024e-6);
+        for k in ["rms", "ratios", "force_rms", "h"] {
+            assert!(!conds[0][k].is_null(), "{name} {k}");
+        }
+        let h: Vec<f64> = conds.iter().map(|c| c["h"].as_f64().unwrap()).collect();
+        let mean = (h[0] + 3.0 * h[1]) / 4.0;
+        assert!(
+            (c["h"].as_f64().unwrap() - mean).abs() < 1e-12 * mean,
+            "{name}"
+        );
+        if name == "passive" {
+            assert!(h.iter().all(|x| (x - 11.0).abs() < 1e-12), "{h:?}");
+            assert_eq!(c["feasible"], true);
+        }
+        assert!(c["ratios"]["comfort_av"].is_number(), "{name}");
+    }
+    // The text report: one table per condition and the summary of H.
+    let o = hmas(&[
+        "compare",
+        "--config",
+        cfg.to_str().unwrap(),
+        "--scenario",
+        "random",
+    ]);
+    let t = stdout(&o);
+    assert!(
+        t.contains("condition 1: 30 km/h") && t.contains("condition 2: 120 km/h"),
+        "{t}"
+    );
+    assert!(
+        t.contains("H in each condition") && t.contains("aggregate H"),
+        "{t}"
+    );
+    // hmas evaluate takes the same config: its H is the controller-level H of the weights.
+    let w = dir.join("w.jsonl");
+    std::fs::write(
+        &w,
+        "{\"q\": [1e4, 1e10, 1e10, 1e10, 1e10, 1, 1, 1, 1, 1e3, 1e3], \"r\": [1, 1, 1, 1]}\n",
+    )
+    .unwrap();
+    let o = hmas(&[
+        "evaluate",
+        "--config",
+        cfg.to_str().unwrap(),
+        "--input",
+        w.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let e: Value = serde_json::from_str(stdout(&o).lines().next().unwrap()).unwrap();
+    let o = hmas(&[
+        "compare",
+        "--config",
+        cfg.to_str().unwrap(),
+        "--scenario",
+        "random",
+        "--json",
+        "--weights",
+        w.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: Value = serde_json::from_str(&stdout(&o)).unwrap();
+    assert_eq!(e["h"], v["controllers"]["lqr_weights"]["h"]);
+}

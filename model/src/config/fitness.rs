@@ -7,7 +7,7 @@
 //! values. A fitness that leaves the comfort indices at their defaults is written back as the
 //! two lists, so its text and its hash are those of the paper's configuration.
 
-use super::{ConfigError, N_OUT};
+use super::{Aggregate, ConfigError, N_OUT};
 use crate::comfort::COMFORT_NAMES;
 use crate::model::OUTPUT_NAMES;
 use serde::de::{MapAccess, SeqAccess, Visitor};
@@ -41,6 +41,10 @@ pub struct Fitness {
     pub penalty: Penalty,
     pub w_min: f64,
     pub w_max: f64,
+    /// How the conditions' H_c combine (SPEC §9.2).
+    pub aggregate: Aggregate,
+    /// kg on board of the plant the gain is designed on (SPEC §9.2).
+    pub design_payload: f64,
 }
 
 impl Fitness {
@@ -133,6 +137,10 @@ struct RawFitness {
     penalty: Penalty,
     w_min: f64,
     w_max: f64,
+    #[serde(default)]
+    aggregate: Aggregate,
+    #[serde(default)]
+    design_payload: f64,
 }
 
 /// Resolves one `w`/`c` to the 11 and the comfort values.
@@ -187,6 +195,8 @@ impl TryFrom<RawFitness> for Fitness {
             penalty: r.penalty,
             w_min: r.w_min,
             w_max: r.w_max,
+            aggregate: r.aggregate,
+            design_payload: r.design_payload,
         })
     }
 }
@@ -214,6 +224,8 @@ impl From<Fitness> for RawFitness {
             penalty: f.penalty,
             w_min: f.w_min,
             w_max: f.w_max,
+            aggregate: f.aggregate,
+            design_payload: f.design_payload,
         }
     }
 }

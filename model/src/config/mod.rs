@@ -8,10 +8,12 @@
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 
+mod conditions;
 mod fitness;
 mod plausible;
 mod validate;
 
+pub use conditions::{Aggregate, Condition, ConditionCfg, MAX_CONDITIONS};
 pub use fitness::{Actuator, Fitness, Penalty, N_COMFORT};
 
 pub use plausible::{Range, RANGES};
@@ -36,6 +38,10 @@ pub struct Config {
     pub fitness: Fitness,
     #[serde(default)]
     pub actuator: Actuator,
+    /// The operating conditions (SPEC §9.1); empty: the single condition of
+    /// `[scenario.random]` and `[road]`.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub conditions: Vec<ConditionCfg>,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -256,6 +262,7 @@ impl Config {
             &c.evaluator,
             &c.fitness,
             &c.actuator,
+            &c.conditions,
         ))
         .expect("serialisable");
         Sha256::digest(&json).into()

@@ -191,6 +191,8 @@ impl Config {
             )));
         }
 
+        self.validate_conditions()?;
+
         let a = &self.actuator;
         for (name, val, unit) in [
             ("actuator.f_rms_max", a.f_rms_max, "N, 0 = no limit"),
