@@ -8,7 +8,9 @@ use hmas_model::control::{ControllerKind, Weights};
 use hmas_model::evaluator::Evaluator;
 
 use crate::config::RunConfig;
-use crate::plot::{convergence_figures, exact_psds, figures_for, simulate, write_figure};
+use crate::plot::{
+    convergence_figures, exact_psds, figures_for, simulate, write_figure, Axes, Figure,
+};
 use std::path::{Path, PathBuf};
 
 /// Draws every figure into `out` and returns the PNG paths (SVGs sit beside them).
@@ -43,6 +45,15 @@ pub fn make_plots(
             ScenarioKind::Bump => None,
         };
         for fig in figures_for(&runs, sc, exact.as_deref()) {
+            files.push(
+                write_figure(out, &fig)
+                    .map_err(|e| anyhow!("drawing {}: {e}", fig.file_stem))?
+                    .1,
+            );
+        }
+    }
+    if ev.conditions.len() > 1 {
+        for fig in condition_figures(&ev, &controllers) {
             files.push(
                 write_figure(out, &fig)
                     .map_err(|e| anyhow!("drawing {}: {e}", fig.file_stem))?
@@ -103,4 +114,63 @@ pub fn run(
         println!("{}", f.display());
     }
     Ok(())
+}
+
+/// With several operating conditions: H_c and the z̈_s ratio over speed, one line per
+/// controller and payload (a gain that does not stabilise a condition leaves a gap).
+fn condition_figures(ev: &Evaluator, controllers: &[(String, faer::Mat<f64>)]) -> Vec<Figure> {
+    let mut payloads: Vec<f64> = ev.conditions.iter().map(|c| c.condition.payload).collect();
+    payloads.sort_by(f64::total_cmp);
+    payloads.dedup();
+    // Colour = controller; the first payload thick, the next one thin in the same colours.
+    // Passive is 11 everywhere and left out.
+    let shown: Vec<_> = controllers
+        .iter()
+        .filter(|(n, _)| n != ControllerKind::Passive.title())
+        .map(|(n, k)| (n, ev.score_gain(k).1))
+        .collect();
+    let mut h = Vec::new();
+    let mut zs = Vec::new();
+    for &m in &payloads {
+        for (name, each) in &shown {
+            let mut ph = Vec::new();
+            let mut pz = Vec::new();
+            for (c, o) in ev.conditions.iter().zip(each.iter()) {
+                if c.condition.payload == m {
+                    ph.push((c.condition.v_kmh, o.h));
+                    pz.push((c.condition.v_kmh, o.ratios[0]));
+                }
+            }
+            ph.sort_by(|a, b| a.0.total_cmp(&b.0));
+            pz.sort_by(|a, b| a.0.total_cmp(&b.0));
+            let label = format!("{name}, +{m} kg");
+            h.push((label.clone(), ph));
+            zs.push((label, pz));
+        }
+    }
+    let thin = (payloads.len() == 2).then_some(shown.len());
+    let fig = |stem: &str, title: &str, y: &str, series| Figure {
+        file_stem: stem.into(),
+        title: title.into(),
+        x_label: "speed (km/h)".into(),
+        y_label: y.into(),
+        axes: Axes::Linear,
+        band: None,
+        series,
+        thin_from: thin,
+    };
+    vec![
+        fig(
+            "conditions-h",
+            "H in each operating condition (passive = 11 in every one; thin: the loaded car)",
+            "H_c",
+            h,
+        ),
+        fig(
+            "conditions-zs-ratio",
+            "Body acceleration against passive in each condition (thin: the loaded car)",
+            "zs_acc ratio",
+            zs,
+        ),
+    ]
 }
