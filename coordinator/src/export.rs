@@ -170,12 +170,12 @@ pub fn npy(k: &Mat<f64>) -> Vec<u8> {
     npy_array("<f8", &[k.nrows(), k.ncols()], &f64_bytes(&data))
 }
 
-fn f64_bytes(v: &[f64]) -> Vec<u8> {
+pub(crate) fn f64_bytes(v: &[f64]) -> Vec<u8> {
     v.iter().flat_map(|x| x.to_le_bytes()).collect()
 }
 
 /// A .npy file (format 1.0) of `shape` holding `data` already encoded as `descr` says.
-fn npy_array(descr: &str, shape: &[usize], data: &[u8]) -> Vec<u8> {
+pub(crate) fn npy_array(descr: &str, shape: &[usize], data: &[u8]) -> Vec<u8> {
     let dims = match shape {
         [n] => format!("({n},)"),
         _ => format!(

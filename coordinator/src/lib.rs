@@ -17,4 +17,5 @@ pub mod pareto;
 pub mod plot;
 pub mod report;
 pub mod run;
+pub mod schedule;
 pub mod scheduler;

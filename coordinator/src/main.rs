@@ -89,6 +89,21 @@ enum Cmd {
         #[arg(long, value_name = "DIR")]
         ga: Option<PathBuf>,
     },
+    /// A gain schedule over speed: one robust GA per breakpoint (over the config's payloads),
+    /// one robust gain over every breakpoint × payload, the checks at every breakpoint and
+    /// midpoint, and DIR/schedule.json, schedule.m, schedule-k.npy, report.md. The same command
+    /// again continues an interrupted schedule.
+    Schedule {
+        #[command(flatten)]
+        search: SearchArgs,
+        /// Speed breakpoints in km/h, increasing, e.g. 30,60,90,120.
+        #[arg(long, value_name = "V1,V2,...")]
+        speeds: String,
+        /// Take the robust gain from this GA run (a run directory or weights file) instead of
+        /// tuning it.
+        #[arg(long, value_name = "DIR")]
+        robust: Option<PathBuf>,
+    },
     /// Continue (or extend with --generations) a checkpointed run (GA or Pareto).
     Resume {
         /// Run directory (or its checkpoint.bin).
@@ -474,6 +489,29 @@ fn dispatch(cmd: Cmd, allow: bool) -> Result<ExitCode> {
                 .clone()
                 .unwrap_or_else(|| commands::run::default_dir(cfg.ga.seed));
             commands::run::start(cfg, &dir, &args.exec.options()?)?
+        }
+        Cmd::Schedule {
+            search,
+            speeds,
+            robust,
+        } => {
+            let speeds = hmas_coordinator::schedule::parse_speeds(&speeds)?;
+            let cfg = search.config(allow, |c, seed, population, generations| {
+                c.ga.seed = seed.unwrap_or(c.ga.seed);
+                c.ga.population = population.unwrap_or(c.ga.population);
+                c.ga.generations = generations.unwrap_or(c.ga.generations);
+            })?;
+            let dir = search
+                .out
+                .clone()
+                .unwrap_or_else(hmas_coordinator::schedule::default_dir);
+            hmas_coordinator::schedule::run(
+                cfg,
+                &speeds,
+                &dir,
+                robust.as_deref(),
+                &search.exec.options()?,
+            )?
         }
         Cmd::Pareto { search, ga } => {
             let cfg = search.config(allow, |c, seed, population, generations| {

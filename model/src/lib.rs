@@ -24,6 +24,7 @@ pub mod model;
 pub mod objectives;
 pub mod riccati;
 pub mod road;
+pub mod schedule;
 pub mod spectral;
 pub mod stationary;
 pub mod timedomain;

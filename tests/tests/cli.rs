@@ -743,3 +743,100 @@ fn compare_json_over_operating_conditions() {
     let v: Value = serde_json::from_str(&stdout(&o)).unwrap();
     assert_eq!(e["h"], v["controllers"]["lqr_weights"]["h"]);
 }
+
+/// `hmas schedule`: one run per breakpoint and a robust run, each a run directory; the schedule
+/// with its checks in schedule.json (at a breakpoint the schedule is that breakpoint's gain),
+/// the .m and .npy exports; the same command again reuses the finished runs and writes the same
+/// bytes.
+#[test]
+fn a_gain_schedule_with_its_checks_and_exports() {
+    let dir = temp_dir("schedule");
+    let cfg = dir.join("pay.toml");
+    std::fs::write(
+        &cfg,
+        "[[conditions]]\nv_kmh = 60.0\nclass = \"C\"\n[[conditions]]\nv_kmh = 60.0\nclass = \"C\"\npayload = 350.0\n",
+    )
+    .unwrap();
+    let out = dir.join("s");
+    let args = [
+        "schedule",
+        "--speeds",
+        "30,90",
+        "--config",
+        cfg.to_str().unwrap(),
+        "--population",
+        "8",
+        "--generations",
+        "3",
+        "--workers",
+        "0",
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    let o = hmas(&args);
+    assert!(o.status.success(), "{}", stderr(&o));
+    for sub in ["v30", "v90", "robust"] {
+        assert!(out.join(sub).join("best.json").exists(), "{sub}");
+    }
+    let text = std::fs::read_to_string(out.join("schedule.json")).unwrap();
+    let v: Value = serde_json::from_str(&text).unwrap();
+    assert_eq!(v["speeds"], serde_json::json!([30.0, 90.0]));
+    assert_eq!(v["k"].as_array().unwrap().len(), 2);
+    assert_eq!(v["k"][0].as_array().unwrap().len(), 4);
+    assert_eq!(v["k"][0][0].as_array().unwrap().len(), 22);
+    let checks = v["checks"].as_array().unwrap();
+    assert_eq!(checks.len(), 3 * 2, "30, 60, 90 km/h × two payloads");
+    for c in checks {
+        for k in [
+            "v_kmh",
+            "payload",
+            "stable",
+            "h_schedule",
+            "h_robust",
+            "h_lower",
+            "h_upper",
+        ] {
+            assert!(c.get(k).is_some(), "{k}");
+        }
+        if c["v_kmh"] != 60.0 {
+            assert_eq!(c["h_schedule"], c["h_lower"]);
+            assert_eq!(c["h_schedule"], c["h_upper"]);
+        }
+    }
+    // The breakpoint's gain is the LQR of its run's best weights.
+    let o = hmas(&[
+        "gain",
+        "--weights",
+        out.join("v30").to_str().unwrap(),
+        "--config",
+        cfg.to_str().unwrap(),
+    ]);
+    let g: Value = serde_json::from_str(&stdout(&o)).unwrap();
+    assert_eq!(g["k"], v["k"][0]);
+    let m = std::fs::read_to_string(out.join("schedule.m")).unwrap();
+    assert!(
+        m.contains("speeds = [30 90]") && m.contains("K(:,:,2) = ["),
+        "{m}"
+    );
+    let npy = std::fs::read(out.join("schedule-k.npy")).unwrap();
+    assert!(String::from_utf8_lossy(&npy[..128]).contains("'shape': (2, 4, 22)"));
+    let o = hmas(&args);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("reusing the finished run"),
+        "{}",
+        stderr(&o)
+    );
+    assert_eq!(
+        std::fs::read_to_string(out.join("schedule.json")).unwrap(),
+        text
+    );
+    let e = hmas(&[
+        "schedule",
+        "--speeds",
+        "90,30",
+        "--out",
+        dir.join("bad").to_str().unwrap(),
+    ]);
+    assert!(!e.status.success() && stderr(&e).contains("strictly increasing"));
+}
