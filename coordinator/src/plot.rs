@@ -323,11 +323,15 @@ pub fn convergence_figures(history: &[HistoryRow], passive_h: f64) -> Vec<Figure
     ]
 }
 
-const COLORS: [RGBColor; 4] = [
+const COLORS: [RGBColor; 8] = [
     RGBColor(0, 0, 0),
     RGBColor(31, 119, 180),
     RGBColor(255, 127, 14),
     RGBColor(214, 39, 40),
+    RGBColor(44, 160, 44),
+    RGBColor(148, 103, 189),
+    RGBColor(140, 86, 75),
+    RGBColor(227, 119, 194),
 ];
 
 fn bounds(fig: &Figure) -> ((f64, f64), (f64, f64)) {

@@ -292,15 +292,19 @@ fn figure(s: &Schedule, payloads: &[f64], checks: &[Check]) -> Figure {
             ));
         }
     }
+    let per = 2 + s.speeds.len();
     Figure {
         file_stem: "schedule-h".into(),
-        title: "H over speed: the schedule, the robust gain and each breakpoint's gain".into(),
+        title: format!(
+            "H over speed: the schedule, the robust gain and each breakpoint's gain{}",
+            if payloads.len() == 2 { " (thin: the second payload)" } else { "" }
+        ),
         x_label: "speed (km/h)".into(),
         y_label: "H".into(),
         axes: Axes::Linear,
         band: None,
         series,
-        thin_from: None,
+        thin_from: (payloads.len() == 2).then_some(per),
     }
 }
 
