@@ -223,6 +223,18 @@ impl SearchArgs {
     }
 }
 
+/// The command line's seed, population and generations applied to `[ga]`.
+fn ga_overrides(
+    c: &mut RunConfig,
+    seed: Option<u64>,
+    population: Option<usize>,
+    generations: Option<usize>,
+) {
+    c.ga.seed = seed.unwrap_or(c.ga.seed);
+    c.ga.population = population.unwrap_or(c.ga.population);
+    c.ga.generations = generations.unwrap_or(c.ga.generations);
+}
+
 #[derive(clap::Args)]
 struct WorkerArgs {
     /// Configuration file (TOML); its model hash must match the coordinator's. Required for a
@@ -479,11 +491,7 @@ fn dispatch(cmd: Cmd, allow: bool) -> Result<ExitCode> {
             commands::evaluate::run(&input, config.as_deref(), threads)?
         }
         Cmd::Run(args) => {
-            let cfg = args.config(allow, |c, seed, population, generations| {
-                c.ga.seed = seed.unwrap_or(c.ga.seed);
-                c.ga.population = population.unwrap_or(c.ga.population);
-                c.ga.generations = generations.unwrap_or(c.ga.generations);
-            })?;
+            let cfg = args.config(allow, ga_overrides)?;
             let dir = args
                 .out
                 .clone()
@@ -496,11 +504,7 @@ fn dispatch(cmd: Cmd, allow: bool) -> Result<ExitCode> {
             robust,
         } => {
             let speeds = hmas_coordinator::schedule::parse_speeds(&speeds)?;
-            let cfg = search.config(allow, |c, seed, population, generations| {
-                c.ga.seed = seed.unwrap_or(c.ga.seed);
-                c.ga.population = population.unwrap_or(c.ga.population);
-                c.ga.generations = generations.unwrap_or(c.ga.generations);
-            })?;
+            let cfg = search.config(allow, ga_overrides)?;
             let dir = search
                 .out
                 .clone()

@@ -267,7 +267,7 @@ fn condition_json(
         .chain(COMFORT_NAMES.iter().zip(&col.comfort.values))
         .map(|(n, v)| ((*n).to_string(), json!(v)))
         .collect();
-    json!({
+    let mut v = json!({
         "v_kmh": cond.v_kmh,
         "payload": cond.payload,
         "g_d_n0": cond.g_d_n0,
@@ -277,13 +277,28 @@ fn condition_json(
         "h": o.map(|o| json!(o.h)).unwrap_or(Value::Null),
         "feasible": o.is_some_and(|o| o.feasible),
         "force_rms": col.rms.u.to_vec(),
-        "force_peak": col.actuators.force_peak.to_vec(),
-        "force_rate_rms": col.actuators.rate_rms.to_vec(),
-        "power_net": col.actuators.power_net.to_vec(),
-        "power_pos": col.actuators.power_pos.to_vec(),
-        "power_net_total": col.actuators.power_net_total(),
-        "power_pos_total": col.actuators.power_pos_total(),
+    });
+    merge(&mut v, actuator_json(&col.actuators));
+    v
+}
+
+/// The actuator sheet's keys of the CLI contract.
+fn actuator_json(a: &ActuatorSheet) -> Value {
+    json!({
+        "force_peak": a.force_peak.to_vec(),
+        "force_rate_rms": a.rate_rms.to_vec(),
+        "power_net": a.power_net.to_vec(),
+        "power_pos": a.power_pos.to_vec(),
+        "power_net_total": a.power_net_total(),
+        "power_pos_total": a.power_pos_total(),
     })
+}
+
+/// Adds the keys of the object `more` to the object `v`.
+fn merge(v: &mut Value, more: Value) {
+    if let (Value::Object(a), Value::Object(b)) = (v, more) {
+        a.extend(b);
+    }
 }
 
 /// The comparison as JSON with the index and controller names of the CLI contract.
@@ -330,13 +345,8 @@ pub fn comparison_json(c: &Comparison) -> Value {
                 "ratios": ratios,
                 "improvement_pct": imp,
                 "force_rms": col.rms.u.to_vec(),
-                "force_peak": col.actuators.force_peak.to_vec(),
-                "force_rate_rms": col.actuators.rate_rms.to_vec(),
-                "power_net": col.actuators.power_net.to_vec(),
-                "power_pos": col.actuators.power_pos.to_vec(),
-                "power_net_total": col.actuators.power_net_total(),
-                "power_pos_total": col.actuators.power_pos_total(),
         });
+        merge(&mut entry, actuator_json(&col.actuators));
         // The fitness's view: H and feasibility over the conditions, the aggregate ratios.
         let (agg, each) = &c.scores[ci];
         let ok = agg.status == hmas_model::evaluator::Status::Ok;

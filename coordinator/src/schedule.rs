@@ -297,7 +297,11 @@ fn figure(s: &Schedule, payloads: &[f64], checks: &[Check]) -> Figure {
         file_stem: "schedule-h".into(),
         title: format!(
             "H over speed: the schedule, the robust gain and each breakpoint's gain{}",
-            if payloads.len() == 2 { " (thin: the second payload)" } else { "" }
+            if payloads.len() == 2 {
+                " (thin: the second payload)"
+            } else {
+                ""
+            }
         ),
         x_label: "speed (km/h)".into(),
         y_label: "H".into(),

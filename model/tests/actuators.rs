@@ -4,27 +4,13 @@
 
 #![allow(clippy::needless_range_loop)]
 
+mod common;
+use common::*;
 use faer::Mat;
 use hmas_model::config::{Config, EvaluatorKind, ScenarioKind};
 use hmas_model::control::{bryson_weights, LqrDesign, Weights};
 use hmas_model::evaluator::Evaluator;
 use hmas_model::model::Plant;
-use serde_json::Value;
-
-fn fixture(name: &str) -> Value {
-    let path = format!("{}/tests/fixtures/{name}", env!("CARGO_MANIFEST_DIR"));
-    serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap()
-}
-
-fn mat(v: &Value) -> Mat<f64> {
-    let rows = v.as_array().unwrap();
-    let c = rows[0].as_array().unwrap().len();
-    Mat::from_fn(rows.len(), c, |i, j| rows[i][j].as_f64().unwrap())
-}
-
-fn rel(a: &Mat<f64>, b: &Mat<f64>) -> f64 {
-    (a - b).norm_l2() / b.norm_l2().max(f64::MIN_POSITIVE)
-}
 
 fn with_bandwidth(f_a: f64) -> Config {
     let mut cfg = Config::default();

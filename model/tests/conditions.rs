@@ -2,23 +2,13 @@
 //! `tests/fixtures/gen_conditions.py`: the loaded plant, the per-condition ratios of two
 //! designs, and the aggregates.
 
-use faer::Mat;
+mod common;
+use common::*;
 use hmas_model::config::{Config, EvaluatorKind, ScenarioKind};
 use hmas_model::control::Weights;
 use hmas_model::evaluator::{Evaluator, Status};
 use hmas_model::model::Plant;
 use serde_json::Value;
-
-fn fixture(name: &str) -> Value {
-    let path = format!("{}/tests/fixtures/{name}", env!("CARGO_MANIFEST_DIR"));
-    serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap()
-}
-
-fn mat(v: &Value) -> Mat<f64> {
-    let rows = v.as_array().unwrap();
-    let c = rows[0].as_array().unwrap().len();
-    Mat::from_fn(rows.len(), c, |i, j| rows[i][j].as_f64().unwrap())
-}
 
 fn f(v: &Value) -> f64 {
     v.as_f64().unwrap()

@@ -4,6 +4,8 @@
 
 #![allow(clippy::needless_range_loop)]
 
+mod common;
+use common::*;
 use faer::Mat;
 use hmas_model::config::{Config, EvaluatorKind, ScenarioKind};
 use hmas_model::control::{bryson_weights, skyhook_gain, LqrDesign, Weights};
@@ -12,28 +14,12 @@ use hmas_model::model::Plant;
 use hmas_model::riccati::care;
 use serde_json::Value;
 
-fn fixture(name: &str) -> Value {
-    let path = format!("{}/tests/fixtures/{name}", env!("CARGO_MANIFEST_DIR"));
-    serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap()
-}
-
-fn mat(v: &Value) -> Mat<f64> {
-    let rows = v.as_array().unwrap();
-    let r = rows.len();
-    let c = rows[0].as_array().unwrap().len();
-    Mat::from_fn(r, c, |i, j| rows[i][j].as_f64().unwrap())
-}
-
 fn vec_f(v: &Value) -> Vec<f64> {
     v.as_array()
         .unwrap()
         .iter()
         .map(|x| x.as_f64().unwrap())
         .collect()
-}
-
-fn rel(a: &Mat<f64>, b: &Mat<f64>) -> f64 {
-    (a - b).norm_l2() / b.norm_l2().max(f64::MIN_POSITIVE)
 }
 
 #[test]
