@@ -43,9 +43,36 @@ fn the_loaded_plant_matches_the_reference() {
     let a = mat(&r["a"]);
     let e = (&p.a - &a).norm_l2() / a.norm_l2();
     assert!(e < 1e-13, "A differs by {e:e}");
-    // The heave mode falls with the load (levelled springs stiffen less than the mass grows).
+    // The undamped natural frequencies of the loaded car, sqrt(eig(M⁻¹K))/2π.
+    let mk = faer::Mat::from_fn(11, 11, |i, j| -p.a[(11 + i, j)]);
+    let mut f: Vec<f64> = hmas_model::linalg::eigenvalues(mk.as_ref())
+        .unwrap()
+        .iter()
+        .map(|(re, _)| re.sqrt() / (2.0 * std::f64::consts::PI))
+        .collect();
+    f.sort_by(f64::total_cmp);
+    for (a, b) in f.iter().zip(r["undamped_freqs_hz"].as_array().unwrap()) {
+        assert!(
+            (a / b.as_f64().unwrap() - 1.0).abs() < 1e-9,
+            "mode {a} Hz vs {b}"
+        );
+    }
+    // The body modes fall with the load (the levelled springs stiffen less than the mass grows).
     let empty = Plant::from_config(&Config::default()).unwrap();
     assert!(p.air.k_a[0] > empty.air.k_a[0]);
+    let mk0 = faer::Mat::from_fn(11, 11, |i, j| -empty.a[(11 + i, j)]);
+    let mut f0: Vec<f64> = hmas_model::linalg::eigenvalues(mk0.as_ref())
+        .unwrap()
+        .iter()
+        .map(|(re, _)| re.sqrt() / (2.0 * std::f64::consts::PI))
+        .collect();
+    f0.sort_by(f64::total_cmp);
+    assert!(
+        f[0] < f0[0],
+        "the lowest body mode {} Hz loaded, {} Hz empty",
+        f[0],
+        f0[0]
+    );
 }
 
 /// K from the empty plant, applied to each condition's plant: the per-condition ratios and H_c
