@@ -91,8 +91,8 @@ enum Cmd {
     },
     /// A gain schedule over speed: one robust GA per breakpoint (over the config's payloads),
     /// one robust gain over every breakpoint × payload, the checks at every breakpoint and
-    /// midpoint, and DIR/schedule.json, schedule.m, schedule-k.npy, report.md. The same command
-    /// again continues an interrupted schedule.
+    /// midpoint, and DIR/schedule.json, schedule.m, schedule-k.npy, report.md. `hmas resume
+    /// DIR` continues an interrupted schedule.
     Schedule {
         #[command(flatten)]
         search: SearchArgs,

@@ -102,6 +102,30 @@ pub fn run(
 ) -> Result<()> {
     std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
     let _lock = RunLock::acquire(dir)?;
+    // What `hmas resume DIR` needs to continue, and what a second start must agree with.
+    let plan = json!({
+        "speeds": speeds,
+        "robust": robust.map(|p| p.display().to_string()),
+        "config": cfg.to_toml_string(),
+    });
+    let plan_path = dir.join(PLAN);
+    if plan_path.exists() {
+        let old: Value = serde_json::from_str(&std::fs::read_to_string(&plan_path)?)
+            .with_context(|| format!("{} is not valid JSON", plan_path.display()))?;
+        if old != plan {
+            bail!(
+                "{} holds a schedule with other speeds, config or --robust: continue it with \
+                 `hmas resume {}`, or give another --out",
+                dir.display(),
+                dir.display()
+            );
+        }
+    } else {
+        crate::checkpoint::write_atomic(
+            &plan_path,
+            serde_json::to_string_pretty(&plan)?.as_bytes(),
+        )?;
+    }
     let m = payloads(&cfg.model);
     let mut weights = Vec::new();
     for &v in speeds {
@@ -310,6 +334,24 @@ fn figure(s: &Schedule, payloads: &[f64], checks: &[Check]) -> Figure {
         series,
         thin_from: (payloads.len() == 2).then_some(per),
     }
+}
+
+/// The file of a schedule directory that says how it was started.
+pub const PLAN: &str = "schedule-plan.json";
+
+/// Continues the schedule in `dir` as it was started.
+pub fn resume(dir: &Path, exec: &ExecOptions) -> Result<()> {
+    let path = dir.join(PLAN);
+    let plan: Value = serde_json::from_str(&std::fs::read_to_string(&path)?)
+        .with_context(|| format!("{} is not valid JSON", path.display()))?;
+    let speeds: Vec<f64> = serde_json::from_value(plan["speeds"].clone())
+        .with_context(|| format!("{}: `speeds`", path.display()))?;
+    let config = plan["config"]
+        .as_str()
+        .ok_or_else(|| anyhow!("{}: no `config`", path.display()))?;
+    let cfg = RunConfig::from_toml_str(config)?;
+    let robust = plan["robust"].as_str().map(PathBuf::from);
+    run(cfg, &speeds, dir, robust.as_deref(), exec)
 }
 
 /// The default directory of a schedule.

@@ -831,6 +831,29 @@ fn a_gain_schedule_with_its_checks_and_exports() {
         std::fs::read_to_string(out.join("schedule.json")).unwrap(),
         text
     );
+    // An interrupted breakpoint run is resumed by `hmas resume DIR`, to the same schedule.
+    std::fs::remove_file(out.join("v90").join("report.md")).unwrap();
+    std::fs::remove_file(out.join("schedule.json")).unwrap();
+    let o = hmas(&["resume", out.to_str().unwrap(), "--workers", "0"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("breakpoint 90 km/h: resuming"),
+        "{}",
+        stderr(&o)
+    );
+    assert_eq!(
+        std::fs::read_to_string(out.join("schedule.json")).unwrap(),
+        text
+    );
+    // Another schedule in the same directory is refused.
+    let mut other = args.to_vec();
+    other[2] = "30,60";
+    let e = hmas(&other);
+    assert!(
+        !e.status.success() && stderr(&e).contains("other speeds"),
+        "{}",
+        stderr(&e)
+    );
     let e = hmas(&[
         "schedule",
         "--speeds",

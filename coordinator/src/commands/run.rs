@@ -105,6 +105,12 @@ pub fn resume(
     exec: &ExecOptions,
 ) -> Result<()> {
     let run_dir = run_dir_of(dir)?;
+    if run_dir.join(crate::schedule::PLAN).exists() {
+        if generations.is_some() {
+            bail!("--generations applies to a GA or Pareto run, not to a schedule");
+        }
+        return crate::schedule::resume(&run_dir, exec);
+    }
     let path = run::checkpoint_path(dir);
     let kind = checkpoint::kind(&path).map_err(|e| anyhow!("{e}"))?;
     let lock = RunLock::acquire(&run_dir)?;
