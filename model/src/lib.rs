@@ -19,6 +19,7 @@ pub mod config;
 pub mod control;
 pub mod evaluator;
 pub mod linalg;
+pub mod lqg;
 pub mod math;
 pub mod model;
 pub mod objectives;
