@@ -60,7 +60,9 @@ pub fn comparison_table_titled(c: &Comparison, weights_title: &str) -> String {
         out.push_str(&columns_table(&head, cols, weights_title));
         out.push('\n');
     }
-    out.push_str(&conditions_summary(c, weights_title));
+    if !c.scores.is_empty() {
+        out.push_str(&conditions_summary(c, weights_title));
+    }
     out
 }
 
@@ -348,24 +350,27 @@ pub fn comparison_json(c: &Comparison) -> Value {
         });
         merge(&mut entry, actuator_json(&col.actuators));
         // The fitness's view: H and feasibility over the conditions, the aggregate ratios.
-        let (agg, each) = &c.scores[ci];
-        let ok = agg.status == hmas_model::evaluator::Status::Ok;
-        entry["h"] = if ok { json!(agg.h) } else { Value::Null };
-        entry["feasible"] = json!(ok && agg.feasible);
+        // (On the bump, whose roll is not excited, there is no H: `null`.)
+        let score = c.scores.get(ci);
+        let agg = score.map(|s| &s.0);
+        let ok = agg.is_some_and(|a| a.status == hmas_model::evaluator::Status::Ok);
+        entry["h"] = agg.filter(|_| ok).map_or(Value::Null, |a| json!(a.h));
+        entry["feasible"] = agg.map_or(Value::Null, |a| json!(ok && a.feasible));
         if !c.conditions.is_empty() {
-            entry["ratios"] = if ok {
-                Value::Object(named_ratios(&agg.ratios, &agg.comfort_ratios))
-            } else {
-                Value::Null
+            entry["ratios"] = match agg.filter(|_| ok) {
+                Some(a) => Value::Object(named_ratios(&a.ratios, &a.comfort_ratios)),
+                None => Value::Null,
             };
         }
         let per: Vec<Value> = if c.conditions.is_empty() {
-            vec![condition_json(&c.condition0(), col, Some(agg))]
+            vec![condition_json(&c.condition0(), col, agg)]
         } else {
             c.conditions
                 .iter()
                 .enumerate()
-                .map(|(i, (cond, cols))| condition_json(cond, &cols[ci], each.get(i)))
+                .map(|(i, (cond, cols))| {
+                    condition_json(cond, &cols[ci], score.and_then(|s| s.1.get(i)))
+                })
                 .collect()
         };
         entry["conditions"] = Value::Array(per);

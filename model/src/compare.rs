@@ -38,7 +38,7 @@ pub struct Comparison {
     /// With several conditions: the columns at each of them (the same gains).
     pub conditions: Vec<(Condition, Vec<Column>)>,
     /// Per controller, in the columns' order: its outcome as the fitness sees it (ratios, H,
-    /// feasibility aggregated over the conditions) and each condition's own.
+    /// feasibility aggregated over the conditions) and each condition's own. Empty on the bump.
     pub scores: Vec<(Outcome, Vec<Outcome>)>,
     /// The nominal condition.
     pub nominal: Condition,
@@ -126,7 +126,13 @@ pub fn compare(
     } else {
         Vec::new()
     };
-    let scores = gains.iter().map(|(_, k)| ev.score_gain(k)).collect();
+    // H needs every weighted index excited: on the bump the roll is not (its passive RMS is
+    // rounding), so the bump has no H.
+    let scores = if scenario == ScenarioKind::Random {
+        gains.iter().map(|(_, k)| ev.score_gain(k)).collect()
+    } else {
+        Vec::new()
+    };
     Ok(Comparison {
         scenario,
         evaluator: kind,

@@ -338,6 +338,26 @@ impl Measures {
     }
 }
 
+/// The conditions of a scenario: on the random road the config's; on the bump, which has its own
+/// speed, one per payload at the bump's speed (weights summed), so that no two are the same run.
+fn conditions_for(cfg: &Config, scenario: ScenarioKind) -> Vec<Condition> {
+    let all = cfg.conditions();
+    if scenario == ScenarioKind::Random {
+        return all;
+    }
+    let mut out: Vec<Condition> = Vec::new();
+    for c in all {
+        match out.iter_mut().find(|o| o.payload == c.payload) {
+            Some(o) => o.weight += c.weight,
+            None => out.push(Condition {
+                v_kmh: cfg.scenario.bump.v_kmh,
+                ..c
+            }),
+        }
+    }
+    out
+}
+
 /// One operating condition inside an evaluator: its plant, its road, its passive references.
 #[derive(Debug, Clone)]
 pub struct ConditionEval {
@@ -383,7 +403,7 @@ impl Evaluator {
         let design = LqrDesign::new(&plant);
         let mut plants: Vec<(f64, Plant)> = vec![(design_payload, plant.clone())];
         let mut conditions = Vec::new();
-        for c in cfg.conditions() {
+        for c in conditions_for(cfg, scenario) {
             let cfg_c = cfg.for_condition(&c);
             let p = match plants.iter().find(|(m, _)| *m == c.payload) {
                 Some((_, p)) => p.clone(),
