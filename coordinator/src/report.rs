@@ -245,8 +245,8 @@ fn columns_table(
     out
 }
 
-/// The 11 ratios and the ISO ones keyed by name.
-fn named_ratios(r: &[f64; N_OUT], c: &[f64; 4]) -> serde_json::Map<String, Value> {
+/// Values of the 11 indices and the ISO ones (RMS or ratios), keyed by name.
+fn by_name(r: &[f64; N_OUT], c: &[f64; 4]) -> serde_json::Map<String, Value> {
     OUTPUT_NAMES
         .iter()
         .zip(r)
@@ -263,19 +263,14 @@ fn condition_json(
     o: Option<&hmas_model::evaluator::Outcome>,
 ) -> Value {
     let o = o.filter(|o| o.status == hmas_model::evaluator::Status::Ok);
-    let rms: serde_json::Map<String, Value> = OUTPUT_NAMES
-        .iter()
-        .zip(&col.rms.y)
-        .chain(COMFORT_NAMES.iter().zip(&col.comfort.values))
-        .map(|(n, v)| ((*n).to_string(), json!(v)))
-        .collect();
+    let rms = by_name(&col.rms.y, &col.comfort.values);
     let mut v = json!({
         "v_kmh": cond.v_kmh,
         "payload": cond.payload,
         "g_d_n0": cond.g_d_n0,
         "weight": cond.weight,
         "rms": rms,
-        "ratios": o.map(|o| Value::Object(named_ratios(&o.ratios, &o.comfort_ratios))).unwrap_or(Value::Null),
+        "ratios": o.map(|o| Value::Object(by_name(&o.ratios, &o.comfort_ratios))).unwrap_or(Value::Null),
         "h": o.map(|o| json!(o.h)).unwrap_or(Value::Null),
         "feasible": o.is_some_and(|o| o.feasible),
         "force_rms": col.rms.u.to_vec(),
@@ -358,7 +353,7 @@ pub fn comparison_json(c: &Comparison) -> Value {
         entry["feasible"] = agg.map_or(Value::Null, |a| json!(ok && a.feasible));
         if !c.conditions.is_empty() {
             entry["ratios"] = match agg.filter(|_| ok) {
-                Some(a) => Value::Object(named_ratios(&a.ratios, &a.comfort_ratios)),
+                Some(a) => Value::Object(by_name(&a.ratios, &a.comfort_ratios)),
                 None => Value::Null,
             };
         }

@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{anyhow, bail, Context, Result};
 use faer::Mat;
-use hmas_model::config::{ConditionCfg, Config};
+use hmas_model::config::{Condition, Config};
 use hmas_model::control::Weights;
 use hmas_model::evaluator::Evaluator;
 use hmas_model::model::{state_names_of, CONTROL_NAMES};
@@ -61,20 +61,21 @@ fn payloads(cfg: &Config) -> Vec<f64> {
 /// The config of a run over `speeds` × `payloads` on the first condition's road.
 fn over(cfg: &RunConfig, speeds: &[f64], payloads: &[f64]) -> RunConfig {
     let road = cfg.model.conditions()[0];
-    let mut c = cfg.clone();
-    c.model.conditions = speeds
+    let points: Vec<Condition> = speeds
         .iter()
         .flat_map(|&v| {
-            payloads.iter().map(move |&m| ConditionCfg {
+            payloads.iter().map(move |&m| Condition {
                 v_kmh: v,
-                class: None,
-                g_d_n0: Some(road.g_d_n0),
                 payload: m,
                 weight: 1.0,
+                ..road
             })
         })
         .collect();
-    c
+    RunConfig {
+        model: cfg.model.with_conditions(&points),
+        ..cfg.clone()
+    }
 }
 
 /// Runs (or resumes, or reuses) the GA run in `dir` and returns its best weights.

@@ -6,7 +6,7 @@ use crate::closed_loop::Rms;
 use crate::comfort::Comfort;
 use crate::config::{Condition, Config, EvaluatorKind, ScenarioKind, N_OUT};
 use crate::control::{bryson_weights, skyhook_gain, ControllerKind, Weights};
-use crate::evaluator::{EvalError, Evaluator, Outcome, Response};
+use crate::evaluator::{EvalError, Evaluator, Measures, Outcome, Response};
 use crate::model::Plant;
 use faer::Mat;
 
@@ -48,17 +48,12 @@ pub struct Comparison {
 /// road of the design plant at the first condition, whatever scenario is evaluated, so that one
 /// controller is compared on both roads and in every condition.
 pub fn bryson_for(cfg: &Config) -> Result<Weights, EvalError> {
-    let mut c0 = cfg.clone();
-    if !cfg.conditions.is_empty() {
-        let first = cfg.conditions()[0];
-        c0.conditions = vec![crate::config::ConditionCfg {
-            v_kmh: first.v_kmh,
-            class: None,
-            g_d_n0: Some(first.g_d_n0),
-            payload: cfg.fitness.design_payload,
-            weight: 1.0,
-        }];
-    }
+    let first = Condition {
+        payload: cfg.fitness.design_payload,
+        weight: 1.0,
+        ..cfg.conditions()[0]
+    };
+    let c0 = cfg.with_conditions(&[first]);
     let st = Evaluator::new(&c0, EvaluatorKind::Stationary, ScenarioKind::Random)?;
     Ok(bryson_weights(&st.nominal().passive.y, cfg.control.u_ref))
 }
@@ -113,19 +108,18 @@ pub fn compare(
     let bryson = bryson_for(cfg)?;
     let ev = Evaluator::new(cfg, kind, scenario)?;
     let gains = gains(cfg, &ev.plant, &bryson, weights, &ev)?;
-    let columns = columns_at(&ev.for_condition(0), &gains)?;
-    let conditions = if ev.conditions.len() > 1 {
-        (0..ev.conditions.len())
-            .map(|i| {
-                Ok((
-                    ev.conditions[i].condition,
-                    columns_at(&ev.for_condition(i), &gains)?,
-                ))
-            })
-            .collect::<Result<Vec<_>, EvalError>>()?
-    } else {
-        Vec::new()
-    };
+    let mut conditions = (0..ev.conditions.len())
+        .map(|i| {
+            Ok((
+                ev.conditions[i].condition,
+                columns_at(&ev.for_condition(i), &gains)?,
+            ))
+        })
+        .collect::<Result<Vec<_>, EvalError>>()?;
+    let columns = conditions[0].1.clone();
+    if conditions.len() == 1 {
+        conditions.clear();
+    }
     // H needs every weighted index excited: on the bump the roll is not (its passive RMS is
     // rounding), so the bump has no H.
     let scores = if scenario == ScenarioKind::Random {
@@ -151,18 +145,17 @@ fn columns_at(
 ) -> Result<Vec<Column>, EvalError> {
     let excited = excited(&ev.nominal().passive);
     // What the scenario does not excite (roll on the symmetric bump) is reported as 0.
-    let comfort_of = |gain: &Mat<f64>, who: ControllerKind| {
-        let c = ev
-            .comfort_for_gain(gain)
-            .map_err(EvalError::of(who.title()))?;
-        let [z, r, p, _] = c.values;
-        Ok::<_, EvalError>(Comfort::new(
+    let comfort_of = |m: &Measures| {
+        let [z, r, p, _] = m.comfort;
+        Comfort::new(
             z,
             if excited[9] { r } else { 0.0 },
             if excited[10] { p } else { 0.0 },
-        ))
+        )
     };
-    let passive_comfort = comfort_of(&ev.plant.passive_gain(), ControllerKind::Passive)?;
+    let passive = stable_measures(ev, &ev.plant.passive_gain())
+        .map_err(EvalError::of(ControllerKind::Passive.title()))?;
+    let passive_comfort = comfort_of(&passive);
     // With saturation, the same run without it, so that the report shows what the limit costs.
     let linear = match &ev.nominal().response {
         Response::Time(t) if t.saturation.is_some() => {
@@ -179,8 +172,8 @@ fn columns_at(
     let mut columns = Vec::new();
     for (k, gain) in gains {
         let (k, gain) = (*k, gain.clone());
-        let named = EvalError::of(k.title());
-        let mut rms = stable_rms(ev, &gain).map_err(named)?;
+        let m = stable_measures(ev, &gain).map_err(EvalError::of(k.title()))?;
+        let mut rms = m.rms;
         for j in 0..N_OUT {
             if !excited[j] {
                 rms.y[j] = 0.0;
@@ -194,7 +187,7 @@ fn columns_at(
                 0.0
             }
         });
-        let comfort = comfort_of(&gain, k)?;
+        let comfort = comfort_of(&m);
         let comfort_improvement = std::array::from_fn(|i| {
             let p = passive_comfort.values[i];
             if p > 0.0 {
@@ -205,7 +198,7 @@ fn columns_at(
         });
         let actuators = ev
             .actuators_for_gain(&gain)
-            .map_err(|e| EvalError::of(k.title())(EvalError::from(e)))?;
+            .map_err(|e| named_again(k, e))?;
         let unsaturated = match &linear {
             Some(lin) => Some(lin.rms_for_gain(&gain).map_err(|e| named_again(k, e))?),
             None => None,
@@ -228,13 +221,15 @@ fn named_again(k: ControllerKind, e: crate::linalg::LinalgError) -> EvalError {
     EvalError::of(k.title())(EvalError::from(e))
 }
 
-fn stable_rms(ev: &Evaluator, gain: &Mat<f64>) -> Result<Rms, EvalError> {
-    let poles = crate::closed_loop::ClosedLoop::new(&ev.plant, gain).poles()?;
+/// The RMS and ISO values of `gain` at the single condition of `ev` (one response pass),
+/// refusing a loop that is unstable on that condition's plant.
+fn stable_measures(ev: &Evaluator, gain: &Mat<f64>) -> Result<Measures, EvalError> {
+    let poles = crate::closed_loop::ClosedLoop::new(&ev.nominal().plant, gain).poles()?;
     let max_re = poles.iter().map(|p| p.0).fold(f64::NEG_INFINITY, f64::max);
     if max_re >= 0.0 {
         return Err(EvalError::Unstable(max_re));
     }
-    Ok(ev.rms_for_gain(gain)?)
+    Ok(ev.measure_gain(gain, false)?)
 }
 
 /// Indices the scenario does not excite: the roll of the symmetric bump (Table 4 prints 0).

@@ -498,10 +498,14 @@ impl Evaluator {
             return Outcome::failed(Status::CareFailed);
         }
         // The stationary response computes the closed loop's Schur form and refuses an unstable
-        // one, so the Riccati solver's own eigenvalue check would be the same work twice.
+        // one, so the Riccati solver's own eigenvalue check on the design plant would be the
+        // same work twice when some stationary condition is that plant.
+        let design_checked = self.conditions.iter().any(|c| {
+            c.condition.payload == self.fitness.design_payload
+                && matches!(c.response, Response::Stationary(_))
+        });
         let opt = CareOptions {
-            check_poles: !matches!(self.nominal().response, Response::Stationary(_))
-                || !self.single(),
+            check_poles: !design_checked,
             ..CareOptions::default()
         };
         let sol = match self.design.solve_with(w, opt) {
@@ -524,10 +528,11 @@ impl Evaluator {
         shared.resize_with(self.conditions.len(), || None);
         let mut each = Vec::with_capacity(self.conditions.len());
         for (c, pre) in self.conditions.iter().zip(shared) {
-            let cl = ClosedLoop::new(&c.plant, k);
             let m = match pre {
                 Some(m) => m,
-                None => c.response.measure(&c.plant, &cl, sheet),
+                None => c
+                    .response
+                    .measure(&c.plant, &ClosedLoop::new(&c.plant, k), sheet),
             };
             match m {
                 Ok(m) => each.push(self.score_in(c, &m)),
@@ -600,13 +605,13 @@ impl Evaluator {
     /// the sum of theirs (every cap and limit holds in every condition). The RMS values, peaks,
     /// rates and powers are those of the nominal condition.
     pub fn aggregate(&self, each: &[Outcome]) -> Outcome {
-        let weights: Vec<f64> = self.conditions.iter().map(|c| c.condition.weight).collect();
-        let total: f64 = weights.iter().sum();
+        let weights = || self.conditions.iter().map(|c| c.condition.weight);
+        let total: f64 = weights().sum();
         let agg = |v: &dyn Fn(&Outcome) -> f64| -> f64 {
             match self.fitness.aggregate {
                 Aggregate::Mean => {
                     each.iter()
-                        .zip(&weights)
+                        .zip(weights())
                         .map(|(o, w)| w * v(o))
                         .sum::<f64>()
                         / total

@@ -3,7 +3,7 @@
 //! that say what the schedule buys over one robust gain and what interpolation costs.
 
 use crate::closed_loop::ClosedLoop;
-use crate::config::{Condition, ConditionCfg, Config};
+use crate::config::{Condition, Config};
 use crate::evaluator::{EvalError, Evaluator, Status};
 use faer::Mat;
 
@@ -86,20 +86,6 @@ pub fn check_speeds(speeds: &[f64]) -> Vec<f64> {
     v
 }
 
-/// The single-condition configuration of (v, payload) on roughness `g_d_n0`, with the design
-/// plant of `cfg`.
-pub fn point_config(cfg: &Config, v_kmh: f64, payload: f64, g_d_n0: f64) -> Config {
-    let mut c = cfg.clone();
-    c.conditions = vec![ConditionCfg {
-        v_kmh,
-        class: None,
-        g_d_n0: Some(g_d_n0),
-        payload,
-        weight: 1.0,
-    }];
-    c
-}
-
 /// The checks of `schedule` against the robust gain at every check point and payload, on the
 /// road roughness of `road` (the first condition's).
 pub fn checks(
@@ -112,7 +98,13 @@ pub fn checks(
     let mut out = Vec::new();
     for v in check_speeds(&schedule.speeds) {
         for &m in payloads {
-            let ev = Evaluator::from_config(&point_config(cfg, v, m, road.g_d_n0))?;
+            let point = Condition {
+                v_kmh: v,
+                payload: m,
+                weight: 1.0,
+                ..*road
+            };
+            let ev = Evaluator::from_config(&cfg.with_conditions(&[point]))?;
             let h = |k: &Mat<f64>| {
                 let o = ev.score_gain(k).0;
                 (o.status == Status::Ok).then_some(o.h)

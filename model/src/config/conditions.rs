@@ -49,7 +49,27 @@ pub struct Condition {
     pub weight: f64,
 }
 
+impl From<Condition> for ConditionCfg {
+    /// The table of a resolved condition (its roughness as `g_d_n0`).
+    fn from(c: Condition) -> Self {
+        ConditionCfg {
+            v_kmh: c.v_kmh,
+            class: None,
+            g_d_n0: Some(c.g_d_n0),
+            payload: c.payload,
+            weight: c.weight,
+        }
+    }
+}
+
 impl Config {
+    /// This configuration with `conditions` as its `[[conditions]]` list.
+    pub fn with_conditions(&self, conditions: &[Condition]) -> Config {
+        let mut c = self.clone();
+        c.conditions = conditions.iter().map(|&x| x.into()).collect();
+        c
+    }
+
     /// The run's conditions: the `[[conditions]]` list, or the single default condition.
     pub fn conditions(&self) -> Vec<Condition> {
         if self.conditions.is_empty() {
