@@ -32,18 +32,31 @@ impl ActuatorSheet {
     pub fn power_pos_total(&self) -> f64 {
         self.power_pos.iter().sum()
     }
+    /// Everything finite, except a force rate that is not available (NaN, see [`white_rate`]).
     fn is_finite(&self) -> bool {
         [
             self.force_rms,
             self.force_peak,
-            self.rate_rms,
             self.power_net,
             self.power_pos,
         ]
         .iter()
         .flatten()
         .all(|v| v.is_finite())
+            && self.rate_rms.iter().all(|v| v.is_finite() || v.is_nan())
     }
+}
+
+/// Whether the force rate has a white-noise part (an LQG loop with an ideal actuator:
+/// dF/dt = −K̄ dx̂/dt contains K̄ L v), so that its RMS is infinite: it is reported as not
+/// available (NaN). With an actuator bandwidth F_u is a plant state and its rate is finite.
+pub fn white_rate(cl: &ClosedLoop) -> bool {
+    let Some(noise) = cl.noise.as_ref() else {
+        return false;
+    };
+    let cf = cl.c.subrows(N_Y, N_U);
+    let fb = product(cf, noise.b_v.as_ref());
+    (0..fb.nrows()).any(|i| (0..fb.ncols()).any(|j| fb[(i, j)] != 0.0))
 }
 
 /// Stroke velocity rows: ḟ_d,i = ż_s,i − ż_ms,i.
@@ -83,6 +96,7 @@ fn with_outputs(cl: &ClosedLoop, rows: &[Row]) -> ClosedLoop {
         k: cl.k.clone(),
         b_s: cl.b_s.clone(),
         d_s,
+        noise: cl.noise.clone(),
     }
 }
 
@@ -96,7 +110,12 @@ fn rows(plant: &Plant, cl: &ClosedLoop) -> [Vec<Row>; 3] {
     let cb = product(cf.as_ref(), cl.b.as_ref());
     let cs = product(cf.as_ref(), cl.b_s.as_ref());
     let s = stroke_velocity_rows(plant);
-    let row = |m: &Mat<f64>, i: usize, len: usize| (0..len).map(|j| m[(i, j)]).collect::<Vec<_>>();
+    // A plant row has the plant's states only; in an LQG loop they are the first ones.
+    let row = |m: &Mat<f64>, i: usize, len: usize| {
+        (0..len)
+            .map(|j| if j < m.ncols() { m[(i, j)] } else { 0.0 })
+            .collect::<Vec<_>>()
+    };
     let force = (0..N_U)
         .map(|i| (row(&cf, i, n), vec![0.0; N_W], row(&cl.d_s, N_Y + i, N_U)))
         .collect();
@@ -131,7 +150,7 @@ pub fn stationary(
     let mut first = force.clone();
     first.extend(rate);
     first.extend(stroke.clone());
-    let ms = st.mean_squares(&with_outputs(cl, &first), |_| [1.0; N_OUT_CL])?;
+    let ms = st.mean_squares(&with_outputs(cl, &first))?;
     let sf: [f64; N_U] = std::array::from_fn(|i| ms[i].max(0.0).sqrt());
     let sr: [f64; N_U] = std::array::from_fn(|i| ms[N_U + i].max(0.0).sqrt());
     let sv: [f64; N_U] = std::array::from_fn(|i| ms[2 * N_U + i].max(0.0).sqrt());
@@ -151,11 +170,11 @@ pub fn stationary(
     };
     let mut second = mixed(1.0);
     second.extend(mixed(-1.0));
-    let pm = st.mean_squares(&with_outputs(cl, &second), |_| [1.0; N_OUT_CL])?;
+    let pm = st.mean_squares(&with_outputs(cl, &second))?;
     let mut sheet = ActuatorSheet {
         force_rms: sf,
         force_peak: std::array::from_fn(|i| 3.0 * sf[i]),
-        rate_rms: sr,
+        rate_rms: if white_rate(cl) { [f64::NAN; N_U] } else { sr },
         power_net: [0.0; N_U],
         power_pos: [0.0; N_U],
     };

@@ -4,10 +4,11 @@
 //!   ẋ = (A − B_u K) x + B_ω ω,   [y; u] = [C − D_u K; −K] x + [D_ω; 0] ω.
 
 use crate::linalg::fma::product;
-use crate::linalg::schur::eigenvalues_only;
+use crate::linalg::schur::{eigenvalues_only, real_schur, RealSchur};
 use crate::linalg::{to_colmajor, LinalgError};
 use crate::model::{Plant, N_U, N_W, N_Y};
 use faer::Mat;
+use std::sync::Arc;
 
 /// Outputs of the closed loop: 11 indices then 4 forces.
 pub const N_OUT_CL: usize = N_Y + N_U;
@@ -43,6 +44,20 @@ pub struct ClosedLoop {
     /// state (B_u) and the outputs (D_u for the indices; D_F for the forces).
     pub b_s: Mat<f64>,
     pub d_s: Mat<f64>,
+    /// The sensor noise of an output-feedback (LQG) loop; `None` under full-state feedback.
+    pub noise: Option<Arc<Noise>>,
+}
+
+/// How white sensor noise enters a loop, and the loop's structure when it has one.
+#[derive(Debug, Clone)]
+pub struct Noise {
+    /// B_v (n × sensors).
+    pub b_v: Mat<f64>,
+    /// The noise intensities ρ²/2 (E[v(t) v(s)] = V δ(t − s)).
+    pub v: Vec<f64>,
+    /// When the loop is block upper-triangular [[A₁, A₁₂], [0, F]] with F fixed per run (the
+    /// filter runs on the plant it was designed for): the size of A₁ and F's Schur form.
+    pub fixed_block: Option<(usize, RealSchur)>,
 }
 
 impl ClosedLoop {
@@ -78,6 +93,7 @@ impl ClosedLoop {
             k: k.clone(),
             b_s: plant.b_u.clone(),
             d_s,
+            noise: None,
         }
     }
 
@@ -88,6 +104,22 @@ impl ClosedLoop {
 
     /// Eigenvalues of A − B_u K, `(re, im)`.
     pub fn poles(&self) -> Result<Vec<(f64, f64)>, LinalgError> {
+        if self.noise.as_ref().is_some_and(|v| v.fixed_block.is_some()) {
+            return Ok(self.schur()?.eigenvalues());
+        }
         Ok(eigenvalues_only(&to_colmajor(self.a.as_ref()), self.n_x())?)
+    }
+
+    /// The real Schur form of A_cl: from the plant block's alone when the loop has a fixed
+    /// block (see [`Noise::fixed_block`]).
+    pub fn schur(&self) -> Result<RealSchur, LinalgError> {
+        let n = self.n_x();
+        if let Some((n1, f)) = self.noise.as_ref().and_then(|v| v.fixed_block.as_ref()) {
+            let top = self.a.submatrix(0, 0, *n1, *n1).to_owned();
+            let top = real_schur(&to_colmajor(top.as_ref()), *n1)?;
+            let a12 = self.a.submatrix(0, *n1, *n1, n - n1).to_owned();
+            return Ok(RealSchur::compose(&top, &to_colmajor(a12.as_ref()), f));
+        }
+        Ok(real_schur(&to_colmajor(self.a.as_ref()), n)?)
     }
 }

@@ -156,6 +156,16 @@ pub struct Filter {
     d: f64,
 }
 
+/// A single-input single-output continuous system (A row-major).
+#[derive(Debug, Clone)]
+pub struct StateSpace {
+    pub n: usize,
+    pub a: Vec<f64>,
+    pub b: Vec<f64>,
+    pub c: Vec<f64>,
+    pub d: f64,
+}
+
 /// One section b(s)/a(s) with deg b ≤ deg a = 2 (coefficients of s², s, 1).
 type Section = ([f64; 3], [f64; 3]);
 
@@ -178,9 +188,9 @@ impl Weighting {
         out
     }
 
-    /// The weighting as a filter for samples `dt` apart.
-    pub fn filter(self, dt: f64) -> Filter {
-        // Controllable canonical form of each section, cascaded: x' = A x + B u, z = C x + D u.
+    /// The weighting as a continuous state-space system x' = A x + B u, z = C x + D u: the
+    /// controllable canonical forms of its sections, cascaded (A row-major, n × n).
+    pub fn state_space(self) -> StateSpace {
         let secs = self.sections();
         let n = 2 * secs.len();
         let mut a = vec![0.0; n * n];
@@ -208,6 +218,12 @@ impl Weighting {
             c = c_new;
             d *= d_k;
         }
+        StateSpace { n, a, b, c, d }
+    }
+
+    /// The weighting as a filter for samples `dt` apart.
+    pub fn filter(self, dt: f64) -> Filter {
+        let StateSpace { n, a, b, c, d } = self.state_space();
         // exp of [[A h, B h, 0], [0, 0, 1], [0, 0, 0]]: Φ, then γ₀ + γ₁ and γ₁ from its blocks.
         let m = n + 2;
         let big = Mat::from_fn(m, m, |i, j| {

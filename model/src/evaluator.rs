@@ -5,13 +5,15 @@
 //! once in `Evaluator::new`, so `evaluate` is cheap to call 20 000 times.
 
 use crate::closed_loop::{ClosedLoop, Rms};
-use crate::comfort::{weights_squared, Comfort, WEIGHTED};
+use crate::comfort::{Comfort, WEIGHTED};
+use crate::config::ControlLaw;
 use crate::config::{
     Actuator, Aggregate, Condition, Config, ConfigError, EvaluatorKind, Fitness, Penalty,
     ScenarioKind, N_COMFORT, N_OUT,
 };
 use crate::control::{LqrDesign, Weights};
 use crate::linalg::LinalgError;
+use crate::lqg::{Filter, Sensing};
 use crate::model::{Plant, N_U, N_Y};
 use crate::riccati::{CareError, CareOptions, CareSolution};
 use crate::road::{steps_for, Bump, RandomRoad, RoadSpectrum};
@@ -19,6 +21,7 @@ use crate::stationary::Stationary;
 use crate::timedomain::{Start, TimeDomain};
 use crate::umf::Umf;
 use faer::Mat;
+use std::sync::Arc;
 
 /// Fitness given to a candidate whose Riccati solve or simulation failed: worse than any
 /// feasible or merely infeasible candidate, finite so that every GA operator still works.
@@ -144,6 +147,8 @@ pub enum EvalError {
     Response(#[from] LinalgError),
     #[error("the closed loop is unstable (max Re of its poles {0:.3e}): no stationary RMS exists")]
     Unstable(f64),
+    #[error("the Kalman filter of [sensing]: {0}")]
+    Filter(String),
     /// A failure of one compared controller, named, so that a report says which design failed.
     #[error("{controller}: {source}")]
     Controller {
@@ -216,6 +221,7 @@ impl Response {
                     start,
                     umf,
                     saturation,
+                    noise_seed: cfg.scenario.random.seed,
                 }))
             }
         }
@@ -240,7 +246,7 @@ impl Response {
     ) -> Result<Measures, LinalgError> {
         let (rms, weighted, force_peak) = match self {
             Response::Stationary(s) => {
-                let (ms, mw) = s.moments(cl, weights_squared)?;
+                let (ms, mw) = s.moments(cl)?;
                 stationary_values(&ms, &mw)
             }
             Response::Time(t) => {
@@ -382,6 +388,14 @@ pub struct Evaluator {
     pub fitness: Fitness,
     /// The actuator limits of the fitness.
     pub actuator: Actuator,
+    /// What K acts on: the full state, or the estimate of `filter`.
+    pub law: ControlLaw,
+    /// The Kalman filter (designed once per run: it does not depend on the candidate), when
+    /// `law` is LQG or an LQG design was asked for (see [`Self::with_law`]).
+    pub filter: Option<Arc<Filter>>,
+    /// What the filter is designed from: the sensors and the first condition's road.
+    sensing: Sensing,
+    filter_road: RoadSpectrum,
 }
 
 impl Evaluator {
@@ -423,13 +437,43 @@ impl Evaluator {
                 passive_comfort: passive.comfort,
             });
         }
-        Ok(Evaluator {
+        // The filter's road model: the first condition of the config (the random road's, also
+        // when the bump is evaluated), on the design plant.
+        let c0 = cfg.conditions()[0];
+        let filter_road = RoadSpectrum::from_config(&cfg.for_condition(&c0), c0.v_kmh / 3.6);
+        let ev = Evaluator {
             plant,
             design,
             conditions,
             fitness: cfg.fitness.clone(),
             actuator: cfg.actuator.clone(),
-        })
+            law: ControlLaw::Lqr,
+            filter: None,
+            sensing: Sensing::from_config(&cfg.sensing),
+            filter_road,
+        };
+        ev.with_law(cfg.control.controller)
+    }
+
+    /// The same evaluation with the gain acting through `law` (designing the filter if it is
+    /// LQG and the filter is not there yet).
+    pub fn with_law(&self, law: ControlLaw) -> Result<Evaluator, EvalError> {
+        let mut ev = self.clone();
+        ev.law = law;
+        if law == ControlLaw::Lqg && ev.filter.is_none() {
+            let f = Filter::design(&ev.plant, &ev.filter_road, &ev.sensing)
+                .map_err(|e| EvalError::Filter(e.to_string()))?;
+            ev.filter = Some(Arc::new(f));
+        }
+        Ok(ev)
+    }
+
+    /// The closed loop of `plant` under gain `k`, by the evaluator's law.
+    pub fn closed_loop(&self, plant: &Plant, k: &Mat<f64>) -> ClosedLoop {
+        match (&self.law, &self.filter) {
+            (ControlLaw::Lqg, Some(f)) => f.closed_loop(plant, k),
+            _ => ClosedLoop::new(plant, k),
+        }
     }
 
     /// The first condition (the only one without `[[conditions]]`).
@@ -460,7 +504,7 @@ impl Evaluator {
     /// RMS of the closed loop under gain K (at the nominal condition).
     pub fn rms_for_gain(&self, k: &Mat<f64>) -> Result<Rms, LinalgError> {
         let c = self.nominal();
-        c.response.rms(&ClosedLoop::new(&c.plant, k))
+        c.response.rms(&self.closed_loop(&c.plant, k))
     }
 
     /// ISO 2631-1 comfort of the closed loop under gain `k`: stationary, the weighted
@@ -475,7 +519,7 @@ impl Evaluator {
     pub fn measure_gain(&self, k: &Mat<f64>, sheet: bool) -> Result<Measures, LinalgError> {
         let c = self.nominal();
         c.response
-            .measure(&c.plant, &ClosedLoop::new(&c.plant, k), sheet)
+            .measure(&c.plant, &self.closed_loop(&c.plant, k), sheet)
     }
 
     /// The actuator sheet (force, peak, rate, power per corner) of the closed loop under `k`
@@ -485,7 +529,7 @@ impl Evaluator {
         k: &Mat<f64>,
     ) -> Result<crate::actuator::ActuatorSheet, LinalgError> {
         let c = self.nominal();
-        let cl = ClosedLoop::new(&c.plant, k);
+        let cl = self.closed_loop(&c.plant, k);
         match &c.response {
             Response::Stationary(s) => crate::actuator::stationary(s, &c.plant, &cl),
             Response::Time(t) => crate::actuator::time_domain(t, &c.plant, &cl),
@@ -532,7 +576,7 @@ impl Evaluator {
                 Some(m) => m,
                 None => c
                     .response
-                    .measure(&c.plant, &ClosedLoop::new(&c.plant, k), sheet),
+                    .measure(&c.plant, &self.closed_loop(&c.plant, k), sheet),
             };
             match m {
                 Ok(m) => each.push(self.score_in(c, &m)),
@@ -570,7 +614,7 @@ impl Evaluator {
         }
         for (_, idx) in groups.into_iter().filter(|(_, v)| v.len() > 1) {
             let c0 = &self.conditions[idx[0]];
-            let cl = ClosedLoop::new(&c0.plant, k);
+            let cl = self.closed_loop(&c0.plant, k);
             let roads: Vec<&crate::stationary::Stationary> = idx
                 .iter()
                 .map(|&i| match &self.conditions[i].response {
@@ -578,7 +622,7 @@ impl Evaluator {
                     Response::Time(_) => unreachable!("grouped stationary conditions only"),
                 })
                 .collect();
-            match crate::stationary::moments_on_roads(&roads, &cl, weights_squared) {
+            match crate::stationary::moments_on_roads(&roads, &cl) {
                 Ok(v) => {
                     for (&i, (ms, mw)) in idx.iter().zip(v) {
                         let c = &self.conditions[i];

@@ -6,17 +6,20 @@
 //! The filter's design model augments the 22 states with four independent first-order road
 //! tracks, q̇_i = −2π n₀₀ v q_i + b w_i, b = 2π n₀ √(G_d(n₀) v / 2); its gain comes from the
 //! filter Riccati equation, solved as the checked CARE of the dual data
-//! (A_fᵀ, C_mᵀ, B_w W B_wᵀ, V). This first version covers the ideal actuator (22 plant states).
+//! (A_fᵀ, C_mᵀ, B_w W B_wᵀ, V). With an actuator bandwidth the design model carries the four lag states too (30 states).
 
-use crate::closed_loop::{ClosedLoop, N_OUT_CL};
-use crate::linalg::lyap::lyapunov;
-use crate::linalg::schur::real_schur;
+use crate::closed_loop::{ClosedLoop, Noise, N_OUT_CL};
+use crate::comfort::{StateSpace, WEIGHTED};
+use crate::linalg::lyap::{lyapunov, solve_quasi_triangular_sym};
+use crate::linalg::schur::{real_schur, RealSchur};
 use crate::linalg::{to_colmajor, LinalgError};
-use crate::model::{dof_ms, dof_t, Plant, N_DOF, N_U, N_W, N_X, N_Y};
-use crate::riccati::{care, CareError};
+use crate::model::{dof_ms, dof_t, Plant, N_DOF, N_U, N_W, N_Y};
+use crate::riccati::{care_from, care_with, CareError, CareOptions};
 use crate::road::RoadSpectrum;
+use crate::stationary::Moments;
 use faer::Mat;
 use std::f64::consts::PI;
+use std::sync::{Arc, OnceLock};
 
 /// What one sensor measures.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -108,6 +111,24 @@ impl Sensing {
         .expect("the catalogue's names")
     }
 
+    /// The config's sensors and densities (validated there).
+    pub fn from_config(cfg: &crate::config::SensingCfg) -> Self {
+        let sensors: Vec<Sensor> = cfg
+            .sensors
+            .iter()
+            .filter_map(|n| Sensor::parse(n).ok())
+            .collect();
+        let noise = sensors
+            .iter()
+            .map(|s| cfg.density(s.kind.prefix()))
+            .collect();
+        Sensing {
+            sensors,
+            noise,
+            process_noise: cfg.process_noise,
+        }
+    }
+
     /// The named sensors with `scale` × their default noise densities.
     pub fn with_scale(names: &[&str], scale: f64) -> Result<Self, String> {
         let sensors = names
@@ -126,23 +147,25 @@ impl Sensing {
     }
 }
 
-/// One measurement row: its coefficients on x (22), u (4) and the road heights q (4).
+/// One measurement row: its coefficients on x (n), u (4) and the road heights q (4).
+#[derive(Debug, Clone, PartialEq)]
 struct Row {
-    x: [f64; N_X],
+    x: Vec<f64>,
     u: [f64; N_U],
     q: [f64; 4],
 }
 
 fn row(plant: &Plant, s: Sensor) -> Row {
+    let n = plant.n_x();
     let mut r = Row {
-        x: [0.0; N_X],
+        x: vec![0.0; n],
         u: [0.0; N_U],
         q: [0.0; 4],
     };
     // An acceleration is a row of ẋ = A x + B_u u + B_ω ω (the velocity half).
     let acc = |dof: usize, w: f64, r: &mut Row| {
         let k = N_DOF + dof;
-        for j in 0..N_X {
+        for j in 0..n {
             r.x[j] += w * plant.a[(k, j)];
         }
         for j in 0..N_U {
@@ -178,36 +201,42 @@ fn row(plant: &Plant, s: Sensor) -> Row {
 /// Why a filter could not be designed.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum LqgError {
-    #[error("the Kalman filter covers the ideal actuator so far: set actuator.bandwidth_hz = 0")]
-    Bandwidth,
     #[error("the sensor list is empty, or its noise densities do not match it one for one")]
     Sensors,
     #[error("every sensor noise density must be finite and > 0 (the filter Riccati needs V > 0)")]
     Noise,
-    #[error("the filter Riccati equation: {0}")]
+    #[error("the filter Riccati equation: {0} (very accurate sensors make it ill-conditioned in double precision: raise the noise densities)")]
     Care(#[from] CareError),
+    #[error("the filter's error dynamics: {0}")]
+    Schur(#[from] LinalgError),
 }
-
-/// Number of design-model states: the plant's 22 and four road tracks.
-pub const N_F: usize = N_X + 4;
 
 /// The steady-state Kalman filter of one sensor set, speed and road.
 #[derive(Debug, Clone)]
 pub struct Filter {
+    /// The design model x_f = [x; q₁..q₄] (n + 4 states; n is the design plant's 22 or 26).
     pub a_f: Mat<f64>,
     pub b_f: Mat<f64>,
-    /// Measurements y_m = C_m x_f + D_m u + v; `c_x`, `d_q` split C_m on the plant's true state
-    /// and road (the loop is driven by the true road, not the model's).
+    /// Measurements y_m = C_m x_f + D_m u + v.
     pub c_m: Mat<f64>,
     pub d_m: Mat<f64>,
-    pub c_x: Mat<f64>,
-    pub d_q: Mat<f64>,
-    /// L = P C_mᵀ V⁻¹ (26 × sensors).
+    /// L = P C_mᵀ V⁻¹ ((n + 4) × sensors).
     pub l: Mat<f64>,
+    /// P, the stabilising solution of the filter Riccati equation (the error covariance of
+    /// the design model).
+    pub p: Mat<f64>,
     /// Noise intensities ρ²/2 of the sensors.
     pub v: Vec<f64>,
-    /// The filter Riccati solution's relative residual.
+    /// The filter Riccati solution's relative residual and route.
     pub residual: f64,
+    pub route: &'static str,
+    /// The sensors, in the order of y_m.
+    pub sensors: Vec<Sensor>,
+    rows: Vec<Row>,
+    /// Real Schur form of F = A_f − L C_m (the estimation error's dynamics on the design plant).
+    f_schur: RealSchur,
+    /// Its eigenvalues' largest real part (< 0).
+    pub slowest: f64,
 }
 
 impl Filter {
@@ -217,163 +246,418 @@ impl Filter {
         spectrum: &RoadSpectrum,
         sensing: &Sensing,
     ) -> Result<Self, LqgError> {
-        if plant.n_x() != N_X {
-            return Err(LqgError::Bandwidth);
-        }
         if sensing.sensors.is_empty() || sensing.noise.len() != sensing.sensors.len() {
             return Err(LqgError::Sensors);
         }
         if !sensing.noise.iter().all(|r| r.is_finite() && *r > 0.0) {
             return Err(LqgError::Noise);
         }
+        let n = plant.n_x();
+        let nf = n + 4;
         let p = sensing.sensors.len();
         let rows: Vec<Row> = sensing.sensors.iter().map(|s| row(plant, *s)).collect();
         let alpha = 2.0 * PI * spectrum.n_00 * spectrum.v;
         let b = 2.0 * PI * spectrum.n_0 * (spectrum.g_d_n0 * spectrum.v / 2.0).sqrt();
-        let a_f = Mat::from_fn(N_F, N_F, |i, j| match (i < N_X, j < N_X) {
+        let a_f = Mat::from_fn(nf, nf, |i, j| match (i < n, j < n) {
             (true, true) => plant.a[(i, j)],
-            (true, false) => plant.b_w[(i, j - N_X)],
+            (true, false) => plant.b_w[(i, j - n)],
             (false, false) if i == j => -alpha,
             _ => 0.0,
         });
-        let b_f = Mat::from_fn(
-            N_F,
-            N_U,
-            |i, j| if i < N_X { plant.b_u[(i, j)] } else { 0.0 },
-        );
-        let c_x = Mat::from_fn(p, N_X, |k, j| rows[k].x[j]);
-        let d_q = Mat::from_fn(p, 4, |k, j| rows[k].q[j]);
-        let c_m = Mat::from_fn(p, N_F, |k, j| {
-            if j < N_X {
+        let b_f = Mat::from_fn(nf, N_U, |i, j| if i < n { plant.b_u[(i, j)] } else { 0.0 });
+        let c_m = Mat::from_fn(p, nf, |k, j| {
+            if j < n {
                 rows[k].x[j]
             } else {
-                rows[k].q[j - N_X]
+                rows[k].q[j - n]
             }
         });
         let d_m = Mat::from_fn(p, N_U, |k, j| rows[k].u[j]);
         let sp2 = sensing.process_noise * sensing.process_noise;
-        let q_f = Mat::from_fn(N_F, N_F, |i, j| {
+        let q_f = Mat::from_fn(nf, nf, |i, j| {
             if i != j {
                 0.0
-            } else if i >= N_X {
+            } else if i >= n {
                 b * b
-            } else if i >= N_DOF {
+            } else if (N_DOF..2 * N_DOF).contains(&i) {
                 sp2
             } else {
                 0.0
             }
         });
         let v: Vec<f64> = sensing.noise.iter().map(|r| 0.5 * r * r).collect();
-        let vm = Mat::from_fn(p, p, |i, j| if i == j { v[i] } else { 0.0 });
         let at = a_f.transpose().to_owned();
         let ct = c_m.transpose().to_owned();
-        let sol = care(at.as_ref(), ct.as_ref(), q_f.as_ref(), vm.as_ref(), None)?;
+        let opt = CareOptions {
+            kleinman_fallback: true,
+            max_newton: 30,
+            ..CareOptions::default()
+        };
+        let sol = filter_riccati(at.as_ref(), ct.as_ref(), q_f.as_ref(), &v, opt)?;
+        let l = sol.k.transpose().to_owned();
+        let f = &a_f - &l * &c_m;
+        let f_schur = real_schur(&to_colmajor(f.as_ref()), nf).map_err(LinalgError::from)?;
+        let slowest = f_schur
+            .eigenvalues()
+            .iter()
+            .map(|e| e.0)
+            .fold(f64::NEG_INFINITY, f64::max);
+        if !(slowest < 0.0) {
+            return Err(LqgError::Care(CareError::Unstable(slowest)));
+        }
         Ok(Filter {
             a_f,
             b_f,
             c_m,
             d_m,
-            c_x,
-            d_q,
-            l: sol.k.transpose().to_owned(),
+            l,
+            p: sol.x,
             v,
             residual: sol.residual,
+            route: sol.route.name(),
+            sensors: sensing.sensors.clone(),
+            rows,
+            f_schur,
+            slowest,
         })
     }
 
-    /// The closed loop of the plant and this filter under u = −[K 0] x̂_f (48 states:
-    /// x, then x̂_f), driven by the true road (and the UMF residual on the plant), with the 11
-    /// indices and the 4 forces as outputs; and B_v, how the sensor noise enters it.
-    pub fn closed_loop(&self, plant: &Plant, k: &Mat<f64>) -> (ClosedLoop, Mat<f64>) {
-        let n = N_X + N_F;
+    /// Number of design-model states.
+    pub fn n_f(&self) -> usize {
+        self.a_f.nrows()
+    }
+
+    /// Whether `plant` is the plant the filter was designed on (then the loop is block
+    /// triangular: the estimation error does not depend on the plant state).
+    fn designed_on(&self, plant: &Plant) -> bool {
+        let n = plant.n_x();
+        n + 4 == self.n_f()
+            && (0..n).all(|i| {
+                (0..n).all(|j| plant.a[(i, j)] == self.a_f[(i, j)])
+                    && (0..4).all(|j| plant.b_w[(i, j)] == self.a_f[(i, n + j)])
+                    && (0..N_U).all(|j| plant.b_u[(i, j)] == self.b_f[(i, j)])
+            })
+            && self
+                .sensors
+                .iter()
+                .zip(&self.rows)
+                .all(|(s, r)| row(plant, *s) == *r)
+    }
+
+    /// The closed loop of `plant` (the design plant or a condition's) and this filter under
+    /// u = −[K 0] x̂_f, driven by the true road (and the UMF residual on the plant) and the
+    /// sensor noise, with the 11 indices and the 4 forces as outputs.
+    ///
+    /// State z = (x, ε) with ε = x̂_f − [x; 0]: on the design plant
+    ///   ẋ = (A − BK) x − B K̄ ε + B_ω ω,   ε̇ = F ε + (L D_q − E B_ω) ω + L v,
+    /// with F = A_f − L C_m fixed per run, so the loop is block upper-triangular and its Schur
+    /// form needs only the plant block's (the separation principle). On another plant the
+    /// ε equation also has an x term, and the loop is general.
+    pub fn closed_loop(&self, plant: &Plant, k: &Mat<f64>) -> ClosedLoop {
+        let n = plant.n_x();
+        let nf = self.n_f();
+        let nz = n + nf;
         let p = self.v.len();
-        let kbar = Mat::from_fn(N_U, N_F, |i, j| if j < N_X { k[(i, j)] } else { 0.0 });
-        let buk = &plant.b_u * &kbar; // 22 × 26
-        let lc = &self.l * &self.c_x; // 26 × 22
-        let filt = &self.a_f - &self.l * &self.c_m - &self.b_f * &kbar; // 26 × 26
-        let a = Mat::from_fn(n, n, |i, j| match (i < N_X, j < N_X) {
-            (true, true) => plant.a[(i, j)],
-            (true, false) => -buk[(i, j - N_X)],
-            (false, true) => lc[(i - N_X, j)],
-            (false, false) => filt[(i - N_X, j - N_X)],
+        let rows: Vec<Row> = self.sensors.iter().map(|s| row(plant, *s)).collect();
+        let matched = self.designed_on(plant);
+        // True measurement rows of this plant.
+        let cx = Mat::from_fn(p, n, |r, j| rows[r].x[j]);
+        let dq = Mat::from_fn(p, 4, |r, j| rows[r].q[j]);
+        let dm = Mat::from_fn(p, N_U, |r, j| rows[r].u[j]);
+        let kbar = Mat::from_fn(N_U, nf, |i, j| if j < n { k[(i, j)] } else { 0.0 });
+        let bk = &plant.b_u * k; // n × n
+        let bkbar = &plant.b_u * &kbar; // n × nf
+        let e_of =
+            |m: &Mat<f64>| Mat::from_fn(nf, m.ncols(), |i, j| if i < n { m[(i, j)] } else { 0.0 });
+        let acl = &plant.a - &bk;
+        // ε̇'s blocks (general form; on the design plant the x block vanishes and the ε block
+        // is F, exactly so in exact arithmetic, and set so here).
+        let (ex, ee) = if matched {
+            (Mat::zeros(nf, n), None)
+        } else {
+            let g = &self.a_f - &self.b_f * &kbar - &self.l * &self.c_m
+                + &self.l * (&self.d_m - &dm) * &kbar;
+            let ge = g.submatrix(0, 0, nf, n).to_owned();
+            let ex = &self.l * &cx + ge - e_of(&acl);
+            let ee = g + e_of(&bkbar);
+            (ex, Some(ee))
+        };
+        let f = &self.a_f - &self.l * &self.c_m;
+        let ee = ee.unwrap_or(f);
+        let a = Mat::from_fn(nz, nz, |i, j| match (i < n, j < n) {
+            (true, true) => acl[(i, j)],
+            (true, false) => -bkbar[(i, j - n)],
+            (false, true) => ex[(i - n, j)],
+            (false, false) => ee[(i - n, j - n)],
         });
-        let ldq = &self.l * &self.d_q; // 26 × 4
-        let b = Mat::from_fn(n, N_W, |i, j| {
-            if i < N_X {
+        let ldq = &self.l * &dq; // nf × 4
+        let b = Mat::from_fn(nz, N_W, |i, j| {
+            if i < n {
                 plant.b_w[(i, j)]
-            } else if j < 4 {
-                ldq[(i - N_X, j)]
             } else {
-                0.0
+                let fb = if j < 4 { ldq[(i - n, j)] } else { 0.0 };
+                let eb = if i - n < n {
+                    plant.b_w[(i - n, j)]
+                } else {
+                    0.0
+                };
+                fb - eb
             }
         });
-        let duk = &plant.d_u * &kbar; // 11 × 26
-        let c = Mat::from_fn(N_OUT_CL, n, |i, j| match (i < N_Y, j < N_X) {
-            (true, true) => plant.c[(i, j)],
-            (true, false) => -duk[(i, j - N_X)],
-            (false, true) => 0.0,
-            (false, false) => -kbar[(i - N_Y, j - N_X)],
+        let duk = &plant.d_u * k;
+        let dukbar = &plant.d_u * &kbar;
+        let cf = &plant.c_f - &plant.d_f * k;
+        let dfkbar = &plant.d_f * &kbar;
+        let c = Mat::from_fn(N_OUT_CL, nz, |i, j| match (i < N_Y, j < n) {
+            (true, true) => plant.c[(i, j)] - duk[(i, j)],
+            (true, false) => -dukbar[(i, j - n)],
+            (false, true) => cf[(i - N_Y, j)],
+            (false, false) => -dfkbar[(i - N_Y, j - n)],
         });
         let d = Mat::from_fn(
             N_OUT_CL,
             N_W,
             |i, j| if i < N_Y { plant.d_w[(i, j)] } else { 0.0 },
         );
-        let b_v = Mat::from_fn(
-            n,
-            p,
-            |i, j| if i < N_X { 0.0 } else { self.l[(i - N_X, j)] },
-        );
-        let cl = ClosedLoop {
+        let ldm = &self.l * &dm;
+        let b_s = Mat::from_fn(nz, N_U, |i, j| {
+            if i < n {
+                plant.b_u[(i, j)]
+            } else {
+                let eb = if i - n < n {
+                    plant.b_u[(i - n, j)]
+                } else {
+                    0.0
+                };
+                ldm[(i - n, j)] - eb
+            }
+        });
+        let d_s = Mat::from_fn(N_OUT_CL, N_U, |i, j| {
+            if i < N_Y {
+                plant.d_u[(i, j)]
+            } else {
+                plant.d_f[(i - N_Y, j)]
+            }
+        });
+        let b_v = Mat::from_fn(nz, p, |i, j| if i < n { 0.0 } else { self.l[(i - n, j)] });
+        ClosedLoop {
             a,
             b,
             c,
             d,
             k: Mat::from_fn(
                 N_U,
-                n,
-                |i, j| if j < N_X { 0.0 } else { kbar[(i, j - N_X)] },
+                nz,
+                |i, j| if j < n { k[(i, j)] } else { kbar[(i, j - n)] },
             ),
-            b_s: Mat::from_fn(n, N_U, |i, j| if i < N_X { plant.b_u[(i, j)] } else { 0.0 }),
-            d_s: Mat::from_fn(N_OUT_CL, N_U, |i, j| {
-                if i < N_Y {
-                    plant.d_u[(i, j)]
-                } else if i - N_Y == j {
-                    1.0
-                } else {
-                    0.0
-                }
-            }),
-        };
-        (cl, b_v)
+            b_s,
+            d_s,
+            noise: Some(Arc::new(Noise {
+                b_v,
+                v: self.v.clone(),
+                fixed_block: matched.then(|| (n, self.f_schur.clone())),
+            })),
+        }
     }
 
-    /// The noise part of every output's mean square: diag(C Σ Cᵀ) with
-    /// A_cl Σ + Σ A_clᵀ + B_v V B_vᵀ = 0 (no output sees the noise directly: u is a strictly
-    /// proper function of it).
-    pub fn noise_mean_squares(
-        &self,
-        cl: &ClosedLoop,
-        b_v: &Mat<f64>,
-    ) -> Result<[f64; N_OUT_CL], LinalgError> {
-        let n = cl.n_x();
-        let at = cl.a.transpose().to_owned();
-        let sch = real_schur(&to_colmajor(at.as_ref()), n)?;
-        let bvb = Mat::from_fn(n, n, |i, j| {
-            -(0..self.v.len())
-                .map(|k| b_v[(i, k)] * self.v[k] * b_v[(j, k)])
-                .sum::<f64>()
-        });
-        let sigma = lyapunov(&sch, bvb.as_ref())?;
-        let cs = &cl.c * &sigma;
-        let out: [f64; N_OUT_CL] =
-            std::array::from_fn(|r| (0..n).map(|j| cs[(r, j)] * cl.c[(r, j)]).sum());
-        if !out
-            .iter()
-            .all(|v| v.is_finite() && *v >= -1e-12 * v.abs().max(1.0))
-        {
-            return Err(LinalgError::NotFinite);
+    /// The controller as a state-space system from the measurements y_m to the commanded
+    /// forces: x̂̇ = A_k x̂ + B_k y_m, u = C_k x̂ + D_k y_m, with A_k = A_f − L C_m −
+    /// (B_f − L D_m) K̄, B_k = L, C_k = −K̄, D_k = 0.
+    pub fn controller(&self, k: &Mat<f64>) -> Controller {
+        let nf = self.n_f();
+        let n = nf - 4;
+        let kbar = Mat::from_fn(N_U, nf, |i, j| if j < n { k[(i, j)] } else { 0.0 });
+        let a = &self.a_f - &self.l * &self.c_m - (&self.b_f - &self.l * &self.d_m) * &kbar;
+        Controller {
+            a,
+            b: self.l.clone(),
+            c: -&kbar,
+            d: Mat::zeros(N_U, self.v.len()),
         }
-        Ok(out.map(|v| v.max(0.0)))
     }
+}
+
+/// The filter Riccati equation as the dual CARE (Aᵀ, Cᵀ, Q, V). When the direct routes fail
+/// (accurate sensors: a slow error pole beside very fast ones), a continuation in the noise:
+/// the solution at V·4^j for the smallest j that solves directly, then Kleinman's iteration
+/// from each solution at half the noise of the one before, down to V. Each start stabilises
+/// (any filter gain stabilising A − LC does, whatever V it was designed for), and each is close
+/// to the next solution, so each Newton run is short and well conditioned. If a step fails,
+/// the direct route's error is reported.
+fn filter_riccati(
+    at: faer::MatRef<'_, f64>,
+    ct: faer::MatRef<'_, f64>,
+    q: faer::MatRef<'_, f64>,
+    v: &[f64],
+    opt: CareOptions,
+) -> Result<crate::riccati::CareSolution, CareError> {
+    let vm = |s: f64| Mat::from_fn(v.len(), v.len(), |i, j| if i == j { s * v[i] } else { 0.0 });
+    let direct = care_with(at, ct, q, vm(1.0).as_ref(), None, opt);
+    let Err(e) = direct else {
+        return direct;
+    };
+    let Some((mut scale, mut sol)) = (1..=16).find_map(|j| {
+        let s = 4f64.powi(j);
+        care_with(at, ct, q, vm(s).as_ref(), None, opt)
+            .ok()
+            .map(|x| (s, x))
+    }) else {
+        return Err(e);
+    };
+    while scale > 1.0 {
+        scale = (scale / 2.0).max(1.0);
+        sol = match care_from(at, ct, q, vm(scale).as_ref(), sol.k.as_ref(), opt) {
+            Ok(s) => s,
+            Err(_) => return Err(e),
+        };
+    }
+    Ok(sol)
+}
+
+/// A linear controller x̂̇ = A x̂ + B y, u = C x̂ + D y.
+#[derive(Debug, Clone)]
+pub struct Controller {
+    pub a: Mat<f64>,
+    pub b: Mat<f64>,
+    pub c: Mat<f64>,
+    pub d: Mat<f64>,
+}
+
+/// The stationary covariance Σ of a loop's state due to its sensor noise alone:
+/// A_cl Σ + Σ A_clᵀ + B_v V B_vᵀ = 0; `None` for a loop without noise. `sch` is A_cl's Schur form.
+pub fn noise_covariance(cl: &ClosedLoop, sch: &RealSchur) -> Result<Option<Mat<f64>>, LinalgError> {
+    let Some(noise) = cl.noise.as_ref() else {
+        return Ok(None);
+    };
+    let n = cl.n_x();
+    let q = Mat::from_fn(n, n, |i, j| {
+        -(0..noise.v.len())
+            .map(|k| noise.b_v[(i, k)] * noise.v[k] * noise.b_v[(j, k)])
+            .sum::<f64>()
+    });
+    let sigma = lyapunov(&sch.transposed(), q.as_ref())?;
+    if !sigma.col_iter().all(|c| c.iter().all(|v| v.is_finite())) {
+        return Err(LinalgError::NotFinite);
+    }
+    Ok(Some(sigma))
+}
+
+/// c Σ cᵀ of every output row of `c` (no output sees the noise directly: u is a strictly
+/// proper function of it).
+pub fn output_mean_squares(c: &Mat<f64>, sigma: &Mat<f64>) -> Vec<f64> {
+    let cs = c * sigma;
+    (0..c.nrows())
+        .map(|r| {
+            (0..c.ncols())
+                .map(|j| cs[(r, j)] * c[(r, j)])
+                .sum::<f64>()
+                .max(0.0)
+        })
+        .collect()
+}
+
+/// The sensor noise's part of a loop's plain and ISO-weighted mean squares (`None` without
+/// noise). The weighted ones come from one Lyapunov equation of the loop cascaded into the
+/// three weighting filters, in the order (filters, loop) so that the cascade is block
+/// upper-triangular and its Schur form is composed from the loop's.
+pub fn noise_moments(cl: &ClosedLoop, sch: &RealSchur) -> Result<Option<Moments>, LinalgError> {
+    let Some(noise) = cl.noise.as_ref() else {
+        return Ok(None);
+    };
+    let n = cl.n_x();
+    let filters = iso_filters();
+    let nw: usize = filters.iter().map(|f| f.n).sum();
+    // A₁₂ = B_W C_sel (nw × n), column-major.
+    let mut a12 = vec![0.0; nw * n];
+    let mut off = 0;
+    for (f, (out, _)) in filters.iter().zip(WEIGHTED) {
+        for i in 0..f.n {
+            for j in 0..n {
+                a12[off + i + j * nw] = f.b[i] * cl.c[(out, j)];
+            }
+        }
+        off += f.n;
+    }
+    let cascade = RealSchur::compose(iso_schur(), &a12, sch).transposed();
+    let m = nw + n;
+    let p = noise.v.len();
+    // A Σ + Σ Aᵀ = −B̃ V B̃ᵀ with B̃ = [0; B_v]. In the coordinates of the Schur form of Aᵀ
+    // (Σ = Z Y Zᵀ): Tᵀ Y + Y T = −(Zᵀ B̃) V (Zᵀ B̃)ᵀ, a rank-p right-hand side, and every
+    // output's c Σ cᵀ = (c Z) Y (c Z)ᵀ, so Σ itself is never formed.
+    let z = &cascade.z;
+    let zb: Vec<f64> = (0..m * p)
+        .map(|idx| {
+            let (i, k) = (idx % m, idx / m);
+            (0..n)
+                .map(|r| z[(nw + r) + i * m] * noise.b_v[(r, k)])
+                .sum()
+        })
+        .collect();
+    let mut y = vec![0.0; m * m];
+    for j in 0..m {
+        for i in 0..m {
+            y[i + j * m] = -(0..p)
+                .map(|k| zb[i + k * m] * noise.v[k] * zb[j + k * m])
+                .sum::<f64>();
+        }
+    }
+    solve_quasi_triangular_sym(&cascade.t, m, &mut y)?;
+    // c Σ cᵀ of a row c over (filters, loop).
+    let quad = |c: &dyn Fn(usize) -> f64| {
+        let cz: Vec<f64> = (0..m)
+            .map(|i| (0..m).map(|r| c(r) * z[r + i * m]).sum())
+            .collect();
+        let mut acc = 0.0;
+        for j in 0..m {
+            let yc: f64 = (0..m).map(|i| y[i + j * m] * cz[i]).sum();
+            acc += yc * cz[j];
+        }
+        acc.max(0.0)
+    };
+    let plain: [f64; N_OUT_CL] =
+        std::array::from_fn(|o| quad(&|r| if r >= nw { cl.c[(o, r - nw)] } else { 0.0 }));
+    let mut weighted = [0.0; N_OUT_CL];
+    let mut off = 0;
+    for (f, (out, _)) in filters.iter().zip(WEIGHTED) {
+        weighted[out] = quad(&|r| {
+            if r >= nw {
+                f.d * cl.c[(out, r - nw)]
+            } else if r >= off && r < off + f.n {
+                f.c[r - off]
+            } else {
+                0.0
+            }
+        });
+        off += f.n;
+    }
+    if !plain.iter().chain(&weighted).all(|v| v.is_finite()) {
+        return Err(LinalgError::NotFinite);
+    }
+    Ok(Some((plain, weighted)))
+}
+
+/// The three weighting filters of [`WEIGHTED`], in its order.
+fn iso_filters() -> &'static [StateSpace; 3] {
+    static F: OnceLock<[StateSpace; 3]> = OnceLock::new();
+    F.get_or_init(|| WEIGHTED.map(|(_, w)| w.state_space()))
+}
+
+/// The Schur form of the block-diagonal A of the three filters (fixed: computed once).
+fn iso_schur() -> &'static RealSchur {
+    static S: OnceLock<RealSchur> = OnceLock::new();
+    S.get_or_init(|| {
+        let f = iso_filters();
+        let nw: usize = f.iter().map(|f| f.n).sum();
+        let mut a = vec![0.0; nw * nw];
+        let mut off = 0;
+        for fl in f {
+            for i in 0..fl.n {
+                for j in 0..fl.n {
+                    a[(off + i) + (off + j) * nw] = fl.a[i * fl.n + j];
+                }
+            }
+            off += fl.n;
+        }
+        real_schur(&a, nw).expect("the ISO weightings are stable fixed filters")
+    })
 }

@@ -11,9 +11,10 @@
 //! feedthrough beyond f_max is added in closed form.
 
 use crate::closed_loop::{ClosedLoop, Rms, N_OUT_CL};
+use crate::comfort::weights_squared;
 use crate::linalg::fma::{product, product_tn};
-use crate::linalg::schur::{real_schur, RealSchur};
-use crate::linalg::{from_colmajor, to_colmajor, LinalgError};
+use crate::linalg::schur::RealSchur;
+use crate::linalg::{from_colmajor, LinalgError};
 use crate::math as m;
 use crate::road::RoadSpectrum;
 use std::f64::consts::PI;
@@ -159,18 +160,19 @@ impl Stationary {
         q
     }
 
-    /// Stationary RMS of the 11 indices and 4 forces; an unstable closed loop has none.
+    /// Stationary RMS of the 11 indices and 4 forces (the road's part and, in an LQG loop,
+    /// the sensor noise's); an unstable closed loop has none.
     pub fn rms(&self, cl: &ClosedLoop) -> Result<Rms, LinalgError> {
-        let (ms, _) = self.integrate(cl, None)?;
-        let rms = Rms::from_mean_squares(&ms);
+        let rms = Rms::from_mean_squares(&self.mean_squares(cl)?);
         if !rms.is_finite() {
             return Err(LinalgError::NotFinite);
         }
         Ok(rms)
     }
 
-    /// The exact one-sided PSD of every output at each frequency of `freqs` (Hz): the curve
-    /// whose integral the RMS is. An unstable closed loop has none.
+    /// The exact one-sided PSD of every output at each frequency of `freqs` (Hz) due to the
+    /// road: the curve whose integral is the road's part of the RMS. An unstable closed loop
+    /// has none.
     pub fn psd(&self, cl: &ClosedLoop, freqs: &[f64]) -> Result<Vec<[f64; N_OUT_CL]>, LinalgError> {
         let (sch, _) = stable_schur(cl)?;
         let resp = Response::new(cl, &sch, self.spectrum.delay());
@@ -181,38 +183,43 @@ impl Stationary {
             .collect())
     }
 
-    /// Mean squares of the outputs with each output's PSD weighted by `weight(f)[j]` (e.g.
-    /// |W(j2πf)|² of an ISO 2631 weighting). The tail beyond f_max is weighted by its value at
-    /// f_max: the ISO weightings fall there.
-    pub fn mean_squares(
-        &self,
-        cl: &ClosedLoop,
-        weight: impl Fn(f64) -> [f64; N_OUT_CL],
-    ) -> Result<[f64; N_OUT_CL], LinalgError> {
-        Ok(self.moments(cl, weight)?.1)
+    /// Mean squares of every output: the road's part and, in an LQG loop, the noise's.
+    pub fn mean_squares(&self, cl: &ClosedLoop) -> Result<[f64; N_OUT_CL], LinalgError> {
+        let (sch, poles) = stable_schur(cl)?;
+        let (mut ms, _) = self.integrate(cl, &sch, &poles, None)?;
+        if let Some(sigma) = crate::lqg::noise_covariance(cl, &sch)? {
+            for (m, v) in ms
+                .iter_mut()
+                .zip(crate::lqg::output_mean_squares(&cl.c, &sigma))
+            {
+                *m += v;
+            }
+        }
+        Ok(ms)
     }
 
-    /// The plain and the weighted mean squares of every output from one pass over the
-    /// quadrature: the evaluator's RMS and ISO 2631 values cost one Schur form and one set of
-    /// frequency responses. The plain ones are bit for bit those of [`Self::rms`].
-    pub fn moments(
-        &self,
-        cl: &ClosedLoop,
-        weight: impl Fn(f64) -> [f64; N_OUT_CL],
-    ) -> Result<([f64; N_OUT_CL], [f64; N_OUT_CL]), LinalgError> {
-        let (plain, weighted) = self.integrate(cl, Some(&weight))?;
-        Ok((plain, weighted.expect("asked for")))
+    /// The plain and the ISO 2631-weighted (by [`weights_squared`]) mean squares of every
+    /// output from one pass over the quadrature, plus the noise's part in an LQG loop: the
+    /// evaluator's RMS and ISO values cost one Schur form and one set of frequency responses.
+    /// Without noise the plain ones are bit for bit those of [`Self::rms`].
+    pub fn moments(&self, cl: &ClosedLoop) -> Result<Moments, LinalgError> {
+        let (sch, poles) = stable_schur(cl)?;
+        let (plain, weighted) = self.integrate(cl, &sch, &poles, Some(&weights_squared))?;
+        let mut out = (plain, weighted.expect("asked for"));
+        add_noise(cl, &sch, std::slice::from_mut(&mut out))?;
+        Ok(out)
     }
 
     #[allow(clippy::type_complexity)]
     fn integrate(
         &self,
         cl: &ClosedLoop,
+        sch: &RealSchur,
+        poles: &[(f64, f64)],
         weight: Option<&dyn Fn(f64) -> [f64; N_OUT_CL]>,
     ) -> Result<([f64; N_OUT_CL], Option<[f64; N_OUT_CL]>), LinalgError> {
-        let (sch, poles) = stable_schur(cl)?;
-        let quad = self.quadrature(&poles);
-        let resp = Response::new(cl, &sch, self.spectrum.delay());
+        let quad = self.quadrature(poles);
+        let resp = Response::new(cl, sch, self.spectrum.delay());
         let mut x = Vec::with_capacity(cl.n_x());
         let mut ms = [0.0f64; N_OUT_CL];
         let mut mw = [0.0f64; N_OUT_CL];
@@ -280,8 +287,8 @@ pub type Moments = ([f64; N_OUT_CL], [f64; N_OUT_CL]);
 pub fn moments_on_roads(
     roads: &[&Stationary],
     cl: &ClosedLoop,
-    weight: impl Fn(f64) -> [f64; N_OUT_CL],
 ) -> Result<Vec<Moments>, LinalgError> {
+    let weight = weights_squared;
     let (sch, poles) = stable_schur(cl)?;
     let first = roads[0];
     let bp = first.breakpoints(&poles);
@@ -413,12 +420,26 @@ pub fn moments_on_roads(
             return Err(LinalgError::NotFinite);
         }
     }
+    add_noise(cl, &sch, &mut acc)?;
     Ok(acc)
+}
+
+/// Adds the sensor noise's part of an LQG loop (the same on every road) to each moment pair.
+fn add_noise(cl: &ClosedLoop, sch: &RealSchur, acc: &mut [Moments]) -> Result<(), LinalgError> {
+    if let Some((np, nw)) = crate::lqg::noise_moments(cl, sch)? {
+        for (ms, mw) in acc.iter_mut() {
+            for j in 0..N_OUT_CL {
+                ms[j] += np[j];
+                mw[j] += nw[j];
+            }
+        }
+    }
+    Ok(())
 }
 
 /// The real Schur form of A_cl and its eigenvalues; an unstable loop has no stationary response.
 fn stable_schur(cl: &ClosedLoop) -> Result<(RealSchur, Vec<(f64, f64)>), LinalgError> {
-    let sch = real_schur(&to_colmajor(cl.a.as_ref()), cl.n_x())?;
+    let sch = cl.schur()?;
     let poles = sch.eigenvalues();
     let max_re = poles.iter().map(|p| p.0).fold(f64::NEG_INFINITY, f64::max);
     if !(max_re < 0.0) {
@@ -871,9 +892,7 @@ mod tests {
     fn the_exact_psd_integrates_to_the_mean_square() {
         let (_, ev, st) = defaults();
         let cl = ClosedLoop::new(&ev.plant, &ev.lqr(&[1.0; 15]).unwrap().k);
-        let ms = st
-            .mean_squares(&cl, |_| [1.0; crate::closed_loop::N_OUT_CL])
-            .unwrap();
+        let ms = st.mean_squares(&cl).unwrap();
         let n = 60_000;
         let (a, b) = (st.f_min.ln(), st.f_max.ln());
         let f: Vec<f64> = (0..=n)

@@ -16,6 +16,9 @@ use crate::road::RoadSamples;
 use crate::umf::Umf;
 use faer::linalg::solvers::Solve;
 use faer::Mat;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, StandardNormal};
 
 /// How the run starts.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -37,6 +40,9 @@ pub struct TimeDomain {
     /// Actuator saturation f_sat (N): the applied command is clip(−K x, ±f_sat). The excess
     /// s = clip(u) − u depends on the state, so, like F_h, it is held over each step.
     pub saturation: Option<f64>,
+    /// Seed of the sampled sensor noise of an LQG loop (its own ChaCha8 stream, 1, beside
+    /// the road's 0), each sample N(0, V/dt) held over its step.
+    pub noise_seed: u64,
 }
 
 /// Exact FOH discretisation of one closed loop.
@@ -60,27 +66,43 @@ pub struct Trajectory {
 #[derive(Debug, Clone, Copy)]
 struct Inputs {
     umf: Option<usize>,
+    /// Where the sensor noise starts, and how many sensors.
+    noise: Option<(usize, usize)>,
     sat: Option<usize>,
     m: usize,
 }
 
 impl TimeDomain {
-    fn inputs(&self) -> Inputs {
+    fn inputs(&self, cl: &ClosedLoop) -> Inputs {
         let mut m = 4;
         let umf = self.umf.as_ref().map(|_| {
             m += 4;
             m - 4
         });
+        let noise = cl.noise.as_ref().map(|v| {
+            let p = v.v.len();
+            m += p;
+            (m - p, p)
+        });
         let sat = self.saturation.map(|_| {
             m += 4;
             m - 4
         });
-        Inputs { umf, sat, m }
+        Inputs { umf, noise, sat, m }
     }
 
     /// Column `j` of the input map and of the output feedthrough for input `j`.
     fn input_column(&self, cl: &ClosedLoop, inp: Inputs, j: usize) -> (Vec<f64>, Vec<f64>) {
         let n = cl.n_x();
+        if let (Some((o, p)), Some(noise)) = (inp.noise, cl.noise.as_ref()) {
+            if j >= o && j < o + p {
+                // No output sees the noise directly.
+                return (
+                    (0..n).map(|i| noise.b_v[(i, j - o)]).collect(),
+                    vec![0.0; N_OUT_CL],
+                );
+            }
+        }
         let (b, d, col) = match (inp.umf, inp.sat) {
             (Some(u), _) if j >= u && j < u + 4 => (&cl.b, &cl.d, 4 + j - u),
             (_, Some(s)) if j >= s => (&cl.b_s, &cl.d_s, j - s),
@@ -94,7 +116,7 @@ impl TimeDomain {
 
     fn discretise(&self, cl: &ClosedLoop) -> Result<Discrete, LinalgError> {
         let n = cl.n_x();
-        let inp = self.inputs();
+        let inp = self.inputs(cl);
         let m = inp.m;
         let cols: Vec<_> = (0..m).map(|j| self.input_column(cl, inp, j)).collect();
         let mut phi = vec![0.0; n * n];
@@ -227,7 +249,27 @@ impl TimeDomain {
         let dsc = self.discretise(cl)?;
         let n = cl.n_x();
         let m = dsc.m;
-        let inp = self.inputs();
+        let inp = self.inputs(cl);
+        if m > MAX_INPUTS {
+            return Err(LinalgError::TooManyStates(m));
+        }
+        // The sensor noise: white with intensity V, so its samples held over dt have
+        // variance V/dt.
+        let mut rng = ChaCha8Rng::seed_from_u64(self.noise_seed);
+        rng.set_stream(1);
+        let noise_sd: Vec<f64> = cl
+            .noise
+            .as_ref()
+            .map(|v| v.v.iter().map(|vk| (vk / self.road.dt).sqrt()).collect())
+            .unwrap_or_default();
+        let mut sample_noise = |out: &mut [f64; MAX_INPUTS]| {
+            if let Some((o, _)) = inp.noise {
+                for (i, sd) in noise_sd.iter().enumerate() {
+                    let z: f64 = StandardNormal.sample(&mut rng);
+                    out[o + i] = sd * z;
+                }
+            }
+        };
         let mut x = self.initial_state(cl);
         let mut w = [0.0f64; MAX_INPUTS];
         let mut w_next = [0.0f64; MAX_INPUTS];
@@ -253,6 +295,7 @@ impl TimeDomain {
         };
         w[..4].copy_from_slice(&self.road.q[0]);
         held(&x, 0, &mut w);
+        sample_noise(&mut w);
         // Column-major, padded copies so that each update is a sum of fixed-length axpys, which
         // the compiler vectorises (a row-wise dot product is a sequential FP reduction).
         let sc: Vec<[f64; XP]> = (0..n + 2 * m)
@@ -298,7 +341,7 @@ impl TimeDomain {
                 break;
             }
             w_next[..4].copy_from_slice(&self.road.q[k + 1]);
-            // F_h and s are held over the step (zero-order), see the module comment.
+            // F_h, the noise and s are held over the step (zero-order), see the module comment.
             w_next[4..m].copy_from_slice(&w[4..m]);
             let mut xn = [0.0f64; XP];
             for (j, col) in sc.iter().enumerate() {
@@ -316,6 +359,7 @@ impl TimeDomain {
             x.copy_from_slice(&xn[..n]);
             w = w_next;
             held(&x, k + 1, &mut w);
+            sample_noise(&mut w);
         }
         if !x.iter().all(|v| v.is_finite()) {
             return Err(LinalgError::NotFinite);
@@ -324,7 +368,7 @@ impl TimeDomain {
     }
 }
 
-/// The largest input vector: road, UMF residual, saturation excess.
-const MAX_INPUTS: usize = 12;
+/// The largest input vector: road, UMF residual, up to 16 sensors' noise, saturation excess.
+const MAX_INPUTS: usize = 28;
 /// Padded length of the output columns (a multiple of the SIMD width).
 const YP: usize = 16;

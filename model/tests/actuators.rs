@@ -331,8 +331,6 @@ fn one_pass_measures_equal_separate_ones() {
     let hmas_model::evaluator::Response::Stationary(st) = &ev.nominal().response else {
         unreachable!()
     };
-    let ms = st
-        .mean_squares(&cl, hmas_model::comfort::weights_squared)
-        .unwrap();
+    let ms = st.moments(&cl).unwrap().1;
     assert_eq!(m.comfort[0], ms[0].sqrt());
 }

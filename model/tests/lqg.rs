@@ -56,11 +56,44 @@ fn the_lqg_loop_matches_the_reference() {
         std::array::from_fn(|i| fx["loop_weights"][i].as_f64().unwrap());
     let k = ev.lqr(&w).unwrap().k;
     assert!(rel(&k, &mat(&fx["loop_k"])) < 1e-6);
-    let (cl, b_v) = f.closed_loop(&ev.plant, &k);
+    let cl = f.closed_loop(&ev.plant, &k);
     assert_eq!(cl.n_x(), 48);
-    assert!(cl.poles().unwrap().iter().all(|p| p.0 < 0.0));
-    let road = st.mean_squares(&cl, |_| [1.0; 15]).unwrap();
-    let noise = f.noise_mean_squares(&cl, &b_v).unwrap();
+    // The composed Schur form (plant block and the fixed filter block) has the loop's poles.
+    let mut general = cl.clone();
+    general.noise = None;
+    let mut a = cl.poles().unwrap();
+    let mut b = general.poles().unwrap();
+    assert!(a.iter().all(|p| p.0 < 0.0));
+    let key = |p: &(f64, f64)| (p.0, p.1);
+    a.sort_by(|x, y| key(x).partial_cmp(&key(y)).unwrap());
+    b.sort_by(|x, y| key(x).partial_cmp(&key(y)).unwrap());
+    for (x, y) in a.iter().zip(&b) {
+        let scale = x.0.hypot(x.1).max(1.0);
+        assert!(
+            (x.0 - y.0).abs() + (x.1 - y.1).abs() < 1e-8 * scale,
+            "{x:?} {y:?}"
+        );
+    }
+    // The road part (the loop without noise), then the noise part from its covariance.
+    let road = st.mean_squares(&general).unwrap();
+    let total = st.mean_squares(&cl).unwrap();
+    let sigma = hmas_model::lqg::noise_covariance(&cl, &cl.schur().unwrap())
+        .unwrap()
+        .unwrap();
+    let noise = hmas_model::lqg::output_mean_squares(&cl.c, &sigma);
+    // The ISO cascade's plain part is the same covariance by another Lyapunov equation.
+    let (cascade, _) = hmas_model::lqg::noise_moments(&cl, &cl.schur().unwrap())
+        .unwrap()
+        .unwrap();
+    for j in 0..15 {
+        assert!((total[j] - road[j] - noise[j]).abs() <= 1e-9 * total[j]);
+        assert!(
+            (cascade[j] / noise[j] - 1.0).abs() < 1e-6,
+            "{j}: {} {}",
+            cascade[j],
+            noise[j]
+        );
+    }
     for j in 0..11 {
         let want = fx["loop_road_rms"][j].as_f64().unwrap();
         let e = (road[j].sqrt() / want - 1.0).abs();
@@ -91,9 +124,142 @@ fn a_filter_that_cannot_be_designed_says_why() {
     );
     let e = Sensing::with_scale(&["zs_acc_5"], 1.0).unwrap_err();
     assert!(e.contains("zs_acc_5") && e.contains("stroke_1..4"), "{e}");
-    let lag = ev.plant.with_bandwidth(5.0);
-    assert_eq!(
-        Filter::design(&lag, &st.spectrum, &Sensing::default_set()).unwrap_err(),
-        LqgError::Bandwidth
+    // Far below the convergence test's noise, the filter Riccati equation is ill-conditioned
+    // in double precision: the solver reports it instead of returning a poor gain.
+    let s = Sensing::with_scale(&ALL, 0.01).unwrap();
+    match Filter::design(&ev.plant, &st.spectrum, &s) {
+        Err(LqgError::Care(e)) => {
+            let msg = LqgError::Care(e).to_string();
+            assert!(msg.contains("raise the noise densities"), "{msg}");
+        }
+        other => panic!(
+            "expected a reported Riccati failure, got {:?}",
+            other.map(|f| f.residual)
+        ),
+    }
+}
+
+const ALL: [&str; 16] = [
+    "zs_acc_1", "zs_acc_2", "zs_acc_3", "zs_acc_4", "stroke_1", "stroke_2", "stroke_3", "stroke_4",
+    "zt_acc_1", "zt_acc_2", "zt_acc_3", "zt_acc_4", "e_1", "e_2", "e_3", "e_4",
+];
+
+/// SPEC §11's convergence check: with all 16 sensors at 0.05× the default noise, the LQG loop
+/// of the Bryson weights is within 1 % of full-state LQR in every index. The filter Riccati
+/// equation there defeats the direct routes; the continuation in the noise solves it.
+#[test]
+fn accurate_sensors_approach_full_state_feedback() {
+    let cfg = Config::default();
+    let ev = Evaluator::from_config(&cfg).unwrap();
+    let st = stationary(&ev);
+    let k = ev
+        .lqr(&hmas_model::compare::bryson_for(&cfg).unwrap())
+        .unwrap()
+        .k;
+    let lqr = st
+        .rms(&hmas_model::closed_loop::ClosedLoop::new(&ev.plant, &k))
+        .unwrap();
+    let mut worst_at = Vec::new();
+    for scale in [1.0, 0.05] {
+        let f = Filter::design(
+            &ev.plant,
+            &st.spectrum,
+            &Sensing::with_scale(&ALL, scale).unwrap(),
+        )
+        .unwrap();
+        assert!(f.residual < 1e-8, "{scale}: residual {:e}", f.residual);
+        let lqg = st.rms(&f.closed_loop(&ev.plant, &k)).unwrap();
+        let worst = (0..11)
+            .map(|j| (lqg.y[j] / lqr.y[j] - 1.0).abs())
+            .fold(0.0, f64::max);
+        worst_at.push(worst);
+    }
+    assert!(
+        worst_at[1] < 0.01,
+        "0.05×: worst index {:.3} %",
+        100.0 * worst_at[1]
     );
+    // And the default noise is measurably farther: the test can tell the two apart.
+    assert!(worst_at[0] > 2.0 * worst_at[1], "{worst_at:?}");
+}
+
+/// The stationary LQG RMS (road part by the frequency integral, noise part by Lyapunov) against
+/// a 600 s time-domain run of the same loop with sampled sensor noise, every index and force,
+/// with the noise raised 30× so that its part is large (up to half of the force variance).
+#[test]
+fn stationary_lqg_matches_a_long_noisy_run() {
+    let mut cfg = Config::default();
+    cfg.scenario.random.duration = 600.0;
+    cfg.scenario.random.seed = 11;
+    cfg.control.controller = hmas_model::config::ControlLaw::Lqg;
+    let n = &mut cfg.sensing.noise;
+    n.zs_acc *= 30.0;
+    n.stroke *= 30.0;
+    use hmas_model::config::{EvaluatorKind, ScenarioKind};
+    let st = Evaluator::new(&cfg, EvaluatorKind::Stationary, ScenarioKind::Random).unwrap();
+    let td = Evaluator::new(&cfg, EvaluatorKind::Time, ScenarioKind::Random).unwrap();
+    let k = st
+        .lqr(&hmas_model::compare::bryson_for(&cfg).unwrap())
+        .unwrap()
+        .k;
+    let a = st.rms_for_gain(&k).unwrap();
+    let b = td.rms_for_gain(&k).unwrap();
+    // The noise's share of the force variance, so the comparison tests the noise path.
+    let cl = st.closed_loop(&st.plant, &k);
+    let sigma = hmas_model::lqg::noise_covariance(&cl, &cl.schur().unwrap())
+        .unwrap()
+        .unwrap();
+    let noise = hmas_model::lqg::output_mean_squares(&cl.c, &sigma);
+    assert!(
+        noise[11] / (a.u[0] * a.u[0]) > 0.2,
+        "noise share {}",
+        noise[11] / (a.u[0] * a.u[0])
+    );
+    for j in 0..15 {
+        let (x, y) = if j < 11 {
+            (a.y[j], b.y[j])
+        } else {
+            (a.u[j - 11], b.u[j - 11])
+        };
+        let e = (y / x - 1.0).abs();
+        assert!(
+            e < 0.03,
+            "output {j}: time {y} vs stationary {x} ({:.2} %)",
+            100.0 * e
+        );
+    }
+}
+
+/// With an actuator bandwidth the design model carries the lag states (30), the loop has 56,
+/// and its force rate is finite (F_u is a state); with an ideal actuator it is not available.
+#[test]
+fn a_lagged_actuator_gets_a_30_state_filter() {
+    let cfg = Config::default();
+    let ev = Evaluator::from_config(&cfg).unwrap();
+    let st = stationary(&ev);
+    let lag = ev.plant.with_bandwidth(5.0);
+    let f = Filter::design(&lag, &st.spectrum, &Sensing::default_set()).unwrap();
+    assert_eq!(f.a_f.nrows(), 30);
+    let design = hmas_model::control::LqrDesign::new(&lag);
+    let k = design
+        .solve(&hmas_model::compare::bryson_for(&cfg).unwrap())
+        .unwrap()
+        .k;
+    let cl = f.closed_loop(&lag, &k);
+    assert_eq!(cl.n_x(), 56);
+    let sheet = hmas_model::actuator::stationary(st, &lag, &cl).unwrap();
+    assert!(
+        sheet.rate_rms.iter().all(|r| r.is_finite() && *r > 0.0),
+        "{:?}",
+        sheet.rate_rms
+    );
+    let f0 = Filter::design(&ev.plant, &st.spectrum, &Sensing::default_set()).unwrap();
+    let k0 = ev
+        .lqr(&hmas_model::compare::bryson_for(&cfg).unwrap())
+        .unwrap()
+        .k;
+    let sheet =
+        hmas_model::actuator::stationary(st, &ev.plant, &f0.closed_loop(&ev.plant, &k0)).unwrap();
+    assert!(sheet.rate_rms.iter().all(|r| r.is_nan()));
+    assert!(sheet.power_pos.iter().all(|p| p.is_finite() && *p > 0.0));
 }

@@ -11,10 +11,12 @@ use sha2::{Digest, Sha256};
 mod conditions;
 mod fitness;
 mod plausible;
+mod sensing;
 mod validate;
 
 pub use conditions::{Aggregate, Condition, ConditionCfg, MAX_CONDITIONS};
 pub use fitness::{Actuator, Fitness, Penalty, N_COMFORT};
+pub use sensing::{ControlLaw, NoiseDensities, SensingCfg};
 
 pub use plausible::{Range, RANGES};
 
@@ -42,6 +44,9 @@ pub struct Config {
     /// `[scenario.random]` and `[road]`.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub conditions: Vec<ConditionCfg>,
+    /// The sensors of `controller = "lqg"`.
+    #[serde(default, skip_serializing_if = "SensingCfg::is_default")]
+    pub sensing: SensingCfg,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -131,6 +136,9 @@ pub struct BumpScenario {
 pub struct Control {
     pub c_sky: f64,
     pub u_ref: f64,
+    /// "lqr" (full state, the paper's) or "lqg" (a Kalman filter on `[sensing]`).
+    #[serde(default, skip_serializing_if = "ControlLaw::is_lqr")]
+    pub controller: ControlLaw,
 }
 
 /// Which evaluator computes the RMS values.
@@ -253,7 +261,10 @@ impl Config {
     /// coordinator must agree on it, whatever GA settings the coordinator uses.
     pub fn model_hash(&self) -> [u8; 32] {
         let c = self;
-        let json = serde_json::to_vec(&(
+        // The sensing only defines the fitness of an LQG run (and an LQR config hashes as it
+        // always did).
+        let sensing = (!c.control.controller.is_lqr()).then_some(&c.sensing);
+        let mut json = serde_json::to_vec(&(
             &c.vehicle,
             &c.motor,
             &c.road,
@@ -265,6 +276,9 @@ impl Config {
             &c.conditions,
         ))
         .expect("serialisable");
+        if let Some(s) = sensing {
+            json.extend(serde_json::to_vec(s).expect("serialisable"));
+        }
         Sha256::digest(&json).into()
     }
 

@@ -70,6 +70,9 @@ pub enum CareRoute {
     /// Hamiltonian real Schur form (the fallback, and the only route with
     /// `CareOptions::doubling = false`).
     Schur,
+    /// Kleinman's iteration from X = 0 (only with `CareOptions::kleinman_fallback`, after the
+    /// other routes failed).
+    Kleinman,
 }
 
 impl CareRoute {
@@ -77,6 +80,7 @@ impl CareRoute {
         match self {
             CareRoute::Doubling => "doubling",
             CareRoute::Schur => "schur",
+            CareRoute::Kleinman => "kleinman",
         }
     }
 }
@@ -154,6 +158,11 @@ pub struct CareOptions {
     pub check_poles: bool,
     /// Try the doubling algorithm first (false: the Hamiltonian Schur route only).
     pub doubling: bool,
+    /// When the doubling and Schur routes fail and Â is stable, try Kleinman's iteration
+    /// from X = 0 before reporting their error. Off for the LQR (its failures are the GA's
+    /// penalised designs, and reproducibility needs the same route choice as before); on for
+    /// the Kalman filter, whose Hamiltonian is badly scaled when the sensors are accurate.
+    pub kleinman_fallback: bool,
 }
 
 impl Default for CareOptions {
@@ -165,6 +174,7 @@ impl Default for CareOptions {
             balance: true,
             check_poles: true,
             doubling: true,
+            kleinman_fallback: false,
         }
     }
 }
@@ -188,6 +198,38 @@ pub fn care_with(
     r: MatRef<'_, f64>,
     n_cross: Option<MatRef<'_, f64>>,
     opt: CareOptions,
+) -> Result<CareSolution, CareError> {
+    care_impl(a, b, q, r, n_cross, opt, None)
+}
+
+/// Solves the CARE by Kleinman's iteration from the stabilising gain `k0` (m × n), then the
+/// same polish and checks. Why: a continuation (the solution of a nearby, better conditioned
+/// problem as the start) reaches solutions whose Hamiltonian the other routes cannot split.
+pub fn care_from(
+    a: MatRef<'_, f64>,
+    b: MatRef<'_, f64>,
+    q: MatRef<'_, f64>,
+    r: MatRef<'_, f64>,
+    k0: MatRef<'_, f64>,
+    opt: CareOptions,
+) -> Result<CareSolution, CareError> {
+    if k0.nrows() != b.ncols() || k0.ncols() != a.nrows() || !all_finite(k0) {
+        return Err(CareError::Dimension(
+            "the starting gain must be a finite m × n matrix".into(),
+        ));
+    }
+    care_impl(a, b, q, r, None, opt, Some(k0))
+}
+
+#[allow(clippy::too_many_arguments)]
+fn care_impl(
+    a: MatRef<'_, f64>,
+    b: MatRef<'_, f64>,
+    q: MatRef<'_, f64>,
+    r: MatRef<'_, f64>,
+    n_cross: Option<MatRef<'_, f64>>,
+    opt: CareOptions,
+    start: Option<MatRef<'_, f64>>,
 ) -> Result<CareSolution, CareError> {
     let n = a.nrows();
     let m = b.ncols();
@@ -248,6 +290,36 @@ pub fn care_with(
         x.symmetrize();
         x
     };
+    let finish = |(x, k, res): (Cm, Cm, Residual), route: CareRoute, doubling_steps: usize| {
+        let data = Refine {
+            a: &a,
+            b: &b,
+            q: &q,
+            nc: &nc,
+            bh: &bh,
+            d: &d,
+        };
+        polish_and_check(data, &gain, (x, k, res), route, doubling_steps, opt)
+    };
+    // The balanced solution from Kleinman's iteration, in the original coordinates.
+    let kleinman = |k0: Option<&Cm>| {
+        // K̂ = B̂ᵀ X = Lᵀ K in the R-free data, then K̂ D in the balanced ones.
+        let k0h = k0.map(|k0| {
+            let lk = mul_tn(&l, k0);
+            Cm::from_fn(m, n, |i, j| lk[(i, j)] * d[j])
+        });
+        let bs = Cm::from_fn(n, m, |i, j| bh[(i, j)] / d[i]);
+        kleinman_iteration(&as_, &bs, &qs, k0h.as_ref()).map(|xs| {
+            let x = unbalance(&xs);
+            let k = gain(&x);
+            let res = Residual::new(&a, &b, &q, &nc, &x, &k);
+            (x, k, res)
+        })
+    };
+    if let Some(k0) = start {
+        let first = kleinman(Some(&Cm::from_ref(k0))).ok_or(CareError::Unstable(0.0))?;
+        return finish(first, CareRoute::Kleinman, 0);
+    }
     let mut doubling_steps = 0;
     let doubled = if opt.doubling {
         doubling_solution(&as_, &gs, &qs, &mut doubling_steps)
@@ -263,22 +335,47 @@ pub fn care_with(
             accepted = Some((x, k, res));
         }
     }
-    let route = if accepted.is_some() {
-        CareRoute::Doubling
-    } else {
-        CareRoute::Schur
-    };
-    let (mut x, mut k, mut res) = match accepted {
-        Some(t) => t,
-        None => {
-            let x = unbalance(&hamiltonian_solution(&as_, &gs, &qs)?);
+    let first = match accepted {
+        Some(t) => finish(t, CareRoute::Doubling, doubling_steps),
+        None => hamiltonian_solution(&as_, &gs, &qs).and_then(|xs| {
+            let x = unbalance(&xs);
             let k = gain(&x);
             let res = Residual::new(&a, &b, &q, &nc, &x, &k);
-            (x, k, res)
-        }
+            finish((x, k, res), CareRoute::Schur, doubling_steps)
+        }),
     };
+    match first {
+        Err(e) if opt.kleinman_fallback => match kleinman(None) {
+            Some(t) => finish(t, CareRoute::Kleinman, doubling_steps).map_err(|_| e),
+            None => Err(e),
+        },
+        r => r,
+    }
+}
+
+/// The original data and the scaling that the Newton–Kleinman polish works with.
+struct Refine<'a> {
+    a: &'a Cm,
+    b: &'a Cm,
+    q: &'a Cm,
+    nc: &'a Cm,
+    bh: &'a Cm,
+    d: &'a [f64],
+}
+
+/// Steps 4 and 5: Newton–Kleinman polish of a first solution, then the checks.
+fn polish_and_check(
+    data: Refine<'_>,
+    gain: &dyn Fn(&Cm) -> Cm,
+    (mut x, mut k, mut res): (Cm, Cm, Residual),
+    route: CareRoute,
+    doubling_steps: usize,
+    opt: CareOptions,
+) -> Result<CareSolution, CareError> {
+    let Refine { a, b, q, nc, bh, d } = data;
+    let n = a.r;
     let mut rel = res.relative();
-    let mut floor = rounding_floor(&a, &b, &q, &nc, &x, &k, res.den);
+    let mut floor = rounding_floor(a, b, q, nc, &x, &k, res.den);
 
     // 4. Newton–Kleinman with line search. The residual is formed from the original data (no
     //    cancellation in Q − N R⁻¹ Nᵀ), the Lyapunov equation is solved in the balanced
@@ -291,7 +388,7 @@ pub fn care_with(
         if !(rel > 1e-15) || !(rel > opt.refine_above_floor * floor) || (it > 0 && rel < 1e-13) {
             break;
         }
-        let acl = a.sub(&mul(&b, &k));
+        let acl = a.sub(&mul(b, &k));
         let acl_s = Cm::from_fn(n, n, |i, j| acl[(i, j)] * d[j] / d[i]);
         let sch = real_schur(&acl_s.v, n)?;
         if sch.eigenvalues().iter().any(|e| e.0 >= 0.0) {
@@ -306,13 +403,13 @@ pub fn care_with(
                 delta[(i, j)] /= d[i] * d[j];
             }
         }
-        let bd = mul_tn(&bh, &delta); // B̂ᵀ Δ, so Δ G Δ = (B̂ᵀΔ)ᵀ (B̂ᵀΔ)
+        let bd = mul_tn(bh, &delta); // B̂ᵀ Δ, so Δ G Δ = (B̂ᵀΔ)ᵀ (B̂ᵀΔ)
         let v = mul_tn(&bd, &bd);
         let t = line_search(&res.res, &v);
         let mut x_new = Cm::from_fn(n, n, |i, j| x[(i, j)] + delta[(i, j)] * t);
         x_new.symmetrize();
         let k_new = gain(&x_new);
-        let res_new = Residual::new(&a, &b, &q, &nc, &x_new, &k_new);
+        let res_new = Residual::new(a, b, q, nc, &x_new, &k_new);
         let rel_new = res_new.relative();
         if !(rel_new < rel) {
             break;
@@ -332,7 +429,7 @@ pub fn care_with(
     // 5. Checks in the original data.
     let mut poles = Vec::new();
     if opt.check_poles {
-        let acl = a.sub(&mul(&b, &k));
+        let acl = a.sub(&mul(b, &k));
         poles = eigenvalues_only(&acl.v, n)?;
         let max_re = poles.iter().map(|p| p.0).fold(f64::NEG_INFINITY, f64::max);
         if max_re >= 0.0 {
@@ -341,7 +438,7 @@ pub fn care_with(
     }
     let residual = rel;
     if steps > 0 {
-        floor = rounding_floor(&a, &b, &q, &nc, &x, &k, res.den);
+        floor = rounding_floor(a, b, q, nc, &x, &k, res.den);
     }
     // The residual cannot be evaluated below its rounding floor in float64: a solution at
     // that floor is as accurate as the data allow.
@@ -359,6 +456,44 @@ pub fn care_with(
         route,
         doubling_steps,
     })
+}
+
+/// Kleinman's iteration in the balanced, R-free data (A, B with G = B Bᵀ, Q) from the
+/// stabilising gain `k0` (`None`: K = 0, which needs A stable): X_{i+1} solves
+/// (A − B K_i)ᵀ X + X (A − B K_i) = −(Q + K_iᵀ K_i), K_{i+1} = Bᵀ X_{i+1}. Every iterate
+/// stabilises and the sequence decreases monotonically to the stabilising solution,
+/// quadratically at the end. Why a fallback: it never forms the Hamiltonian, whose eigenvalue
+/// and accuracy tests are relative to the whole 2n×2n matrix and fail when a slow closed-loop
+/// pole sits next to very fast ones (the Kalman filter of accurate sensors). `None` when an
+/// iterate does not stabilise (rounding has broken the theory's guarantee) or a solve fails.
+fn kleinman_iteration(a: &Cm, b: &Cm, q: &Cm, k0: Option<&Cm>) -> Option<Cm> {
+    let n = a.r;
+    let mut k = k0.cloned().unwrap_or_else(|| Cm::zeros(b.c, n));
+    let mut x_prev: Option<Cm> = None;
+    for _ in 0..80 {
+        let acl = a.sub(&mul(b, &k));
+        let sch = real_schur(&acl.v, n).ok()?;
+        if sch.eigenvalues().iter().any(|e| !(e.0 < 0.0)) {
+            return None;
+        }
+        let ktk = mul_tn(&k, &k);
+        let mut f = Cm::from_fn(n, n, |i, j| -(q[(i, j)] + ktk[(i, j)]));
+        f.symmetrize();
+        lyap::lyapunov_in_place(&sch, &mut f.v).ok()?;
+        if !f.all_finite() {
+            return None;
+        }
+        k = mul_tn(b, &f);
+        let settled = x_prev
+            .as_ref()
+            .is_some_and(|xp| f.sub(xp).fro() <= 1e-14 * f.fro());
+        x_prev = Some(f);
+        if settled {
+            break;
+        }
+    }
+    // Not settled to 1e-14 within 80 steps, the last iterate may still pass the residual check.
+    x_prev
 }
 
 pub(super) fn check_dims(

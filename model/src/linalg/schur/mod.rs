@@ -196,6 +196,66 @@ pub fn eigenvalues_only(a: &[f64], n: usize) -> Result<Vec<(f64, f64)>, SchurErr
 }
 
 impl RealSchur {
+    /// The Schur form of Aᵀ from that of A: Aᵀ = (Z P)(P Tᵀ P)(Z P)ᵀ with P the reversal
+    /// permutation, since P Tᵀ P is again upper quasi-triangular (a 2×2 block [[a, b], [c, d]]
+    /// becomes [[d, b], [c, a]], still in standard form). Why: the Lyapunov solver takes the
+    /// Schur form of the transposed matrix, and the loop's own is already at hand.
+    pub fn transposed(&self) -> RealSchur {
+        let n = self.n;
+        let t = (0..n * n)
+            .map(|k| {
+                let (i, j) = (k % n, k / n); // entry (i, j) of P Tᵀ P = T[n−1−j, n−1−i]
+                self.t[(n - 1 - j) + (n - 1 - i) * n]
+            })
+            .collect();
+        let z = (0..n * n)
+            .map(|k| {
+                let (i, j) = (k % n, k / n); // (Z P)[i, j] = Z[i, n−1−j]
+                self.z[i + (n - 1 - j) * n]
+            })
+            .collect();
+        RealSchur { n, t, z }
+    }
+
+    /// The Schur form of the block upper-triangular [[A₁, A₁₂], [0, A₂]] from those of A₁ and
+    /// A₂ (no QR iteration): Z = diag(Z₁, Z₂), T = [[T₁, Z₁ᵀ A₁₂ Z₂], [0, T₂]]. `a12` is
+    /// column-major n₁ × n₂. Why: the LQG loop is of this shape, with A₂ (the filter's error
+    /// dynamics) fixed per run, so only the plant block needs a Schur form per candidate.
+    pub fn compose(top: &RealSchur, a12: &[f64], bottom: &RealSchur) -> RealSchur {
+        let (n1, n2) = (top.n, bottom.n);
+        let n = n1 + n2;
+        // W = Z₁ᵀ A₁₂ Z₂.
+        let mut tmp = vec![0.0; n1 * n2]; // A₁₂ Z₂
+        for j in 0..n2 {
+            for k in 0..n2 {
+                let zkj = bottom.z[k + j * n2];
+                if zkj != 0.0 {
+                    for i in 0..n1 {
+                        tmp[i + j * n1] += a12[i + k * n1] * zkj;
+                    }
+                }
+            }
+        }
+        let mut t = vec![0.0; n * n];
+        let mut z = vec![0.0; n * n];
+        for j in 0..n1 {
+            for i in 0..n1 {
+                t[i + j * n] = top.t[i + j * n1];
+                z[i + j * n] = top.z[i + j * n1];
+            }
+        }
+        for j in 0..n2 {
+            for i in 0..n2 {
+                t[n1 + i + (n1 + j) * n] = bottom.t[i + j * n2];
+                z[n1 + i + (n1 + j) * n] = bottom.z[i + j * n2];
+            }
+            for i in 0..n1 {
+                t[i + (n1 + j) * n] = (0..n1).map(|k| top.z[k + i * n1] * tmp[k + j * n1]).sum();
+            }
+        }
+        RealSchur { n, t, z }
+    }
+
     /// Eigenvalues `(re, im)` in diagonal order; a 2×2 block gives the pair
     /// `(re, +im)`, `(re, −im)` (computed as in `dlanv2`:
     /// `im = sqrt|b|·sqrt|c|`, which avoids overflow in `b·c`).

@@ -1,0 +1,151 @@
+//! `[control] controller` and `[sensing]`: output feedback from a sensor set (docs/model.md §11).
+//! Both default to what the paper does (full-state LQR), and a config that leaves them at
+//! their defaults serialises and hashes as before.
+
+use super::ConfigError;
+use serde::{Deserialize, Serialize};
+
+/// What the LQR gain acts on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ControlLaw {
+    /// u = −K x, all 22 (26) states measured.
+    #[default]
+    Lqr,
+    /// u = −K x̂, x̂ from a steady-state Kalman filter on `[sensing]`.
+    Lqg,
+}
+
+impl ControlLaw {
+    pub fn is_lqr(&self) -> bool {
+        *self == ControlLaw::Lqr
+    }
+    pub fn name(self) -> &'static str {
+        match self {
+            ControlLaw::Lqr => "lqr",
+            ControlLaw::Lqg => "lqg",
+        }
+    }
+}
+
+/// The sensor set and its noise (SPEC §11.1's defaults).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SensingCfg {
+    #[serde(default = "default_sensors")]
+    pub sensors: Vec<String>,
+    #[serde(default)]
+    pub noise: NoiseDensities,
+    /// σ_p, white accelerations on the 11 velocity equations of the filter's model.
+    #[serde(default)]
+    pub process_noise: f64,
+}
+
+/// One-sided noise density ρ per sensor kind, unit/√Hz.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct NoiseDensities {
+    #[serde(default = "d_zs_acc")]
+    pub zs_acc: f64,
+    #[serde(default = "d_stroke")]
+    pub stroke: f64,
+    #[serde(default = "d_zt_acc")]
+    pub zt_acc: f64,
+    #[serde(default = "d_e")]
+    pub e: f64,
+}
+
+fn default_sensors() -> Vec<String> {
+    [
+        "zs_acc_1", "zs_acc_2", "zs_acc_3", "zs_acc_4", "stroke_1", "stroke_2", "stroke_3",
+        "stroke_4",
+    ]
+    .map(String::from)
+    .to_vec()
+}
+fn d_zs_acc() -> f64 {
+    1e-3
+}
+fn d_stroke() -> f64 {
+    1e-5
+}
+fn d_zt_acc() -> f64 {
+    1e-2
+}
+fn d_e() -> f64 {
+    1e-6
+}
+
+impl Default for NoiseDensities {
+    fn default() -> Self {
+        NoiseDensities {
+            zs_acc: d_zs_acc(),
+            stroke: d_stroke(),
+            zt_acc: d_zt_acc(),
+            e: d_e(),
+        }
+    }
+}
+
+impl Default for SensingCfg {
+    fn default() -> Self {
+        SensingCfg {
+            sensors: default_sensors(),
+            noise: NoiseDensities::default(),
+            process_noise: 0.0,
+        }
+    }
+}
+
+impl SensingCfg {
+    pub fn is_default(&self) -> bool {
+        *self == SensingCfg::default()
+    }
+
+    /// The density of a sensor kind by its name's prefix.
+    pub fn density(&self, kind: &str) -> f64 {
+        match kind {
+            "zs_acc" => self.noise.zs_acc,
+            "stroke" => self.noise.stroke,
+            "zt_acc" => self.noise.zt_acc,
+            _ => self.noise.e,
+        }
+    }
+
+    pub(super) fn validate(&self) -> Result<(), ConfigError> {
+        if self.sensors.is_empty() || self.sensors.len() > 16 {
+            return Err(ConfigError(format!(
+                "config field `sensing.sensors`: {} sensors; give 1 to 16 of the catalogue zs_acc_1..4, stroke_1..4, zt_acc_1..4, e_1..4",
+                self.sensors.len()
+            )));
+        }
+        for (i, s) in self.sensors.iter().enumerate() {
+            crate::lqg::Sensor::parse(s)
+                .map_err(|e| ConfigError(format!("config field `sensing.sensors[{i}]`: {e}")))?;
+            if self.sensors[..i].contains(s) {
+                return Err(ConfigError(format!(
+                    "config field `sensing.sensors[{i}]`: `{s}` is listed twice"
+                )));
+            }
+        }
+        for (name, v) in [
+            ("zs_acc", self.noise.zs_acc),
+            ("stroke", self.noise.stroke),
+            ("zt_acc", self.noise.zt_acc),
+            ("e", self.noise.e),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(ConfigError(format!(
+                    "config field `sensing.noise.{name}` = {v}: must be a finite density > 0 (unit/√Hz; the filter needs every sensor to be noisy)"
+                )));
+            }
+        }
+        if !(self.process_noise.is_finite() && self.process_noise >= 0.0) {
+            return Err(ConfigError(format!(
+                "config field `sensing.process_noise` = {}: must be a finite number >= 0 (m/s² or rad/s² per √Hz)",
+                self.process_noise
+            )));
+        }
+        Ok(())
+    }
+}
