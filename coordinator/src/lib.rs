@@ -12,6 +12,7 @@ pub mod commands;
 pub mod config;
 pub mod evaluated;
 pub mod export;
+pub mod export_controller;
 pub mod lock;
 pub mod pareto;
 pub mod plot;

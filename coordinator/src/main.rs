@@ -152,6 +152,15 @@ enum Cmd {
         /// Output file [default: stdout; required for npy and npz].
         #[arg(long)]
         out: Option<PathBuf>,
+        /// Write the controller a car runs instead: from the measurements of [sensing] to the
+        /// four forces (A_k, B_k, C_k, D_k, labelled), with K, L and the filter's design data;
+        /// json or m.
+        #[arg(long)]
+        controller: bool,
+        /// With --controller: also the controller discretised for an ECU sampling at HZ
+        /// (zero-order hold).
+        #[arg(long, value_name = "HZ")]
+        sample_rate: Option<f64>,
     },
     /// Solve a continuous algebraic Riccati equation from a JSON file {"a","b","q","r","n"?}.
     Care {
@@ -553,7 +562,18 @@ fn dispatch(cmd: Cmd, allow: bool) -> Result<ExitCode> {
             design,
             format,
             out,
-        } => commands::export::run(&run, design, format, out)?,
+            controller,
+            sample_rate,
+        } => commands::export::run(
+            &run,
+            design,
+            format,
+            out,
+            commands::export::What {
+                controller,
+                sample_rate,
+            },
+        )?,
         Cmd::Worker(w) => return Ok(worker(w)),
     }
     Ok(ExitCode::SUCCESS)

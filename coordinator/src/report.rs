@@ -14,6 +14,8 @@ use serde_json::{json, Value};
 pub fn num(v: f64) -> String {
     if v == 0.0 {
         "0".into()
+    } else if v.is_nan() {
+        "n/a".into() // not available, e.g. an LQG loop's force rate with an ideal actuator
     } else if !v.is_finite() {
         format!("{v}")
     } else if v.abs() >= 1e-2 && v.abs() < 1e5 {
@@ -38,6 +40,68 @@ fn scenario_title(c: &Comparison) -> String {
     format!("{road}: {how}")
 }
 
+/// A column's title: the weights' columns take the caller's title ("LQR (GA)", and "LQG (GA)"
+/// for the same gain on the filter's estimate).
+pub fn column_title(k: hmas_model::control::ControllerKind, weights_title: &str) -> String {
+    use hmas_model::control::ControllerKind as K;
+    match k {
+        K::LqrWeights => weights_title.to_string(),
+        K::LqgWeights if weights_title.contains("LQR") => weights_title.replace("LQR", "LQG"),
+        K::LqgWeights => format!("LQG: {weights_title}"),
+        _ => k.title().to_string(),
+    }
+}
+
+/// What the sensors cost: each LQG column against the full-state LQR with the same gain, per
+/// index (RMS ratio − 1) and in H (the fitness, aggregated over the conditions).
+pub fn sensors_price(c: &Comparison, weights_title: &str) -> String {
+    use hmas_model::control::ControllerKind as K;
+    let mut out = String::new();
+    for (lqr, lqg) in [(K::LqrBryson, K::LqgBryson), (K::LqrWeights, K::LqgWeights)] {
+        let pos = |k| c.columns.iter().position(|col| col.kind == k);
+        let (Some(i), Some(j)) = (pos(lqr), pos(lqg)) else {
+            continue;
+        };
+        let (a, b) = (&c.columns[i], &c.columns[j]);
+        if out.is_empty() {
+            out.push_str(&format!(
+                "== the price of the sensors ({}): LQG against full-state LQR, same gain ==\n",
+                scenario_title(c)
+            ));
+        }
+        let h = |k: usize| {
+            c.scores
+                .get(k)
+                .filter(|s| s.0.status == hmas_model::evaluator::Status::Ok)
+                .map(|s| s.0.h)
+        };
+        let head = format!(
+            "{} → {}",
+            column_title(lqr, weights_title),
+            column_title(lqg, weights_title)
+        );
+        match (h(i), h(j)) {
+            (Some(x), Some(y)) => out.push_str(&format!(
+                "{head}: H {x:.4} → {y:.4} ({:+.2} %)\n",
+                100.0 * (y / x - 1.0)
+            )),
+            _ => out.push_str(&format!("{head}:\n")),
+        }
+        let cells: Vec<String> = (0..N_OUT)
+            .filter(|&k| a.rms.y[k] > 0.0)
+            .map(|k| {
+                format!(
+                    "{} {:+.1}%",
+                    OUTPUT_NAMES[k],
+                    100.0 * (b.rms.y[k] / a.rms.y[k] - 1.0)
+                )
+            })
+            .collect();
+        out.push_str(&format!("  RMS: {}\n", cells.join(", ")));
+    }
+    out
+}
+
 /// The comparison as a text table: RMS and improvement against passive, then the forces.
 pub fn comparison_table(c: &Comparison) -> String {
     comparison_table_titled(c, "LQR (weights)")
@@ -47,7 +111,9 @@ pub fn comparison_table(c: &Comparison) -> String {
 /// operating conditions, one table per condition and a summary of H in each.
 pub fn comparison_table_titled(c: &Comparison, weights_title: &str) -> String {
     if c.conditions.is_empty() {
-        return columns_table(&scenario_title(c), &c.columns, weights_title);
+        let mut out = columns_table(&scenario_title(c), &c.columns, weights_title);
+        out.push_str(&sensors_price(c, weights_title));
+        return out;
     }
     let mut out = String::new();
     for (i, (cond, cols)) in c.conditions.iter().enumerate() {
@@ -63,6 +129,7 @@ pub fn comparison_table_titled(c: &Comparison, weights_title: &str) -> String {
     if !c.scores.is_empty() {
         out.push_str(&conditions_summary(c, weights_title));
     }
+    out.push_str(&sensors_price(c, weights_title));
     out
 }
 
@@ -77,13 +144,7 @@ pub fn condition_label(c: &hmas_model::config::Condition) -> String {
 /// H of every controller in every condition (as the fitness counts it), its aggregate and
 /// whether it meets every cap everywhere.
 pub fn conditions_summary(c: &Comparison, weights_title: &str) -> String {
-    let title = |k: hmas_model::control::ControllerKind| {
-        if k == hmas_model::control::ControllerKind::LqrWeights {
-            weights_title.to_string()
-        } else {
-            k.title().to_string()
-        }
-    };
+    let title = |k| column_title(k, weights_title);
     let (w0, wc) = (44, 18);
     let mut out = format!("== {}: H in each condition ==\n", scenario_title(c));
     out.push_str(&format!("{:<w0$}", "condition"));
@@ -127,11 +188,7 @@ fn columns_table(
     let wc = 24;
     out.push_str(&format!("{:<w0$}", "index (unit)"));
     for col in columns {
-        let t = if col.kind == hmas_model::control::ControllerKind::LqrWeights {
-            weights_title
-        } else {
-            col.kind.title()
-        };
+        let t = column_title(col.kind, weights_title);
         out.push_str(&format!("{t:>wc$}"));
     }
     out.push('\n');

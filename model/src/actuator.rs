@@ -221,9 +221,15 @@ pub fn time_domain(
             sheet.power_pos[i] += (f * v).max(0.0);
         }
     }
+    // The sampled rate of a white-noise part is finite only through the step: not available.
+    let white = white_rate(cl);
     for i in 0..N_U {
         sheet.force_rms[i] = (sheet.force_rms[i] / n).sqrt();
-        sheet.rate_rms[i] = (sheet.rate_rms[i] / n).sqrt();
+        sheet.rate_rms[i] = if white {
+            f64::NAN
+        } else {
+            (sheet.rate_rms[i] / n).sqrt()
+        };
         sheet.power_net[i] /= n;
         sheet.power_pos[i] /= n;
     }

@@ -4,7 +4,7 @@
 use crate::actuator::ActuatorSheet;
 use crate::closed_loop::Rms;
 use crate::comfort::Comfort;
-use crate::config::{Condition, Config, EvaluatorKind, ScenarioKind, N_OUT};
+use crate::config::{Condition, Config, ControlLaw, EvaluatorKind, ScenarioKind, N_OUT};
 use crate::control::{bryson_weights, skyhook_gain, ControllerKind, Weights};
 use crate::evaluator::{EvalError, Evaluator, Measures, Outcome, Response};
 use crate::model::Plant;
@@ -68,7 +68,8 @@ impl Comparison {
     }
 }
 
-/// The gains of the compared controllers.
+/// The gains of the compared controllers: each LQR design beside the same gain acting on the
+/// Kalman filter's estimate (the LQG one), so that the price of the sensors is visible.
 pub fn gains(
     cfg: &Config,
     plant: &Plant,
@@ -76,25 +77,26 @@ pub fn gains(
     weights: Option<&Weights>,
     ev: &Evaluator,
 ) -> Result<Vec<(ControllerKind, Mat<f64>)>, EvalError> {
+    let k_bryson = ev
+        .lqr(bryson)
+        .map_err(EvalError::of(ControllerKind::LqrBryson.title()))?
+        .k;
     let mut out = vec![
         (ControllerKind::Passive, plant.passive_gain()),
         (
             ControllerKind::Skyhook,
             skyhook_gain(plant, cfg.control.c_sky),
         ),
-        (
-            ControllerKind::LqrBryson,
-            ev.lqr(bryson)
-                .map_err(EvalError::of(ControllerKind::LqrBryson.title()))?
-                .k,
-        ),
+        (ControllerKind::LqrBryson, k_bryson.clone()),
+        (ControllerKind::LqgBryson, k_bryson),
     ];
     if let Some(w) = weights {
         let k = ev
             .lqr(w)
             .map_err(EvalError::of(ControllerKind::LqrWeights.title()))?
             .k;
-        out.push((ControllerKind::LqrWeights, k));
+        out.push((ControllerKind::LqrWeights, k.clone()));
+        out.push((ControllerKind::LqgWeights, k));
     }
     Ok(out)
 }
@@ -106,13 +108,15 @@ pub fn compare(
     weights: Option<&Weights>,
 ) -> Result<Comparison, EvalError> {
     let bryson = bryson_for(cfg)?;
-    let ev = Evaluator::new(cfg, kind, scenario)?;
+    let ev = Evaluator::new(cfg, kind, scenario)?.with_law(ControlLaw::Lqr)?;
+    let lqg = ev.with_law(ControlLaw::Lqg)?;
+    let by_law = |law: ControlLaw| if law == ControlLaw::Lqg { &lqg } else { &ev };
     let gains = gains(cfg, &ev.plant, &bryson, weights, &ev)?;
     let mut conditions = (0..ev.conditions.len())
         .map(|i| {
             Ok((
                 ev.conditions[i].condition,
-                columns_at(&ev.for_condition(i), &gains)?,
+                columns_at(&ev.for_condition(i), &lqg.for_condition(i), &gains)?,
             ))
         })
         .collect::<Result<Vec<_>, EvalError>>()?;
@@ -123,7 +127,10 @@ pub fn compare(
     // H needs every weighted index excited: on the bump the roll is not (its passive RMS is
     // rounding), so the bump has no H.
     let scores = if scenario == ScenarioKind::Random {
-        gains.iter().map(|(_, k)| ev.score_gain(k)).collect()
+        gains
+            .iter()
+            .map(|(c, k)| by_law(c.law()).score_gain(k))
+            .collect()
     } else {
         Vec::new()
     };
@@ -138,9 +145,11 @@ pub fn compare(
     })
 }
 
-/// The columns of every controller at the single condition of `ev`.
+/// The columns of every controller at the single condition of `ev` (full state) and `lqg`
+/// (the same condition, the gain acting on the filter's estimate).
 fn columns_at(
     ev: &Evaluator,
+    lqg: &Evaluator,
     gains: &[(ControllerKind, Mat<f64>)],
 ) -> Result<Vec<Column>, EvalError> {
     let excited = excited(&ev.nominal().passive);
@@ -157,7 +166,7 @@ fn columns_at(
         .map_err(EvalError::of(ControllerKind::Passive.title()))?;
     let passive_comfort = comfort_of(&passive);
     // With saturation, the same run without it, so that the report shows what the limit costs.
-    let linear = match &ev.nominal().response {
+    let linear_of = |ev: &Evaluator| match &ev.nominal().response {
         Response::Time(t) if t.saturation.is_some() => {
             let mut lin = ev.clone();
             for c in &mut lin.conditions {
@@ -169,9 +178,16 @@ fn columns_at(
         }
         _ => None,
     };
+    let linears = [linear_of(ev), linear_of(lqg)];
+    let full_state = ev;
     let mut columns = Vec::new();
     for (k, gain) in gains {
         let (k, gain) = (*k, gain.clone());
+        let (ev, linear) = if k.law() == ControlLaw::Lqg {
+            (lqg, &linears[1])
+        } else {
+            (full_state, &linears[0])
+        };
         let m = stable_measures(ev, &gain).map_err(EvalError::of(k.title()))?;
         let mut rms = m.rms;
         for j in 0..N_OUT {
@@ -199,7 +215,7 @@ fn columns_at(
         let actuators = ev
             .actuators_for_gain(&gain)
             .map_err(|e| named_again(k, e))?;
-        let unsaturated = match &linear {
+        let unsaturated = match linear {
             Some(lin) => Some(lin.rms_for_gain(&gain).map_err(|e| named_again(k, e))?),
             None => None,
         };
@@ -224,7 +240,7 @@ fn named_again(k: ControllerKind, e: crate::linalg::LinalgError) -> EvalError {
 /// The RMS and ISO values of `gain` at the single condition of `ev` (one response pass),
 /// refusing a loop that is unstable on that condition's plant.
 fn stable_measures(ev: &Evaluator, gain: &Mat<f64>) -> Result<Measures, EvalError> {
-    let poles = crate::closed_loop::ClosedLoop::new(&ev.nominal().plant, gain).poles()?;
+    let poles = ev.closed_loop(&ev.nominal().plant, gain).poles()?;
     let max_re = poles.iter().map(|p| p.0).fold(f64::NEG_INFINITY, f64::max);
     if max_re >= 0.0 {
         return Err(EvalError::Unstable(max_re));

@@ -36,7 +36,11 @@ pub enum ControllerKind {
     Passive,
     Skyhook,
     LqrBryson,
+    /// The Bryson gain acting on the Kalman filter's estimate (`[sensing]`).
+    LqgBryson,
     LqrWeights,
+    /// The given weights' gain acting on the estimate.
+    LqgWeights,
 }
 
 impl ControllerKind {
@@ -45,7 +49,9 @@ impl ControllerKind {
             ControllerKind::Passive => "passive",
             ControllerKind::Skyhook => "skyhook",
             ControllerKind::LqrBryson => "lqr_bryson",
+            ControllerKind::LqgBryson => "lqg_bryson",
             ControllerKind::LqrWeights => "lqr_weights",
+            ControllerKind::LqgWeights => "lqg_weights",
         }
     }
     pub fn title(self) -> &'static str {
@@ -53,8 +59,28 @@ impl ControllerKind {
             ControllerKind::Passive => "Passive",
             ControllerKind::Skyhook => "Skyhook",
             ControllerKind::LqrBryson => "LQR without GA",
+            ControllerKind::LqgBryson => "LQG without GA",
             ControllerKind::LqrWeights => "LQR (weights)",
+            ControllerKind::LqgWeights => "LQG (weights)",
         }
+    }
+
+    /// What the gain acts on.
+    pub fn law(self) -> crate::config::ControlLaw {
+        match self {
+            ControllerKind::LqgBryson | ControllerKind::LqgWeights => {
+                crate::config::ControlLaw::Lqg
+            }
+            _ => crate::config::ControlLaw::Lqr,
+        }
+    }
+
+    /// Whether this column's gain comes from the given weights (its title is the caller's).
+    pub fn from_weights(self) -> bool {
+        matches!(
+            self,
+            ControllerKind::LqrWeights | ControllerKind::LqgWeights
+        )
     }
 }
 

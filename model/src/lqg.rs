@@ -460,6 +460,57 @@ impl Filter {
         }
     }
 
+    /// The controller for an ECU sampling every `dt`: the estimator
+    /// x̂̇ = F x̂ + (B_f − L D_m) u + L y_m discretised exactly with both the command u and the measurements held over the
+    /// step (zero-order hold, as the actuator holds the command), then u[k] = −K̄ x̂[k]:
+    /// A_d = e^{F dt} − Γ_u K̄, B_d = Γ_y, C_d = −K̄, D_d = 0. Why not the hold of the
+    /// continuous A_k: with body accelerometers A_k contains L D_m K̄ (the sensors see the force
+    /// directly), which puts its poles far in the right half-plane (about +1.8e4 rad/s for the
+    /// default design); the loop cancels them in continuous time, a 1 kHz hold of A_k does not.
+    /// F is stable and its hold is accurate.
+    pub fn controller_zoh(&self, k: &Mat<f64>, dt: f64) -> Result<Controller, LinalgError> {
+        if !(dt.is_finite() && dt > 0.0) {
+            return Err(LinalgError::NotFinite);
+        }
+        let nf = self.n_f();
+        let n = nf - 4;
+        let p = self.v.len();
+        let kbar = Mat::from_fn(N_U, nf, |i, j| if j < n { k[(i, j)] } else { 0.0 });
+        let f = &self.a_f - &self.l * &self.c_m;
+        let bu = &self.b_f - &self.l * &self.d_m;
+        let m = nf + N_U + p;
+        let blk = Mat::from_fn(m, m, |i, j| {
+            if i >= nf {
+                0.0
+            } else if j < nf {
+                f[(i, j)] * dt
+            } else if j < nf + N_U {
+                bu[(i, j - nf)] * dt
+            } else {
+                self.l[(i, j - nf - N_U)] * dt
+            }
+        });
+        let e = crate::linalg::expm::expm(blk.as_ref());
+        let phi = e.submatrix(0, 0, nf, nf).to_owned();
+        let gu = e.submatrix(0, nf, nf, N_U).to_owned();
+        let gy = e.submatrix(0, nf + N_U, nf, p).to_owned();
+        let a = &phi - &gu * &kbar;
+        if !(a
+            .col_iter()
+            .chain(gy.col_iter())
+            .all(|c| c.iter().all(|v| v.is_finite())))
+        {
+            return Err(LinalgError::NotFinite);
+        }
+        Ok(Controller {
+            a,
+            b: gy,
+            c: -&kbar,
+            d: Mat::zeros(N_U, p),
+            dt,
+        })
+    }
+
     /// The controller as a state-space system from the measurements y_m to the commanded
     /// forces: x̂̇ = A_k x̂ + B_k y_m, u = C_k x̂ + D_k y_m, with A_k = A_f − L C_m −
     /// (B_f − L D_m) K̄, B_k = L, C_k = −K̄, D_k = 0.
@@ -473,6 +524,7 @@ impl Filter {
             b: self.l.clone(),
             c: -&kbar,
             d: Mat::zeros(N_U, self.v.len()),
+            dt: 0.0,
         }
     }
 }
@@ -514,13 +566,30 @@ fn filter_riccati(
     Ok(sol)
 }
 
-/// A linear controller x̂̇ = A x̂ + B y, u = C x̂ + D y.
+/// A linear controller x̂̇ = A x̂ + B y, u = C x̂ + D y (continuous), or
+/// x̂[k+1] = A x̂[k] + B y[k], u[k] = C x̂[k] + D y[k] (discrete, `dt` > 0).
 #[derive(Debug, Clone)]
 pub struct Controller {
     pub a: Mat<f64>,
     pub b: Mat<f64>,
     pub c: Mat<f64>,
     pub d: Mat<f64>,
+    /// The sample time; 0 for the continuous controller.
+    pub dt: f64,
+}
+
+impl Sensor {
+    /// `zs_acc_1` etc.
+    pub fn name(&self) -> String {
+        format!("{}_{}", self.kind.prefix(), self.corner + 1)
+    }
+    /// The unit of the measurement.
+    pub fn unit(&self) -> &'static str {
+        match self.kind {
+            SensorKind::ZsAcc | SensorKind::ZtAcc => "m/s²",
+            SensorKind::Stroke | SensorKind::E => "m",
+        }
+    }
 }
 
 /// The stationary covariance Σ of a loop's state due to its sensor noise alone:

@@ -263,3 +263,169 @@ fn a_lagged_actuator_gets_a_30_state_filter() {
     assert!(sheet.rate_rms.iter().all(|r| r.is_nan()));
     assert!(sheet.power_pos.iter().all(|p| p.is_finite() && *p > 0.0));
 }
+
+/// The exported controller discretised for a 5 kHz ECU (zero-order hold), run against the plant
+/// discretised the same way (the force held over each step, the road first-order as the time
+/// domain holds it), on the same road record from the same equilibrium: every index's RMS within
+/// 1 % of the continuous LQG loop's time-domain run (noise off in both, so the difference is the
+/// sampling alone).
+#[test]
+fn the_discrete_controller_reproduces_the_continuous_loop() {
+    use faer::linalg::solvers::Solve;
+    use faer::Mat;
+    use hmas_model::config::{EvaluatorKind, ScenarioKind};
+    let mut cfg = Config::default();
+    // 5 kHz: a zero-order hold delays the command by half a step, which at 1 kHz moves z̈_s by
+    // 2 % and at 2 kHz e3 by 1.2 % (measured); at 5 kHz every index is within 0.3 %.
+    cfg.evaluator.dt = 2e-4;
+    let td = Evaluator::new(&cfg, EvaluatorKind::Time, ScenarioKind::Random)
+        .unwrap()
+        .with_law(hmas_model::config::ControlLaw::Lqg)
+        .unwrap();
+    let Response::Time(t) = &td.nominal().response else {
+        unreachable!()
+    };
+    let plant = &td.plant;
+    let f = td.filter.clone().unwrap();
+    let k = td
+        .lqr(&hmas_model::compare::bryson_for(&cfg).unwrap())
+        .unwrap()
+        .k;
+    let mut cl = f.closed_loop(plant, &k);
+    cl.noise = None;
+    let want = t.rms(&cl).unwrap();
+
+    let h = t.road.dt;
+    let ctrl = f.controller_zoh(&k, h).unwrap();
+    let (n, nf) = (plant.n_x(), f.n_f());
+    // exp of [[A h, B_u h, B_q h, 0], [0, 0, 0, 0], [0, 0, 0, I], [0, 0, 0, 0]].
+    let big = n + 4 + 8;
+    let blk = Mat::from_fn(big, big, |i, j| {
+        if i < n {
+            if j < n {
+                plant.a[(i, j)] * h
+            } else if j < n + 4 {
+                plant.b_u[(i, j - n)] * h
+            } else if j < n + 8 {
+                plant.b_w[(i, j - n - 4)] * h
+            } else {
+                0.0
+            }
+        } else if i >= n + 4 && i < n + 8 && j == i + 4 {
+            1.0
+        } else {
+            0.0
+        }
+    });
+    let e = hmas_model::linalg::expm::expm(blk.as_ref());
+    let cx = f.c_m.submatrix(0, 0, f.c_m.nrows(), n).to_owned();
+    let dq = f.c_m.submatrix(0, n, f.c_m.nrows(), 4).to_owned();
+    // The continuous loop's equilibrium on the first road sample, z = (x, ε), x̂_f = [x; 0] + ε.
+    let q = &t.road.q;
+    let bq = Mat::from_fn(cl.n_x(), 1, |i, _| {
+        -(0..4).map(|j| cl.b[(i, j)] * q[0][j]).sum::<f64>()
+    });
+    let z0 = cl.a.partial_piv_lu().solve(&bq);
+    let mut x: Vec<f64> = (0..n).map(|i| z0[(i, 0)]).collect();
+    let mut xh: Vec<f64> = (0..nf)
+        .map(|i| z0[(n + i, 0)] + if i < n { z0[(i, 0)] } else { 0.0 })
+        .collect();
+    let mut ms = [0.0f64; 11];
+    for step in 0..q.len() {
+        let u: Vec<f64> = (0..4)
+            .map(|r| (0..nf).map(|j| ctrl.c[(r, j)] * xh[j]).sum())
+            .collect();
+        let y_m: Vec<f64> = (0..cx.nrows())
+            .map(|r| {
+                (0..n).map(|j| cx[(r, j)] * x[j]).sum::<f64>()
+                    + (0..4)
+                        .map(|j| dq[(r, j)] * q[step][j] + f.d_m[(r, j)] * u[j])
+                        .sum::<f64>()
+            })
+            .collect();
+        for (o, m) in ms.iter_mut().enumerate() {
+            let y: f64 = (0..n).map(|j| plant.c[(o, j)] * x[j]).sum::<f64>()
+                + (0..4)
+                    .map(|j| plant.d_u[(o, j)] * u[j] + plant.d_w[(o, j)] * q[step][j])
+                    .sum::<f64>();
+            *m += y * y;
+        }
+        if step + 1 == q.len() {
+            break;
+        }
+        let qn = q[step + 1];
+        x = (0..n)
+            .map(|i| {
+                (0..n).map(|j| e[(i, j)] * x[j]).sum::<f64>()
+                    + (0..4)
+                        .map(|j| {
+                            let (ga, gb) = (e[(i, n + 4 + j)], e[(i, n + 8 + j)]);
+                            e[(i, n + j)] * u[j] + (ga - gb) * q[step][j] + gb * qn[j]
+                        })
+                        .sum::<f64>()
+            })
+            .collect();
+        xh = (0..nf)
+            .map(|i| {
+                (0..nf).map(|j| ctrl.a[(i, j)] * xh[j]).sum::<f64>()
+                    + (0..y_m.len()).map(|j| ctrl.b[(i, j)] * y_m[j]).sum::<f64>()
+            })
+            .collect();
+    }
+    for (j, m) in ms.iter().enumerate() {
+        let got = (m / q.len() as f64).sqrt();
+        let e = (got / want.y[j] - 1.0).abs();
+        assert!(
+            e < 0.01,
+            "index {j}: discrete {got} against continuous {} ({:.3} %)",
+            want.y[j],
+            100.0 * e
+        );
+    }
+}
+
+/// `[control] controller` and `[sensing]`: bad values name the field and the fix; an LQR
+/// config that spells out the defaults hashes as the paper's; the sensing defines the hash of an
+/// LQG run only.
+#[test]
+fn the_sensing_config_is_validated() {
+    let err = |text: &str| Config::from_toml_str(text).unwrap_err().to_string();
+    let e = err("[control]\ncontroller = \"lqg\"\n[sensing]\nsensors = [\"zs_acc_9\"]\n");
+    assert!(
+        e.contains("sensing.sensors[0]") && e.contains("zs_acc_1..4"),
+        "{e}"
+    );
+    let e = err("[sensing]\nsensors = [\"e_1\", \"e_1\"]\n");
+    assert!(e.contains("listed twice"), "{e}");
+    let e = err("[sensing]\nnoise = { stroke = -1e-5 }\n");
+    assert!(e.contains("sensing.noise.stroke"), "{e}");
+    let e = err("[sensing]\nprocess_noise = -1.0\n");
+    assert!(e.contains("sensing.process_noise"), "{e}");
+    let e = err("[control]\ncontroller = \"kalman\"\n");
+    assert!(e.contains("control.controller"), "{e}");
+    let e = err("[control]\ncontroller = \"lqg\"\n[actuator]\nrate_rms_max = 5e4\n");
+    assert!(e.contains("bandwidth_hz"), "{e}");
+    let d = Config::default();
+    let same =
+        Config::from_toml_str("[control]\ncontroller = \"lqr\"\n[sensing]\nprocess_noise = 0.0\n")
+            .unwrap();
+    assert_eq!(same.model_hash(), d.model_hash());
+    assert_eq!(same.to_toml_string(), d.to_toml_string());
+    let lqr_other = Config::from_toml_str("[sensing]\nsensors = [\"e_1\"]\n").unwrap();
+    assert_eq!(
+        lqr_other.model_hash(),
+        d.model_hash(),
+        "LQR ignores the sensing"
+    );
+    let lqg = Config::from_toml_str("[control]\ncontroller = \"lqg\"\n").unwrap();
+    let lqg_other =
+        Config::from_toml_str("[control]\ncontroller = \"lqg\"\n[sensing]\nsensors = [\"e_1\"]\n")
+            .unwrap();
+    assert_ne!(lqg.model_hash(), d.model_hash());
+    assert_ne!(lqg.model_hash(), lqg_other.model_hash());
+    // And it round-trips.
+    assert_eq!(
+        Config::from_toml_str(&lqg_other.to_toml_string()).unwrap(),
+        lqg_other
+    );
+}

@@ -160,3 +160,103 @@ fn binary_exports_need_a_file() {
     assert_eq!(o.status.code(), Some(1));
     assert!(stderr(&o).contains("give --out FILE.npz"), "{}", stderr(&o));
 }
+
+/// An LQG run (`examples/lqg.toml`, a small GA): the same best with 0 and 2 workers, the report
+/// shows each LQG design beside its full-state LQR and the price of the sensors, and
+/// `export --controller` writes the labelled controller from the 8 sensors to the 4 forces,
+/// continuous and discretised, whose C is −K on the plant's states and 0 on the road's.
+#[test]
+fn an_lqg_run_exports_the_controller_a_car_runs() {
+    let base = temp_dir("lqg");
+    let example = Path::new(env!("CARGO_MANIFEST_DIR")).join("../examples/lqg.toml");
+    let mut best = Vec::new();
+    for workers in ["0", "2"] {
+        let dir = base.join(format!("w{workers}"));
+        let o = hmas(&[
+            "run",
+            "--config",
+            example.to_str().unwrap(),
+            "--out",
+            dir.to_str().unwrap(),
+            "--workers",
+            workers,
+            "--population",
+            "12",
+            "--generations",
+            "6",
+        ]);
+        assert!(o.status.success(), "{}", stderr(&o));
+        best.push(std::fs::read_to_string(dir.join("best.json")).unwrap());
+    }
+    assert_eq!(best[0], best[1], "LQG: 2 workers differ from in-process");
+    let dir = base.join("w0");
+    let md = std::fs::read_to_string(dir.join("report.md")).unwrap();
+    assert!(md.contains("LQG (GA)") && md.contains("LQR (GA)"), "{md}");
+    assert!(md.contains("the price of the sensors") && md.contains("LQR (GA) → LQG (GA): H "));
+    let out = dir.join("controller.json");
+    let o = hmas(&[
+        "export",
+        dir.to_str().unwrap(),
+        "--controller",
+        "--sample-rate",
+        "5000",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let c: Value = serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
+    assert_eq!(c["tuned_with"], "lqg");
+    let inputs: Vec<&str> = c["inputs"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_str().unwrap())
+        .collect();
+    assert_eq!(inputs[0], "zs_acc_1");
+    assert_eq!(inputs[7], "stroke_4");
+    assert_eq!(c["outputs"][3], "F_u4");
+    assert_eq!(c["states"].as_array().unwrap().len(), 26);
+    for form in ["continuous", "discrete"] {
+        let shape = |k: &str| {
+            let m = matrix(&c[form][k]);
+            (m.len(), m[0].len())
+        };
+        assert_eq!(shape("a"), (26, 26), "{form}");
+        assert_eq!(shape("b"), (26, 8), "{form}");
+        assert_eq!(shape("c"), (4, 26), "{form}");
+        assert_eq!(shape("d"), (4, 8), "{form}");
+    }
+    assert_eq!(c["discrete"]["dt"].as_f64().unwrap(), 1.0 / 5000.0);
+    let k = matrix(&c["k"]);
+    let ck = matrix(&c["continuous"]["c"]);
+    for i in 0..4 {
+        for j in 0..26 {
+            let want = if j < 22 { -k[i][j] } else { 0.0 };
+            assert_eq!(ck[i][j], want, "C[{i}][{j}]");
+        }
+    }
+    // The exported K is the run's best gain.
+    let b: Value = serde_json::from_str(&best[0]).unwrap();
+    assert!(rel_diff(&k, &matrix(&b["k"])) < 1e-12);
+    // Formats without labels are refused, and so is a sample rate without --controller.
+    let o = hmas(&[
+        "export",
+        dir.to_str().unwrap(),
+        "--controller",
+        "--format",
+        "csv",
+    ]);
+    assert!(!o.status.success() && stderr(&o).contains("json or m"));
+    let o = hmas(&["export", dir.to_str().unwrap(), "--sample-rate", "100"]);
+    assert!(!o.status.success() && stderr(&o).contains("--controller"));
+    let o = hmas(&[
+        "export",
+        dir.to_str().unwrap(),
+        "--controller",
+        "--format",
+        "m",
+    ]);
+    assert!(o.status.success());
+    let m = String::from_utf8_lossy(&o.stdout);
+    assert!(m.contains("Ak = [") && m.contains("L = [") && m.contains("inputs = {'zs_acc_1'"));
+}

@@ -11,15 +11,27 @@ use crate::checkpoint::Stored;
 use crate::export::Format;
 use crate::pareto::ParetoRun;
 
+/// What `hmas export` writes besides the format: the LQR design, or (`controller`) the
+/// controller from the sensors to the forces, discretised at `sample_rate` Hz when given.
+pub struct What {
+    pub controller: bool,
+    pub sample_rate: Option<f64>,
+}
+
 pub fn run(
     run_dir: &Path,
     design: Option<usize>,
     format: Format,
     out: Option<PathBuf>,
+    what: What,
 ) -> Result<()> {
+    if what.sample_rate.is_some() && !what.controller {
+        bail!("--sample-rate discretises the controller: use it with --controller");
+    }
     let kind = crate::checkpoint::kind(&crate::run::checkpoint_path(run_dir))
         .map_err(|e| anyhow!("{e}"))?;
-    let d = match (kind == ParetoRun::KIND, design) {
+    let pareto = kind == ParetoRun::KIND;
+    let d = match (pareto, design) {
         (true, Some(n)) => crate::pareto::design(run_dir, n)?,
         (true, None) => bail!(
             "{} is a Pareto run: choose a design of its front with --design N (numbered from 0 \
@@ -36,5 +48,16 @@ pub fn run(
             crate::run::best_design(&ck.state, &ev)?
         }
     };
-    emit(&d, format, out)
+    if !what.controller {
+        return emit(&d, format, out);
+    }
+    let cfg = if pareto {
+        crate::run::load::<ParetoRun>(run_dir)?.1
+    } else {
+        crate::run::load::<crate::evaluated::RunState>(run_dir)?.1
+    };
+    let ev = Evaluator::from_config(&cfg).map_err(|e| anyhow!("{e}"))?;
+    let x = crate::export_controller::ControllerExport::new(&ev, d, what.sample_rate)?;
+    let bytes = crate::export_controller::render(&x, format)?;
+    super::write_out(&bytes, format, out)
 }

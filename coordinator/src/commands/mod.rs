@@ -35,10 +35,14 @@ pub fn load_weights(path: &Path) -> Result<hmas_model::control::Weights> {
 
 /// Writes an export to `out`, or to stdout for the text formats.
 pub fn emit(design: &Design, format: Format, out: Option<PathBuf>) -> Result<()> {
-    let bytes = render(design, format);
+    write_out(&render(design, format), format, out)
+}
+
+/// Writes an export to `out`, or to stdout when it is text.
+pub fn write_out(bytes: &[u8], format: Format, out: Option<PathBuf>) -> Result<()> {
     match out {
         Some(p) => {
-            std::fs::write(&p, &bytes).with_context(|| format!("cannot write {}", p.display()))?;
+            std::fs::write(&p, bytes).with_context(|| format!("cannot write {}", p.display()))?;
             eprintln!("wrote {}", p.display());
         }
         None => {
@@ -49,7 +53,7 @@ pub fn emit(design: &Design, format: Format, out: Option<PathBuf>) -> Result<()>
                 );
             }
             use std::io::Write;
-            std::io::stdout().write_all(&bytes)?;
+            std::io::stdout().write_all(bytes)?;
         }
     }
     Ok(())

@@ -29,6 +29,10 @@ pub fn make_plots(
     for (kind, k) in
         gains(cfg, &ev.plant, &bryson, weights.as_ref(), &ev).map_err(|e| anyhow!("{e}"))?
     {
+        // The figures simulate full-state loops: the LQG columns are in the tables.
+        if kind.law() != hmas_model::config::ControlLaw::Lqr {
+            continue;
+        }
         let name = match (kind, extra) {
             (ControllerKind::LqrWeights, Some((n, _))) => n.clone(),
             _ => kind.title().to_string(),
