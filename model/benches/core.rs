@@ -1,5 +1,6 @@
 //! Benchmarks of the physics core (one core): the Riccati solve alone, one stationary
-//! evaluation, one 20 s time-domain evaluation at 1 ms, and the whole fitness call.
+//! evaluation, one 20 s time-domain evaluation at 1 ms, and the whole fitness call, full-state
+//! and LQG.
 //! Run: `cargo bench -p hmas-model --bench core`.
 
 use criterion::{criterion_group, criterion_main, Criterion};
@@ -39,6 +40,14 @@ fn benches(c: &mut Criterion) {
     c.bench_function("fitness evaluate (CARE + stationary)", |b| {
         b.iter(|| st.evaluate(black_box(&w)))
     });
+    // The same fitness with the gain acting on the Kalman filter's estimate (default sensors):
+    // a 48-state loop, the road part by the same integral and the noise part by a Lyapunov
+    // equation. Target: at most 3× the full-state evaluation above.
+    let lqg = st.with_law(hmas_model::config::ControlLaw::Lqg).unwrap();
+    c.bench_function(
+        "fitness evaluate LQG (CARE + 48-state stationary + noise)",
+        |b| b.iter(|| lqg.evaluate(black_box(&w))),
+    );
 }
 
 criterion_group! {

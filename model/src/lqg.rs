@@ -671,32 +671,43 @@ pub fn noise_moments(cl: &ClosedLoop, sch: &RealSchur) -> Result<Option<Moments>
         }
     }
     solve_quasi_triangular_sym(&cascade.t, m, &mut y)?;
-    // c Σ cᵀ of a row c over (filters, loop).
-    let quad = |c: &dyn Fn(usize) -> f64| {
+    // c Σ cᵀ = (c Z) Y (c Z)ᵀ of a row c over (filters, loop).
+    let mut yc = vec![0.0; m];
+    let mut quad = |row: &[f64]| {
         let cz: Vec<f64> = (0..m)
-            .map(|i| (0..m).map(|r| c(r) * z[r + i * m]).sum())
+            .map(|i| {
+                row.iter()
+                    .zip(&z[i * m..(i + 1) * m])
+                    .map(|(c, z)| c * z)
+                    .sum()
+            })
             .collect();
-        let mut acc = 0.0;
-        for j in 0..m {
-            let yc: f64 = (0..m).map(|i| y[i + j * m] * cz[i]).sum();
-            acc += yc * cz[j];
+        for (j, v) in yc.iter_mut().enumerate() {
+            *v = y[j * m..(j + 1) * m]
+                .iter()
+                .zip(&cz)
+                .map(|(a, b)| a * b)
+                .sum();
         }
-        acc.max(0.0)
+        yc.iter().zip(&cz).map(|(a, b)| a * b).sum::<f64>().max(0.0)
     };
-    let plain: [f64; N_OUT_CL] =
-        std::array::from_fn(|o| quad(&|r| if r >= nw { cl.c[(o, r - nw)] } else { 0.0 }));
+    let mut row = vec![0.0; m];
+    let plain: [f64; N_OUT_CL] = std::array::from_fn(|o| {
+        row[..nw].fill(0.0);
+        for r in 0..n {
+            row[nw + r] = cl.c[(o, r)];
+        }
+        quad(&row)
+    });
     let mut weighted = [0.0; N_OUT_CL];
     let mut off = 0;
     for (f, (out, _)) in filters.iter().zip(WEIGHTED) {
-        weighted[out] = quad(&|r| {
-            if r >= nw {
-                f.d * cl.c[(out, r - nw)]
-            } else if r >= off && r < off + f.n {
-                f.c[r - off]
-            } else {
-                0.0
-            }
-        });
+        row.fill(0.0);
+        row[off..off + f.n].copy_from_slice(&f.c);
+        for r in 0..n {
+            row[nw + r] = f.d * cl.c[(out, r)];
+        }
+        weighted[out] = quad(&row);
         off += f.n;
     }
     if !plain.iter().chain(&weighted).all(|v| v.is_finite()) {

@@ -2,7 +2,6 @@
 //! linearly element by element between them and held at the nearest end outside, and the checks
 //! that say what the schedule buys over one robust gain and what interpolation costs.
 
-use crate::closed_loop::ClosedLoop;
 use crate::config::{Condition, Config};
 use crate::evaluator::{EvalError, Evaluator, Status};
 use faer::Mat;
@@ -111,8 +110,9 @@ pub fn checks(
             };
             let (lo, hi) = schedule.bracket(v);
             let plant = &ev.nominal().plant;
+            // By the config's law (an LQG check point has its filter at that speed).
             let stabilises = |k: &Mat<f64>| {
-                ClosedLoop::new(plant, k)
+                ev.closed_loop(plant, k)
                     .poles()
                     .is_ok_and(|p| p.iter().all(|z| z.0 < 0.0))
             };
