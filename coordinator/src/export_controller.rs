@@ -34,12 +34,14 @@ impl ControllerExport {
         let continuous = filter.controller(&design.k);
         let discrete = match sample_rate {
             None => None,
-            Some(r) if r.is_finite() && r > 0.0 => Some(
+            Some(r) if r.is_finite() && r >= 0.1 => Some(
                 filter
                     .controller_zoh(&design.k, 1.0 / r)
                     .map_err(|e| anyhow!("discretising at {r} Hz: {e}"))?,
             ),
-            Some(r) => bail!("--sample-rate {r}: must be a positive number of Hz"),
+            Some(r) => {
+                bail!("--sample-rate {r}: must be a number of Hz >= 0.1 (an ECU's rate, e.g. 5000)")
+            }
         };
         Ok(ControllerExport {
             design,

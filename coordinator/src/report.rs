@@ -57,6 +57,9 @@ pub fn column_title(k: hmas_model::control::ControllerKind, weights_title: &str)
 pub fn sensors_price(c: &Comparison, weights_title: &str) -> String {
     use hmas_model::control::ControllerKind as K;
     let mut out = String::new();
+    for why in &c.lqg_unavailable {
+        out.push_str(&format!("LQG column left out: {why}\n"));
+    }
     for (lqr, lqg) in [(K::LqrBryson, K::LqgBryson), (K::LqrWeights, K::LqgWeights)] {
         let pos = |k| c.columns.iter().position(|col| col.kind == k);
         let (Some(i), Some(j)) = (pos(lqr), pos(lqg)) else {

@@ -42,6 +42,9 @@ pub struct Comparison {
     pub scores: Vec<(Outcome, Vec<Outcome>)>,
     /// The nominal condition.
     pub nominal: Condition,
+    /// Why LQG columns are missing: the filter of `[sensing]` could not be designed, or an
+    /// LQG loop failed (unstable) in some condition.
+    pub lqg_unavailable: Vec<String>,
 }
 
 /// The Bryson ("LQR without GA") weights: y_ref is the passive stationary RMS on the random
@@ -109,17 +112,53 @@ pub fn compare(
 ) -> Result<Comparison, EvalError> {
     let bryson = bryson_for(cfg)?;
     let ev = Evaluator::new(cfg, kind, scenario)?.with_law(ControlLaw::Lqr)?;
-    let lqg = ev.with_law(ControlLaw::Lqg)?;
+    // The LQG columns need the filter of `[sensing]`; an LQR config whose sensing cannot be
+    // filtered still gets its comparison, without them, and the reason.
+    let (lqg, lqg_unavailable) = match ev.with_law(ControlLaw::Lqg) {
+        Ok(e) => (e, None),
+        Err(e) if cfg.control.controller.is_lqr() => (ev.clone(), Some(e.to_string())),
+        Err(e) => return Err(e),
+    };
     let by_law = |law: ControlLaw| if law == ControlLaw::Lqg { &lqg } else { &ev };
-    let gains = gains(cfg, &ev.plant, &bryson, weights, &ev)?;
-    let mut conditions = (0..ev.conditions.len())
-        .map(|i| {
-            Ok((
-                ev.conditions[i].condition,
-                columns_at(&ev.for_condition(i), &lqg.for_condition(i), &gains)?,
-            ))
-        })
-        .collect::<Result<Vec<_>, EvalError>>()?;
+    let mut gains = gains(cfg, &ev.plant, &bryson, weights, &ev)?;
+    let mut lqg_unavailable: Vec<String> = lqg_unavailable.into_iter().collect();
+    if !lqg_unavailable.is_empty() {
+        gains.retain(|(c, _)| c.law() == ControlLaw::Lqr);
+    }
+    // An LQG column whose loop fails in some condition (output feedback has no guaranteed
+    // margins: a payload the filter was not designed for can destabilise it) is left out with
+    // its reason; its full-state column stays. Any other failure is the comparison's.
+    let mut conditions = loop {
+        let attempt = (0..ev.conditions.len())
+            .map(|i| {
+                Ok((
+                    ev.conditions[i].condition,
+                    columns_at(&ev.for_condition(i), &lqg.for_condition(i), &gains)?,
+                ))
+            })
+            .collect::<Result<Vec<_>, EvalError>>();
+        match attempt {
+            Ok(c) => break c,
+            Err(e) => {
+                let failed = match &e {
+                    EvalError::Controller { controller, .. } => gains
+                        .iter()
+                        .position(|(c, _)| c.law() == ControlLaw::Lqg && c.title() == *controller),
+                    _ => None,
+                };
+                let Some(i) = failed else {
+                    return Err(e);
+                };
+                let at = if ev.conditions.len() > 1 {
+                    " in some operating condition"
+                } else {
+                    ""
+                };
+                lqg_unavailable.push(format!("{e}{at}"));
+                gains.remove(i);
+            }
+        }
+    };
     let columns = conditions[0].1.clone();
     if conditions.len() == 1 {
         conditions.clear();
@@ -142,6 +181,7 @@ pub fn compare(
         conditions,
         scores,
         nominal: ev.nominal().condition,
+        lqg_unavailable,
     })
 }
 

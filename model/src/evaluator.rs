@@ -706,10 +706,24 @@ impl Evaluator {
             return Err(format!("an RMS value {v} (RMS values are finite and >= 0)"));
         }
         let sheet = o.force_rate_rms.iter().chain(&o.power_pos);
+        // An LQG loop with an ideal actuator has no finite force rate (white noise in it).
+        let white_rate = self.law == ControlLaw::Lqg && self.plant.bandwidth_hz == 0.0;
         if self.actuator.needs_sheet() {
-            if let Some(v) = sheet.clone().find(|v| !(v.is_finite() && **v >= 0.0)) {
+            let rate_ok = |v: &f64| {
+                if white_rate {
+                    v.is_nan()
+                } else {
+                    v.is_finite() && *v >= 0.0
+                }
+            };
+            if let Some(v) = o.force_rate_rms.iter().find(|v| !rate_ok(v)) {
                 return Err(format!(
-                    "a force-rate RMS or power {v} (the actuator limits need finite values >= 0)"
+                    "a force-rate RMS {v} (finite and >= 0; not available, NaN, for an LQG loop with an ideal actuator)"
+                ));
+            }
+            if let Some(v) = o.power_pos.iter().find(|v| !(v.is_finite() && **v >= 0.0)) {
+                return Err(format!(
+                    "a power {v} (the actuator limits need finite values >= 0)"
                 ));
             }
         } else if !sheet.clone().all(|v| v.is_nan()) {

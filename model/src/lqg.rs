@@ -147,12 +147,13 @@ impl Sensing {
     }
 }
 
-/// One measurement row: its coefficients on x (n), u (4) and the road heights q (4).
+/// One measurement row: its coefficients on x (n), u (4) and the disturbances ω (the road
+/// heights q, then the UMF residual F_h, which a wheel accelerometer sees directly).
 #[derive(Debug, Clone, PartialEq)]
 struct Row {
     x: Vec<f64>,
     u: [f64; N_U],
-    q: [f64; 4],
+    q: [f64; N_W],
 }
 
 fn row(plant: &Plant, s: Sensor) -> Row {
@@ -160,7 +161,7 @@ fn row(plant: &Plant, s: Sensor) -> Row {
     let mut r = Row {
         x: vec![0.0; n],
         u: [0.0; N_U],
-        q: [0.0; 4],
+        q: [0.0; N_W],
     };
     // An acceleration is a row of ẋ = A x + B_u u + B_ω ω (the velocity half).
     let acc = |dof: usize, w: f64, r: &mut Row| {
@@ -171,7 +172,7 @@ fn row(plant: &Plant, s: Sensor) -> Row {
         for j in 0..N_U {
             r.u[j] += w * plant.b_u[(k, j)];
         }
-        for j in 0..4 {
+        for j in 0..N_W {
             r.q[j] += w * plant.b_w[(k, j)];
         }
     };
@@ -362,7 +363,9 @@ impl Filter {
         let matched = self.designed_on(plant);
         // True measurement rows of this plant.
         let cx = Mat::from_fn(p, n, |r, j| rows[r].x[j]);
-        let dq = Mat::from_fn(p, 4, |r, j| rows[r].q[j]);
+        // The measurements' disturbance part: the road (which the filter models) and the UMF
+        // residual (which it does not).
+        let dq = Mat::from_fn(p, N_W, |r, j| rows[r].q[j]);
         let dm = Mat::from_fn(p, N_U, |r, j| rows[r].u[j]);
         let kbar = Mat::from_fn(N_U, nf, |i, j| if j < n { k[(i, j)] } else { 0.0 });
         let bk = &plant.b_u * k; // n × n
@@ -390,12 +393,12 @@ impl Filter {
             (false, true) => ex[(i - n, j)],
             (false, false) => ee[(i - n, j - n)],
         });
-        let ldq = &self.l * &dq; // nf × 4
+        let ldq = &self.l * &dq; // nf × N_W
         let b = Mat::from_fn(nz, N_W, |i, j| {
             if i < n {
                 plant.b_w[(i, j)]
             } else {
-                let fb = if j < 4 { ldq[(i - n, j)] } else { 0.0 };
+                let fb = ldq[(i - n, j)];
                 let eb = if i - n < n {
                     plant.b_w[(i - n, j)]
                 } else {
@@ -419,17 +422,22 @@ impl Filter {
             N_W,
             |i, j| if i < N_Y { plant.d_w[(i, j)] } else { 0.0 },
         );
-        let ldm = &self.l * &dm;
+        // Saturation's excess s = clip(u) − u: the estimator is fed the applied force (as an
+        // ECU that knows its limit does, against windup), so on the design plant s does not
+        // enter the estimation error at all.
+        let bs_f = &self.b_f - &self.l * &self.d_m + &self.l * &dm; // nf × 4
         let b_s = Mat::from_fn(nz, N_U, |i, j| {
             if i < n {
                 plant.b_u[(i, j)]
+            } else if matched {
+                0.0
             } else {
                 let eb = if i - n < n {
                     plant.b_u[(i - n, j)]
                 } else {
                     0.0
                 };
-                ldm[(i - n, j)] - eb
+                bs_f[(i - n, j)] - eb
             }
         });
         let d_s = Mat::from_fn(N_OUT_CL, N_U, |i, j| {
@@ -469,7 +477,9 @@ impl Filter {
     /// default design); the loop cancels them in continuous time, a 1 kHz hold of A_k does not.
     /// F is stable and its hold is accurate.
     pub fn controller_zoh(&self, k: &Mat<f64>, dt: f64) -> Result<Controller, LinalgError> {
-        if !(dt.is_finite() && dt > 0.0) {
+        // A sample time beyond a few seconds is no ECU's, and F dt must not overflow the
+        // exponential's scaling.
+        if !(dt.is_finite() && dt > 0.0 && dt <= 10.0) {
             return Err(LinalgError::NotFinite);
         }
         let nf = self.n_f();

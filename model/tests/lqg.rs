@@ -429,3 +429,103 @@ fn the_sensing_config_is_validated() {
         lqg_other
     );
 }
+
+/// LQG over operating conditions. On the empty car at four speeds (one plant, the filter
+/// designed at the first condition's speed) the shared evaluation (one Schur form and one set of
+/// wheel responses, the noise part once) agrees with each condition alone. With a payload the
+/// filter was not designed for, the loop is the general one, and the Bryson LQG loop is
+/// unstable: output feedback has no guaranteed margins, and this one (body accelerometers, whose
+/// force feedthrough 1/m the filter cancels with the design mass, and absolute heights fed back)
+/// loses stability already at +10 kg; full-state LQR keeps it.
+#[test]
+fn lqg_over_operating_conditions() {
+    let mut text = String::from("[control]\ncontroller = \"lqg\"\n");
+    for v in [30.0, 60.0, 90.0, 120.0] {
+        text.push_str(&format!(
+            "[[conditions]]\nv_kmh = {v}\nclass = \"C\"\npayload = 0.0\nweight = 1.0\n"
+        ));
+    }
+    let cfg = Config::from_toml_str(&text).unwrap();
+    let ev = Evaluator::from_config(&cfg).unwrap();
+    let k = ev
+        .lqr(&hmas_model::compare::bryson_for(&cfg).unwrap())
+        .unwrap()
+        .k;
+    let (agg, each) = ev.score_gain(&k);
+    assert_eq!(agg.status, hmas_model::evaluator::Status::Ok);
+    assert_eq!(each.len(), 4);
+    for (i, o) in each.iter().enumerate() {
+        let alone = ev.for_condition(i).score_gain(&k).0;
+        for j in 0..11 {
+            let e = (o.ratios[j] / alone.ratios[j] - 1.0).abs();
+            assert!(e < 1e-9, "condition {i} index {j}: {e:e}");
+        }
+        assert!(ev
+            .closed_loop(&ev.conditions[i].plant, &k)
+            .noise
+            .unwrap()
+            .fixed_block
+            .is_some());
+    }
+    // A payload the filter was not designed for.
+    for payload in [10.0, 350.0] {
+        let loaded = hmas_model::model::Plant::from_config(&cfg.with_payload(payload)).unwrap();
+        let lqg = ev.closed_loop(&loaded, &k);
+        assert!(lqg.noise.as_ref().unwrap().fixed_block.is_none());
+        let worst = |p: Vec<(f64, f64)>| p.iter().map(|z| z.0).fold(f64::NEG_INFINITY, f64::max);
+        assert!(
+            worst(lqg.poles().unwrap()) > 0.0,
+            "+{payload} kg: LQG stable"
+        );
+        let lqr = hmas_model::closed_loop::ClosedLoop::new(&loaded, &k);
+        assert!(
+            worst(lqr.poles().unwrap()) < 0.0,
+            "+{payload} kg: LQR unstable"
+        );
+    }
+}
+
+/// A wheel accelerometer sees the UMF residual F_h directly (it is a force on the wheel): the
+/// estimation error's input from F_h is L·D_ω − E·B_ω, not −E·B_ω alone.
+#[test]
+fn wheel_accelerometers_see_the_umf_residual() {
+    let ev = Evaluator::from_config(&Config::default()).unwrap();
+    let st = stationary(&ev);
+    let s = Sensing::with_scale(&["zt_acc_1", "stroke_1"], 1.0).unwrap();
+    let f = Filter::design(&ev.plant, &st.spectrum, &s).unwrap();
+    let k = ev.lqr(&[1.0; 15]).unwrap().k;
+    let cl = f.closed_loop(&ev.plant, &k);
+    let n = ev.plant.n_x();
+    // F_h1 is ω column 4; the wheel accelerometer sees it through the wheel's velocity row.
+    use hmas_model::model::{dof_t, N_DOF};
+    let seen = ev.plant.b_w[(N_DOF + dof_t(0), 4)];
+    assert!(seen != 0.0);
+    for i in 0..f.n_f() {
+        let e_b = if i < n { ev.plant.b_w[(i, 4)] } else { 0.0 };
+        let want = f.l[(i, 0)] * seen - e_b;
+        let got = cl.b[(n + i, 4)];
+        assert!(
+            (got - want).abs() <= 1e-12 * want.abs().max(1e-300),
+            "row {i}: {got} {want}"
+        );
+    }
+}
+
+/// With an actuator power limit the sheet is computed; an LQG loop on an ideal actuator has no
+/// finite force rate, and a worker's answer that carries NaN there is consistent, one that
+/// carries a number is not.
+#[test]
+fn an_lqg_power_limit_is_checked_without_a_force_rate() {
+    let mut cfg = Config::default();
+    cfg.control.controller = hmas_model::config::ControlLaw::Lqg;
+    cfg.actuator.power_max = 2000.0;
+    let ev = Evaluator::from_config(&cfg).unwrap();
+    let o = ev.evaluate(&hmas_model::compare::bryson_for(&cfg).unwrap());
+    assert_eq!(o.status, hmas_model::evaluator::Status::Ok);
+    assert!(o.force_rate_rms.iter().all(|r| r.is_nan()));
+    assert!(o.power_pos.iter().all(|p| p.is_finite() && *p > 0.0));
+    ev.consistent(&o).unwrap();
+    let mut forged = o;
+    forged.force_rate_rms = [1.0; 4];
+    assert!(ev.consistent(&forged).is_err());
+}

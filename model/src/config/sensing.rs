@@ -36,7 +36,8 @@ pub struct SensingCfg {
     pub sensors: Vec<String>,
     #[serde(default)]
     pub noise: NoiseDensities,
-    /// σ_p, white accelerations on the 11 velocity equations of the filter's model.
+    /// σ_p: white accelerations of intensity σ_p² on the 11 velocity equations of the filter's
+    /// model (a tuning knob of the filter; the true plant has none).
     #[serde(default)]
     pub process_noise: f64,
 }
@@ -142,7 +143,7 @@ impl SensingCfg {
         }
         if !(self.process_noise.is_finite() && self.process_noise >= 0.0) {
             return Err(ConfigError(format!(
-                "config field `sensing.process_noise` = {}: must be a finite number >= 0 (m/s² or rad/s² per √Hz)",
+                "config field `sensing.process_noise` = {}: must be a finite number >= 0 (σ_p, the filter model's white accelerations of intensity σ_p²)",
                 self.process_noise
             )));
         }
