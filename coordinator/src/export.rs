@@ -274,7 +274,7 @@ pub fn npz(d: &Design) -> Vec<u8> {
     zip.finish().expect("writing to memory").into_inner()
 }
 
-fn m_matrix(name: &str, m: &Mat<f64>) -> String {
+pub(crate) fn m_matrix(name: &str, m: &Mat<f64>) -> String {
     let mut s = format!("{name} = [\n");
     for i in 0..m.nrows() {
         s.push_str("  ");
@@ -287,8 +287,8 @@ fn m_matrix(name: &str, m: &Mat<f64>) -> String {
     s
 }
 
-fn m_names(name: &str, names: &[&str]) -> String {
-    let quoted: Vec<String> = names.iter().map(|n| format!("'{n}'")).collect();
+pub(crate) fn m_names<S: AsRef<str>>(name: &str, names: &[S]) -> String {
+    let quoted: Vec<String> = names.iter().map(|n| format!("'{}'", n.as_ref())).collect();
     format!("{name} = {{{}}};\n", quoted.join(", "))
 }
 

@@ -4,13 +4,12 @@
 //! design data. Pure formatting of what the model computes.
 
 use anyhow::{anyhow, bail, Result};
-use faer::Mat;
 use hmas_model::evaluator::Evaluator;
 use hmas_model::lqg::{Controller, Filter};
 use hmas_model::model::{state_names_of, CONTROL_NAMES};
 use serde_json::{json, Value};
 
-use crate::export::{Design, Format};
+use crate::export::{m_matrix, m_names, Design, Format};
 use crate::report::mat_json;
 
 /// The controller of a design: the filter of the run's sensing (designed as the run's
@@ -109,24 +108,6 @@ pub fn json_doc(x: &ControllerExport) -> Value {
     v
 }
 
-fn m_matrix(name: &str, m: &Mat<f64>) -> String {
-    let mut s = format!("{name} = [\n");
-    for i in 0..m.nrows() {
-        s.push_str("  ");
-        for j in 0..m.ncols() {
-            s.push_str(&format!("{:.17e} ", m[(i, j)]));
-        }
-        s.push_str(";\n");
-    }
-    s.push_str("];\n");
-    s
-}
-
-fn m_names(name: &str, names: &[String]) -> String {
-    let quoted: Vec<String> = names.iter().map(|n| format!("'{n}'")).collect();
-    format!("{name} = {{{}}};\n", quoted.join(", "))
-}
-
 /// A MATLAB/Octave script: `ss(Ak, Bk, Ck, Dk)` is the controller from the measurements to the
 /// forces; with a sample rate, `ss(Akd, Bkd, Ckd, Dkd, dt)` the ECU's.
 pub fn matlab(x: &ControllerExport) -> String {
@@ -138,13 +119,7 @@ pub fn matlab(x: &ControllerExport) -> String {
     );
     s.push_str(&format!("% weights tuned with: {}\n", x.tuned_with));
     s.push_str(&m_names("inputs", &x.inputs()));
-    s.push_str(&m_names(
-        "outputs",
-        &CONTROL_NAMES
-            .iter()
-            .map(|n| n.to_string())
-            .collect::<Vec<_>>(),
-    ));
+    s.push_str(&m_names("outputs", &CONTROL_NAMES));
     s.push_str(&m_names("states", &x.states()));
     for (name, m) in [
         ("Ak", &x.continuous.a),
