@@ -432,12 +432,28 @@ pub fn finish(
     let mut failures = Vec::new();
     // The designs to mark: Bryson's and, when given, a GA run's best.
     let mut marks: Vec<(String, Vec<f64>)> = Vec::new();
+    let lqg = evaluator.law == hmas_model::config::ControlLaw::Lqg;
     match hmas_model::compare::bryson_for(cfg) {
         Ok(w) => marks.push((
-            "Bryson (LQR without GA)".into(),
+            if lqg {
+                "Bryson (LQG without GA)".into()
+            } else {
+                "Bryson (LQR without GA)".into()
+            },
             r.spec.objectives(&evaluator.evaluate(&w)),
         )),
         Err(e) => failures.push(format!("the Bryson design: {e}")),
+    }
+    // An LQG front's knee beside the full-state LQR with the same weights: the price of the
+    // sensors in the objectives.
+    if let (true, Some(k)) = (lqg, knee) {
+        match evaluator.with_law(hmas_model::config::ControlLaw::Lqr) {
+            Ok(full) => marks.push((
+                format!("the knee (design {k}) as full-state LQR"),
+                r.spec.objectives(&full.evaluate(&designs[k].weights)),
+            )),
+            Err(e) => failures.push(format!("the knee as full-state LQR: {e}")),
+        }
     }
     let ga_file = dir.join(GA_DESIGN);
     if ga_file.exists() {
