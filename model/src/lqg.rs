@@ -10,6 +10,7 @@
 
 use crate::closed_loop::{ClosedLoop, Noise, N_OUT_CL};
 use crate::comfort::{StateSpace, WEIGHTED};
+use crate::linalg::dense::{mul, mul_nt, mul_tn, Cm};
 use crate::linalg::lyap::{lyapunov, solve_quasi_triangular_sym};
 use crate::linalg::schur::{real_schur, RealSchur};
 use crate::linalg::{to_colmajor, LinalgError};
@@ -664,61 +665,50 @@ pub fn noise_moments(cl: &ClosedLoop, sch: &RealSchur) -> Result<Option<Moments>
     // (Σ = Z Y Zᵀ): Tᵀ Y + Y T = −(Zᵀ B̃) V (Zᵀ B̃)ᵀ, a rank-p right-hand side, and every
     // output's c Σ cᵀ = (c Z) Y (c Z)ᵀ, so Σ itself is never formed.
     let z = &cascade.z;
-    let zb: Vec<f64> = (0..m * p)
-        .map(|idx| {
-            let (i, k) = (idx % m, idx / m);
-            (0..n)
-                .map(|r| z[(nw + r) + i * m] * noise.b_v[(r, k)])
-                .sum()
-        })
-        .collect();
-    let mut y = vec![0.0; m * m];
-    for j in 0..m {
-        for i in 0..m {
-            y[i + j * m] = -(0..p)
-                .map(|k| zb[i + k * m] * noise.v[k] * zb[j + k * m])
-                .sum::<f64>();
+    // Zᵀ B̃ = (rows nw.. of Z)ᵀ B_v, then −(Zᵀ B̃) V (Zᵀ B̃)ᵀ.
+    let z_loop = Cm::from_fn(n, m, |r, i| z[(nw + r) + i * m]);
+    let b_v = Cm::from_ref(noise.b_v.as_ref());
+    let zb = mul_tn(&z_loop, &b_v); // m × p
+    let zbv = Cm::from_fn(m, p, |i, k| -zb[(i, k)] * noise.v[k]);
+    let mut y = mul_nt(&zbv, &zb).v;
+    solve_quasi_triangular_sym(&cascade.t, m, &mut y)?;
+    // c Σ cᵀ = (c Z) Y (c Z)ᵀ for the 15 outputs and the 3 weighted rows over (filters, loop),
+    // as two products of an 18 × m block (the tiled kernels of `linalg::dense`).
+    let rows = N_OUT_CL + WEIGHTED.len();
+    let mut c_rows = Cm::zeros(rows, m);
+    for o in 0..N_OUT_CL {
+        for r in 0..n {
+            c_rows[(o, nw + r)] = cl.c[(o, r)];
         }
     }
-    solve_quasi_triangular_sym(&cascade.t, m, &mut y)?;
-    // c Σ cᵀ = (c Z) Y (c Z)ᵀ of a row c over (filters, loop).
-    let mut yc = vec![0.0; m];
-    let mut quad = |row: &[f64]| {
-        let cz: Vec<f64> = (0..m)
-            .map(|i| {
-                row.iter()
-                    .zip(&z[i * m..(i + 1) * m])
-                    .map(|(c, z)| c * z)
-                    .sum()
-            })
-            .collect();
-        for (j, v) in yc.iter_mut().enumerate() {
-            *v = y[j * m..(j + 1) * m]
-                .iter()
-                .zip(&cz)
-                .map(|(a, b)| a * b)
-                .sum();
-        }
-        yc.iter().zip(&cz).map(|(a, b)| a * b).sum::<f64>().max(0.0)
-    };
-    let mut row = vec![0.0; m];
-    let plain: [f64; N_OUT_CL] = std::array::from_fn(|o| {
-        row[..nw].fill(0.0);
-        for r in 0..n {
-            row[nw + r] = cl.c[(o, r)];
-        }
-        quad(&row)
-    });
-    let mut weighted = [0.0; N_OUT_CL];
     let mut off = 0;
-    for (f, (out, _)) in filters.iter().zip(WEIGHTED) {
-        row.fill(0.0);
-        row[off..off + f.n].copy_from_slice(&f.c);
-        for r in 0..n {
-            row[nw + r] = f.d * cl.c[(out, r)];
+    for (w, (f, (out, _))) in filters.iter().zip(WEIGHTED).enumerate() {
+        for (i, ci) in f.c.iter().enumerate() {
+            c_rows[(N_OUT_CL + w, off + i)] = *ci;
         }
-        weighted[out] = quad(&row);
+        for r in 0..n {
+            c_rows[(N_OUT_CL + w, nw + r)] = f.d * cl.c[(out, r)];
+        }
         off += f.n;
+    }
+    let zm = Cm {
+        r: m,
+        c: m,
+        v: z.clone(),
+    };
+    let ym = Cm { r: m, c: m, v: y };
+    let cz = mul(&c_rows, &zm);
+    let czy = mul(&cz, &ym);
+    let quad = |i: usize| {
+        (0..m)
+            .map(|j| czy[(i, j)] * cz[(i, j)])
+            .sum::<f64>()
+            .max(0.0)
+    };
+    let plain: [f64; N_OUT_CL] = std::array::from_fn(quad);
+    let mut weighted = [0.0; N_OUT_CL];
+    for (w, (out, _)) in WEIGHTED.iter().enumerate() {
+        weighted[*out] = quad(N_OUT_CL + w);
     }
     if !plain.iter().chain(&weighted).all(|v| v.is_finite()) {
         return Err(LinalgError::NotFinite);
