@@ -57,7 +57,7 @@ pub struct Noise {
     pub v: Vec<f64>,
     /// When the loop is block upper-triangular [[A₁, A₁₂], [0, F]] with F fixed per run (the
     /// filter runs on the plant it was designed for): the size of A₁ and F's Schur form.
-    pub fixed_block: Option<(usize, RealSchur)>,
+    pub fixed_block: Option<(usize, Arc<RealSchur>)>,
 }
 
 impl ClosedLoop {

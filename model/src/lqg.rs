@@ -6,7 +6,8 @@
 //! The filter's design model augments the 22 states with four independent first-order road
 //! tracks, q̇_i = −2π n₀₀ v q_i + b w_i, b = 2π n₀ √(G_d(n₀) v / 2); its gain comes from the
 //! filter Riccati equation, solved as the checked CARE of the dual data
-//! (A_fᵀ, C_mᵀ, B_w W B_wᵀ, V). With an actuator bandwidth the design model carries the four lag states too (30 states).
+//! (A_fᵀ, C_mᵀ, B_w W B_wᵀ, V). With an actuator bandwidth the design model carries the four
+//! lag states too (30 states).
 
 use crate::closed_loop::{ClosedLoop, Noise, N_OUT_CL};
 use crate::comfort::{StateSpace, WEIGHTED};
@@ -14,13 +15,18 @@ use crate::linalg::dense::{mul, mul_nt, mul_tn, Cm};
 use crate::linalg::lyap::{lyapunov, solve_quasi_triangular_sym};
 use crate::linalg::schur::{real_schur, RealSchur};
 use crate::linalg::{to_colmajor, LinalgError};
-use crate::model::{dof_ms, dof_t, Plant, N_DOF, N_U, N_W, N_Y};
+use crate::model::{dof_ms, dof_t, Plant, N_DOF, N_U, N_W};
 use crate::riccati::{care_from, care_with, CareError, CareOptions};
 use crate::road::RoadSpectrum;
 use crate::stationary::Moments;
 use faer::Mat;
 use std::f64::consts::PI;
 use std::sync::{Arc, OnceLock};
+
+/// SPEC §11.1's default sensor set: four body accelerometers and four height sensors.
+pub const DEFAULT_SENSORS: [&str; 8] = [
+    "zs_acc_1", "zs_acc_2", "zs_acc_3", "zs_acc_4", "stroke_1", "stroke_2", "stroke_3", "stroke_4",
+];
 
 /// What one sensor measures.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -87,6 +93,18 @@ impl Sensor {
             "unknown sensor `{name}` (the catalogue: zs_acc_1..4, stroke_1..4, zt_acc_1..4, e_1..4)"
         ))
     }
+
+    /// `zs_acc_1` etc.
+    pub fn name(&self) -> String {
+        format!("{}_{}", self.kind.prefix(), self.corner + 1)
+    }
+    /// The unit of the measurement.
+    pub fn unit(&self) -> &'static str {
+        match self.kind {
+            SensorKind::ZsAcc | SensorKind::ZtAcc => "m/s²",
+            SensorKind::Stroke | SensorKind::E => "m",
+        }
+    }
 }
 
 /// The sensor set and its noise.
@@ -102,14 +120,7 @@ pub struct Sensing {
 impl Sensing {
     /// SPEC §11.1's default: four body accelerometers and four height sensors.
     pub fn default_set() -> Self {
-        Self::with_scale(
-            &[
-                "zs_acc_1", "zs_acc_2", "zs_acc_3", "zs_acc_4", "stroke_1", "stroke_2", "stroke_3",
-                "stroke_4",
-            ],
-            1.0,
-        )
-        .expect("the catalogue's names")
+        Self::from_config(&crate::config::SensingCfg::default())
     }
 
     /// The config's sensors and densities (validated there).
@@ -119,10 +130,7 @@ impl Sensing {
             .iter()
             .filter_map(|n| Sensor::parse(n).ok())
             .collect();
-        let noise = sensors
-            .iter()
-            .map(|s| cfg.density(s.kind.prefix()))
-            .collect();
+        let noise = sensors.iter().map(|s| cfg.density(s.kind)).collect();
         Sensing {
             sensors,
             noise,
@@ -235,8 +243,10 @@ pub struct Filter {
     /// The sensors, in the order of y_m.
     pub sensors: Vec<Sensor>,
     rows: Vec<Row>,
-    /// Real Schur form of F = A_f − L C_m (the estimation error's dynamics on the design plant).
-    f_schur: RealSchur,
+    /// F = A_f − L C_m, the estimation error's dynamics on the design plant, and its real Schur
+    /// form (shared by every loop on that plant).
+    pub f: Mat<f64>,
+    f_schur: Arc<RealSchur>,
     /// Its eigenvalues' largest real part (< 0).
     pub slowest: f64,
 }
@@ -319,7 +329,8 @@ impl Filter {
             route: sol.route.name(),
             sensors: sensing.sensors.clone(),
             rows,
-            f_schur,
+            f,
+            f_schur: Arc::new(f_schur),
             slowest,
         })
     }
@@ -329,9 +340,16 @@ impl Filter {
         self.a_f.nrows()
     }
 
-    /// Whether `plant` is the plant the filter was designed on (then the loop is block
-    /// triangular: the estimation error does not depend on the plant state).
-    fn designed_on(&self, plant: &Plant) -> bool {
+    /// K̄ = [K 0]: the gain on the design model's state (no feedback of the road estimate).
+    fn kbar(&self, k: &Mat<f64>) -> Mat<f64> {
+        let n = k.ncols();
+        Mat::from_fn(N_U, self.n_f(), |i, j| if j < n { k[(i, j)] } else { 0.0 })
+    }
+
+    /// Whether `plant`, whose measurement rows are `rows`, is the plant the filter was designed
+    /// on (then the loop is block triangular: the estimation error does not depend on the plant
+    /// state).
+    fn designed_on(&self, plant: &Plant, rows: &[Row]) -> bool {
         let n = plant.n_x();
         n + 4 == self.n_f()
             && (0..n).all(|i| {
@@ -339,11 +357,7 @@ impl Filter {
                     && (0..4).all(|j| plant.b_w[(i, j)] == self.a_f[(i, n + j)])
                     && (0..N_U).all(|j| plant.b_u[(i, j)] == self.b_f[(i, j)])
             })
-            && self
-                .sensors
-                .iter()
-                .zip(&self.rows)
-                .all(|(s, r)| row(plant, *s) == *r)
+            && rows == self.rows.as_slice()
     }
 
     /// The closed loop of `plant` (the design plant or a condition's) and this filter under
@@ -360,92 +374,63 @@ impl Filter {
         let nf = self.n_f();
         let nz = n + nf;
         let p = self.v.len();
+        // The plant under u = −K x: A − B K, the outputs' C − D K, D and the saturation's rows.
+        let full = ClosedLoop::new(plant, k);
         let rows: Vec<Row> = self.sensors.iter().map(|s| row(plant, *s)).collect();
-        let matched = self.designed_on(plant);
-        // True measurement rows of this plant.
+        let matched = self.designed_on(plant, &rows);
+        // True measurement rows of this plant; their disturbance part is the road (which the
+        // filter models) and the UMF residual (which it does not).
         let cx = Mat::from_fn(p, n, |r, j| rows[r].x[j]);
-        // The measurements' disturbance part: the road (which the filter models) and the UMF
-        // residual (which it does not).
         let dq = Mat::from_fn(p, N_W, |r, j| rows[r].q[j]);
         let dm = Mat::from_fn(p, N_U, |r, j| rows[r].u[j]);
-        let kbar = Mat::from_fn(N_U, nf, |i, j| if j < n { k[(i, j)] } else { 0.0 });
-        let bk = &plant.b_u * k; // n × n
+        let kbar = self.kbar(k);
         let bkbar = &plant.b_u * &kbar; // n × nf
+                                        // E m: a plant-sized matrix in the design model's rows.
         let e_of =
             |m: &Mat<f64>| Mat::from_fn(nf, m.ncols(), |i, j| if i < n { m[(i, j)] } else { 0.0 });
-        let acl = &plant.a - &bk;
         // ε̇'s blocks (general form; on the design plant the x block vanishes and the ε block
         // is F, exactly so in exact arithmetic, and set so here).
         let (ex, ee) = if matched {
-            (Mat::zeros(nf, n), None)
+            (Mat::zeros(nf, n), self.f.clone())
         } else {
-            let g = &self.a_f - &self.b_f * &kbar - &self.l * &self.c_m
-                + &self.l * (&self.d_m - &dm) * &kbar;
+            let g = &self.f - &self.b_f * &kbar + &self.l * (&self.d_m - &dm) * &kbar;
             let ge = g.submatrix(0, 0, nf, n).to_owned();
-            let ex = &self.l * &cx + ge - e_of(&acl);
-            let ee = g + e_of(&bkbar);
-            (ex, Some(ee))
+            (&self.l * &cx + ge - e_of(&full.a), g + e_of(&bkbar))
         };
-        let f = &self.a_f - &self.l * &self.c_m;
-        let ee = ee.unwrap_or(f);
         let a = Mat::from_fn(nz, nz, |i, j| match (i < n, j < n) {
-            (true, true) => acl[(i, j)],
+            (true, true) => full.a[(i, j)],
             (true, false) => -bkbar[(i, j - n)],
             (false, true) => ex[(i - n, j)],
             (false, false) => ee[(i - n, j - n)],
         });
-        let ldq = &self.l * &dq; // nf × N_W
+        let eb = &self.l * &dq - e_of(&plant.b_w); // nf × N_W
         let b = Mat::from_fn(nz, N_W, |i, j| {
             if i < n {
                 plant.b_w[(i, j)]
             } else {
-                let fb = ldq[(i - n, j)];
-                let eb = if i - n < n {
-                    plant.b_w[(i - n, j)]
-                } else {
-                    0.0
-                };
-                fb - eb
+                eb[(i - n, j)]
             }
         });
-        let duk = &plant.d_u * k;
-        let dukbar = &plant.d_u * &kbar;
-        let cf = &plant.c_f - &plant.d_f * k;
-        let dfkbar = &plant.d_f * &kbar;
-        let c = Mat::from_fn(N_OUT_CL, nz, |i, j| match (i < N_Y, j < n) {
-            (true, true) => plant.c[(i, j)] - duk[(i, j)],
-            (true, false) => -dukbar[(i, j - n)],
-            (false, true) => cf[(i - N_Y, j)],
-            (false, false) => -dfkbar[(i - N_Y, j - n)],
+        // The outputs see the estimate through u = −K̄ x̂_f: their u column times −K̄ on ε.
+        let ds_kbar = &full.d_s * &kbar;
+        let c = Mat::from_fn(N_OUT_CL, nz, |i, j| {
+            if j < n {
+                full.c[(i, j)]
+            } else {
+                -ds_kbar[(i, j - n)]
+            }
         });
-        let d = Mat::from_fn(
-            N_OUT_CL,
-            N_W,
-            |i, j| if i < N_Y { plant.d_w[(i, j)] } else { 0.0 },
-        );
         // Saturation's excess s = clip(u) − u: the estimator is fed the applied force (as an
         // ECU that knows its limit does, against windup), so on the design plant s does not
         // enter the estimation error at all.
-        let bs_f = &self.b_f - &self.l * &self.d_m + &self.l * &dm; // nf × 4
+        let es = &self.b_f - &self.l * &self.d_m + &self.l * &dm - e_of(&plant.b_u); // nf × 4
         let b_s = Mat::from_fn(nz, N_U, |i, j| {
             if i < n {
                 plant.b_u[(i, j)]
             } else if matched {
                 0.0
             } else {
-                let eb = if i - n < n {
-                    plant.b_u[(i - n, j)]
-                } else {
-                    0.0
-                };
-                bs_f[(i - n, j)] - eb
-            }
-        });
-        let d_s = Mat::from_fn(N_OUT_CL, N_U, |i, j| {
-            if i < N_Y {
-                plant.d_u[(i, j)]
-            } else {
-                plant.d_f[(i - N_Y, j)]
+                es[(i - n, j)]
             }
         });
         let b_v = Mat::from_fn(nz, p, |i, j| if i < n { 0.0 } else { self.l[(i - n, j)] });
@@ -453,25 +438,26 @@ impl Filter {
             a,
             b,
             c,
-            d,
+            d: full.d,
             k: Mat::from_fn(
                 N_U,
                 nz,
                 |i, j| if j < n { k[(i, j)] } else { kbar[(i, j - n)] },
             ),
             b_s,
-            d_s,
+            d_s: full.d_s,
             noise: Some(Arc::new(Noise {
                 b_v,
                 v: self.v.clone(),
-                fixed_block: matched.then(|| (n, self.f_schur.clone())),
+                fixed_block: matched.then(|| (n, Arc::clone(&self.f_schur))),
             })),
         }
     }
 
     /// The controller for an ECU sampling every `dt`: the estimator
-    /// x̂̇ = F x̂ + (B_f − L D_m) u + L y_m discretised exactly with both the command u and the measurements held over the
-    /// step (zero-order hold, as the actuator holds the command), then u[k] = −K̄ x̂[k]:
+    /// x̂̇ = F x̂ + (B_f − L D_m) u + L y_m discretised exactly with both the command u and the
+    /// measurements held over the step (zero-order hold, as the actuator holds the command),
+    /// then u[k] = −K̄ x̂[k]:
     /// A_d = e^{F dt} − Γ_u K̄, B_d = Γ_y, C_d = −K̄, D_d = 0. Why not the hold of the
     /// continuous A_k: with body accelerometers A_k contains L D_m K̄ (the sensors see the force
     /// directly), which puts its poles far in the right half-plane (about +1.8e4 rad/s for the
@@ -484,10 +470,9 @@ impl Filter {
             return Err(LinalgError::NotFinite);
         }
         let nf = self.n_f();
-        let n = nf - 4;
         let p = self.v.len();
-        let kbar = Mat::from_fn(N_U, nf, |i, j| if j < n { k[(i, j)] } else { 0.0 });
-        let f = &self.a_f - &self.l * &self.c_m;
+        let kbar = self.kbar(k);
+        let f = &self.f;
         let bu = &self.b_f - &self.l * &self.d_m;
         let m = nf + N_U + p;
         let blk = Mat::from_fn(m, m, |i, j| {
@@ -526,10 +511,8 @@ impl Filter {
     /// forces: x̂̇ = A_k x̂ + B_k y_m, u = C_k x̂ + D_k y_m, with A_k = A_f − L C_m −
     /// (B_f − L D_m) K̄, B_k = L, C_k = −K̄, D_k = 0.
     pub fn controller(&self, k: &Mat<f64>) -> Controller {
-        let nf = self.n_f();
-        let n = nf - 4;
-        let kbar = Mat::from_fn(N_U, nf, |i, j| if j < n { k[(i, j)] } else { 0.0 });
-        let a = &self.a_f - &self.l * &self.c_m - (&self.b_f - &self.l * &self.d_m) * &kbar;
+        let kbar = self.kbar(k);
+        let a = &self.f - (&self.b_f - &self.l * &self.d_m) * &kbar;
         Controller {
             a,
             b: self.l.clone(),
@@ -589,22 +572,9 @@ pub struct Controller {
     pub dt: f64,
 }
 
-impl Sensor {
-    /// `zs_acc_1` etc.
-    pub fn name(&self) -> String {
-        format!("{}_{}", self.kind.prefix(), self.corner + 1)
-    }
-    /// The unit of the measurement.
-    pub fn unit(&self) -> &'static str {
-        match self.kind {
-            SensorKind::ZsAcc | SensorKind::ZtAcc => "m/s²",
-            SensorKind::Stroke | SensorKind::E => "m",
-        }
-    }
-}
-
 /// The stationary covariance Σ of a loop's state due to its sensor noise alone:
 /// A_cl Σ + Σ A_clᵀ + B_v V B_vᵀ = 0; `None` for a loop without noise. `sch` is A_cl's Schur form.
+/// The evaluators use [`noise_moments`]; this dense route is its independent check (tests).
 pub fn noise_covariance(cl: &ClosedLoop, sch: &RealSchur) -> Result<Option<Mat<f64>>, LinalgError> {
     let Some(noise) = cl.noise.as_ref() else {
         return Ok(None);
@@ -658,20 +628,19 @@ pub fn noise_moments(cl: &ClosedLoop, sch: &RealSchur) -> Result<Option<Moments>
         }
         off += f.n;
     }
-    let cascade = RealSchur::compose(iso_schur(), &a12, sch).transposed();
+    let RealSchur { t, z, .. } = RealSchur::compose(iso_schur(), &a12, sch).transposed();
     let m = nw + n;
     let p = noise.v.len();
     // A Σ + Σ Aᵀ = −B̃ V B̃ᵀ with B̃ = [0; B_v]. In the coordinates of the Schur form of Aᵀ
     // (Σ = Z Y Zᵀ): Tᵀ Y + Y T = −(Zᵀ B̃) V (Zᵀ B̃)ᵀ, a rank-p right-hand side, and every
     // output's c Σ cᵀ = (c Z) Y (c Z)ᵀ, so Σ itself is never formed.
-    let z = &cascade.z;
     // Zᵀ B̃ = (rows nw.. of Z)ᵀ B_v, then −(Zᵀ B̃) V (Zᵀ B̃)ᵀ.
     let z_loop = Cm::from_fn(n, m, |r, i| z[(nw + r) + i * m]);
     let b_v = Cm::from_ref(noise.b_v.as_ref());
     let zb = mul_tn(&z_loop, &b_v); // m × p
     let zbv = Cm::from_fn(m, p, |i, k| -zb[(i, k)] * noise.v[k]);
     let mut y = mul_nt(&zbv, &zb).v;
-    solve_quasi_triangular_sym(&cascade.t, m, &mut y)?;
+    solve_quasi_triangular_sym(&t, m, &mut y)?;
     // c Σ cᵀ = (c Z) Y (c Z)ᵀ for the 15 outputs and the 3 weighted rows over (filters, loop),
     // as two products of an 18 × m block (the tiled kernels of `linalg::dense`).
     let rows = N_OUT_CL + WEIGHTED.len();
@@ -691,11 +660,7 @@ pub fn noise_moments(cl: &ClosedLoop, sch: &RealSchur) -> Result<Option<Moments>
         }
         off += f.n;
     }
-    let zm = Cm {
-        r: m,
-        c: m,
-        v: z.clone(),
-    };
+    let zm = Cm { r: m, c: m, v: z };
     let ym = Cm { r: m, c: m, v: y };
     let cz = mul(&c_rows, &zm);
     let czy = mul(&cz, &ym);

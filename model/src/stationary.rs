@@ -183,15 +183,14 @@ impl Stationary {
             .collect())
     }
 
-    /// Mean squares of every output: the road's part and, in an LQG loop, the noise's.
+    /// Mean squares of every output: the road's part and, in an LQG loop, the noise's (the
+    /// same noise part as [`Self::moments`], so that an LQG loop's plain values agree bit for
+    /// bit too).
     pub fn mean_squares(&self, cl: &ClosedLoop) -> Result<[f64; N_OUT_CL], LinalgError> {
         let (sch, poles) = stable_schur(cl)?;
         let (mut ms, _) = self.integrate(cl, &sch, &poles, None)?;
-        if let Some(sigma) = crate::lqg::noise_covariance(cl, &sch)? {
-            for (m, v) in ms
-                .iter_mut()
-                .zip(crate::lqg::output_mean_squares(&cl.c, &sigma))
-            {
+        if let Some((noise, _)) = crate::lqg::noise_moments(cl, &sch)? {
+            for (m, v) in ms.iter_mut().zip(noise) {
                 *m += v;
             }
         }
@@ -201,7 +200,7 @@ impl Stationary {
     /// The plain and the ISO 2631-weighted (by [`weights_squared`]) mean squares of every
     /// output from one pass over the quadrature, plus the noise's part in an LQG loop: the
     /// evaluator's RMS and ISO values cost one Schur form and one set of frequency responses.
-    /// Without noise the plain ones are bit for bit those of [`Self::rms`].
+    /// The plain ones are bit for bit those of [`Self::rms`].
     pub fn moments(&self, cl: &ClosedLoop) -> Result<Moments, LinalgError> {
         let (sch, poles) = stable_schur(cl)?;
         let (plain, weighted) = self.integrate(cl, &sch, &poles, Some(&weights_squared))?;

@@ -3,6 +3,7 @@
 //! their defaults serialises and hashes as before.
 
 use super::ConfigError;
+use crate::lqg::{SensorKind, DEFAULT_SENSORS};
 use serde::{Deserialize, Serialize};
 
 /// What the LQR gain acts on.
@@ -57,24 +58,19 @@ pub struct NoiseDensities {
 }
 
 fn default_sensors() -> Vec<String> {
-    [
-        "zs_acc_1", "zs_acc_2", "zs_acc_3", "zs_acc_4", "stroke_1", "stroke_2", "stroke_3",
-        "stroke_4",
-    ]
-    .map(String::from)
-    .to_vec()
+    DEFAULT_SENSORS.map(String::from).to_vec()
 }
 fn d_zs_acc() -> f64 {
-    1e-3
+    SensorKind::ZsAcc.default_noise()
 }
 fn d_stroke() -> f64 {
-    1e-5
+    SensorKind::Stroke.default_noise()
 }
 fn d_zt_acc() -> f64 {
-    1e-2
+    SensorKind::ZtAcc.default_noise()
 }
 fn d_e() -> f64 {
-    1e-6
+    SensorKind::E.default_noise()
 }
 
 impl Default for NoiseDensities {
@@ -103,13 +99,13 @@ impl SensingCfg {
         *self == SensingCfg::default()
     }
 
-    /// The density of a sensor kind by its name's prefix.
-    pub fn density(&self, kind: &str) -> f64 {
+    /// The density of a sensor kind.
+    pub fn density(&self, kind: SensorKind) -> f64 {
         match kind {
-            "zs_acc" => self.noise.zs_acc,
-            "stroke" => self.noise.stroke,
-            "zt_acc" => self.noise.zt_acc,
-            _ => self.noise.e,
+            SensorKind::ZsAcc => self.noise.zs_acc,
+            SensorKind::Stroke => self.noise.stroke,
+            SensorKind::ZtAcc => self.noise.zt_acc,
+            SensorKind::E => self.noise.e,
         }
     }
 
