@@ -7,6 +7,8 @@ use crate::report::{mat_json, poles_json, weights_json};
 use faer::Mat;
 use hmas_model::config::N_OUT;
 use hmas_model::control::Weights;
+use hmas_model::margins::design::DesignMargins;
+use hmas_model::margins::Scope;
 use hmas_model::model::{state_names_of, Plant, CONTROL_NAMES, DISTURBANCE_NAMES, OUTPUT_NAMES};
 use serde_json::{json, Value};
 
@@ -59,6 +61,13 @@ pub struct Design {
     pub rms: Option<([f64; N_OUT], [f64; N_OUT], [f64; 4])>,
     /// Optional H of the design.
     pub h: Option<f64>,
+    /// The stability margins by the evaluator's law: on the design plant, and in the worst
+    /// operating condition (its index) when there are several; `Err` says why they could not
+    /// be computed.
+    pub margins: Result<DesignMargins, String>,
+    pub margins_worst: Option<(usize, DesignMargins)>,
+    /// Which law the margins are of ("lqr": full state; "lqg": the filter in the loop).
+    pub law: &'static str,
 }
 
 impl Design {
@@ -71,6 +80,16 @@ impl Design {
     ) -> Result<Self, hmas_model::riccati::CareError> {
         let sol = ev.lqr(weights)?;
         let (q_c, r_c, n_c) = ev.design.weighting(weights);
+        let margins = ev.design_margins(&sol.k).map_err(|e| e.to_string());
+        let margins_worst = if ev.conditions.len() > 1 {
+            ev.margins_for_gain(&sol.k, Scope::All).ok().and_then(|v| {
+                v.into_iter()
+                    .enumerate()
+                    .min_by(|a, b| a.1.alpha().total_cmp(&b.1.alpha()))
+            })
+        } else {
+            None
+        };
         Ok(Design {
             weights: *weights,
             plant: ev.plant.clone(),
@@ -83,8 +102,54 @@ impl Design {
             residual: sol.residual,
             rms: Some((outcome.rms, outcome.ratios, outcome.force_rms)),
             h: Some(outcome.h),
+            margins,
+            margins_worst,
+            law: ev.law.name(),
         })
     }
+}
+
+/// `margins` (on the design plant, by the run's law) and `margins_worst_condition` (with
+/// several conditions) into a design's JSON; `margins_error` when they could not be computed.
+pub fn merge_margins(v: &mut Value, d: &Design) {
+    match &d.margins {
+        Ok(m) => {
+            v["margins"] = crate::margins_report::margins_json(m);
+            v["margins"]["law"] = json!(d.law);
+            v["margins"]["plant"] = json!("design plant");
+        }
+        Err(e) => v["margins_error"] = json!(e),
+    }
+    if let Some((i, m)) = &d.margins_worst {
+        v["margins_worst_condition"] = crate::margins_report::margins_json(m);
+        v["margins_worst_condition"]["condition"] = json!(i);
+        v["margins_worst_condition"]["law"] = json!(d.law);
+    }
+}
+
+/// The margins as comment lines of a script (`%`).
+pub fn margins_comment(d: &Design, prefix: &str) -> String {
+    let mut s = String::new();
+    match &d.margins {
+        Ok(m) => {
+            for l in crate::margins_report::margins_lines(
+                &format!("stability margins ({}, design plant)", d.law),
+                m,
+            ) {
+                s.push_str(&format!("{prefix} {l}\n"));
+            }
+        }
+        Err(e) => s.push_str(&format!("{prefix} stability margins not available: {e}\n")),
+    }
+    if let Some((i, m)) = &d.margins_worst {
+        for l in crate::margins_report::margins_lines(
+            &format!("worst operating condition ({}), condition {}", d.law, i + 1),
+            m,
+        ) {
+            s.push_str(&format!("{prefix} {l}\n"));
+        }
+    }
+    s
 }
 
 pub fn render(d: &Design, format: Format) -> Vec<u8> {
@@ -132,6 +197,7 @@ pub fn json_doc(d: &Design) -> Value {
             "n_c": mat_json(&d.n_c),
         },
     });
+    merge_margins(&mut v, d);
     if let Some((rms, ratios, force)) = &d.rms {
         v["indices"] = json!(OUTPUT_NAMES.to_vec());
         v["rms"] = json!(rms.to_vec());
@@ -301,6 +367,7 @@ pub fn matlab(d: &Design) -> String {
          %   Qc = C'*Qy*C,  Rc = Du'*Qy*Du + Ry,  Nc = C'*Qy*Du  (Qy = diag(q), Ry = diag(r)).\n\
          % Check: K2 = lqr(A, Bu, Qc, Rc, Nc); norm(K2 - K) / norm(K)\n",
     );
+    s.push_str(&margins_comment(d, "%"));
     s.push_str(&m_names("states", &d.plant.state_names()));
     s.push_str(&m_names("controls", &CONTROL_NAMES));
     s.push_str(&m_names("disturbances", &DISTURBANCE_NAMES));

@@ -10,10 +10,16 @@ use hmas_model::model::{state_names_of, CONTROL_NAMES};
 use serde_json::{json, Value};
 
 use crate::export::{m_matrix, m_names, Design, Format};
+use crate::margins_report::{margins_json, margins_lines};
 use crate::report::mat_json;
+use hmas_model::margins::design::{
+    output_feedback_margins, sampled_check, DesignMargins, SampledCheck,
+};
+use hmas_model::margins::{Scope, VEHICLE_ALPHA};
 
 /// The controller of a design: the filter of the run's sensing (designed as the run's
-/// evaluator does) and the continuous and, with a sample rate, discrete systems.
+/// evaluator does) and the continuous and, with a sample rate, discrete systems, with the
+/// checks of the loops they close (docs/model.md §14, §17).
 pub struct ControllerExport {
     pub design: Design,
     pub filter: Filter,
@@ -21,26 +27,180 @@ pub struct ControllerExport {
     pub discrete: Option<Controller>,
     /// Whether the run tuned the weights with the filter in the loop.
     pub tuned_with: &'static str,
+    /// The continuous loop's margins on each plant (payload, margins): the design plant first.
+    pub margins: Vec<(f64, DesignMargins)>,
+    /// The sampled loop's check on the same plants.
+    pub sampled: Vec<(f64, SampledCheck)>,
+    /// The largest real part of the continuous controller's own poles.
+    pub controller_max_re: f64,
+    /// How the rate was chosen (`--sample-rate auto`: the rates tried, each with its verdict).
+    pub rate_search: Vec<String>,
+    /// Warnings that the export states (a margin below the requirement).
+    pub warnings: Vec<String>,
 }
 
+/// `--sample-rate`: a rate in Hz, or `auto` (SPEC §17).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum SampleRate {
+    Hz(f64),
+    Auto,
+}
+
+impl std::str::FromStr for SampleRate {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        if s == "auto" {
+            return Ok(SampleRate::Auto);
+        }
+        match s.parse::<f64>() {
+            Ok(r) if r.is_finite() && r >= 0.1 => Ok(SampleRate::Hz(r)),
+            _ => Err(format!(
+                "`{s}`: a number of Hz >= 0.1 (an ECU's rate, e.g. 5000) or `auto`"
+            )),
+        }
+    }
+}
+
+/// The 1-2-5 series that `--sample-rate auto` searches, Hz.
+pub const AUTO_RATES: [f64; 9] = [
+    100.0, 200.0, 500.0, 1000.0, 2000.0, 5000.0, 10000.0, 20000.0, 0.0,
+];
+
 impl ControllerExport {
-    pub fn new(ev: &Evaluator, design: Design, sample_rate: Option<f64>) -> Result<Self> {
+    pub fn new(
+        ev: &Evaluator,
+        design: Design,
+        sample_rate: Option<SampleRate>,
+        allow_unstable: bool,
+    ) -> Result<Self> {
         let tuned_with = ev.law.name();
         let lqg = ev
             .with_law(hmas_model::config::ControlLaw::Lqg)
             .map_err(|e| anyhow!("{e}"))?;
         let filter = (**lqg.filter.as_ref().expect("designed by with_law")).clone();
         let continuous = filter.controller(&design.k);
-        let discrete = match sample_rate {
-            None => None,
-            Some(r) if r.is_finite() && r >= 0.1 => Some(
+        let controller_max_re = hmas_model::linalg::eigenvalues(continuous.a.as_ref())
+            .map_err(|e| anyhow!("the controller's poles: {e}"))?
+            .iter()
+            .map(|e| e.0)
+            .fold(f64::NEG_INFINITY, f64::max);
+        // The plants the loop is checked on: the design plant, then each condition's payload.
+        let mut plants: Vec<(f64, hmas_model::model::Plant)> =
+            vec![(ev.fitness.design_payload, lqg.plant.clone())];
+        for c in &lqg.conditions {
+            if !plants.iter().any(|(p, _)| *p == c.condition.payload) {
+                plants.push((c.condition.payload, c.plant.clone()));
+            }
+        }
+        let margins = plants
+            .iter()
+            .map(|(p, plant)| {
+                output_feedback_margins(plant, &filter, &design.k, 0.0, Scope::All)
+                    .map(|m| (*p, m))
+                    .map_err(|e| anyhow!("margins with payload {p} kg: {e}"))
+            })
+            .collect::<Result<Vec<_>>>()?;
+        let check_at = |rate: f64| -> Result<Vec<(f64, SampledCheck)>> {
+            plants
+                .iter()
+                .map(|(p, plant)| {
+                    sampled_check(plant, &filter, &design.k, rate)
+                        .map(|c| (*p, c))
+                        .map_err(|e| anyhow!("the loop sampled at {rate} Hz, payload {p} kg: {e}"))
+                })
+                .collect()
+        };
+        let mut rate_search = Vec::new();
+        let (discrete, sampled) = match sample_rate {
+            None => (None, Vec::new()),
+            Some(SampleRate::Hz(r)) => (Some(r), check_at(r)?),
+            Some(SampleRate::Auto) => {
+                // From the fastest rate down: the lowest rate such that it and every faster one
+                // of the series hold (stable everywhere, α_d ≥ 0.9 α_c on every plant).
+                let mut chosen = None;
+                for &r in AUTO_RATES.iter().rev().filter(|r| **r > 0.0) {
+                    let checks = check_at(r)?;
+                    let good = checks
+                        .iter()
+                        .zip(&margins)
+                        .all(|((_, c), (_, m))| c.stable() && c.margins.alpha() >= 0.9 * m.alpha());
+                    let worst = checks
+                        .iter()
+                        .map(|(_, c)| c.margins.alpha())
+                        .fold(f64::INFINITY, f64::min);
+                    let radius = checks
+                        .iter()
+                        .map(|(_, c)| c.loop_radius)
+                        .fold(0.0, f64::max);
+                    rate_search.push(format!(
+                        "{r} Hz: loop spectral radius {radius:.6}, multiloop α {worst:.3} — {}",
+                        if good { "holds" } else { "fails" }
+                    ));
+                    if !good {
+                        break;
+                    }
+                    chosen = Some((r, checks));
+                }
+                match chosen {
+                    Some((r, checks)) => (Some(r), checks),
+                    None => bail!(
+                        "--sample-rate auto: no rate of the series 100 Hz … 20 kHz gives a stable \
+                         sampled loop with at least 0.9 of the continuous margin at it and at every \
+                         faster rate ({}); no file written",
+                        rate_search.join("; ")
+                    ),
+                }
+            }
+        };
+        if let Some(r) = discrete {
+            let bad: Vec<String> = sampled
+                .iter()
+                .filter(|(_, c)| !c.stable())
+                .map(|(p, c)| format!("payload {p} kg: loop spectral radius {:.6}", c.loop_radius))
+                .collect();
+            if !bad.is_empty() && !allow_unstable {
+                bail!(
+                    "the controller sampled at {r} Hz makes an UNSTABLE loop with the plant held by a \
+                     zero-order hold ({}); no file written. Stability is not monotone in the rate: \
+                     try --sample-rate auto, or --allow-unstable to write it anyway",
+                    bad.join("; ")
+                );
+            }
+        }
+        let mut warnings = Vec::new();
+        let a_min = ev.fitness.min_disk_margin;
+        for (p, m) in &margins {
+            if m.alpha() < VEHICLE_ALPHA {
+                warnings.push(format!(
+                    "continuous loop, payload {p} kg: multiloop disk margin {:.3} is below the \
+                     vehicle requirement 2/3 (±6 dB, ±36.9° at all inputs at once)",
+                    m.alpha()
+                ));
+            }
+        }
+        for (p, c) in &sampled {
+            if !c.stable() {
+                warnings.push(format!(
+                    "sampled loop at {} Hz, payload {p} kg: UNSTABLE (spectral radius {:.6}), \
+                     written because of --allow-unstable",
+                    c.rate_hz, c.loop_radius
+                ));
+            } else if a_min > 0.0 && c.margins.alpha() < a_min {
+                warnings.push(format!(
+                    "sampled loop at {} Hz, payload {p} kg: multiloop disk margin {:.3} is below \
+                     the config's min_disk_margin {a_min}",
+                    c.rate_hz,
+                    c.margins.alpha()
+                ));
+            }
+        }
+        let discrete = match discrete {
+            Some(r) => Some(
                 filter
                     .controller_zoh(&design.k, 1.0 / r)
                     .map_err(|e| anyhow!("discretising at {r} Hz: {e}"))?,
             ),
-            Some(r) => {
-                bail!("--sample-rate {r}: must be a number of Hz >= 0.1 (an ECU's rate, e.g. 5000)")
-            }
+            None => None,
         };
         Ok(ControllerExport {
             design,
@@ -48,7 +208,34 @@ impl ControllerExport {
             continuous,
             discrete,
             tuned_with,
+            margins,
+            sampled,
+            controller_max_re,
+            rate_search,
+            warnings,
         })
+    }
+
+    /// What the controller's own instability means, for the file and the docs.
+    pub fn controller_note(&self) -> String {
+        let mut s = format!(
+            "the controller alone (from y to u, not connected to the car) has its largest pole \
+             real part at {:.4e} rad/s",
+            self.controller_max_re
+        );
+        if let Some(d) = &self.discrete {
+            let r = hmas_model::margins::spectral_radius(&d.a);
+            s.push_str(&format!("; sampled, its spectral radius is {r:.6}"));
+        }
+        if self.controller_max_re >= 0.0 {
+            s.push_str(
+                ". It is UNSTABLE ON ITS OWN: it is stable only in closed loop with the car. On an \
+                 ECU, never run it open loop (bench tests with recorded measurements diverge), \
+                 start it with the loop closed (state 0, command 0), and stop it (reset the state) \
+                 whenever the actuators are disabled or saturate for long",
+            );
+        }
+        s
     }
 
     fn inputs(&self) -> Vec<String> {
@@ -103,9 +290,63 @@ pub fn json_doc(x: &ControllerExport) -> Value {
         s["dt"] = json!(d.dt);
         s["sample_rate_hz"] = json!(1.0 / d.dt);
         s["hold"] = json!("zero-order hold of the command and the measurements");
+        s["timing"] = json!(
+            "u_k = C x_k is applied on [kT, (k+1)T); y_k is sampled at kT and sees u_k; \
+             x_{k+1} = A x_k + B y_k"
+        );
         v["discrete"] = s;
     }
+    v["margins"] = json!({
+        "continuous": x.margins.iter().map(|(p, m)| {
+            let mut v = margins_json(m);
+            v["payload"] = json!(p);
+            v
+        }).collect::<Vec<_>>(),
+        "sampled": x.sampled.iter().map(|(p, c)| {
+            let mut v = margins_json(&c.margins);
+            v["payload"] = json!(p);
+            v["loop_spectral_radius"] = json!(c.loop_radius);
+            v["controller_spectral_radius"] = json!(c.controller_radius);
+            v
+        }).collect::<Vec<_>>(),
+        "plants": "the design plant first, then each operating condition's payload",
+    });
+    v["controller_stability"] = json!({
+        "continuous_max_re": x.controller_max_re,
+        "unstable_alone": x.controller_max_re >= 0.0,
+        "note": x.controller_note(),
+    });
+    if !x.rate_search.is_empty() {
+        v["sample_rate_search"] = json!(x.rate_search);
+    }
+    v["warnings"] = json!(x.warnings);
     v
+}
+
+/// The checks as comment lines of a script.
+fn checks_comment(x: &ControllerExport) -> String {
+    let mut s = String::new();
+    for (p, m) in &x.margins {
+        for l in margins_lines(&format!("continuous loop, payload {p} kg"), m) {
+            s.push_str(&format!("% {l}\n"));
+        }
+    }
+    for (p, c) in &x.sampled {
+        s.push_str(&format!(
+            "% sampled at {} Hz, payload {p} kg: loop spectral radius {:.6} ({})\n",
+            c.rate_hz,
+            c.loop_radius,
+            if c.stable() { "stable" } else { "UNSTABLE" }
+        ));
+        for l in margins_lines("  sampled loop", &c.margins) {
+            s.push_str(&format!("% {l}\n"));
+        }
+    }
+    s.push_str(&format!("% {}\n", x.controller_note()));
+    for w in &x.warnings {
+        s.push_str(&format!("% WARNING: {w}\n"));
+    }
+    s
 }
 
 /// A MATLAB/Octave script: `ss(Ak, Bk, Ck, Dk)` is the controller from the measurements to the
@@ -118,6 +359,7 @@ pub fn matlab(x: &ControllerExport) -> String {
          % K: the LQR gain on the estimate; L: the filter gain.\n",
     );
     s.push_str(&format!("% weights tuned with: {}\n", x.tuned_with));
+    s.push_str(&checks_comment(x));
     s.push_str(&m_names("inputs", &x.inputs()));
     s.push_str(&m_names("outputs", &CONTROL_NAMES));
     s.push_str(&m_names("states", &x.states()));

@@ -158,9 +158,14 @@ enum Cmd {
         #[arg(long)]
         controller: bool,
         /// With --controller: also the controller discretised for an ECU sampling at HZ
-        /// (zero-order hold).
-        #[arg(long, value_name = "HZ")]
-        sample_rate: Option<f64>,
+        /// (zero-order hold), checked in closed loop with the plant held at that rate (refused
+        /// when unstable); `auto` picks the lowest rate of 100 Hz … 20 kHz (1-2-5) at and above
+        /// which the sampled loop holds at least 0.9 of the continuous margin.
+        #[arg(long, value_name = "HZ|auto")]
+        sample_rate: Option<hmas_coordinator::export_controller::SampleRate>,
+        /// With --sample-rate: write the controller even if its sampled loop is unstable.
+        #[arg(long)]
+        allow_unstable: bool,
     },
     /// Solve a continuous algebraic Riccati equation from a JSON file {"a","b","q","r","n"?}.
     Care {
@@ -564,6 +569,7 @@ fn dispatch(cmd: Cmd, allow: bool) -> Result<ExitCode> {
             out,
             controller,
             sample_rate,
+            allow_unstable,
         } => commands::export::run(
             &run,
             design,
@@ -572,6 +578,7 @@ fn dispatch(cmd: Cmd, allow: bool) -> Result<ExitCode> {
             commands::export::What {
                 controller,
                 sample_rate,
+                allow_unstable,
             },
         )?,
         Cmd::Worker(w) => return Ok(worker(w)),

@@ -7,6 +7,7 @@ use hmas_model::comfort::{COMFORT_NAMES, COMFORT_UNITS};
 use hmas_model::compare::Comparison;
 use hmas_model::config::{ScenarioKind, N_OUT};
 use hmas_model::control::Weights;
+use hmas_model::margins::design::DesignMargins;
 use hmas_model::model::{state_names_of, CONTROL_NAMES, OUTPUT_NAMES, OUTPUT_UNITS};
 use serde_json::{json, Value};
 
@@ -116,6 +117,7 @@ pub fn comparison_table_titled(c: &Comparison, weights_title: &str) -> String {
     if c.conditions.is_empty() {
         let mut out = columns_table(&scenario_title(c), &c.columns, weights_title);
         out.push_str(&sensors_price(c, weights_title));
+        out.push_str(&margins_section(c, weights_title));
         return out;
     }
     let mut out = String::new();
@@ -133,6 +135,50 @@ pub fn comparison_table_titled(c: &Comparison, weights_title: &str) -> String {
         out.push_str(&conditions_summary(c, weights_title));
     }
     out.push_str(&sensors_price(c, weights_title));
+    out.push_str(&margins_section(c, weights_title));
+    out
+}
+
+/// Per controller, the index of the condition with the smallest multiloop margin and its
+/// margins (the nominal column without conditions).
+pub fn worst_margins(c: &Comparison, ci: usize) -> (Option<usize>, &DesignMargins) {
+    if c.conditions.is_empty() {
+        return (None, &c.columns[ci].margins);
+    }
+    let (i, cols) = c
+        .conditions
+        .iter()
+        .map(|(_, cols)| cols)
+        .enumerate()
+        .min_by(|a, b| a.1[ci].margins.alpha().total_cmp(&b.1[ci].margins.alpha()))
+        .expect("a comparison with conditions has at least one");
+    (Some(i), &cols[ci].margins)
+}
+
+/// The stability margins of every compared design (docs/model.md §14); with several
+/// conditions, each design's worst condition, named.
+pub fn margins_section(c: &Comparison, weights_title: &str) -> String {
+    let mut out = String::from(
+        "\nStability margins (symmetric disk margins, loop broken at the forces the plant receives):\n",
+    );
+    for (ci, col) in c.columns.iter().enumerate() {
+        if col.kind == hmas_model::control::ControllerKind::Passive {
+            continue;
+        }
+        let (at, m) = worst_margins(c, ci);
+        let mut title = column_title(col.kind, weights_title);
+        if let Some(i) = at {
+            title = format!(
+                "{title} (worst of {} conditions: condition {}, {})",
+                c.conditions.len(),
+                i + 1,
+                condition_label(&c.conditions[i].0)
+            );
+        }
+        for l in crate::margins_report::margins_lines(&title, m) {
+            out.push_str(&format!("  {l}\n"));
+        }
+    }
     out
 }
 
@@ -334,6 +380,7 @@ fn condition_json(
         "h": o.map(|o| json!(o.h)).unwrap_or(Value::Null),
         "feasible": o.is_some_and(|o| o.feasible),
         "force_rms": col.rms.u.to_vec(),
+        "margins": crate::margins_report::margins_json(&col.margins),
     });
     merge(&mut v, actuator_json(&col.actuators));
     v
@@ -429,6 +476,10 @@ pub fn comparison_json(c: &Comparison) -> Value {
                 .collect()
         };
         entry["conditions"] = Value::Array(per);
+        // The worst condition's margins, labelled with that condition (0-based).
+        let (at, worst) = worst_margins(c, ci);
+        entry["margins"] = crate::margins_report::margins_json(worst);
+        entry["margins"]["condition"] = at.map_or(json!(0), |i| json!(i));
         if let Some(u) = &col.unsaturated {
             entry["rms_unsaturated"] = Value::Object(
                 (0..N_OUT)

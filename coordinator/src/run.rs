@@ -234,6 +234,7 @@ fn best_json(state: &RunState, d: Result<Design>) -> serde_json::Value {
         Ok(d) => {
             v["k"] = report::mat_json(&d.k);
             v["states"] = json!(d.plant.state_names());
+            crate::export::merge_margins(&mut v, &d);
         }
         Err(e) => v["k_error"] = json!(format!("{e:#}")),
     }

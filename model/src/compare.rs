@@ -7,6 +7,8 @@ use crate::comfort::Comfort;
 use crate::config::{Condition, Config, ControlLaw, EvaluatorKind, ScenarioKind, N_OUT};
 use crate::control::{bryson_weights, skyhook_gain, ControllerKind, Weights};
 use crate::evaluator::{EvalError, Evaluator, Measures, Outcome, Response};
+use crate::margins::design::DesignMargins;
+use crate::margins::Scope;
 use crate::model::Plant;
 use faer::Mat;
 
@@ -26,6 +28,8 @@ pub struct Column {
     /// saturation (`rms` is the saturated one).
     pub unsaturated: Option<Rms>,
     pub gain: Mat<f64>,
+    /// The design's stability margins on this condition's plant (docs/model.md §14).
+    pub margins: DesignMargins,
 }
 
 #[derive(Debug, Clone)]
@@ -259,7 +263,12 @@ fn columns_at(
             Some(lin) => Some(lin.rms_for_gain(&gain).map_err(|e| named_again(k, e))?),
             None => None,
         };
+        let margins = ev
+            .margins_for_gain(&gain, Scope::All)
+            .map_err(|e| EvalError::of(k.title())(EvalError::Margin(e.to_string())))?
+            .remove(0);
         columns.push(Column {
+            margins,
             kind: k,
             unsaturated,
             rms,

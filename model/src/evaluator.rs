@@ -14,6 +14,8 @@ use crate::config::{
 use crate::control::{LqrDesign, Weights};
 use crate::linalg::LinalgError;
 use crate::lqg::{Filter, Sensing};
+use crate::margins::design::{output_feedback_margins, state_feedback_margins, DesignMargins};
+use crate::margins::{MarginError, Modal, Scope};
 use crate::model::{Plant, N_U, N_Y};
 use crate::riccati::{CareError, CareOptions, CareSolution};
 use crate::road::{steps_for, Bump, RandomRoad, RoadSpectrum};
@@ -21,7 +23,7 @@ use crate::stationary::Stationary;
 use crate::timedomain::{Start, TimeDomain};
 use crate::umf::Umf;
 use faer::Mat;
-use std::sync::Arc;
+use std::sync::{Arc, OnceLock};
 
 /// Fitness given to a candidate whose Riccati solve or simulation failed: worse than any
 /// feasible or merely infeasible candidate, finite so that every GA operator still works.
@@ -75,6 +77,9 @@ pub struct Outcome {
     /// they are NaN unless an `[actuator]` limit needs them.
     pub force_rate_rms: [f64; N_U],
     pub power_pos: [f64; N_U],
+    /// The multiloop disk margin α at the plant input (docs/model.md §14), the smallest over
+    /// the conditions; NaN unless `[fitness] min_disk_margin` asks for it.
+    pub margin: f64,
     /// H = Σ w_j ratio_j (Eq. 34), comfort indices included.
     pub h: f64,
     /// Σ_j max(0, ratio_j / c_j − 1) (Eq. 35), plus the actuator limits' terms.
@@ -96,7 +101,7 @@ impl Outcome {
             .chain(&self.force_peak)
             .chain(&self.force_rate_rms)
             .chain(&self.power_pos)
-            .chain([&self.h, &self.violation, &self.fitness])
+            .chain([&self.margin, &self.h, &self.violation, &self.fitness])
             .map(|x| x.to_bits())
             .chain([self.status as u64, u64::from(self.feasible)])
             .collect()
@@ -113,6 +118,7 @@ impl Outcome {
             force_peak: [f64::NAN; N_U],
             force_rate_rms: [f64::NAN; N_U],
             power_pos: [f64::NAN; N_U],
+            margin: f64::NAN,
             h: f64::NAN,
             violation: f64::INFINITY,
             feasible: false,
@@ -149,6 +155,8 @@ pub enum EvalError {
     Unstable(f64),
     #[error("the Kalman filter of [sensing]: {0}")]
     Filter(String),
+    #[error("stability margins: {0}")]
+    Margin(String),
     /// A failure of one compared controller, named, so that a report says which design failed.
     #[error("{controller}: {source}")]
     Controller {
@@ -299,6 +307,7 @@ impl Response {
             force_peak,
             force_rate_rms,
             power_pos,
+            margin: f64::NAN,
         };
         if !(m.rms.is_finite() && m.comfort.iter().chain(&m.force_peak).all(|v| v.is_finite())) {
             return Err(LinalgError::NotFinite);
@@ -326,6 +335,8 @@ pub struct Measures {
     /// NaN unless measured (see [`Outcome::force_rate_rms`]).
     pub force_rate_rms: [f64; N_U],
     pub power_pos: [f64; N_U],
+    /// The multiloop disk margin, NaN unless measured (see [`Outcome::margin`]).
+    pub margin: f64,
 }
 
 impl Measures {
@@ -340,6 +351,7 @@ impl Measures {
             force_peak: o.force_peak,
             force_rate_rms: o.force_rate_rms,
             power_pos: o.power_pos,
+            margin: o.margin,
         }
     }
 }
@@ -375,6 +387,9 @@ pub struct ConditionEval {
     pub passive: Rms,
     /// Passive ISO 2631-1 values: the reference of the comfort ratios.
     pub passive_comfort: [f64; N_COMFORT],
+    /// The modal form of this plant's (A, B_u), made at the first margin a full-state design
+    /// needs (it does not depend on the candidate).
+    modal: Arc<OnceLock<Option<Modal>>>,
 }
 
 /// Fitness evaluator for one (config, evaluator kind, scenario).
@@ -435,6 +450,7 @@ impl Evaluator {
                 response,
                 passive: passive.rms,
                 passive_comfort: passive.comfort,
+                modal: Arc::new(OnceLock::new()),
             });
         }
         // The filter's road model: the first condition of the config (the random road's, also
@@ -536,6 +552,59 @@ impl Evaluator {
         }
     }
 
+    /// The margins of gain `k` in every condition, by the evaluator's law (conditions with the
+    /// same payload share a plant, and so their margins).
+    pub fn margins_for_gain(
+        &self,
+        k: &Mat<f64>,
+        scope: Scope,
+    ) -> Result<Vec<DesignMargins>, MarginError> {
+        let mut done: Vec<(f64, DesignMargins)> = Vec::new();
+        let mut out = Vec::with_capacity(self.conditions.len());
+        for c in &self.conditions {
+            let p = c.condition.payload;
+            let d = match done.iter().find(|(q, _)| *q == p) {
+                Some((_, d)) => d.clone(),
+                None => {
+                    let d = self.margin_in(c, k, scope)?;
+                    done.push((p, d.clone()));
+                    d
+                }
+            };
+            out.push(d);
+        }
+        Ok(out)
+    }
+
+    /// The margins of gain `k` on the design plant (what an export of the design states).
+    pub fn design_margins(&self, k: &Mat<f64>) -> Result<DesignMargins, MarginError> {
+        match (&self.law, &self.filter) {
+            (ControlLaw::Lqg, Some(f)) => {
+                output_feedback_margins(&self.plant, f, k, 0.0, Scope::All)
+            }
+            _ => state_feedback_margins(&self.plant, k, None, Scope::All),
+        }
+    }
+
+    /// The margins of gain `k` on condition `c`'s plant.
+    fn margin_in(
+        &self,
+        c: &ConditionEval,
+        k: &Mat<f64>,
+        scope: Scope,
+    ) -> Result<DesignMargins, MarginError> {
+        match (&self.law, &self.filter) {
+            (ControlLaw::Lqg, Some(f)) => output_feedback_margins(&c.plant, f, k, 0.0, scope),
+            _ => {
+                let modal = c
+                    .modal
+                    .get_or_init(|| Modal::new(&c.plant.a, &c.plant.b_u))
+                    .as_ref();
+                state_feedback_margins(&c.plant, k, modal, scope)
+            }
+        }
+    }
+
     /// The fitness of one weight set. Never panics; failures are a status.
     pub fn evaluate(&self, w: &Weights) -> Outcome {
         if !w.iter().all(|x| x.is_finite() && *x > 0.0) {
@@ -571,12 +640,34 @@ impl Evaluator {
         };
         shared.resize_with(self.conditions.len(), || None);
         let mut each = Vec::with_capacity(self.conditions.len());
+        let mut alphas: Vec<(f64, f64)> = Vec::new();
         for (c, pre) in self.conditions.iter().zip(shared) {
             let m = match pre {
                 Some(m) => m,
                 None => c
                     .response
                     .measure(&c.plant, &self.closed_loop(&c.plant, k), sheet),
+            };
+            let m = match (m, self.fitness.min_disk_margin > 0.0) {
+                (Ok(mut m), true) => {
+                    // The margin depends on the plant only: one per payload.
+                    let p = c.condition.payload;
+                    let a = match alphas.iter().find(|(q, _)| *q == p) {
+                        Some((_, a)) => Ok(*a),
+                        None => self
+                            .margin_in(c, k, Scope::Requirement(self.fitness.min_disk_margin))
+                            .map(|d| d.alpha()),
+                    };
+                    match a {
+                        Ok(a) => {
+                            alphas.push((p, a));
+                            m.margin = a;
+                            Ok(m)
+                        }
+                        Err(_) => Err(LinalgError::NotFinite),
+                    }
+                }
+                (m, _) => m,
             };
             match m {
                 Ok(m) => each.push(self.score_in(c, &m)),
@@ -667,8 +758,14 @@ impl Evaluator {
         let violation: f64 = each.iter().map(|o| o.violation).sum();
         let h = agg(&|o| o.h);
         let (feasible, fitness) = self.penalised(h, violation);
+        let margin = each.iter().map(|o| o.margin).fold(f64::INFINITY, f64::min);
         Outcome {
             ratios: std::array::from_fn(|j| agg(&|o| o.ratios[j])),
+            margin: if margin.is_finite() {
+                margin
+            } else {
+                first.margin
+            },
             comfort_ratios: std::array::from_fn(|j| agg(&|o| o.comfort_ratios[j])),
             h,
             violation,
@@ -704,6 +801,13 @@ impl Evaluator {
             .find(|v| !(v.is_finite() && **v >= 0.0))
         {
             return Err(format!("an RMS value {v} (RMS values are finite and >= 0)"));
+        }
+        if self.fitness.min_disk_margin > 0.0 {
+            if !(o.margin.is_finite() && (0.0..=4.0).contains(&o.margin)) {
+                return Err(format!("a disk margin {} (finite, in [0, 4])", o.margin));
+            }
+        } else if !o.margin.is_nan() {
+            return Err("a disk margin that this evaluation does not compute".into());
         }
         let sheet = o.force_rate_rms.iter().chain(&o.power_pos);
         // An LQG loop with an ideal actuator has no finite force rate (white noise in it).
@@ -807,6 +911,12 @@ impl Evaluator {
             }
         }
         violation += self.limit_violation(m);
+        let a_min = f.min_disk_margin;
+        if a_min > 0.0 {
+            // A margin that is not there (NaN) violates as a margin of 0 does.
+            let a = if m.margin.is_finite() { m.margin } else { 0.0 };
+            violation += ((a_min - a) / a_min).max(0.0);
+        }
         let (feasible, fitness) = self.penalised(h, violation);
         Outcome {
             status: Status::Ok,
@@ -818,6 +928,7 @@ impl Evaluator {
             force_peak: m.force_peak,
             force_rate_rms: m.force_rate_rms,
             power_pos: m.power_pos,
+            margin: m.margin,
             h,
             violation,
             feasible,

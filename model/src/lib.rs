@@ -20,6 +20,7 @@ pub mod control;
 pub mod evaluator;
 pub mod linalg;
 pub mod lqg;
+pub mod margins;
 pub mod math;
 pub mod model;
 pub mod objectives;

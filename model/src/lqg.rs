@@ -335,6 +335,18 @@ impl Filter {
         })
     }
 
+    /// The measurement rows of `plant` for this filter's sensors: y = C_x x + D_m u (+ the
+    /// road and UMF terms, which are disturbances): the plant that a margin at the sensors or
+    /// a sampled loop closes with the controller.
+    pub fn sensed(&self, plant: &Plant) -> (Mat<f64>, Mat<f64>) {
+        let rows: Vec<Row> = self.sensors.iter().map(|s| row(plant, *s)).collect();
+        let n = plant.n_x();
+        (
+            Mat::from_fn(rows.len(), n, |r, j| rows[r].x[j]),
+            Mat::from_fn(rows.len(), N_U, |r, j| rows[r].u[j]),
+        )
+    }
+
     /// Number of design-model states.
     pub fn n_f(&self) -> usize {
         self.a_f.nrows()

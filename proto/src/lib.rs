@@ -17,7 +17,7 @@ use iceoryx2::prelude::*;
 pub mod nats;
 
 /// Bump whenever any type of this crate changes layout or meaning.
-pub const PROTOCOL_VERSION: u32 = 3;
+pub const PROTOCOL_VERSION: u32 = 4;
 
 /// Number of weights per candidate (`hmas_ga::N_WEIGHTS`).
 pub const N_WEIGHTS: usize = 15;
@@ -64,7 +64,7 @@ pub struct Candidate {
 #[cfg_attr(
     feature = "iceoryx2",
     derive(ZeroCopySend),
-    type_name("hmas::proto::Outcome.v3")
+    type_name("hmas::proto::Outcome.v4")
 )]
 pub struct Outcome {
     pub run_id: u64,
@@ -87,6 +87,9 @@ pub struct Outcome {
     /// NaN unless the run's actuator limits need them.
     pub force_rate_rms: [f64; N_FORCES],
     pub power_pos: [f64; N_FORCES],
+    /// The multiloop disk margin α (the smallest over the conditions); NaN unless the run's
+    /// fitness asks for a margin.
+    pub margin: f64,
     pub h: f64,
     pub violation: f64,
     pub fitness: f64,
@@ -113,6 +116,7 @@ impl Outcome {
             force_peak: [0.0; N_FORCES],
             force_rate_rms: [0.0; N_FORCES],
             power_pos: [0.0; N_FORCES],
+            margin: 0.0,
             h: 0.0,
             violation: 0.0,
             fitness: 0.0,
@@ -138,6 +142,7 @@ impl Outcome {
             force_peak: [f64::NAN; N_FORCES],
             force_rate_rms: [f64::NAN; N_FORCES],
             power_pos: [f64::NAN; N_FORCES],
+            margin: f64::NAN,
             h: f64::NAN,
             violation: f64::INFINITY,
             fitness: f64::NAN,

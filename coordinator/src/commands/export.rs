@@ -15,7 +15,9 @@ use crate::pareto::ParetoRun;
 /// controller from the sensors to the forces, discretised at `sample_rate` Hz when given.
 pub struct What {
     pub controller: bool,
-    pub sample_rate: Option<f64>,
+    pub sample_rate: Option<crate::export_controller::SampleRate>,
+    /// Write a sampled controller whose loop is unstable.
+    pub allow_unstable: bool,
 }
 
 pub fn run(
@@ -57,7 +59,18 @@ pub fn run(
         crate::run::load::<crate::evaluated::RunState>(run_dir)?.1
     };
     let ev = Evaluator::from_config(&cfg).map_err(|e| anyhow!("{e}"))?;
-    let x = crate::export_controller::ControllerExport::new(&ev, d, what.sample_rate)?;
+    let x = crate::export_controller::ControllerExport::new(
+        &ev,
+        d,
+        what.sample_rate,
+        what.allow_unstable,
+    )?;
+    for w in &x.warnings {
+        eprintln!("warning: {w}");
+    }
+    for l in &x.rate_search {
+        eprintln!("sample-rate auto: {l}");
+    }
     let bytes = crate::export_controller::render(&x, format)?;
     super::write_out(&bytes, format, out)
 }

@@ -45,6 +45,8 @@ pub struct Fitness {
     pub aggregate: Aggregate,
     /// kg on board of the plant the gain is designed on (SPEC §9.2).
     pub design_payload: f64,
+    /// The multiloop disk margin α every condition must reach (docs/model.md §14; 0 = off).
+    pub min_disk_margin: f64,
 }
 
 impl Fitness {
@@ -141,6 +143,13 @@ struct RawFitness {
     aggregate: Aggregate,
     #[serde(default)]
     design_payload: f64,
+    /// Left out at 0, so that a config without it keeps its text and hash.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    min_disk_margin: f64,
+}
+
+fn is_zero(x: &f64) -> bool {
+    *x == 0.0
 }
 
 /// Resolves one `w`/`c` to the 11 and the comfort values.
@@ -197,6 +206,7 @@ impl TryFrom<RawFitness> for Fitness {
             w_max: r.w_max,
             aggregate: r.aggregate,
             design_payload: r.design_payload,
+            min_disk_margin: r.min_disk_margin,
         })
     }
 }
@@ -226,6 +236,7 @@ impl From<Fitness> for RawFitness {
             w_max: f.w_max,
             aggregate: f.aggregate,
             design_payload: f.design_payload,
+            min_disk_margin: f.min_disk_margin,
         }
     }
 }

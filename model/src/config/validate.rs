@@ -190,6 +190,13 @@ impl Config {
                 f.w_max, f.w_min
             )));
         }
+        if !(f.min_disk_margin.is_finite() && (0.0..2.0).contains(&f.min_disk_margin)) {
+            return Err(ConfigError(format!(
+                "config field `fitness.min_disk_margin` = {}: a disk margin α in [0, 2) (0 = off; \
+                 2/3 is ±6 dB and ±36.9° at every actuator at once)",
+                f.min_disk_margin
+            )));
+        }
 
         self.validate_conditions()?;
 

@@ -1,0 +1,140 @@
+//! The margins of a design (a gain K, and the filter of an output-feedback design) on one
+//! plant: at the plant input for every design, and at the measurements for an LQG one;
+//! continuous, or sampled at an ECU's rate (SPEC §17's timing).
+
+use super::{
+    analyse, output_feedback, state_feedback, zoh, LoopMargins, MarginError, Modal, Scope,
+    SensedPlant,
+};
+use crate::lqg::Filter;
+use crate::model::Plant;
+use faer::Mat;
+
+/// The margins of one design on one plant.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DesignMargins {
+    /// Broken at the four forces the plant receives.
+    pub input: LoopMargins,
+    /// Broken at the measurements (output feedback only), one loop per sensor.
+    pub output: Option<LoopMargins>,
+    /// The sensors' names, in the order of `output`'s loops.
+    pub sensors: Vec<String>,
+    /// The sample time of a sampled loop; 0 for the continuous one.
+    pub dt: f64,
+}
+
+impl DesignMargins {
+    /// The multiloop α at the plant input: what `[fitness] min_disk_margin` bounds.
+    pub fn alpha(&self) -> f64 {
+        self.input.margins.multiloop.alpha
+    }
+}
+
+/// Full-state feedback u = −K x on `plant`; `modal` is the plant's cached decomposition of
+/// (A, B_u) when the caller has it.
+pub fn state_feedback_margins(
+    plant: &Plant,
+    k: &Mat<f64>,
+    modal: Option<&Modal>,
+    scope: Scope,
+) -> Result<DesignMargins, MarginError> {
+    let input = analyse(state_feedback(&plant.a, &plant.b_u, k), modal, scope)?;
+    Ok(DesignMargins {
+        input,
+        output: None,
+        sensors: Vec::new(),
+        dt: 0.0,
+    })
+}
+
+/// Output feedback: K on the estimate of `filter`, on `plant` (whose own sensor rows the
+/// controller sees), continuous (`dt` = 0) or sampled every `dt` with the plant held by a
+/// zero-order hold and the controller of [`Filter::controller_zoh`].
+pub fn output_feedback_margins(
+    plant: &Plant,
+    filter: &Filter,
+    k: &Mat<f64>,
+    dt: f64,
+    scope: Scope,
+) -> Result<DesignMargins, MarginError> {
+    let (c_m, d_m) = filter.sensed(plant);
+    let (sensed, ctrl) = if dt > 0.0 {
+        let (phi, gamma) = zoh(&plant.a, &plant.b_u, dt);
+        let ctrl = filter
+            .controller_zoh(k, dt)
+            .map_err(|_| MarginError::NotFinite)?;
+        (
+            SensedPlant {
+                a: phi,
+                b_u: gamma,
+                c_m,
+                d_m,
+                dt,
+            },
+            ctrl,
+        )
+    } else {
+        (
+            SensedPlant {
+                a: plant.a.clone(),
+                b_u: plant.b_u.clone(),
+                c_m,
+                d_m,
+                dt: 0.0,
+            },
+            filter.controller(k),
+        )
+    };
+    let input = analyse(output_feedback(&sensed, &ctrl, false)?, None, scope)?;
+    let output = if scope == Scope::All {
+        Some(analyse(
+            output_feedback(&sensed, &ctrl, true)?,
+            None,
+            scope,
+        )?)
+    } else {
+        None
+    };
+    Ok(DesignMargins {
+        input,
+        output,
+        sensors: filter.sensors.iter().map(|s| s.name()).collect(),
+        dt,
+    })
+}
+
+/// The sampled loop of an output-feedback design (SPEC §17): the spectral radius of the loop
+/// and of the controller alone, and the discrete margins.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SampledCheck {
+    pub rate_hz: f64,
+    pub loop_radius: f64,
+    pub controller_radius: f64,
+    pub margins: DesignMargins,
+}
+
+impl SampledCheck {
+    pub fn stable(&self) -> bool {
+        self.margins.input.stable
+    }
+}
+
+/// The check of the controller sampled at `rate_hz` on `plant`.
+pub fn sampled_check(
+    plant: &Plant,
+    filter: &Filter,
+    k: &Mat<f64>,
+    rate_hz: f64,
+) -> Result<SampledCheck, MarginError> {
+    let dt = 1.0 / rate_hz;
+    let ctrl = filter
+        .controller_zoh(k, dt)
+        .map_err(|_| MarginError::NotFinite)?;
+    let margins = output_feedback_margins(plant, filter, k, dt, Scope::All)?;
+    Ok(SampledCheck {
+        rate_hz,
+        loop_radius: margins.input.stability,
+        controller_radius: super::spectral_radius(&ctrl.a),
+        margins,
+    })
+}

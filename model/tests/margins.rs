@@ -1,0 +1,174 @@
+//! The disk margins of hmas against an independent computation of their definitions
+//! (tests/fixtures/gen_margin_fixture.py: SciPy, dense linear solves on a 200-per-decade grid
+//! with every pole marked, a branch-and-bound D-scaling with a duality certificate), on the
+//! default GA design, Bryson, the default-sensor LQG with process noise 0 and 1, and the latter
+//! sampled at 5 kHz. The cases are written by `cargo run --release -p hmas-model --example
+//! margins_cases`; every α must agree within 1 %.
+
+use faer::Mat;
+use hmas_model::compare::bryson_for;
+use hmas_model::config::{Config, ControlLaw};
+use hmas_model::control::REFERENCE_DESIGN;
+use hmas_model::evaluator::Evaluator;
+use hmas_model::margins::design::{output_feedback_margins, sampled_check, DesignMargins};
+use hmas_model::margins::{LoopMargins, Scope};
+use serde_json::Value;
+
+fn reference() -> Value {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../tests/fixtures/margin_reference.json");
+    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
+}
+
+fn fro(m: &Mat<f64>) -> f64 {
+    m.norm_l2()
+}
+
+fn close(what: &str, got: f64, want: f64, tol: f64) {
+    let ok = if want == 0.0 {
+        got.abs() < 1e-12
+    } else {
+        (got / want - 1.0).abs() <= tol
+    };
+    assert!(ok, "{what}: hmas {got}, reference {want}");
+}
+
+fn check_loop(name: &str, got: &LoopMargins, want: &Value) {
+    assert_eq!(
+        got.stable,
+        want["stable"].as_bool().unwrap_or(true),
+        "{name}"
+    );
+    close(
+        &format!("{name} multiloop"),
+        got.margins.multiloop.alpha,
+        want["multiloop"]["alpha"].as_f64().unwrap(),
+        0.01,
+    );
+    close(
+        &format!("{name} unstructured"),
+        got.margins.unstructured.alpha,
+        want["unstructured"]["alpha"].as_f64().unwrap(),
+        0.01,
+    );
+    let loops = want["loops"].as_array().unwrap();
+    assert_eq!(loops.len(), got.margins.loops.len(), "{name}");
+    for (i, (g, w)) in got.margins.loops.iter().zip(loops).enumerate() {
+        close(
+            &format!("{name} loop {i}"),
+            g.alpha,
+            w["alpha"].as_f64().unwrap(),
+            0.01,
+        );
+    }
+    // The multiloop bound is never below the unstructured one's α (μ ≤ σ̄).
+    assert!(got.margins.multiloop.alpha >= got.margins.unstructured.alpha * (1.0 - 1e-9));
+}
+
+fn check(name: &str, got: &DesignMargins, want: &Value) {
+    let mut input = want["input"].clone();
+    input["stable"] = want["stable"].clone();
+    check_loop(&format!("{name} input"), &got.input, &input);
+    if let Some(o) = want.get("output") {
+        let mut o = o.clone();
+        o["stable"] = want["stable"].clone();
+        check_loop(
+            &format!("{name} output"),
+            got.output.as_ref().expect("an output-feedback design"),
+            &o,
+        );
+    }
+}
+
+#[test]
+fn margins_agree_with_an_independent_reference() {
+    let r = reference();
+    let case = |n: &str| {
+        r["cases"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|c| c["name"] == n)
+            .unwrap_or_else(|| panic!("fixture case {n}"))
+            .clone()
+    };
+    let cfg = Config::default();
+    let ev = Evaluator::from_config(&cfg).unwrap();
+    let bryson = bryson_for(&cfg).unwrap();
+    for (name, w) in [("default_ga", REFERENCE_DESIGN), ("bryson", bryson)] {
+        let want = case(name);
+        let k = ev.lqr(&w).unwrap().k;
+        close(
+            &format!("{name} K"),
+            fro(&k),
+            want["k_fro"].as_f64().unwrap(),
+            1e-9,
+        );
+        check(name, &ev.design_margins(&k).unwrap(), &want);
+    }
+    for pn in [0.0, 1.0] {
+        let mut c = cfg.clone();
+        c.control.controller = ControlLaw::Lqg;
+        c.sensing.process_noise = pn;
+        let ev = Evaluator::from_config(&c).unwrap();
+        let f = ev.filter.clone().unwrap();
+        let k = ev.lqr(&bryson).unwrap().k;
+        let name = format!("lqg_bryson_pn{pn}");
+        let want = case(&name);
+        close(
+            &format!("{name} C_k"),
+            fro(&f.controller(&k).c),
+            want["k_fro"].as_f64().unwrap(),
+            1e-9,
+        );
+        let m = output_feedback_margins(&ev.plant, &f, &k, 0.0, Scope::All).unwrap();
+        check(&name, &m, &want);
+        if pn == 1.0 {
+            let want = case("lqg_bryson_pn1_5khz");
+            let s = sampled_check(&ev.plant, &f, &k, 5000.0).unwrap();
+            close(
+                "5 kHz loop radius",
+                s.loop_radius,
+                want["spectral_radius"].as_f64().unwrap(),
+                1e-9,
+            );
+            close(
+                "5 kHz controller radius",
+                s.controller_radius,
+                want["controller_spectral_radius"].as_f64().unwrap(),
+                1e-9,
+            );
+            check("lqg_bryson_pn1_5khz", &s.margins, &want);
+        }
+    }
+}
+
+/// The requirement scope gives the exact α below the requirement and a guaranteed bound above
+/// it: never more optimistic than the full computation.
+#[test]
+fn the_requirement_scope_is_exact_below_and_safe_above() {
+    use hmas_model::margins::design::state_feedback_margins;
+    let cfg = Config::default();
+    let ev = Evaluator::from_config(&cfg).unwrap();
+    let k = ev.lqr(&REFERENCE_DESIGN).unwrap().k;
+    let full = state_feedback_margins(&ev.plant, &k, None, Scope::All)
+        .unwrap()
+        .alpha();
+    for a_min in [0.3, 0.438, 0.5, 2.0 / 3.0, 1.5] {
+        let req = state_feedback_margins(&ev.plant, &k, None, Scope::Requirement(a_min))
+            .unwrap()
+            .alpha();
+        assert!(
+            req <= full * (1.0 + 1e-9),
+            "α_min {a_min}: {req} above {full}"
+        );
+        if full < a_min {
+            close(&format!("below α_min {a_min}"), req, full, 1e-6);
+        } else {
+            assert!(
+                req >= a_min,
+                "α_min {a_min}: {req} where the full α is {full}"
+            );
+        }
+    }
+}
