@@ -120,10 +120,24 @@ impl ControllerExport {
                 let mut chosen = None;
                 for &r in AUTO_RATES.iter().rev().filter(|r| **r > 0.0) {
                     let checks = check_at(r)?;
-                    let good = checks
+                    let failing: Vec<String> = checks
                         .iter()
                         .zip(&margins)
-                        .all(|((_, c), (_, m))| c.stable() && c.margins.alpha() >= 0.9 * m.alpha());
+                        .filter_map(|((p, c), (_, m))| {
+                            if !c.stable() {
+                                Some(format!("payload {p} kg unstable"))
+                            } else if c.margins.alpha() < 0.9 * m.alpha() {
+                                Some(format!(
+                                    "payload {p} kg: α {} < 0.9 × continuous {}",
+                                    crate::margins_report::alpha_text(c.margins.alpha()),
+                                    crate::margins_report::alpha_text(m.alpha())
+                                ))
+                            } else {
+                                None
+                            }
+                        })
+                        .collect();
+                    let good = failing.is_empty();
                     let worst = checks
                         .iter()
                         .map(|(_, c)| c.margins.alpha())
@@ -133,8 +147,13 @@ impl ControllerExport {
                         .map(|(_, c)| c.loop_radius)
                         .fold(0.0, f64::max);
                     rate_search.push(format!(
-                        "{r} Hz: loop spectral radius {radius:.6}, multiloop α {worst:.3} — {}",
-                        if good { "holds" } else { "fails" }
+                        "{r} Hz: loop spectral radius {radius:.6}, smallest multiloop α {} — {}",
+                        crate::margins_report::alpha_text(worst),
+                        if good {
+                            "holds".to_string()
+                        } else {
+                            format!("fails ({})", failing.join("; "))
+                        }
                     ));
                     if !good {
                         break;

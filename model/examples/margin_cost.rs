@@ -21,35 +21,20 @@ fn main() {
     let mut with = cfg.clone();
     with.fitness.min_disk_margin = 2.0 / 3.0;
     let margin = Evaluator::from_config(&with).unwrap();
-    {
-        let c = &plain.conditions[0];
-        let modal = hmas_model::margins::Modal::new(&c.plant.a, &c.plant.b_u).unwrap();
-        let mut acc = [0.0; 5];
-        for w in &sets {
-            let Ok(sol) = plain.lqr(w) else { continue };
-            let sys = hmas_model::margins::state_feedback(&c.plant.a, &c.plant.b_u, &sol.k);
-            let s = hmas_model::margins::profile_stages(sys, Some(&modal));
-            for i in 0..5 {
-                acc[i] += s[i] / n as f64;
-            }
-        }
-        use std::sync::atomic::Ordering::Relaxed;
-        println!(
-            "sigmas {} opts {}",
-            hmas_model::margins::cplx::SIGMAS.load(Relaxed) / n,
-            hmas_model::margins::cplx::OPTS.load(Relaxed) / n
-        );
-        println!(
-            "stages (ms): eig {:.3} residues {:.3} sweep {:.3} multiloop {:.3}; points {:.0}",
-            acc[0] * 1e3,
-            acc[1] * 1e3,
-            acc[2] * 1e3,
-            acc[3] * 1e3,
-            acc[4]
-        );
-    }
+    let mut lqg = cfg.clone();
+    lqg.control.controller = hmas_model::config::ControlLaw::Lqg;
+    lqg.sensing.process_noise = 1.0;
+    lqg.sensing.input_noise = 100.0;
+    let lqg_plain = Evaluator::from_config(&lqg).unwrap();
+    lqg.fitness.min_disk_margin = 2.0 / 3.0;
+    let lqg_margin = Evaluator::from_config(&lqg).unwrap();
     for _round in 0..2 {
-        for (name, ev) in [("plain", &plain), ("min_disk_margin", &margin)] {
+        for (name, ev) in [
+            ("plain", &plain),
+            ("min_disk_margin", &margin),
+            ("lqg", &lqg_plain),
+            ("lqg + margin", &lqg_margin),
+        ] {
             let t = std::time::Instant::now();
             let mut ok = 0;
             let mut met = 0;
@@ -66,6 +51,3 @@ fn main() {
         }
     }
 }
-
-#[allow(dead_code)]
-fn stages() {}

@@ -2,7 +2,8 @@
 //! electric vehicles (Energies 2022, 15(11), 3916).
 //!
 //! Read in this order: `config` → `model` (+ `umf`) → `road` → `control` (+ `riccati`) →
-//! `closed_loop` → `stationary` / `timedomain` → `evaluator` (fitness) → `compare` (baselines).
+//! `closed_loop` → `stationary` / `timedomain` → `margins` → `evaluator` (fitness) → `compare`
+//! (baselines).
 //! Everything here is pure computation: configs arrive as strings, options as arguments; no
 //! files, environment, processes, clocks, transports or CLI (Cargo keeps them out: see
 //! `tests/walls.rs` of the workspace's `tests` crate).

@@ -115,6 +115,9 @@ pub struct Sensing {
     pub noise: Vec<f64>,
     /// σ_p: white accelerations on the 11 velocity equations of the design model (0: none).
     pub process_noise: f64,
+    /// σ_u, N·√s: fictitious white noise on the command in the filter's design (loop transfer
+    /// recovery; 0: none).
+    pub input_noise: f64,
 }
 
 impl Sensing {
@@ -135,6 +138,7 @@ impl Sensing {
             sensors,
             noise,
             process_noise: cfg.process_noise,
+            input_noise: cfg.input_noise,
         }
     }
 
@@ -152,6 +156,7 @@ impl Sensing {
             sensors,
             noise,
             process_noise: 0.0,
+            input_noise: 0.0,
         })
     }
 }
@@ -286,7 +291,7 @@ impl Filter {
         });
         let d_m = Mat::from_fn(p, N_U, |k, j| rows[k].u[j]);
         let sp2 = sensing.process_noise * sensing.process_noise;
-        let q_f = Mat::from_fn(nf, nf, |i, j| {
+        let mut q_f = Mat::from_fn(nf, nf, |i, j| {
             if i != j {
                 0.0
             } else if i >= n {
@@ -298,6 +303,19 @@ impl Filter {
             }
         });
         let v: Vec<f64> = sensing.noise.iter().map(|r| 0.5 * r * r).collect();
+        // Loop transfer recovery (SPEC §15): fictitious noise σ_u² I₄ on the command reaches
+        // the states through B_f and the accelerometers through D_m, so the design uses
+        // Q_f + σ_u² B_f B_fᵀ, R_f = V + σ_u² D_m D_mᵀ and the cross term S_f = σ_u² B_f D_mᵀ.
+        let su2 = sensing.input_noise * sensing.input_noise;
+        let (r_extra, s_f) = if su2 > 0.0 {
+            q_f = &q_f + (&b_f * b_f.transpose()) * su2;
+            (
+                Some((&d_m * d_m.transpose()) * su2),
+                Some((&b_f * d_m.transpose()) * su2),
+            )
+        } else {
+            (None, None)
+        };
         let at = a_f.transpose().to_owned();
         let ct = c_m.transpose().to_owned();
         let opt = CareOptions {
@@ -305,7 +323,15 @@ impl Filter {
             max_newton: 30,
             ..CareOptions::default()
         };
-        let sol = filter_riccati(at.as_ref(), ct.as_ref(), q_f.as_ref(), &v, opt)?;
+        let sol = filter_riccati(
+            at.as_ref(),
+            ct.as_ref(),
+            q_f.as_ref(),
+            &v,
+            r_extra.as_ref(),
+            s_f.as_ref(),
+            opt,
+        )?;
         let l = sol.k.transpose().to_owned();
         let f = &a_f - &l * &c_m;
         let f_schur = real_schur(&to_colmajor(f.as_ref()), nf).map_err(LinalgError::from)?;
@@ -547,16 +573,25 @@ fn filter_riccati(
     ct: faer::MatRef<'_, f64>,
     q: faer::MatRef<'_, f64>,
     v: &[f64],
+    r_extra: Option<&Mat<f64>>,
+    s_f: Option<&Mat<f64>>,
     opt: CareOptions,
 ) -> Result<crate::riccati::CareSolution, CareError> {
-    let vm = |s: f64| Mat::from_fn(v.len(), v.len(), |i, j| if i == j { s * v[i] } else { 0.0 });
-    let direct = care_with(at, ct, q, vm(1.0).as_ref(), None, opt);
+    // R(s) = s V + σ_u² D_m D_mᵀ: the continuation scales the sensor noise only.
+    let vm = |s: f64| {
+        Mat::from_fn(v.len(), v.len(), |i, j| {
+            let d = if i == j { s * v[i] } else { 0.0 };
+            d + r_extra.map_or(0.0, |r| r[(i, j)])
+        })
+    };
+    let n = s_f.map(|m| m.as_ref());
+    let direct = care_with(at, ct, q, vm(1.0).as_ref(), n, opt);
     let Err(e) = direct else {
         return direct;
     };
     let Some((mut scale, mut sol)) = (1..=16).find_map(|j| {
         let s = 4f64.powi(j);
-        care_with(at, ct, q, vm(s).as_ref(), None, opt)
+        care_with(at, ct, q, vm(s).as_ref(), n, opt)
             .ok()
             .map(|x| (s, x))
     }) else {
@@ -564,7 +599,7 @@ fn filter_riccati(
     };
     while scale > 1.0 {
         scale = (scale / 2.0).max(1.0);
-        sol = match care_from(at, ct, q, vm(scale).as_ref(), sol.k.as_ref(), opt) {
+        sol = match care_from(at, ct, q, vm(scale).as_ref(), n, sol.k.as_ref(), opt) {
             Ok(s) => s,
             Err(_) => return Err(e),
         };

@@ -3,7 +3,7 @@
 //! gen_export_fixture.py) returned the exported K, and the current exports still carry the arrays
 //! SciPy was given.
 
-use hmas_tests::{hmas, stderr, temp_dir};
+use hmas_tests::{hmas, stderr, stdout, temp_dir};
 use serde_json::Value;
 use std::collections::HashMap;
 use std::path::Path;
@@ -227,6 +227,79 @@ fn an_lqg_run_exports_the_controller_a_car_runs() {
         assert_eq!(shape("d"), (4, 8), "{form}");
     }
     assert_eq!(c["discrete"]["dt"].as_f64().unwrap(), 1.0 / 5000.0);
+    // The sampled loop's check and the continuous margins are in the file, on the design plant.
+    let sampled = &c["margins"]["sampled"][0];
+    assert!(sampled["loop_spectral_radius"].as_f64().unwrap() < 1.0);
+    assert_eq!(sampled["input"]["stable"], true);
+    assert_eq!(sampled["input"]["loops"].as_array().unwrap().len(), 4);
+    assert_eq!(sampled["output"]["loops"][7]["channel"], "stroke_4");
+    let alpha = c["margins"]["continuous"][0]["input"]["multiloop"]["alpha"]
+        .as_f64()
+        .unwrap();
+    assert!(alpha.is_finite() && alpha >= 0.0);
+    assert!(c["controller_stability"]["note"]
+        .as_str()
+        .unwrap()
+        .contains("the controller alone"));
+    // 500 Hz: written with --allow-unstable whatever its loop; without it, written exactly when
+    // that loop is stable, and refused with no file otherwise.
+    let forced = dir.join("c500-forced.json");
+    let o = hmas(&[
+        "export",
+        dir.to_str().unwrap(),
+        "--controller",
+        "--sample-rate",
+        "500",
+        "--allow-unstable",
+        "--out",
+        forced.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let f: Value = serde_json::from_str(&std::fs::read_to_string(&forced).unwrap()).unwrap();
+    let radius = f["margins"]["sampled"][0]["loop_spectral_radius"]
+        .as_f64()
+        .unwrap();
+    let plain = dir.join("c500.json");
+    let o = hmas(&[
+        "export",
+        dir.to_str().unwrap(),
+        "--controller",
+        "--sample-rate",
+        "500",
+        "--out",
+        plain.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.success(), radius < 1.0, "{radius}: {}", stderr(&o));
+    assert_eq!(plain.exists(), radius < 1.0);
+    if radius >= 1.0 {
+        assert!(stderr(&o).contains("UNSTABLE") && stderr(&o).contains("--sample-rate auto"));
+        assert!(f["warnings"].to_string().contains("UNSTABLE"));
+    }
+    // auto: a rate of the 1-2-5 series whose loop, and every faster one's, is stable.
+    let auto = dir.join("c-auto.json");
+    let o = hmas(&[
+        "export",
+        dir.to_str().unwrap(),
+        "--controller",
+        "--sample-rate",
+        "auto",
+        "--out",
+        auto.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let a: Value = serde_json::from_str(&std::fs::read_to_string(&auto).unwrap()).unwrap();
+    let rate = a["discrete"]["sample_rate_hz"].as_f64().unwrap();
+    assert!(
+        [100.0, 200.0, 500.0, 1e3, 2e3, 5e3, 1e4, 2e4].contains(&rate),
+        "{rate}"
+    );
+    assert!(
+        a["margins"]["sampled"][0]["loop_spectral_radius"]
+            .as_f64()
+            .unwrap()
+            < 1.0
+    );
+    assert!(!a["sample_rate_search"].as_array().unwrap().is_empty());
     let k = matrix(&c["k"]);
     let ck = matrix(&c["continuous"]["c"]);
     for i in 0..4 {
@@ -259,4 +332,126 @@ fn an_lqg_run_exports_the_controller_a_car_runs() {
     assert!(o.status.success());
     let m = String::from_utf8_lossy(&o.stdout);
     assert!(m.contains("Ak = [") && m.contains("L = [") && m.contains("inputs = {'zs_acc_1'"));
+}
+
+/// `compare --json` carries every design's margins in the layout of docs/model.md §14: the
+/// Bryson LQR's multiloop α (0.512 by an independent computation, tests/fixtures), its four
+/// loops, and the LQG column's margins at the sensors, one named loop per sensor.
+#[test]
+fn compare_reports_the_margins_of_every_design() {
+    let o = hmas(&["compare", "--scenario", "random", "--json"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: Value = serde_json::from_slice(&o.stdout).unwrap();
+    let m = &v["controllers"]["lqr_bryson"]["margins"];
+    let alpha = m["input"]["multiloop"]["alpha"].as_f64().unwrap();
+    assert!((alpha / 0.512456 - 1.0).abs() < 0.01, "{alpha}");
+    let gm = m["input"]["multiloop"]["gm_db"].as_f64().unwrap();
+    assert!((gm - 20.0 * ((2.0 + alpha) / (2.0 - alpha)).log10()).abs() < 1e-9);
+    assert_eq!(m["input"]["loops"].as_array().unwrap().len(), 4);
+    assert_eq!(m["meets_vehicle_requirement"], false);
+    assert!(m.get("output").is_none());
+    let q = &v["controllers"]["lqg_bryson"]["margins"];
+    assert_eq!(q["output"]["loops"].as_array().unwrap().len(), 8);
+    assert_eq!(q["output"]["loops"][0]["channel"], "zs_acc_1");
+    // The passive suspension (K = 0) has the largest margin there is.
+    let p = v["controllers"]["passive"]["margins"]["input"]["multiloop"]["alpha"]
+        .as_f64()
+        .unwrap();
+    assert!((p - 2.0).abs() < 1e-9, "{p}");
+    let text = stdout(&hmas(&["compare", "--scenario", "random"]));
+    assert!(
+        text.contains("Stability margins")
+            && text.contains("LQR without GA: multiloop disk margin")
+    );
+}
+
+/// `examples/lqg.toml` is a controller a car can run: its GA design keeps a multiloop disk
+/// margin α ≥ 2/3 with 0, 100, 200 and 350 kg on board, in the continuous loop and sampled at
+/// 5 kHz (the export's own check), and the exported discrete controller, closed here with the
+/// plant held by a zero-order hold at each payload (independently of the export's check), is
+/// stable with the spectral radius the export states.
+#[test]
+fn the_lqg_example_holds_its_margin_on_every_payload_continuous_and_sampled() {
+    use faer::Mat;
+    use hmas_model::margins::{spectral_radius, zoh, VEHICLE_ALPHA};
+    let dir = temp_dir("lqg-example");
+    let example = Path::new(env!("CARGO_MANIFEST_DIR")).join("../examples/lqg.toml");
+    let o = hmas(&[
+        "run",
+        "--config",
+        example.to_str().unwrap(),
+        "--out",
+        dir.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let out = dir.join("controller.json");
+    let rate = 5000.0;
+    let o = hmas(&[
+        "export",
+        dir.to_str().unwrap(),
+        "--controller",
+        "--sample-rate",
+        "5000",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let c: Value = serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
+    let payloads = [0.0, 100.0, 200.0, 350.0];
+    for form in ["continuous", "sampled"] {
+        let list = c["margins"][form].as_array().unwrap();
+        let got: Vec<f64> = list
+            .iter()
+            .map(|m| m["payload"].as_f64().unwrap())
+            .collect();
+        assert_eq!(got, payloads, "{form}");
+        for m in list {
+            let a = m["input"]["multiloop"]["alpha"].as_f64().unwrap();
+            assert!(
+                a >= VEHICLE_ALPHA,
+                "{form}, payload {}: α {a}",
+                m["payload"]
+            );
+        }
+    }
+    assert_eq!(c["controller_stability"]["unstable_alone"], false);
+    // The discrete controller as exported, closed with the ZOH plant of each payload.
+    let mat = |v: &Value| {
+        let m = matrix(v);
+        Mat::from_fn(m.len(), m[0].len(), |i, j| m[i][j])
+    };
+    let (a_d, b_d, c_d) = (
+        mat(&c["discrete"]["a"]),
+        mat(&c["discrete"]["b"]),
+        mat(&c["discrete"]["c"]),
+    );
+    let cfg = hmas_coordinator::config::RunConfig::load_or_default(Some(&example))
+        .unwrap()
+        .model;
+    let ev = hmas_model::evaluator::Evaluator::from_config(&cfg).unwrap();
+    let filter = ev.filter.clone().unwrap();
+    for (i, p) in payloads.iter().enumerate() {
+        let plant = hmas_model::model::Plant::from_config(&cfg.with_payload(*p)).unwrap();
+        let (c_m, d_m) = filter.sensed(&plant);
+        let (phi, gamma) = zoh(&plant.a, &plant.b_u, 1.0 / rate);
+        let (n, nk) = (phi.nrows(), a_d.nrows());
+        let gc = &gamma * &c_d;
+        let bc = &b_d * &c_m;
+        let ak = &a_d + &b_d * &d_m * &c_d;
+        let closed = Mat::from_fn(n + nk, n + nk, |r, s| match (r < n, s < n) {
+            (true, true) => phi[(r, s)],
+            (true, false) => gc[(r, s - n)],
+            (false, true) => bc[(r - n, s)],
+            (false, false) => ak[(r - n, s - n)],
+        });
+        let rho = spectral_radius(&closed);
+        assert!(rho < 1.0, "payload {p}: spectral radius {rho}");
+        let stated = c["margins"]["sampled"][i]["loop_spectral_radius"]
+            .as_f64()
+            .unwrap();
+        assert!(
+            (rho - stated).abs() < 1e-9,
+            "payload {p}: {rho} vs {stated}"
+        );
+    }
 }

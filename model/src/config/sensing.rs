@@ -41,6 +41,15 @@ pub struct SensingCfg {
     /// model (a tuning knob of the filter; the true plant has none).
     #[serde(default)]
     pub process_noise: f64,
+    /// σ_u, N·√s: fictitious white noise of intensity σ_u² I₄ on the command in the filter's
+    /// design (loop transfer recovery at the plant input, docs/model.md §11e); 0 = none, and
+    /// then left out of the config's text and hash.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub input_noise: f64,
+}
+
+fn is_zero(x: &f64) -> bool {
+    *x == 0.0
 }
 
 /// One-sided noise density ρ per sensor kind, unit/√Hz.
@@ -90,6 +99,7 @@ impl Default for SensingCfg {
             sensors: default_sensors(),
             noise: NoiseDensities::default(),
             process_noise: 0.0,
+            input_noise: 0.0,
         }
     }
 }
@@ -141,6 +151,15 @@ impl SensingCfg {
             return Err(ConfigError(format!(
                 "config field `sensing.process_noise` = {}: must be a finite number >= 0 (σ_p, the filter model's white accelerations of intensity σ_p²)",
                 self.process_noise
+            )));
+        }
+        if !(self.input_noise.is_finite() && (0.0..=1e5).contains(&self.input_noise)) {
+            return Err(ConfigError(format!(
+                "config field `sensing.input_noise` = {}: must be a number in [0, 1e5] (σ_u in \
+                 N·√s, the fictitious command noise of loop transfer recovery; 10 to 1000 is \
+                 the useful range, and the filter's measurement covariance becomes singular \
+                 near 1e4)",
+                self.input_noise
             )));
         }
         Ok(())

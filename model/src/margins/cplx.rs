@@ -232,10 +232,7 @@ impl Cmat {
 /// a v = σ̄ u, from the Hermitian eigenproblem of aᴴa by cyclic Jacobi rotations, which is
 /// accurate also when the largest singular value is (nearly) multiple, as it is at the optimal
 /// D-scaling of a μ bound.
-pub static SIGMAS: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
-pub static OPTS: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
 pub fn sigma_max(a: &Cmat) -> (f64, Vec<C>, Vec<C>) {
-    SIGMAS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
     let m = a.m;
     let (lam, vecs) = hermitian_eigen(&a.gram());
     let top = (0..m)
@@ -375,7 +372,6 @@ pub fn osborne_sweeps(a: &Cmat, sweeps: usize) -> Vec<f64> {
 /// log D; any D gives an upper bound, so the result is never below μ. Returns the bound and
 /// its scaling.
 pub fn mu_upper(a: &Cmat, d0: &[f64]) -> (f64, Vec<f64>) {
-    OPTS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
     let m = a.m;
     if m == 1 {
         return (a.at(0, 0).abs(), vec![1.0]);

@@ -3,7 +3,7 @@
 //! continuous, or sampled at an ECU's rate (SPEC §17's timing).
 
 use super::{
-    analyse, output_feedback, state_feedback, zoh, LoopMargins, MarginError, Modal, Scope,
+    analyse, output_feedback_analysis, state_feedback, zoh, LoopMargins, MarginError, Modal, Scope,
     SensedPlant,
 };
 use crate::lqg::Filter;
@@ -85,13 +85,9 @@ pub fn output_feedback_margins(
             filter.controller(k),
         )
     };
-    let input = analyse(output_feedback(&sensed, &ctrl, false)?, None, scope)?;
+    let input = output_feedback_analysis(&sensed, &ctrl, false, None, scope)?;
     let output = if scope == Scope::All {
-        Some(analyse(
-            output_feedback(&sensed, &ctrl, true)?,
-            None,
-            scope,
-        )?)
+        Some(output_feedback_analysis(&sensed, &ctrl, true, None, scope)?)
     } else {
         None
     };

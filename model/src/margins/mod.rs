@@ -25,7 +25,7 @@ use crate::linalg::to_colmajor;
 use crate::lqg::Controller;
 use cplx::{mu_upper, osborne, osborne_sweeps, sigma_max, Cmat, C};
 use faer::Mat;
-pub use response::{LoopSystem, Modal, Response};
+pub use response::{LoopSystem, Modal, Response, Transfer};
 use std::f64::consts::PI;
 
 /// The usual requirement for a vehicle loop: ±6 dB and ±36.9° at every input at once.
@@ -145,6 +145,15 @@ pub fn analyse(
     modal: Option<&Modal>,
     scope: Scope,
 ) -> Result<LoopMargins, MarginError> {
+    analyse_response(sys, |sys| Response::new(sys, modal), scope)
+}
+
+/// [`analyse`] with the response built by `respond` from the loop's state-space form.
+pub fn analyse_response(
+    sys: LoopSystem,
+    respond: impl FnOnce(LoopSystem) -> Response,
+    scope: Scope,
+) -> Result<LoopMargins, MarginError> {
     let n = sys.a.nrows();
     let m = sys.c.nrows();
     if !(crate::linalg::all_finite(sys.a.as_ref())
@@ -175,7 +184,7 @@ pub fn analyse(
             margins: Margins::unstable(m, scope == Scope::All),
         });
     }
-    let resp = Response::new(sys, modal);
+    let resp = respond(sys);
     let open: Vec<(f64, f64)> = match resp.poles() {
         Some(p) => p.iter().map(|z| (z.re, z.im)).collect(),
         None => eigenvalues_only(&to_colmajor(resp.sys.a.as_ref()), n)
@@ -572,6 +581,23 @@ pub struct SensedPlant {
     pub dt: f64,
 }
 
+/// The margins of the output-feedback loop of `p` and `ctrl`, at the plant input or at the
+/// measurements, with L evaluated as the product of the controller's and the plant's
+/// transfers (each in its own modal form; `plant_modal` is the plant's (A, B_u) when cached).
+pub fn output_feedback_analysis(
+    p: &SensedPlant,
+    ctrl: &Controller,
+    at_output: bool,
+    plant_modal: Option<&Modal>,
+    scope: Scope,
+) -> Result<LoopMargins, MarginError> {
+    let sys = output_feedback(p, ctrl, at_output)?;
+    let py = Transfer::new(&p.a, &p.b_u, &p.c_m, &p.d_m, plant_modal);
+    let ck = Transfer::new(&ctrl.a, &ctrl.b, &ctrl.c, &ctrl.d, None);
+    let (g1, g2) = if at_output { (py, ck) } else { (ck, py) };
+    analyse_response(sys, |sys| Response::series(sys, g1, g2), scope)
+}
+
 /// The output-feedback loop −C(s) P_y(s) broken at the plant input (states: plant, then
 /// controller), or −P_y(s) C(s) broken at the measurements (controller, then plant).
 pub fn output_feedback(
@@ -667,22 +693,3 @@ pub fn spectral_radius(a: &Mat<f64>) -> f64 {
 
 #[cfg(test)]
 mod tests;
-
-/// Stage timings of one multiloop margin (profiling aid for the examples).
-#[doc(hidden)]
-pub fn profile_stages(sys: LoopSystem, modal: Option<&Modal>) -> [f64; 5] {
-    let t = std::time::Instant::now();
-    let n = sys.a.nrows();
-    let acl = &sys.a - &sys.b * &sys.c;
-    let cl = eigenvalues_only(&to_colmajor(acl.as_ref()), n).unwrap();
-    let t1 = t.elapsed().as_secs_f64();
-    let resp = Response::new(sys, modal);
-    let t2 = t.elapsed().as_secs_f64();
-    let open: Vec<(f64, f64)> = resp.poles().unwrap().iter().map(|z| (z.re, z.im)).collect();
-    let ws = grid(&open, &cl, 0.0);
-    let sweep = Sweep::new(&resp, &ws).unwrap();
-    let t3 = t.elapsed().as_secs_f64();
-    let _ = sweep.multiloop(1.5);
-    let t4 = t.elapsed().as_secs_f64();
-    [t1, t2 - t1, t3 - t2, t4 - t3, ws.len() as f64]
-}

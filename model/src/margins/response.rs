@@ -113,7 +113,6 @@ impl Modal {
     pub fn residues(&self, c: &Mat<f64>) -> Vec<C> {
         let (n, m) = (self.n, self.m);
         let mo = c.nrows();
-        debug_assert_eq!(mo, m, "a loop transfer is square");
         let mut cv = vec![C::ZERO; mo * n];
         for i in 0..mo {
             for k in 0..n {
@@ -139,8 +138,113 @@ impl Modal {
 /// How L is evaluated at a point.
 #[derive(Debug, Clone)]
 enum Route {
-    Modal { lambda: Vec<C>, residues: Vec<C> },
+    Modal {
+        lambda: Vec<C>,
+        residues: Vec<C>,
+    },
     Direct,
+    /// L = −G₁ G₂ (an output-feedback loop: controller and plant, each in its own modal form,
+    /// smaller and better conditioned than the loop's).
+    Series(Box<Transfer>, Box<Transfer>),
+}
+
+/// A rectangular transfer C (pI − A)⁻¹ B + D (p × m), modal or by dense solves.
+#[derive(Debug, Clone)]
+pub struct Transfer {
+    a: Mat<f64>,
+    b: Mat<f64>,
+    c: Mat<f64>,
+    d: Mat<f64>,
+    modal: Option<(Vec<C>, Vec<C>)>,
+}
+
+impl Transfer {
+    pub fn new(
+        a: &Mat<f64>,
+        b: &Mat<f64>,
+        c: &Mat<f64>,
+        d: &Mat<f64>,
+        modal: Option<&Modal>,
+    ) -> Transfer {
+        let own;
+        let md = match modal {
+            Some(m) => Some(m),
+            None => {
+                own = Modal::new(a, b);
+                own.as_ref()
+            }
+        };
+        Transfer {
+            a: a.clone(),
+            b: b.clone(),
+            c: c.clone(),
+            d: d.clone(),
+            modal: md.map(|m| (m.lambda.clone(), m.residues(c))),
+        }
+    }
+
+    fn poles(&self) -> Option<&[C]> {
+        self.modal.as_ref().map(|(l, _)| l.as_slice())
+    }
+
+    /// The value at p, row-major p × m.
+    fn at(&self, p: C) -> Vec<C> {
+        let (mo, m) = (self.c.nrows(), self.b.ncols());
+        let mut out: Vec<C> = (0..mo * m)
+            .map(|x| C::new(self.d[(x / m, x % m)], 0.0))
+            .collect();
+        match &self.modal {
+            Some((lambda, res)) => add_modal(&mut out, lambda, res, p),
+            None => {
+                let x = solve(&self.a, &self.b, p);
+                let n = self.a.nrows();
+                for i in 0..mo {
+                    for j in 0..m {
+                        let mut s = C::ZERO;
+                        for k in 0..n {
+                            s += x[k * m + j].scale(self.c[(i, k)]);
+                        }
+                        out[i * m + j] += s;
+                    }
+                }
+            }
+        }
+        out
+    }
+}
+
+/// out += Σ_k R_k / (p − λ_k), the residues R_k stored k-major in blocks of out's size.
+/// 1/(p − λ) as conj/|·|²: an undamped pole on the point gives a non-finite value, which the
+/// sweep leaves out.
+fn add_modal(out: &mut [C], lambda: &[C], residues: &[C], p: C) {
+    let size = out.len();
+    for (k, lk) in lambda.iter().enumerate() {
+        let d = p - *lk;
+        let g = d.conj().scale(1.0 / d.norm_sqr());
+        let r = &residues[k * size..(k + 1) * size];
+        for (x, rk) in out.iter_mut().zip(r) {
+            x.re += rk.re * g.re - rk.im * g.im;
+            x.im += rk.re * g.im + rk.im * g.re;
+        }
+    }
+}
+
+/// (pI − A)⁻¹ B by a dense complex LU, row-major n × m.
+fn solve(a: &Mat<f64>, b: &Mat<f64>, p: C) -> Vec<C> {
+    let n = a.nrows();
+    let m = b.ncols();
+    let lhs = faer::Mat::<faer::c64>::from_fn(n, n, |i, j| {
+        let d = if i == j { p } else { C::ZERO };
+        faer::c64::new(d.re - a[(i, j)], d.im)
+    });
+    let rhs = faer::Mat::<faer::c64>::from_fn(n, m, |i, j| faer::c64::new(b[(i, j)], 0.0));
+    let x = faer::linalg::solvers::Solve::solve(&lhs.partial_piv_lu(), &rhs);
+    (0..n * m)
+        .map(|q| {
+            let z = x[(q / m, q % m)];
+            C::new(z.re, z.im)
+        })
+        .collect()
 }
 
 /// L(p) of one loop, ready to be evaluated at many points.
@@ -174,16 +278,33 @@ impl Response {
         Response { sys, m, route }
     }
 
-    /// The poles of L (A's eigenvalues), when known from the modal form.
-    pub fn poles(&self) -> Option<&[C]> {
-        match &self.route {
-            Route::Modal { lambda, .. } => Some(lambda),
-            Route::Direct => None,
+    /// The response of an output-feedback loop −G₁(p) G₂(p) whose state-space form is `sys`
+    /// (kept for the closed loop's poles and the dense check).
+    pub fn series(sys: LoopSystem, g1: Transfer, g2: Transfer) -> Response {
+        let m = sys.c.nrows();
+        Response {
+            sys,
+            m,
+            route: Route::Series(Box::new(g1), Box::new(g2)),
         }
     }
 
+    /// The poles of L (A's eigenvalues), when known from the modal forms.
+    pub fn poles(&self) -> Option<Vec<C>> {
+        match &self.route {
+            Route::Modal { lambda, .. } => Some(lambda.clone()),
+            Route::Direct => None,
+            Route::Series(g1, g2) => match (g1.poles(), g2.poles()) {
+                (Some(a), Some(b)) => Some(a.iter().chain(b).copied().collect()),
+                _ => None,
+            },
+        }
+    }
+
+    /// Whether the response is not the dense solve of `sys` itself (then it is checked
+    /// against one).
     pub fn is_modal(&self) -> bool {
-        matches!(self.route, Route::Modal { .. })
+        !matches!(self.route, Route::Direct)
     }
 
     /// The point p of frequency ω (rad/s): jω, or e^{jωT}.
@@ -200,22 +321,26 @@ impl Response {
         let p = self.point(w);
         match &self.route {
             Route::Modal { lambda, residues } => {
-                let m = self.m;
+                let mut l = Cmat::zeros(self.m);
+                add_modal(&mut l.v, lambda, residues, p);
+                l
+            }
+            Route::Direct => self.direct(p),
+            Route::Series(g1, g2) => {
+                let (a, b) = (g1.at(p), g2.at(p));
+                let (m, inner) = (self.m, g1.b.ncols());
                 let mut l = Cmat::zeros(m);
-                for (k, lk) in lambda.iter().enumerate() {
-                    // 1/(p − λ) as conj/|·|²: p − λ is far from under- or overflow here (a pole on
-                    // the evaluated point would be a closed-loop one, excluded by stability).
-                    let d = p - *lk;
-                    let g = d.conj().scale(1.0 / d.norm_sqr());
-                    let r = &residues[k * m * m..(k + 1) * m * m];
-                    for (x, rk) in l.v.iter_mut().zip(r) {
-                        x.re += rk.re * g.re - rk.im * g.im;
-                        x.im += rk.re * g.im + rk.im * g.re;
+                for i in 0..m {
+                    for j in 0..m {
+                        let mut s = C::ZERO;
+                        for k in 0..inner {
+                            s += a[i * inner + k] * b[k * m + j];
+                        }
+                        l.set(i, j, -s);
                     }
                 }
                 l
             }
-            Route::Direct => self.direct(p),
         }
     }
 

@@ -210,6 +210,7 @@ pub fn care_from(
     b: MatRef<'_, f64>,
     q: MatRef<'_, f64>,
     r: MatRef<'_, f64>,
+    n_cross: Option<MatRef<'_, f64>>,
     k0: MatRef<'_, f64>,
     opt: CareOptions,
 ) -> Result<CareSolution, CareError> {
@@ -218,7 +219,7 @@ pub fn care_from(
             "the starting gain must be a finite m × n matrix".into(),
         ));
     }
-    care_impl(a, b, q, r, None, opt, Some(k0))
+    care_impl(a, b, q, r, n_cross, opt, Some(k0))
 }
 
 #[allow(clippy::too_many_arguments)]
