@@ -118,6 +118,7 @@ pub fn comparison_table_titled(c: &Comparison, weights_title: &str) -> String {
         let mut out = columns_table(&scenario_title(c), &c.columns, weights_title);
         out.push_str(&sensors_price(c, weights_title));
         out.push_str(&margins_section(c, weights_title));
+        out.push_str(&uncertainty_section(c, weights_title));
         return out;
     }
     let mut out = String::new();
@@ -136,6 +137,60 @@ pub fn comparison_table_titled(c: &Comparison, weights_title: &str) -> String {
     }
     out.push_str(&sensors_price(c, weights_title));
     out.push_str(&margins_section(c, weights_title));
+    out.push_str(&uncertainty_section(c, weights_title));
+    out
+}
+
+/// The designs over the plants of `[uncertainty]` (docs/model.md §11f): unstable samples, the
+/// largest closed-loop real part, the smallest margin, the worst sample and the largest ratio of
+/// each index to the unperturbed plant.
+pub fn uncertainty_section(c: &Comparison, weights_title: &str) -> String {
+    if c.uncertainty.is_empty() {
+        return String::new();
+    }
+    let ranges: Vec<String> = c
+        .uncertainty_ranges
+        .iter()
+        .map(|(n, r)| format!("{n} ±{:.0} %", 100.0 * r))
+        .collect();
+    let mut out = format!(
+        "\nParameter uncertainty ({}; {} uncertain plants; use = \"{}\"), the controller not redesigned:\n",
+        ranges.join(", "),
+        c.uncertainty[0].samples,
+        c.uncertainty_use
+    );
+    for (col, u) in c.columns.iter().zip(&c.uncertainty) {
+        if col.kind == hmas_model::control::ControllerKind::Passive {
+            continue;
+        }
+        let worst = u.worst.as_ref().map_or(String::new(), |(p, f)| {
+            format!(
+                "; worst sample: payload {p} kg, {}",
+                f.iter()
+                    .map(|(n, x)| format!("{n} ×{x:.3}"))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            )
+        });
+        let ratio = if u.unstable == u.samples {
+            "none: no sample is stable".to_string()
+        } else {
+            OUTPUT_NAMES
+                .iter()
+                .zip(&u.worst_ratio)
+                .map(|(n, r)| format!("{n} {r:.3}"))
+                .collect::<Vec<_>>()
+                .join(", ")
+        };
+        out.push_str(&format!(
+            "  {}: {} of {} unstable, max Re {:.4}, smallest multiloop α {}{worst}\n    largest ratio to the unperturbed plant (stable samples): {ratio}\n",
+            column_title(col.kind, weights_title),
+            u.unstable,
+            u.samples,
+            u.max_re,
+            crate::margins_report::alpha_text(u.min_alpha)
+        ));
+    }
     out
 }
 
@@ -487,6 +542,26 @@ pub fn comparison_json(c: &Comparison) -> Value {
                     .collect(),
             );
             entry["force_rms_unsaturated"] = json!(u.u.to_vec());
+        }
+        if let Some(u) = c.uncertainty.get(ci) {
+            entry["uncertainty"] = json!({
+                "use": c.uncertainty_use,
+                "samples": u.samples,
+                "unstable": u.unstable,
+                "max_re": u.max_re,
+                "min_alpha": u.min_alpha,
+                "worst_ratio": if u.unstable == u.samples {
+                    Value::Null
+                } else {
+                    Value::Object(
+                        OUTPUT_NAMES.iter().zip(&u.worst_ratio).map(|(n, r)| ((*n).to_string(), json!(r))).collect()
+                    )
+                },
+                "worst_sample": u.worst.as_ref().map(|(p, f)| json!({
+                    "payload": p,
+                    "factors": Value::Object(f.iter().map(|(n, x)| (n.clone(), json!(x))).collect()),
+                })),
+            });
         }
         ctrls.insert(col.kind.name().to_string(), entry);
     }

@@ -49,6 +49,12 @@ pub struct Comparison {
     /// Why LQG columns are missing: the filter of `[sensing]` could not be designed, or an
     /// LQG loop failed (unstable) in some condition.
     pub lqg_unavailable: Vec<String>,
+    /// Per controller (the columns' order), over the plants of `[uncertainty]`; empty without.
+    pub uncertainty: Vec<crate::evaluator::UncertaintySummary>,
+    /// The ranges of `[uncertainty]` (name, r).
+    pub uncertainty_ranges: Vec<(String, f64)>,
+    /// What the samples do ("check", "stability", "margin").
+    pub uncertainty_use: &'static str,
 }
 
 /// The Bryson ("LQR without GA") weights: y_ref is the passive stationary RMS on the random
@@ -177,6 +183,21 @@ pub fn compare(
     } else {
         Vec::new()
     };
+    let ranges: Vec<(String, f64)> = cfg
+        .uncertainty
+        .ranges
+        .iter()
+        .map(|(n, r)| (n.clone(), *r))
+        .collect();
+    let mut uncertainty = Vec::new();
+    for (c, k) in &gains {
+        if let Some(u) = by_law(c.law())
+            .uncertainty_summary(k, &ranges)
+            .map_err(EvalError::of(c.title()))?
+        {
+            uncertainty.push(u);
+        }
+    }
     Ok(Comparison {
         scenario,
         evaluator: kind,
@@ -186,6 +207,9 @@ pub fn compare(
         scores,
         nominal: ev.nominal().condition,
         lqg_unavailable,
+        uncertainty,
+        uncertainty_ranges: ranges,
+        uncertainty_use: cfg.uncertainty.usage.name(),
     })
 }
 

@@ -7,6 +7,7 @@
 use crate::closed_loop::{ClosedLoop, Rms};
 use crate::comfort::{Comfort, WEIGHTED};
 use crate::config::ControlLaw;
+use crate::config::UncertaintyUse;
 use crate::config::{
     Actuator, Aggregate, Condition, Config, ConfigError, EvaluatorKind, Fitness, Penalty,
     ScenarioKind, N_COMFORT, N_OUT,
@@ -22,6 +23,7 @@ use crate::road::{steps_for, Bump, RandomRoad, RoadSpectrum};
 use crate::stationary::Stationary;
 use crate::timedomain::{Start, TimeDomain};
 use crate::umf::Umf;
+use crate::uncertainty::UncertainPlant;
 use faer::Mat;
 use std::sync::{Arc, OnceLock};
 
@@ -411,6 +413,25 @@ pub struct Evaluator {
     /// What the filter is designed from: the sensors and the first condition's road.
     sensing: Sensing,
     filter_road: RoadSpectrum,
+    /// The uncertain plants of `[uncertainty]` and what they do to the fitness.
+    pub uncertain: Arc<Vec<UncertainPlant>>,
+    pub uncertainty_use: UncertaintyUse,
+}
+
+/// A design over the uncertain plants (docs/model.md §11f).
+#[derive(Debug, Clone, PartialEq)]
+pub struct UncertaintySummary {
+    pub samples: usize,
+    pub unstable: usize,
+    /// The largest real part of any sample's closed-loop poles.
+    pub max_re: f64,
+    /// The smallest multiloop disk margin (0 for an unstable sample).
+    pub min_alpha: f64,
+    /// Per index, the largest RMS over the stable samples divided by the RMS on the same
+    /// payload's unperturbed plant.
+    pub worst_ratio: [f64; N_OUT],
+    /// The sample with the smallest margin: its payload and each parameter's factor 1 + r ξ.
+    pub worst: Option<(f64, Vec<(String, f64)>)>,
 }
 
 impl Evaluator {
@@ -467,6 +488,8 @@ impl Evaluator {
             filter: None,
             sensing: Sensing::from_config(&cfg.sensing),
             filter_road,
+            uncertain: Arc::new(crate::uncertainty::plants(cfg)?),
+            uncertainty_use: cfg.uncertainty.usage,
         };
         ev.with_law(cfg.control.controller)
     }
@@ -510,6 +533,107 @@ impl Evaluator {
     fn single(&self) -> bool {
         self.conditions.len() == 1
             && self.conditions[0].condition.payload == self.fitness.design_payload
+            && !self.uncertainty_in_fitness()
+    }
+
+    /// Whether the uncertain plants enter the fitness (then every evaluation covers them).
+    pub fn uncertainty_in_fitness(&self) -> bool {
+        !self.uncertain.is_empty() && self.uncertainty_use != UncertaintyUse::Check
+    }
+
+    /// The violation that the uncertain plants add (SPEC §16): 1 per unstable sample, and with
+    /// `use = "margin"` the margin term of every stable one.
+    fn uncertainty_violation(&self, k: &Mat<f64>) -> Result<f64, LinalgError> {
+        let a_min = self.fitness.min_disk_margin;
+        let mut v = 0.0;
+        for s in self.uncertain.iter() {
+            let poles = self.closed_loop(&s.plant, k).poles()?;
+            let max_re = poles.iter().map(|p| p.0).fold(f64::NEG_INFINITY, f64::max);
+            if !(max_re < 0.0) {
+                v += 1.0;
+            } else if self.uncertainty_use == UncertaintyUse::Margin && a_min > 0.0 {
+                let a = self
+                    .plant_margins(&s.plant, k, Scope::Requirement(a_min), None)
+                    .map_err(|_| LinalgError::NotFinite)?
+                    .alpha();
+                v += ((a_min - a) / a_min).max(0.0);
+            }
+        }
+        Ok(v)
+    }
+
+    /// Gain `k` over the uncertain plants: stability, margin and the worst ratio of each index
+    /// to the unperturbed plant of the same payload (at its first condition). `None` without
+    /// `[uncertainty]`.
+    pub fn uncertainty_summary(
+        &self,
+        k: &Mat<f64>,
+        names: &[(String, f64)],
+    ) -> Result<Option<UncertaintySummary>, EvalError> {
+        if self.uncertain.is_empty() {
+            return Ok(None);
+        }
+        let mut out = UncertaintySummary {
+            samples: self.uncertain.len(),
+            unstable: 0,
+            max_re: f64::NEG_INFINITY,
+            min_alpha: f64::INFINITY,
+            worst_ratio: [0.0; N_OUT],
+            worst: None,
+        };
+        let mut nominal: Vec<(f64, Option<Rms>)> = Vec::new();
+        for s in self.uncertain.iter() {
+            let Some(c) = self
+                .conditions
+                .iter()
+                .find(|c| c.condition.payload == s.payload)
+                .or(self.conditions.first())
+            else {
+                continue;
+            };
+            let cl = self.closed_loop(&s.plant, k);
+            let max_re = cl
+                .poles()?
+                .iter()
+                .map(|p| p.0)
+                .fold(f64::NEG_INFINITY, f64::max);
+            out.max_re = out.max_re.max(max_re);
+            let alpha = if max_re < 0.0 {
+                self.plant_margins(&s.plant, k, Scope::Requirement(0.0), None)
+                    .map_err(|e| EvalError::Margin(e.to_string()))?
+                    .alpha()
+            } else {
+                out.unstable += 1;
+                0.0
+            };
+            if alpha < out.min_alpha {
+                out.min_alpha = alpha;
+                out.worst = Some((
+                    s.payload,
+                    names
+                        .iter()
+                        .zip(&s.xi)
+                        .map(|((n, r), x)| (n.clone(), 1.0 + r * x))
+                        .collect(),
+                ));
+            }
+            if max_re < 0.0 {
+                let base = match nominal.iter().find(|(p, _)| *p == s.payload) {
+                    Some((_, r)) => *r,
+                    None => {
+                        let r = c.response.rms(&self.closed_loop(&c.plant, k)).ok();
+                        nominal.push((s.payload, r));
+                        r
+                    }
+                };
+                if let (Some(b), Ok(r)) = (base, c.response.rms(&cl)) {
+                    for j in 0..N_OUT {
+                        out.worst_ratio[j] = out.worst_ratio[j].max(r.y[j] / b.y[j]);
+                    }
+                }
+            }
+        }
+        Ok(Some(out))
     }
 
     /// The checked LQR solution of a weight set.
@@ -593,15 +717,27 @@ impl Evaluator {
         k: &Mat<f64>,
         scope: Scope,
     ) -> Result<DesignMargins, MarginError> {
+        let modal = || {
+            c.modal
+                .get_or_init(|| Modal::new(&c.plant.a, &c.plant.b_u))
+                .as_ref()
+        };
+        let modal = (self.law != ControlLaw::Lqg).then(modal).flatten();
+        self.plant_margins(&c.plant, k, scope, modal)
+    }
+
+    /// The margins of gain `k` on `plant` by the evaluator's law (`modal`: the plant's cached
+    /// modal form, full state only).
+    fn plant_margins(
+        &self,
+        plant: &Plant,
+        k: &Mat<f64>,
+        scope: Scope,
+        modal: Option<&Modal>,
+    ) -> Result<DesignMargins, MarginError> {
         match (&self.law, &self.filter) {
-            (ControlLaw::Lqg, Some(f)) => output_feedback_margins(&c.plant, f, k, 0.0, scope),
-            _ => {
-                let modal = c
-                    .modal
-                    .get_or_init(|| Modal::new(&c.plant.a, &c.plant.b_u))
-                    .as_ref();
-                state_feedback_margins(&c.plant, k, modal, scope)
-            }
+            (ControlLaw::Lqg, Some(f)) => output_feedback_margins(plant, f, k, 0.0, scope),
+            _ => state_feedback_margins(plant, k, modal, scope),
         }
     }
 
@@ -680,7 +816,19 @@ impl Evaluator {
         if self.single() {
             return (each[0], each);
         }
-        (self.aggregate(&each), each)
+        let mut agg = self.aggregate(&each);
+        if self.uncertainty_in_fitness() {
+            match self.uncertainty_violation(k) {
+                Ok(v) => {
+                    agg.violation += v;
+                    let (feasible, fitness) = self.penalised(agg.h, agg.violation);
+                    agg.feasible = feasible;
+                    agg.fitness = fitness;
+                }
+                Err(_) => return (Outcome::failed(Status::ResponseFailed), Vec::new()),
+            }
+        }
+        (agg, each)
     }
 
     /// The stationary measures of the conditions that share a plant with another, from one

@@ -32,3 +32,4 @@ pub mod spectral;
 pub mod stationary;
 pub mod timedomain;
 pub mod umf;
+pub mod uncertainty;

@@ -12,11 +12,13 @@ mod conditions;
 mod fitness;
 mod plausible;
 mod sensing;
+mod uncertainty;
 mod validate;
 
 pub use conditions::{Aggregate, Condition, ConditionCfg, MAX_CONDITIONS};
 pub use fitness::{Actuator, Fitness, Penalty, N_COMFORT};
 pub use sensing::{ControlLaw, NoiseDensities, SensingCfg};
+pub use uncertainty::{UncertaintyCfg, UncertaintyUse, DERIVED};
 
 pub use plausible::{Range, RANGES};
 
@@ -47,6 +49,9 @@ pub struct Config {
     /// The sensors of `controller = "lqg"`.
     #[serde(default, skip_serializing_if = "SensingCfg::is_default")]
     pub sensing: SensingCfg,
+    /// Parameter uncertainty (docs/model.md §11f); none by default.
+    #[serde(default, skip_serializing_if = "UncertaintyCfg::is_empty")]
+    pub uncertainty: UncertaintyCfg,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -279,7 +284,25 @@ impl Config {
         if let Some(s) = sensing {
             json.extend(serde_json::to_vec(s).expect("serialisable"));
         }
+        // Uncertainty samples define the fitness only when they enter it.
+        if !c.uncertainty.is_empty() && c.uncertainty.usage != UncertaintyUse::Check {
+            json.extend(serde_json::to_vec(&c.uncertainty).expect("serialisable"));
+        }
         Sha256::digest(&json).into()
+    }
+
+    /// The numbers of `[vehicle]` and `[motor]` by name: what `[uncertainty]` can scale.
+    pub fn parameter_names(&self) -> Vec<String> {
+        let mut out = Vec::new();
+        for v in [
+            serde_json::to_value(&self.vehicle).expect("serialisable"),
+            serde_json::to_value(&self.motor).expect("serialisable"),
+        ] {
+            if let serde_json::Value::Object(m) = v {
+                out.extend(m.into_iter().filter(|(_, x)| x.is_f64()).map(|(k, _)| k));
+            }
+        }
+        out
     }
 
     /// Road roughness G_d(n_0) in m³, from the explicit value or the ISO 8608 class.

@@ -199,6 +199,7 @@ impl Config {
         }
 
         self.validate_conditions()?;
+        self.uncertainty.validate(&self.parameter_names())?;
 
         let a = &self.actuator;
         for (name, val, unit) in [
