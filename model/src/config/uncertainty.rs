@@ -1,11 +1,13 @@
 //! `[uncertainty]` (docs/model.md §11f): relative half-ranges of named parameters, how many
 //! samples cover them, and what a sample that fails does to the fitness.
 //!
-//!     [uncertainty]
-//!     m_s = 0.2        # p = p₀ (1 + r ξ), ξ ∈ [−1, 1], 0 < r < 1
-//!     k_t = 0.1        # any [vehicle] or [motor] number by name, or k_e, actuator_gain
-//!     samples = 64     # Latin hypercube; with ≤ 4 ranges also the box's vertices
-//!     use = "check"    # "check" | "stability" | "margin"
+//! ```toml
+//! [uncertainty]
+//! m_s = 0.2        # p = p₀ (1 + r ξ), ξ ∈ [−1, 1], 0 < r < 1
+//! k_t = 0.1        # any [vehicle] or [motor] number by name, or k_e, actuator_gain
+//! samples = 64     # Latin hypercube; with ≤ 4 ranges also the box's vertices
+//! use = "check"    # "check" | "stability" | "margin"
+//! ```
 
 use super::ConfigError;
 use serde::{Deserialize, Serialize};
