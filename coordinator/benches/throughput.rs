@@ -11,7 +11,7 @@
 use hmas_coordinator::config::{default_text, RunConfig};
 use hmas_coordinator::evaluated::Evaluated;
 use hmas_coordinator::scheduler::{new_run_id, Scheduler, SchedulerConfig};
-use hmas_ga::{BatchEvaluator, WeightSet};
+use hmas_ga::{BatchEvaluator, Point, WeightSet};
 use hmas_model::evaluator::Evaluator;
 use hmas_transport::inproc::InProcessLink;
 use hmas_transport::ipc::{IpcConfig, IpcLink, WorkerCommand};
@@ -51,7 +51,7 @@ fn local(cfg_path: &Path, hash: [u8; 32], workers: usize, max_in_flight: usize) 
     })
 }
 
-fn rate(be: &mut dyn BatchEvaluator<Evaluated>, sets: &[WeightSet]) -> f64 {
+fn rate(be: &mut dyn BatchEvaluator<Evaluated>, sets: &[Point]) -> f64 {
     // Warm-up batch, then the timed ones.
     be.evaluate_batch(0, &sets[..100]).unwrap();
     let t = Instant::now();
@@ -132,7 +132,7 @@ fn remote_pool(
 /// Share of the wall time a pool spends evaluating (Σ evaluation time measured inside the
 /// workers / wall time / workers) and the mean evaluation time inside a worker: tells whether a
 /// pool's overhead is idle time or slower evaluations.
-fn busy(pool: &mut Scheduler, sets: &[WeightSet], workers: usize) -> (f64, f64) {
+fn busy(pool: &mut Scheduler, sets: &[Point], workers: usize) -> (f64, f64) {
     pool.evaluate_batch_wire(0, &sets[..100]).unwrap();
     let t = Instant::now();
     let mut eval = 0.0;
@@ -145,7 +145,7 @@ fn busy(pool: &mut Scheduler, sets: &[WeightSet], workers: usize) -> (f64, f64) 
 }
 
 /// Mean transport overhead per candidate in ping-pong: round trip minus evaluation time.
-fn overhead_us(pool: &mut Scheduler, sets: &[WeightSet]) -> (f64, f64) {
+fn overhead_us(pool: &mut Scheduler, sets: &[Point]) -> (f64, f64) {
     let mut rt = 0.0;
     let mut eval = 0.0;
     for (g, chunk) in sets.chunks(100).enumerate() {
@@ -172,8 +172,12 @@ fn main() {
     let cfg = run_cfg.model.clone();
     let ev = Arc::new(Evaluator::from_config(&cfg).unwrap());
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
-    let sets: Vec<WeightSet> = (0..1200)
-        .map(|_| std::array::from_fn(|_| 10f64.powf(15.0 * rng.random::<f64>())))
+    let sets: Vec<Point> = (0..1200)
+        .map(|_| {
+            Point::weights(std::array::from_fn(|_| {
+                10f64.powf(15.0 * rng.random::<f64>())
+            }))
+        })
         .collect();
     let dir = std::env::temp_dir().join(format!("hmas-bench-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
@@ -300,6 +304,7 @@ fn evaluate_command(ev: &Arc<Evaluator>, dir: &Path) {
     let sets: Vec<WeightSet> = (0..2000)
         .map(|_| std::array::from_fn(|_| 10f64.powf(15.0 * rng.random::<f64>())))
         .collect();
+    let points: Vec<Point> = sets.iter().map(|w| Point::weights(*w)).collect();
     let input = dir.join("sets.jsonl");
     let text: String = sets
         .iter()
@@ -326,7 +331,7 @@ fn evaluate_command(ev: &Arc<Evaluator>, dir: &Path) {
         );
         let mut be = in_process(ev, 1);
         let t = Instant::now();
-        for (g, chunk) in sets.chunks(100).enumerate() {
+        for (g, chunk) in points.chunks(100).enumerate() {
             be.evaluate_batch(g as u32, chunk).unwrap();
         }
         let ga = sets.len() as f64 / t.elapsed().as_secs_f64();

@@ -34,8 +34,8 @@ impl Checker for EvaluatorChecker {
         self.0.consistent(&back)
     }
 
-    fn evaluate(&self, weights: &[f64; hmas_proto::N_WEIGHTS]) -> hmas_proto::Outcome {
-        to_wire(&self.0.evaluate(weights))
+    fn evaluate(&self, p: &hmas_ga::Point) -> hmas_proto::Outcome {
+        to_wire(&self.0.evaluate_point(&p.weights, &p.extra))
     }
 }
 

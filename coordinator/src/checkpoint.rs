@@ -12,7 +12,8 @@ use std::io::Write;
 use std::path::Path;
 
 pub const MAGIC: &[u8; 8] = b"HMASCKPT";
-pub const FORMAT_VERSION: u32 = 2;
+/// 3: genomes carry the tuned filter knobs after the weights (`[sensing] tune`).
+pub const FORMAT_VERSION: u32 = 3;
 const HEADER: usize = 8 + 4 + 8 + 32;
 
 /// A search state a checkpoint can hold: its magic bytes, what a person calls it, and the
@@ -22,35 +23,13 @@ pub trait Stored: Serialize + DeserializeOwned + Clone {
     /// "GA run", "Pareto run".
     const KIND: &'static str;
     fn check(&self) -> Result<(), String>;
-    /// Whether format 1 exists for this kind (GA runs only, which had no `build` field).
-    const READS_V1: bool = false;
-    /// A format 1 payload.
-    fn from_v1(_payload: &[u8]) -> Option<Result<Checkpoint<Self>, String>> {
-        None
-    }
 }
 
 impl Stored for RunState {
     const MAGIC: &'static [u8; 8] = MAGIC;
     const KIND: &'static str = "GA run";
-    const READS_V1: bool = true;
     fn check(&self) -> Result<(), String> {
         hmas_ga::GaState::check(self)
-    }
-    fn from_v1(payload: &[u8]) -> Option<Result<Checkpoint<Self>, String>> {
-        Some(
-            bincode::serde::decode_from_slice::<CheckpointV1, _>(
-                payload,
-                bincode::config::standard(),
-            )
-            .map(|(c, _)| Checkpoint {
-                config_toml: c.config_toml,
-                model_hash: c.model_hash,
-                state: c.state,
-                build: String::new(),
-            })
-            .map_err(|e| e.to_string()),
-        )
     }
 }
 
@@ -73,16 +52,8 @@ pub struct Checkpoint<S = RunState> {
     /// `Config::model_hash` of that configuration.
     pub model_hash: [u8; 32],
     pub state: S,
-    /// What computed the cached outcomes ([`build_identity`]); empty for format 1 files.
+    /// What computed the cached outcomes ([`build_identity`]); empty until a session records it.
     pub build: String,
-}
-
-/// Format 1: the same without `build`.
-#[derive(Deserialize)]
-struct CheckpointV1 {
-    config_toml: String,
-    model_hash: [u8; 32],
-    state: RunState,
 }
 
 /// The identity of this build's evaluation of a configuration: the version and the evaluation
@@ -172,8 +143,7 @@ pub fn decode_as<S: Stored>(bytes: &[u8], path: &Path) -> Result<Checkpoint<S>, 
         });
     }
     let version = u32::from_le_bytes(bytes[8..12].try_into().expect("4 bytes"));
-    let v1 = version == 1 && S::READS_V1;
-    if version != FORMAT_VERSION && !v1 {
+    if version != FORMAT_VERSION {
         return Err(CheckpointError::Version {
             path: p,
             found: version,
@@ -196,15 +166,9 @@ pub fn decode_as<S: Stored>(bytes: &[u8], path: &Path) -> Result<Checkpoint<S>, 
         path: p.clone(),
         msg,
     };
-    let c: Checkpoint<S> = if v1 {
-        S::from_v1(payload)
-            .unwrap_or_else(|| Err("format 1 is not readable".into()))
-            .map_err(undecodable)?
-    } else {
-        bincode::serde::decode_from_slice(payload, bincode::config::standard())
-            .map_err(|e| undecodable(e.to_string()))?
-            .0
-    };
+    let c: Checkpoint<S> = bincode::serde::decode_from_slice(payload, bincode::config::standard())
+        .map_err(|e| undecodable(e.to_string()))?
+        .0;
     c.state.check().map_err(|msg| CheckpointError::Decode {
         path: p.clone(),
         msg: format!("{msg}: it was not written by hmas as it is; restart the run"),
@@ -308,11 +272,15 @@ mod tests {
             }
             other => panic!("{other:?}"),
         }
-        let mut v2 = bytes.clone();
-        v2[8] = 9;
-        assert!(matches!(
-            decode(&v2, p),
-            Err(CheckpointError::Version { found: 9, .. })
-        ));
+        for old in [1, 2, 9] {
+            let mut v = bytes.clone();
+            v[8] = old;
+            match decode(&v, p) {
+                Err(e @ CheckpointError::Version { .. }) => {
+                    assert!(e.to_string().contains(&format!("format {old}")), "{e}")
+                }
+                other => panic!("{other:?}"),
+            }
+        }
     }
 }

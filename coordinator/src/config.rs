@@ -89,16 +89,38 @@ impl RunConfig {
         ))
     }
 
-    /// The search settings: `[ga]` over the fitness's weight box.
+    /// The search settings: `[ga]` over the fitness's weight box and the boxes of the tuned
+    /// filter knobs.
     pub fn ga_settings(&self) -> hmas_ga::GaSettings {
         let f = &self.model.fitness;
-        hmas_ga::GaSettings::new(&self.ga, f.w_min, f.w_max)
+        hmas_ga::GaSettings::with_extra(&self.ga, f.w_min, f.w_max, self.tuned_boxes())
     }
 
-    /// The Pareto search's settings: `[pareto]` over the fitness's weight box.
+    /// The Pareto search's settings: `[pareto]` over the same boxes.
     pub fn pareto_settings(&self) -> ParetoSettings {
         let f = &self.model.fitness;
-        ParetoSettings::new(&self.pareto, f.w_min, f.w_max)
+        ParetoSettings::with_extra(&self.pareto, f.w_min, f.w_max, self.tuned_boxes())
+    }
+
+    /// One box per `[sensing] tune` knob, in its order (the extra design variables).
+    fn tuned_boxes(&self) -> Vec<hmas_ga::GeneBox> {
+        let s = &self.model.sensing;
+        s.tune
+            .iter()
+            .map(|k| {
+                let [lo, hi] = s.tune_bounds.of(*k);
+                hmas_ga::GeneBox::of_values(lo, hi)
+            })
+            .collect()
+    }
+
+    /// The seed point of weights `w`: the configured values of the tuned knobs beside them.
+    pub fn seed_point(&self, w: hmas_ga::WeightSet) -> hmas_ga::Point {
+        let mut p = hmas_ga::Point::weights(w);
+        for (j, k) in self.model.sensing.tune.iter().enumerate() {
+            p.extra[j] = self.model.sensing.knob(*k);
+        }
+        p
     }
 
     /// `[pareto]`'s objectives resolved against the model's indices and caps.

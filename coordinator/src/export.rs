@@ -5,7 +5,7 @@
 
 use crate::report::{mat_json, poles_json, weights_json};
 use faer::Mat;
-use hmas_model::config::N_OUT;
+use hmas_model::config::{Knob, N_OUT};
 use hmas_model::control::Weights;
 use hmas_model::margins::design::DesignMargins;
 use hmas_model::margins::Scope;
@@ -68,6 +68,9 @@ pub struct Design {
     pub margins_worst: Option<(usize, DesignMargins)>,
     /// Which law the margins are of ("lqr": full state; "lqg": the filter in the loop).
     pub law: &'static str,
+    /// The filter's tuned knobs and their values (`[sensing] tune`; empty when none is tuned):
+    /// part of the design, and what a controller export builds its filter from.
+    pub filter: Vec<(Knob, f64)>,
 }
 
 impl Design {
@@ -105,6 +108,7 @@ impl Design {
             margins,
             margins_worst,
             law: ev.law.name(),
+            filter: ev.tuned_values(),
         })
     }
 }
@@ -198,6 +202,9 @@ pub fn json_doc(d: &Design) -> Value {
         },
     });
     merge_margins(&mut v, d);
+    if !d.filter.is_empty() {
+        v["filter"] = crate::report::filter_json(&d.filter);
+    }
     if let Some((rms, ratios, force)) = &d.rms {
         v["indices"] = json!(OUTPUT_NAMES.to_vec());
         v["rms"] = json!(rms.to_vec());
@@ -391,6 +398,12 @@ pub fn matlab(d: &Design) -> String {
     s.push_str(&format!("q = [{}];\n", list(&d.weights[..N_OUT])));
     s.push_str(&format!("r = [{}];\n", list(&d.weights[N_OUT..])));
     s.push_str("Qy = diag(q);\nRy = diag(r);\n");
+    for (k, v) in &d.filter {
+        s.push_str(&format!(
+            "{} = {v:.17e};  % tuned filter knob ([sensing] tune)\n",
+            k.name()
+        ));
+    }
     s.push_str(&m_matrix("Qc", &d.q_c));
     s.push_str(&m_matrix("Rc", &d.r_c));
     s.push_str(&m_matrix("Nc", &d.n_c));

@@ -27,6 +27,8 @@ pub struct ControllerExport {
     pub discrete: Option<Controller>,
     /// Whether the run tuned the weights with the filter in the loop.
     pub tuned_with: &'static str,
+    /// The filter's design knobs σ_p, σ_u and whether the search tuned each.
+    pub knobs: Vec<(hmas_model::config::Knob, f64, bool)>,
     /// The continuous loop's margins on each plant (payload, margins): the design plant first.
     pub margins: Vec<(f64, DesignMargins)>,
     /// The sampled loop's check on the same plants.
@@ -87,7 +89,7 @@ impl ControllerExport {
         // The plants the loop is checked on: the design plant, then each condition's payload.
         let mut plants: Vec<(f64, hmas_model::model::Plant)> =
             vec![(ev.fitness.design_payload, lqg.plant.clone())];
-        for c in &lqg.conditions {
+        for c in lqg.conditions.iter() {
             if !plants.iter().any(|(p, _)| *p == c.condition.payload) {
                 plants.push((c.condition.payload, c.plant.clone()));
             }
@@ -227,6 +229,11 @@ impl ControllerExport {
             continuous,
             discrete,
             tuned_with,
+            knobs: lqg
+                .knob_values()
+                .into_iter()
+                .map(|(k, v)| (k, v, lqg.tune.contains(&k)))
+                .collect(),
             margins,
             sampled,
             controller_max_re,
@@ -304,6 +311,13 @@ pub fn json_doc(x: &ControllerExport) -> Value {
             "slowest_error_pole": f.slowest,
         },
     });
+    for (k, val, _) in &x.knobs {
+        v["filter"][k.name()] = json!(val);
+    }
+    let tuned: Vec<&str> = x.knobs.iter().filter(|t| t.2).map(|t| t.0.name()).collect();
+    if !tuned.is_empty() {
+        v["filter"]["tuned"] = json!(tuned);
+    }
     if let Some(d) = &x.discrete {
         let mut s = system_json(d);
         s["dt"] = json!(d.dt);
@@ -378,6 +392,7 @@ pub fn matlab(x: &ControllerExport) -> String {
          % K: the LQR gain on the estimate; L: the filter gain.\n",
     );
     s.push_str(&format!("% weights tuned with: {}\n", x.tuned_with));
+    s.push_str(&knobs_comment(x));
     s.push_str(&checks_comment(x));
     s.push_str(&m_names("inputs", &x.inputs()));
     s.push_str(&m_names("outputs", &CONTROL_NAMES));
@@ -419,4 +434,20 @@ pub fn render(x: &ControllerExport, format: Format) -> Result<Vec<u8>> {
         Format::M => Ok(matlab(x).into_bytes()),
         other => bail!("--controller writes json or m, not {}", other.extension()),
     }
+}
+
+/// The filter's design knobs as a script comment line (`%`).
+fn knobs_comment(x: &ControllerExport) -> String {
+    let list: Vec<String> = x
+        .knobs
+        .iter()
+        .map(|(k, v, tuned)| {
+            format!(
+                "{} = {v:.6e}{}",
+                k.name(),
+                if *tuned { " (tuned)" } else { "" }
+            )
+        })
+        .collect();
+    format!("% filter knobs: {}\n", list.join(", "))
 }

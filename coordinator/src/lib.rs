@@ -14,6 +14,7 @@ pub mod evaluated;
 pub mod export;
 pub mod export_controller;
 pub mod lock;
+pub mod margin_price;
 pub mod margins_report;
 pub mod pareto;
 pub mod plot;

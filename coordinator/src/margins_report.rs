@@ -2,7 +2,7 @@
 //! export and report, and the text lines of a table.
 
 use hmas_model::margins::design::DesignMargins;
-use hmas_model::margins::{LoopMargins, Margin, VEHICLE_ALPHA};
+use hmas_model::margins::{LoopMargins, Margin, ProfilePoint, VEHICLE_ALPHA};
 use serde_json::{json, Value};
 
 /// Finite numbers as numbers, the rest (an infinite gain margin, the frequency of an unstable
@@ -145,4 +145,40 @@ pub fn margins_lines(title: &str, d: &DesignMargins) -> Vec<String> {
         ));
     }
     out
+}
+
+/// The figure of a design's disk margins over frequency at the plant input: the multiloop
+/// α(f) (μ bound), each actuator's loop-at-a-time α_i(f), and the vehicle requirement.
+pub fn margin_figure(design: &str, law: &str, profile: &[ProfilePoint]) -> crate::plot::Figure {
+    let mut series = vec![(
+        "all four actuators at once (multiloop, mu bound)".to_string(),
+        profile.iter().map(|p| (p.f_hz, p.multiloop)).collect(),
+    )];
+    for (i, name) in hmas_model::model::CONTROL_NAMES.iter().enumerate() {
+        series.push((
+            format!("{name} alone (loop at a time)"),
+            profile
+                .iter()
+                .filter_map(|p| p.loops.get(i).map(|a| (p.f_hz, *a)))
+                .collect(),
+        ));
+    }
+    if let (Some(a), Some(b)) = (profile.first(), profile.last()) {
+        series.push((
+            "requirement 2/3 (+-6 dB, +-36.9 deg at all inputs at once)".into(),
+            vec![(a.f_hz, VEHICLE_ALPHA), (b.f_hz, VEHICLE_ALPHA)],
+        ));
+    }
+    crate::plot::Figure {
+        file_stem: "margins".into(),
+        title: format!(
+            "{design} ({law}): symmetric disk margin at the plant input over frequency (design plant)"
+        ),
+        x_label: "frequency (Hz)".into(),
+        y_label: "disk margin alpha".into(),
+        axes: crate::plot::Axes::LogLog,
+        band: None,
+        series,
+        thin_from: None,
+    }
 }

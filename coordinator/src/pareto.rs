@@ -10,7 +10,7 @@ use std::path::Path;
 
 use anyhow::{anyhow, bail, Result};
 use hmas_ga::pareto::{knee, MultiScored, ParetoState};
-use hmas_ga::{BatchError, BatchEvaluator, WeightSet};
+use hmas_ga::{BatchError, BatchEvaluator};
 use hmas_model::config::{Config, N_OUT};
 use hmas_model::evaluator::Evaluator;
 use hmas_model::model::{CONTROL_NAMES, OUTPUT_NAMES};
@@ -66,11 +66,11 @@ impl BatchEvaluator<ParetoEvaluated> for Objectify<'_> {
     fn evaluate_batch(
         &mut self,
         generation: u32,
-        weights: &[WeightSet],
+        points: &[hmas_ga::Point],
     ) -> Result<Vec<ParetoEvaluated>, BatchError> {
         Ok(self
             .inner
-            .evaluate_batch(generation, weights)?
+            .evaluate_batch(generation, points)?
             .into_iter()
             .map(|o| ParetoEvaluated {
                 objectives: self.spec.objectives(&o),
@@ -158,10 +158,10 @@ impl Search for ParetoRun {
             100.0 * r.feasible_fraction
         )
     }
-    fn files(&self, _ev: &Evaluator) -> Result<Vec<(&'static str, Vec<u8>)>> {
+    fn files(&self, ev: &Evaluator) -> Result<Vec<(&'static str, Vec<u8>)>> {
         let mut out = vec![(HISTORY, history_csv(self).into_bytes())];
         if !self.state.archive.is_empty() {
-            let mut text = serde_json::to_string_pretty(&front_json(self))?;
+            let mut text = serde_json::to_string_pretty(&front_json(self, ev, false))?;
             text.push('\n');
             out.push((FRONT, text.into_bytes()));
         }
@@ -199,7 +199,7 @@ fn history_csv(r: &ParetoRun) -> String {
 
 /// One design of the front, in file order.
 pub struct FrontDesign<'a> {
-    pub weights: WeightSet,
+    pub point: hmas_ga::Point,
     pub outcome: &'a ParetoEvaluated,
 }
 
@@ -220,7 +220,7 @@ pub fn front_designs(r: &ParetoRun) -> (Vec<FrontDesign<'_>>, Option<usize>) {
     let designs: Vec<FrontDesign> = idx
         .iter()
         .map(|&i| FrontDesign {
-            weights: r.state.weights(&r.state.archive[i].genes),
+            point: r.state.point(&r.state.archive[i].genes),
             outcome: &r.state.archive[i].outcome,
         })
         .collect();
@@ -241,17 +241,18 @@ fn named(v: &[f64; N_OUT]) -> Value {
     )
 }
 
-/// front.json: objectives' names, reference point, hypervolume and the designs.
-pub fn front_json(r: &ParetoRun) -> Value {
+/// front.json: objectives' names, reference point, hypervolume and the designs; with
+/// `margins` (the finished run's file) each design's stability margins too.
+pub fn front_json(r: &ParetoRun, ev: &Evaluator, margins: bool) -> Value {
     let (designs, knee) = front_designs(r);
     let list: Vec<Value> = designs
         .iter()
         .enumerate()
         .map(|(i, d)| {
             let o = &d.outcome.outcome;
-            json!({
+            let mut v = json!({
                 "index": i,
-                "weights": report::weights_json(&d.weights),
+                "weights": report::weights_json(&d.point.weights),
                 "objectives": d.outcome.objectives,
                 "ratios": named(&o.ratios),
                 "rms": named(&o.rms),
@@ -259,7 +260,21 @@ pub fn front_json(r: &ParetoRun) -> Value {
                 "h": o.h,
                 "feasible": o.feasible,
                 "knee": Some(i) == knee,
-            })
+            });
+            let tuned = run::tuned_of(ev, &d.point);
+            if !tuned.is_empty() {
+                v["filter"] = report::filter_json(&tuned);
+            }
+            if margins {
+                let solved = run::evaluator_of(ev, &d.point).and_then(|e| {
+                    Design::solve(&e, &d.point.weights, o).map_err(|x| anyhow!("{x}"))
+                });
+                match solved {
+                    Ok(des) => crate::export::merge_margins(&mut v, &des),
+                    Err(e) => v["margins_error"] = json!(format!("{e:#}")),
+                }
+            }
+            v
         })
         .collect();
     json!({
@@ -277,10 +292,14 @@ pub fn front_json(r: &ParetoRun) -> Value {
 /// `hmas pareto`: a new Pareto run in `dir`; `ga` marks a GA run's best design in the figures.
 pub fn start(cfg: RunConfig, dir: &Path, exec: &ExecOptions, ga: Option<&Path>) -> Result<()> {
     // A bad --ga is refused before the directory is made.
-    let ga_weights = ga.map(crate::commands::load_weights).transpose()?;
+    let ga_design = ga.map(crate::commands::load_design).transpose()?;
     let lock = crate::commands::run::new_run_dir(&cfg, dir)?;
-    if let Some(w) = ga_weights {
-        let text = serde_json::to_string_pretty(&report::weights_json(&w))?;
+    if let Some(d) = ga_design {
+        let mut v = report::weights_json(&d.weights);
+        if !d.filter.is_empty() {
+            v["filter"] = report::filter_json(&d.filter);
+        }
+        let text = serde_json::to_string_pretty(&v)?;
         std::fs::write(dir.join(GA_DESIGN), text + "\n")?;
     }
     let spec = cfg.objective_spec()?;
@@ -290,6 +309,7 @@ pub fn start(cfg: RunConfig, dir: &Path, exec: &ExecOptions, ga: Option<&Path>) 
     } else {
         vec![]
     };
+    let seeds: Vec<hmas_ga::Point> = seeds.into_iter().map(|w| cfg.seed_point(w)).collect();
     let state = ParetoState::new(cfg.pareto_settings(), spec.reference.clone(), &seeds);
     let ck = Checkpoint {
         config_toml: cfg.to_toml_string(),
@@ -313,7 +333,8 @@ pub fn design(dir: &Path, n: usize) -> Result<Design> {
         )
     })?;
     let ev = Evaluator::from_config(&cfg).map_err(|e| anyhow!("{e}"))?;
-    Design::solve(&ev, &d.weights, &d.outcome.outcome)
+    let ev = run::evaluator_of(&ev, &d.point)?;
+    Design::solve(&ev, &d.point.weights, &d.outcome.outcome)
         .map_err(|e| anyhow!("front design {n} no longer solves: {e}"))
 }
 
@@ -430,6 +451,27 @@ pub fn finish(
         r.state.elapsed_s
     );
     let mut failures = Vec::new();
+    // The finished front.json also states every design's stability margins (once: they are
+    // not worth their cost at every generation's checkpoint).
+    let mut alphas: Vec<Option<f64>> = vec![None; designs.len()];
+    if !r.state.archive.is_empty() {
+        let front = front_json(r, evaluator, true);
+        // Each design's smallest multiloop α: its worst condition's, else the design plant's.
+        for (a, d) in alphas
+            .iter_mut()
+            .zip(front["designs"].as_array().into_iter().flatten())
+        {
+            let m = match d.get("margins_worst_condition") {
+                Some(w) => w,
+                None => &d["margins"],
+            };
+            *a = m["input"]["multiloop"]["alpha"].as_f64();
+        }
+        let text = serde_json::to_string_pretty(&front)? + "\n";
+        if let Err(e) = crate::checkpoint::write_atomic(&dir.join(FRONT), text.as_bytes()) {
+            failures.push(format!("front.json with the margins: {e}"));
+        }
+    }
     // The designs to mark: Bryson's and, when given, a GA run's best.
     let mut marks: Vec<(String, Vec<f64>)> = Vec::new();
     let lqg = evaluator.law == hmas_model::config::ControlLaw::Lqg;
@@ -450,18 +492,26 @@ pub fn finish(
         match evaluator.with_law(hmas_model::config::ControlLaw::Lqr) {
             Ok(full) => marks.push((
                 format!("the knee (design {k}) as full-state LQR"),
-                r.spec.objectives(&full.evaluate(&designs[k].weights)),
+                r.spec.objectives(&full.evaluate(&designs[k].point.weights)),
             )),
             Err(e) => failures.push(format!("the knee as full-state LQR: {e}")),
         }
     }
     let ga_file = dir.join(GA_DESIGN);
     if ga_file.exists() {
-        match crate::commands::load_weights(&ga_file) {
-            Ok(w) => marks.push((
-                "GA design (Eq. 34)".into(),
-                r.spec.objectives(&evaluator.evaluate(&w)),
-            )),
+        // With the GA design's own filter knobs when it tuned them.
+        let ga = crate::commands::load_design(&ga_file).and_then(|d| {
+            let mut c = cfg.clone();
+            d.apply(&mut c);
+            let ev = if d.filter.is_empty() {
+                evaluator.clone()
+            } else {
+                Evaluator::from_config(&c).map_err(|e| anyhow!("{e}"))?
+            };
+            Ok(ev.evaluate(&d.weights))
+        });
+        match ga {
+            Ok(o) => marks.push(("GA design (Eq. 34)".into(), r.spec.objectives(&o))),
             Err(e) => failures.push(format!("{}: {e:#}", ga_file.display())),
         }
     }
@@ -500,6 +550,7 @@ pub fn finish(
         &failures,
         integrity,
         backend_name,
+        &alphas,
     );
     checkpoint::write_atomic(&dir.join("report.md"), md.as_bytes())?;
     println!(
@@ -527,6 +578,7 @@ fn report_md(
     failures: &[String],
     integrity: &[String],
     backend: &str,
+    alphas: &[Option<f64>],
 ) -> String {
     let r = &ck.state;
     let p = &r.state.settings.pareto;
@@ -569,7 +621,9 @@ fn report_md(
     report::section(&mut md, "## Integrity\n\n", integrity);
     md.push_str(
         "## Key designs of the front\n\nRatios to passive (below 1 = better than passive); \
-         force RMS per corner in N. Export one with `hmas export DIR --design N`.\n\n",
+         force RMS per corner in N; α: the smallest multiloop disk margin at the plant input \
+         over the conditions (≥ 2/3 meets ±6 dB, ±36.9° at all four actuators at once). Export \
+         one with `hmas export DIR --design N`.\n\n",
     );
     md.push_str("| design | role |");
     for n in names {
@@ -578,8 +632,8 @@ fn report_md(
     for n in OUTPUT_NAMES {
         md.push_str(&format!(" {n} |"));
     }
-    md.push_str(" force RMS (N) |\n|---|---|");
-    md.push_str(&"---|".repeat(names.len() + N_OUT + 1));
+    md.push_str(" force RMS (N) | α |\n|---|---|");
+    md.push_str(&"---|".repeat(names.len() + N_OUT + 2));
     md.push('\n');
     for (label, i) in key_designs(designs, knee, names) {
         let d = &designs[i];
@@ -592,12 +646,17 @@ fn report_md(
             md.push_str(&format!(" {v:.3} |"));
         }
         md.push_str(&format!(
-            " {} |\n",
+            " {} | {} |\n",
             o.force_rms
                 .iter()
                 .map(|f| format!("{f:.0}"))
                 .collect::<Vec<_>>()
-                .join(" / ")
+                .join(" / "),
+            alphas
+                .get(i)
+                .copied()
+                .flatten()
+                .map_or("n/a".to_string(), |a| format!("{a:.3}"))
         ));
     }
     if !marks.is_empty() {
@@ -623,7 +682,7 @@ fn report_md(
         );
     }
     if let Some(k) = knee {
-        let w = designs[k].weights;
+        let w = designs[k].point.weights;
         md.push_str(&format!(
             "\n## The knee's weights (design {k})\n\n| output | q |\n|---|---|\n"
         ));

@@ -5,7 +5,7 @@ use faer::Mat;
 use hmas_model::actuator::ActuatorSheet;
 use hmas_model::comfort::{COMFORT_NAMES, COMFORT_UNITS};
 use hmas_model::compare::Comparison;
-use hmas_model::config::{ScenarioKind, N_OUT};
+use hmas_model::config::{Knob, ScenarioKind, N_OUT};
 use hmas_model::control::Weights;
 use hmas_model::margins::design::DesignMargins;
 use hmas_model::model::{state_names_of, CONTROL_NAMES, OUTPUT_NAMES, OUTPUT_UNITS};
@@ -580,6 +580,46 @@ pub fn weights_json(w: &Weights) -> Value {
     json!({ "q": w[..N_OUT].to_vec(), "r": w[N_OUT..].to_vec() })
 }
 
+/// The tuned filter knobs of a design: {"process_noise": σ_p, "input_noise": σ_u} (those tuned).
+pub fn filter_json(tuned: &[(Knob, f64)]) -> Value {
+    Value::Object(
+        tuned
+            .iter()
+            .map(|(k, v)| (k.name().to_string(), json!(v)))
+            .collect(),
+    )
+}
+
+/// The filter knobs a weights document carries under `filter` (a best.json or a front design
+/// of a run with `[sensing] tune`, or a controller export, whose `filter` also holds the
+/// filter's matrices): the knobs present with a value > 0; empty when there are none.
+pub fn parse_filter(v: &Value) -> Result<Vec<(Knob, f64)>, String> {
+    let Some(f) = v.get("filter") else {
+        return Ok(Vec::new());
+    };
+    let obj = f
+        .as_object()
+        .ok_or("`filter` must be an object {\"process_noise\": σ_p, \"input_noise\": σ_u}")?;
+    let mut out = Vec::new();
+    for k in Knob::ALL {
+        let Some(x) = obj.get(k.name()) else {
+            continue;
+        };
+        match x.as_f64() {
+            // 0: the knob is off (a controller export of an untuned design).
+            Some(0.0) => {}
+            Some(x) if x.is_finite() && x > 0.0 => out.push((k, x)),
+            _ => {
+                return Err(format!(
+                    "`filter.{}` = {x}: must be a finite number >= 0",
+                    k.name()
+                ))
+            }
+        }
+    }
+    Ok(out)
+}
+
 /// Parses a weights document {"q": [11 values], "r": [4 values]}, or any document that holds
 /// one under `weights` (a run's `best.json`).
 pub fn parse_weights(v: &Value) -> Result<Weights, String> {
@@ -673,6 +713,8 @@ pub struct RunSummary<'a> {
     pub passive_h: f64,
     /// What the design does, index by index (see [`explain`]).
     pub explained: Vec<String>,
+    /// What the margin requirement costs in H (`crate::margin_price`), when there is one.
+    pub margin_price: Vec<String>,
 }
 
 /// What a design does against the passive suspension, in a few lines: which indices improved,
@@ -778,6 +820,7 @@ pub fn run_report(r: &RunSummary) -> String {
     if best.is_some() {
         section(&mut md, "## What the design does\n\n", &r.explained);
     }
+    section(&mut md, "## The price of the margin\n\n", &r.margin_price);
     section(&mut md, "## Integrity\n\n", r.integrity);
     md.push_str("## Comparison (Tables 3 and 4 layout)\n\n");
     for t in r.tables {
@@ -791,7 +834,7 @@ pub fn run_report(r: &RunSummary) -> String {
         let name = f.file_stem().and_then(|x| x.to_str()).unwrap_or("figure");
         md.push_str(&format!("![{name}]({})\n\n", rel.display()));
     }
-    if let Some(w) = r.state.best_weights() {
+    if let Some(w) = r.state.best_point().map(|p| p.weights) {
         md.push_str("## Best weights\n\n| output | q |\n|---|---|\n");
         for (j, n) in OUTPUT_NAMES.iter().enumerate() {
             md.push_str(&format!("| {n} | {:.4e} |\n", w[j]));

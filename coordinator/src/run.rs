@@ -112,7 +112,7 @@ impl Search for RunState {
         let mut out = vec![(HISTORY, history_csv(self).into_bytes())];
         if self.best.is_some() {
             let d = best_design(self, ev);
-            let mut text = serde_json::to_string_pretty(&best_json(self, d))?;
+            let mut text = serde_json::to_string_pretty(&best_json(self, ev, d))?;
             text.push('\n');
             out.push((BEST, text.into_bytes()));
         }
@@ -193,19 +193,41 @@ pub fn hex(h: &[u8]) -> String {
 
 /// The design of the best individual of a state.
 pub fn best_design(state: &RunState, ev: &Evaluator) -> Result<Design> {
-    let w = state
-        .best_weights()
+    let p = state
+        .best_point()
         .ok_or_else(|| anyhow!("the run has no evaluated individual yet"))?;
     let o = state.best.as_ref().expect("best").1;
-    Design::solve(ev, &w, &o).map_err(|e| anyhow!("the best weights no longer solve: {e}"))
+    let ev = evaluator_of(ev, &p)?;
+    Design::solve(&ev, &p.weights, &o).map_err(|e| anyhow!("the best weights no longer solve: {e}"))
+}
+
+/// The tuned filter knobs of a point and their values (empty when the run tunes none).
+pub fn tuned_of(ev: &Evaluator, p: &hmas_ga::Point) -> Vec<(hmas_model::config::Knob, f64)> {
+    ev.tune.iter().copied().zip(p.extra).collect()
+}
+
+/// The evaluator of point `p`: `ev` with the filter designed for its tuned knobs.
+pub fn evaluator_of(ev: &Evaluator, p: &hmas_ga::Point) -> Result<Evaluator> {
+    ev.with_tuned(&p.extra).map_err(|e| anyhow!("{e}"))
+}
+
+/// The configuration of point `p`: `cfg` with its tuned knobs' values in `[sensing]`, so
+/// that everything built from it (comparisons, figures, exports) uses the design's filter.
+pub fn config_of(cfg: &Config, ev: &Evaluator, p: &hmas_ga::Point) -> Config {
+    let mut c = cfg.clone();
+    for (k, v) in tuned_of(ev, p) {
+        c.sensing.set(k, v);
+    }
+    c
 }
 
 /// best.json: the best individual's outcome and weights, and its gain K. When K cannot be
 /// rebuilt the file is still written, with `k: null` and the reason, so a failure after the
 /// search never loses the search's result.
-fn best_json(state: &RunState, d: Result<Design>) -> serde_json::Value {
+fn best_json(state: &RunState, ev: &Evaluator, d: Result<Design>) -> serde_json::Value {
     let o = state.best.as_ref().expect("best").1;
-    let w = state.best_weights().expect("best");
+    let p = state.best_point().expect("best");
+    let w = p.weights;
     let named = |v: &[f64; N_OUT]| -> serde_json::Map<String, serde_json::Value> {
         (0..N_OUT)
             .map(|j| (OUTPUT_NAMES[j].to_string(), json!(v[j])))
@@ -230,6 +252,10 @@ fn best_json(state: &RunState, d: Result<Design>) -> serde_json::Value {
         "evaluations": state.evaluations,
         "seed": state.settings.ga.seed,
     });
+    let tuned = tuned_of(ev, &p);
+    if !tuned.is_empty() {
+        v["filter"] = report::filter_json(&tuned);
+    }
     match d {
         Ok(d) => {
             v["k"] = report::mat_json(&d.k);

@@ -14,8 +14,11 @@ use std::sync::atomic::{AtomicBool, AtomicU32, AtomicUsize, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use hmas_ga::{BatchError, BatchEvaluator, WeightSet};
-use hmas_proto::{Candidate, Outcome, N_WEIGHTS};
+use hmas_ga::{BatchError, BatchEvaluator, Point};
+use hmas_proto::{Candidate, Outcome};
+
+// A point's extra design variables travel in the candidate's slots.
+const _: () = assert!(hmas_ga::MAX_EXTRA == hmas_proto::N_EXTRA);
 use hmas_transport::link::{Doorbell, Link, LinkError, LinkEvent, LinkStats};
 use hmas_transport::wire::from_wire;
 
@@ -31,7 +34,7 @@ const TICK: Duration = Duration::from_millis(10);
 /// own evaluation, bit-identical to an honest worker's, for the results it re-checks.
 pub trait Checker: Send + Sync {
     fn consistent(&self, o: &Outcome) -> Result<(), String>;
-    fn evaluate(&self, weights: &[f64; N_WEIGHTS]) -> Outcome;
+    fn evaluate(&self, point: &Point) -> Outcome;
 }
 
 /// Which results of out-of-process workers the coordinator re-evaluates: every one that would
@@ -135,7 +138,7 @@ struct Worker {
 
 struct Batch {
     generation: u32,
-    weights: Vec<[f64; N_WEIGHTS]>,
+    points: Vec<Point>,
     results: Vec<Option<Outcome>>,
     queue: VecDeque<u32>,
     attempts: Vec<u32>,
@@ -198,7 +201,8 @@ impl Batch {
                     run_id,
                     generation: self.generation,
                     index,
-                    weights: self.weights[index as usize],
+                    weights: self.points[index as usize].weights,
+                    extra: self.points[index as usize].extra,
                 });
             }
         }
@@ -653,18 +657,18 @@ impl Scheduler {
             // timing; the results never do).
             self.best_so_far = o.fitness;
         }
-        let (run_id, generation, weights) = (self.run_id, b.generation, b.weights[i]);
+        let (run_id, generation, point) = (self.run_id, b.generation, b.points[i]);
         let tx = self.checks.0.clone();
         self.checks_pending += 1;
         rayon::spawn(move || {
-            let mine = own_result(&*checker, run_id, generation, &weights, i);
+            let mine = own_result(&*checker, run_id, generation, &point, i);
             let _ = tx.send((generation, i, mine));
         });
     }
 
     /// The coordinator's own result for candidate `i` of `b`, with the batch's identity.
     fn own(&self, checker: &dyn Checker, b: &Batch, i: usize) -> Outcome {
-        own_result(checker, self.run_id, b.generation, &b.weights[i], i)
+        own_result(checker, self.run_id, b.generation, &b.points[i], i)
     }
 
     /// A worker's result differed from the coordinator's: evict and refuse it, and replace all
@@ -833,12 +837,12 @@ impl Scheduler {
     pub fn evaluate_batch_wire(
         &mut self,
         generation: u32,
-        weights: &[[f64; N_WEIGHTS]],
+        points: &[Point],
     ) -> Result<Vec<Outcome>, SchedulerError> {
         if self.shut_down {
             return Err(SchedulerError::ShutDown);
         }
-        let n = u32::try_from(weights.len())
+        let n = u32::try_from(points.len())
             .map_err(|_| SchedulerError::Invalid("batch too large".into()))?;
         // Leftovers of a batch that ended in an error.
         for l in &mut self.links {
@@ -852,12 +856,12 @@ impl Scheduler {
         self.batch_seq = self.batch_seq.wrapping_add(1);
         let mut b = Batch {
             generation: self.batch_seq,
-            weights: weights.to_vec(),
-            results: vec![None; weights.len()],
+            points: points.to_vec(),
+            results: vec![None; points.len()],
             queue: (0..n).collect(),
-            attempts: vec![0; weights.len()],
-            remaining: weights.len(),
-            producer: vec![None; weights.len()],
+            attempts: vec![0; points.len()],
+            remaining: points.len(),
+            producer: vec![None; points.len()],
         };
         self.run_batch(&mut b)?;
         self.verify(&mut b)?;
@@ -875,15 +879,15 @@ impl Scheduler {
 /// `worker_id` of a result the coordinator computed itself.
 const COORDINATOR_ID: u32 = u32::MAX - 1;
 
-/// The coordinator's own result for candidate `i` (`weights`) of batch `generation`.
+/// The coordinator's own result for candidate `i` (`point`) of batch `generation`.
 fn own_result(
     checker: &dyn Checker,
     run_id: u64,
     generation: u32,
-    weights: &[f64; N_WEIGHTS],
+    point: &Point,
     i: usize,
 ) -> Outcome {
-    let mut o = checker.evaluate(weights);
+    let mut o = checker.evaluate(point);
     o.run_id = run_id;
     o.generation = generation;
     o.index = i as u32;
@@ -900,9 +904,9 @@ impl BatchEvaluator<Evaluated> for Scheduler {
     fn evaluate_batch(
         &mut self,
         generation: u32,
-        weights: &[WeightSet],
+        points: &[Point],
     ) -> Result<Vec<Evaluated>, BatchError> {
-        let wire = self.evaluate_batch_wire(generation, weights)?;
+        let wire = self.evaluate_batch_wire(generation, points)?;
         Ok(wire.iter().map(|w| Evaluated(from_wire(w))).collect())
     }
 

@@ -78,7 +78,7 @@ fn default_config() -> Config {
 }
 
 /// Log-uniform weights in [1, 1e15] from a small LCG (deterministic per seed).
-fn weights(n: usize, seed: u64) -> Vec<[f64; 15]> {
+fn weights(n: usize, seed: u64) -> Vec<hmas_ga::Point> {
     let mut x = seed.wrapping_mul(6_364_136_223_846_793_005).wrapping_add(1);
     (0..n)
         .map(|_| {
@@ -91,7 +91,7 @@ fn weights(n: usize, seed: u64) -> Vec<[f64; 15]> {
                 let u = (x >> 11) as f64 / (1u64 << 53) as f64;
                 *v = 10f64.powf(15.0 * u);
             }
-            w
+            hmas_ga::Point::weights(w)
         })
         .collect()
 }
@@ -109,10 +109,14 @@ fn bits(o: &Outcome) -> (u32, bool, Vec<u64>) {
 }
 
 /// `got[i]` must be bit-identical to the in-process evaluation of `w[i]`.
-fn check_exact(ev: &Evaluator, w: &[[f64; 15]], got: &[Outcome]) {
+fn check_exact(ev: &Evaluator, w: &[hmas_ga::Point], got: &[Outcome]) {
     assert_eq!(got.len(), w.len());
-    for (i, (o, w)) in got.iter().zip(w).enumerate() {
-        assert_eq!(bits(o), bits(&ev.evaluate(w)), "candidate {i}");
+    for (i, (o, p)) in got.iter().zip(w).enumerate() {
+        assert_eq!(
+            bits(o),
+            bits(&ev.evaluate_point(&p.weights, &p.extra)),
+            "candidate {i}"
+        );
     }
 }
 

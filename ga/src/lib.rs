@@ -9,6 +9,8 @@ pub mod pareto;
 pub mod search;
 pub mod settings;
 
-pub use batch::{BatchError, BatchEvaluator, Scored, WeightSet, N_WEIGHTS};
+pub use batch::{
+    BatchError, BatchEvaluator, GeneBox, Point, Scored, WeightSet, MAX_EXTRA, N_WEIGHTS,
+};
 pub use search::{GaState, Genome, HistoryRow};
 pub use settings::{gray_decode, Encoding, GaConfig, GaConfigError, GaSettings, DEFAULT_GA};

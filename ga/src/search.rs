@@ -13,7 +13,7 @@
 //! the `BatchEvaluator` by index, so a run is a pure function of (config, seed), whatever the
 //! number of workers, and the serialised state resumes bit for bit.
 
-use crate::batch::{BatchError, BatchEvaluator, Scored, WeightSet, N_WEIGHTS};
+use crate::batch::{BatchError, BatchEvaluator, Point, Scored};
 #[cfg(test)]
 use crate::settings::Encoding;
 #[cfg(test)]
@@ -25,7 +25,8 @@ use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::sync::Arc;
 
-/// One individual: 15 genes, each an integer of `bits` bits (Gray-coded if configured).
+/// One individual: 15 genes (plus the run's extra design variables), each an integer of `bits`
+/// bits (Gray-coded if configured).
 pub type Genome = Vec<u64>;
 
 /// One line of `history.csv`.
@@ -71,7 +72,7 @@ pub struct GaState<O> {
 impl<O: Scored> GaState<O> {
     /// A new run: the initial population drawn, nothing evaluated yet. `seeds` (e.g. the
     /// Bryson design) replace the first random individuals.
-    pub fn new(settings: GaSettings, seeds: &[WeightSet]) -> Self {
+    pub fn new(settings: GaSettings, seeds: &[Point]) -> Self {
         let population_size = settings.ga.population;
         let mut rng = ChaCha8Rng::seed_from_u64(settings.ga.seed);
         let mut population = (0..settings.ga.population)
@@ -113,10 +114,14 @@ impl<O: Scored> GaState<O> {
         let s = &self.settings;
         s.ga.validate().map_err(|e| e.to_string())?;
         let max = s.max_gene();
-        let genome_ok = |g: &Genome| g.len() == N_WEIGHTS && g.iter().all(|x| *x <= max);
+        let n = s.n_genes();
+        let genome_ok = |g: &Genome| g.len() == n && g.iter().all(|x| *x <= max);
         let bad = |what: String| Err(format!("inconsistent state: {what}"));
         if !(s.w_min.is_finite() && s.w_min > 0.0 && s.w_max.is_finite() && s.w_max > s.w_min) {
             return bad(format!("weight box [{}, {}]", s.w_min, s.w_max));
+        }
+        if s.extra.len() > crate::batch::MAX_EXTRA || !s.extra.iter().all(|b| b.is_valid()) {
+            return bad(format!("{} extra gene boxes", s.extra.len()));
         }
         if !(0.0..=1.0).contains(&s.mutation_rate) {
             return bad(format!("mutation rate {}", s.mutation_rate));
@@ -136,7 +141,7 @@ impl<O: Scored> GaState<O> {
         }
         if let Some(g) = self.population.iter().find(|g| !genome_ok(g)) {
             return bad(format!(
-                "an individual with {} genes (expected {N_WEIGHTS}, each at most {max})",
+                "an individual with {} genes (expected {n}, each at most {max})",
                 g.len()
             ));
         }
@@ -189,7 +194,8 @@ impl<O: Scored> GaState<O> {
         Ok(())
     }
 
-    pub fn best_weights(&self) -> Option<WeightSet> {
+    /// The best point so far: its weights and extra design variables.
+    pub fn best_point(&self) -> Option<Point> {
         self.best.as_ref().map(|(g, _)| self.settings.decode(g))
     }
 
@@ -208,8 +214,8 @@ impl<O: Scored> GaState<O> {
             }
         }
         if !todo.is_empty() {
-            let weights: Vec<WeightSet> = todo.iter().map(|g| self.settings.decode(g)).collect();
-            let out = eval.evaluate_batch(generation, &weights)?;
+            let points: Vec<Point> = todo.iter().map(|g| self.settings.decode(g)).collect();
+            let out = eval.evaluate_batch(generation, &points)?;
             if out.len() != todo.len() {
                 return Err(BatchError::Failed(format!(
                     "evaluator returned {} outcomes for {} candidates",
@@ -390,12 +396,12 @@ impl<O: Scored> GaState<O> {
         };
         let start = self.evaluations;
         while step >= 1.0 {
-            let basis = random_orthonormal(N_WEIGHTS, &mut self.rng);
+            let basis = random_orthonormal(s.n_genes(), &mut self.rng);
             let x: Vec<f64> = center.iter().map(|&g| s.value(g) as f64).collect();
             let mut polls: Vec<Genome> = Vec::new();
             for dir in &basis {
                 for sign in [1.0, -1.0] {
-                    let g: Genome = (0..N_WEIGHTS)
+                    let g: Genome = (0..s.n_genes())
                         .map(|i| {
                             s.gene((x[i] + sign * step * dir[i]).round().clamp(0.0, max) as u64)
                         })
@@ -487,7 +493,7 @@ fn random_orthonormal(n: usize, rng: &mut ChaCha8Rng) -> Vec<Vec<f64>> {
 }
 
 fn random_genome(s: &GaSettings, rng: &mut ChaCha8Rng) -> Genome {
-    (0..N_WEIGHTS)
+    (0..s.n_genes())
         .map(|_| rng.next_u64() & s.max_gene())
         .collect()
 }
@@ -504,7 +510,7 @@ fn flip_bit(g: &mut Genome, bits: u32, pos: usize) {
 
 /// Single-point crossover on the concatenated bit string.
 fn crossover(s: &GaSettings, a: &mut Genome, b: &mut Genome, rng: &mut ChaCha8Rng) {
-    let len = s.ga.bits as usize * N_WEIGHTS;
+    let len = s.ga.bits as usize * s.n_genes();
     let point = rng.random_range(1..len);
     for pos in point..len {
         if get_bit(a, s.ga.bits, pos) != get_bit(b, s.ga.bits, pos) {
@@ -515,7 +521,7 @@ fn crossover(s: &GaSettings, a: &mut Genome, b: &mut Genome, rng: &mut ChaCha8Rn
 }
 
 fn mutate(s: &GaSettings, g: &mut Genome, rng: &mut ChaCha8Rng) {
-    let len = s.ga.bits as usize * N_WEIGHTS;
+    let len = s.ga.bits as usize * s.n_genes();
     for pos in 0..len {
         if rng.random::<f64>() < s.mutation_rate {
             flip_bit(g, s.ga.bits, pos);
@@ -526,6 +532,7 @@ fn mutate(s: &GaSettings, g: &mut Genome, rng: &mut ChaCha8Rng) {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::batch::GeneBox;
     use crate::settings::gray_decode;
 
     /// The GA's whole view of an outcome, for stand-in fitness functions.
@@ -550,13 +557,21 @@ mod tests {
     /// A cheap stand-in fitness: distance of log10 weights from a target with some on the bounds.
     struct Sphere;
     impl BatchEvaluator<Outcome> for Sphere {
-        fn evaluate_batch(&mut self, _g: u32, w: &[WeightSet]) -> Result<Vec<Outcome>, BatchError> {
+        fn evaluate_batch(&mut self, _g: u32, w: &[Point]) -> Result<Vec<Outcome>, BatchError> {
             Ok(w.iter()
-                .map(|w| {
-                    let h: f64 = w
+                .map(|p| {
+                    // Extra variables (when the run has them) have their optimum at 10^0.5.
+                    let h: f64 = p
+                        .weights
                         .iter()
                         .enumerate()
                         .map(|(i, x)| (x.log10() - (i % 4) as f64 * 5.0).powi(2))
+                        .chain(
+                            p.extra
+                                .iter()
+                                .filter(|x| !x.is_nan())
+                                .map(|x| (x.log10() - 0.5).powi(2)),
+                        )
                         .sum();
                     Outcome {
                         h,
@@ -588,12 +603,49 @@ mod tests {
             let g: Genome = (0..15).map(|i| s.gene(i * 4000 + 7)).collect();
             assert_eq!(s.encode(&s.decode(&g)), g);
         }
+        let s = with_extra();
+        let g: Genome = (0..17).map(|i| s.gene(i * 4000 + 7)).collect();
+        let p = s.decode(&g);
+        assert!(p.extra.iter().all(|x| (1e-3..=1e3).contains(x)), "{p:?}");
+        assert_eq!(s.encode(&p), g);
+    }
+
+    fn with_extra() -> GaSettings {
+        let mut s = settings();
+        s = GaSettings::with_extra(
+            &s.ga,
+            s.w_min,
+            s.w_max,
+            vec![GeneBox::of_values(1e-3, 1e3); 2],
+        );
+        s
+    }
+
+    /// Extra design variables are searched like the weights, and a run with them resumes
+    /// bit for bit.
+    #[test]
+    fn extra_genes_are_searched_and_checked() {
+        let s = with_extra();
+        let mut a = GaState::new(s.clone(), &[]);
+        a.check().unwrap();
+        while !a.finished() {
+            a.step(&mut Sphere, 0.0).unwrap();
+        }
+        a.check().unwrap();
+        let best = a.best_point().unwrap();
+        for x in best.extra {
+            assert!((x.log10() - 0.5).abs() < 0.5, "{best:?}");
+        }
+        // A genome of the wrong length (a checkpoint of another run) is refused.
+        let mut bad = a.clone();
+        bad.population[0].pop();
+        assert!(bad.check().unwrap_err().contains("16 genes (expected 17"));
     }
 
     /// Fails the n-th batch it sees, like an interrupt in the middle of a generation.
     struct FailAt(usize, usize);
     impl BatchEvaluator<Outcome> for FailAt {
-        fn evaluate_batch(&mut self, g: u32, w: &[WeightSet]) -> Result<Vec<Outcome>, BatchError> {
+        fn evaluate_batch(&mut self, g: u32, w: &[Point]) -> Result<Vec<Outcome>, BatchError> {
             self.1 += 1;
             if self.1 == self.0 {
                 return Err(BatchError::Interrupted);

@@ -1,7 +1,7 @@
 //! The `[ga]` section: what a user configures, its defaults (`default_ga.toml`, the single
 //! source of them) and the settings derived from it and the weight box.
 
-use crate::batch::{WeightSet, N_WEIGHTS};
+use crate::batch::{GeneBox, Point, WeightSet, MAX_EXTRA, N_WEIGHTS};
 use crate::search::Genome;
 use serde::{Deserialize, Serialize};
 
@@ -180,13 +180,23 @@ pub struct GaSettings {
     pub w_max: f64,
     /// Total evaluation budget (population × generations).
     pub budget: u64,
+    /// The boxes of the design variables after the 15 weights (at most [`MAX_EXTRA`]), always
+    /// log10-coded; empty for a search of the weights alone.
+    pub extra: Vec<GeneBox>,
 }
 
 impl GaSettings {
     /// The settings of `ga` over the weight box [w_min, w_max] (the fitness's `w_min`/`w_max`).
     pub fn new(ga: &GaConfig, w_min: f64, w_max: f64) -> Self {
+        Self::with_extra(ga, w_min, w_max, Vec::new())
+    }
+
+    /// The same with extra design variables of boxes `extra` after the weights (at most
+    /// [`MAX_EXTRA`]; the default mutation rate 1/L counts their bits too).
+    pub fn with_extra(ga: &GaConfig, w_min: f64, w_max: f64, extra: Vec<GeneBox>) -> Self {
+        assert!(extra.len() <= MAX_EXTRA, "at most {MAX_EXTRA} extra genes");
         let g = ga;
-        let len = g.bits as f64 * N_WEIGHTS as f64;
+        let len = g.bits as f64 * (N_WEIGHTS + extra.len()) as f64;
         GaSettings {
             ga: g.clone(),
             mutation_rate: if g.mutation > 0.0 {
@@ -197,7 +207,13 @@ impl GaSettings {
             w_min,
             w_max,
             budget: (g.population as u64).saturating_mul(g.generations as u64),
+            extra,
         }
+    }
+
+    /// Genes per genome: the weights and the extra design variables.
+    pub fn n_genes(&self) -> usize {
+        N_WEIGHTS + self.extra.len()
     }
 
     /// More (or fewer) generations, with the budget that goes with them; refused with the
@@ -233,12 +249,41 @@ impl GaSettings {
         }
     }
 
-    pub fn decode(&self, g: &Genome) -> WeightSet {
-        std::array::from_fn(|i| self.decode_gene(g[i]))
+    /// The value of extra gene `j` (log10-coded in its box).
+    fn decode_extra(&self, j: usize, gene: u64) -> f64 {
+        let b = self.extra[j];
+        let x = self.value(gene) as f64 / self.max_gene() as f64;
+        10f64
+            .powf(b.lo + x * (b.hi - b.lo))
+            .clamp(10f64.powf(b.lo), 10f64.powf(b.hi))
     }
 
-    /// The genome nearest to a weight set (weights clamped to the box).
-    pub fn encode(&self, w: &WeightSet) -> Genome {
+    pub fn decode(&self, g: &Genome) -> Point {
+        let mut p = Point::weights(std::array::from_fn(|i| self.decode_gene(g[i])));
+        for j in 0..self.extra.len() {
+            p.extra[j] = self.decode_extra(j, g[N_WEIGHTS + j]);
+        }
+        p
+    }
+
+    /// The genome nearest to a point (values clamped to their boxes; an extra variable that
+    /// is NaN starts at the middle of its box).
+    pub fn encode(&self, p: &Point) -> Genome {
+        let mut g = self.encode_weights(&p.weights);
+        for (j, b) in self.extra.iter().enumerate() {
+            let t = match p.extra[j] {
+                x if x > 0.0 && x.is_finite() => {
+                    ((x.log10() - b.lo) / (b.hi - b.lo)).clamp(0.0, 1.0)
+                }
+                _ => 0.5,
+            };
+            g.push(self.gene((t * self.max_gene() as f64).round() as u64));
+        }
+        g
+    }
+
+    /// The genes of a weight set (weights clamped to the box).
+    fn encode_weights(&self, w: &WeightSet) -> Genome {
         w.iter()
             .map(|&x| {
                 let x = x.clamp(self.w_min, self.w_max);

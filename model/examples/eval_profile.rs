@@ -25,7 +25,10 @@ fn main() {
     }
     let filon_env: Option<f64> = std::env::var("FILON").ok().and_then(|s| s.parse().ok());
     let mut st = Evaluator::new(&cfg, EvaluatorKind::Stationary, ScenarioKind::Random).unwrap();
-    if let (Some(t), Response::Stationary(s)) = (filon_env, &mut st.conditions[0].response) {
+    if let (Some(t), Response::Stationary(s)) = (
+        filon_env,
+        &mut std::sync::Arc::make_mut(&mut st.conditions)[0].response,
+    ) {
         s.filon_above = t;
     }
     let best = hmas_model::control::REFERENCE_DESIGN;

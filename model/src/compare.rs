@@ -237,7 +237,7 @@ fn columns_at(
     let linear_of = |ev: &Evaluator| match &ev.nominal().response {
         Response::Time(t) if t.saturation.is_some() => {
             let mut lin = ev.clone();
-            for c in &mut lin.conditions {
+            for c in std::sync::Arc::make_mut(&mut lin.conditions).iter_mut() {
                 if let Response::Time(t) = &mut c.response {
                     t.saturation = None;
                 }

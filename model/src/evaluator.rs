@@ -6,12 +6,12 @@
 
 use crate::closed_loop::{ClosedLoop, Rms};
 use crate::comfort::{Comfort, WEIGHTED};
-use crate::config::ControlLaw;
 use crate::config::UncertaintyUse;
 use crate::config::{
     Actuator, Aggregate, Condition, Config, ConfigError, EvaluatorKind, Fitness, Penalty,
     ScenarioKind, N_COMFORT, N_OUT,
 };
+use crate::config::{ControlLaw, Knob};
 use crate::control::{LqrDesign, Weights};
 use crate::linalg::LinalgError;
 use crate::lqg::{Filter, Sensing};
@@ -401,7 +401,8 @@ pub struct Evaluator {
     pub plant: Plant,
     pub design: LqrDesign,
     /// The operating conditions, the first one the nominal (SPEC §9).
-    pub conditions: Vec<ConditionEval>,
+    /// Shared: an evaluator with a tuned filter (`with_tuned`) is a cheap copy of this one.
+    pub conditions: Arc<Vec<ConditionEval>>,
     pub fitness: Fitness,
     /// The actuator limits of the fitness.
     pub actuator: Actuator,
@@ -412,6 +413,9 @@ pub struct Evaluator {
     pub filter: Option<Arc<Filter>>,
     /// What the filter is designed from: the sensors and the first condition's road.
     sensing: Sensing,
+    /// The filter's knobs that the search tunes (`[sensing] tune`, LQG only): extra design
+    /// variable j of [`Self::evaluate_point`] is `tune[j]`.
+    pub tune: Vec<Knob>,
     filter_road: RoadSpectrum,
     /// The uncertain plants of `[uncertainty]` and what they do to the fitness.
     pub uncertain: Arc<Vec<UncertainPlant>>,
@@ -481,12 +485,16 @@ impl Evaluator {
         let ev = Evaluator {
             plant,
             design,
-            conditions,
+            conditions: Arc::new(conditions),
             fitness: cfg.fitness.clone(),
             actuator: cfg.actuator.clone(),
             law: ControlLaw::Lqr,
             filter: None,
             sensing: Sensing::from_config(&cfg.sensing),
+            tune: match cfg.control.controller {
+                ControlLaw::Lqg => cfg.sensing.tune.clone(),
+                ControlLaw::Lqr => Vec::new(),
+            },
             filter_road,
             uncertain: Arc::new(crate::uncertainty::plants(cfg)?),
             uncertainty_use: cfg.uncertainty.usage,
@@ -524,7 +532,7 @@ impl Evaluator {
     /// table compares.
     pub fn for_condition(&self, i: usize) -> Evaluator {
         Evaluator {
-            conditions: vec![self.conditions[i].clone()],
+            conditions: Arc::new(vec![self.conditions[i].clone()]),
             ..self.clone()
         }
     }
@@ -685,7 +693,7 @@ impl Evaluator {
     ) -> Result<Vec<DesignMargins>, MarginError> {
         let mut done: Vec<(f64, DesignMargins)> = Vec::new();
         let mut out = Vec::with_capacity(self.conditions.len());
-        for c in &self.conditions {
+        for c in self.conditions.iter() {
             let p = c.condition.payload;
             let d = match done.iter().find(|(q, _)| *q == p) {
                 Some((_, d)) => d.clone(),
@@ -708,6 +716,19 @@ impl Evaluator {
             }
             _ => state_feedback_margins(&self.plant, k, None, Scope::All),
         }
+    }
+
+    /// The margins of gain `k` over frequency at the plant input of the design plant, by the
+    /// evaluator's law (`Ok(None)`: the loop is unstable).
+    pub fn design_profile(
+        &self,
+        k: &Mat<f64>,
+    ) -> Result<Option<Vec<crate::margins::ProfilePoint>>, MarginError> {
+        let filter = match (&self.law, &self.filter) {
+            (ControlLaw::Lqg, Some(f)) => Some(&**f),
+            _ => None,
+        };
+        crate::margins::design::input_profile(&self.plant, filter, k)
     }
 
     /// The margins of gain `k` on condition `c`'s plant.
@@ -738,6 +759,68 @@ impl Evaluator {
         match (&self.law, &self.filter) {
             (ControlLaw::Lqg, Some(f)) => output_feedback_margins(plant, f, k, 0.0, scope),
             _ => state_feedback_margins(plant, k, modal, scope),
+        }
+    }
+
+    /// The same evaluation with the filter designed for tuned knob values: `extra[j]` is the
+    /// value of `tune[j]` (SPEC §15). Without tuned knobs, a copy of this evaluator.
+    pub fn with_tuned(&self, extra: &[f64]) -> Result<Evaluator, EvalError> {
+        if self.tune.is_empty() {
+            return Ok(self.clone());
+        }
+        let mut sensing = self.sensing.clone();
+        for (j, k) in self.tune.iter().enumerate() {
+            let v = extra.get(j).copied().unwrap_or(f64::NAN);
+            let ok = v.is_finite() && v > 0.0 && (*k != Knob::InputNoise || v <= 1e5);
+            if !ok {
+                return Err(EvalError::Filter(format!(
+                    "the tuned {} = {v} is not a usable value (finite, > 0)",
+                    k.name()
+                )));
+            }
+            match k {
+                Knob::ProcessNoise => sensing.process_noise = v,
+                Knob::InputNoise => sensing.input_noise = v,
+            }
+        }
+        let f = Filter::design(&self.plant, &self.filter_road, &sensing)
+            .map_err(|e| EvalError::Filter(e.to_string()))?;
+        Ok(Evaluator {
+            filter: Some(Arc::new(f)),
+            sensing,
+            ..self.clone()
+        })
+    }
+
+    /// Every knob and the value this evaluator's filter is designed with.
+    pub fn knob_values(&self) -> [(Knob, f64); 2] {
+        Knob::ALL.map(|k| {
+            let v = match k {
+                Knob::ProcessNoise => self.sensing.process_noise,
+                Knob::InputNoise => self.sensing.input_noise,
+            };
+            (k, v)
+        })
+    }
+
+    /// The tuned knobs and the values this evaluator's filter was designed with.
+    pub fn tuned_values(&self) -> Vec<(Knob, f64)> {
+        self.knob_values()
+            .into_iter()
+            .filter(|(k, _)| self.tune.contains(k))
+            .collect()
+    }
+
+    /// The fitness of one point of the search: weights `w` and, when the filter's knobs are
+    /// tuned, their values `extra` (a filter that cannot be designed for them is a failed
+    /// Riccati solve). Never panics; failures are a status.
+    pub fn evaluate_point(&self, w: &Weights, extra: &[f64]) -> Outcome {
+        if self.tune.is_empty() {
+            return self.evaluate(w);
+        }
+        match self.with_tuned(extra) {
+            Ok(ev) => ev.evaluate(w),
+            Err(_) => Outcome::failed(Status::CareFailed),
         }
     }
 

@@ -17,10 +17,12 @@ use iceoryx2::prelude::*;
 pub mod nats;
 
 /// Bump whenever any type of this crate changes layout or meaning.
-pub const PROTOCOL_VERSION: u32 = 4;
+pub const PROTOCOL_VERSION: u32 = 5;
 
 /// Number of weights per candidate (`hmas_ga::N_WEIGHTS`).
 pub const N_WEIGHTS: usize = 15;
+/// Slots for design variables beyond the weights (`hmas_ga::MAX_EXTRA`: the filter's knobs).
+pub const N_EXTRA: usize = 2;
 /// Number of RMS / ratio entries per outcome (`hmas_model::config::N_OUT`).
 pub const N_OUTPUTS: usize = 11;
 /// Number of actuator forces per outcome (`hmas_model::model::N_U`).
@@ -49,13 +51,16 @@ pub mod status {
 #[cfg_attr(
     feature = "iceoryx2",
     derive(ZeroCopySend),
-    type_name("hmas::proto::Candidate.v3")
+    type_name("hmas::proto::Candidate.v4")
 )]
 pub struct Candidate {
     pub run_id: u64,
     pub generation: u32,
     pub index: u32,
     pub weights: [f64; N_WEIGHTS],
+    /// The values of the run's tuned design variables beyond the weights, in the order of
+    /// `[sensing] tune`; NaN in the slots the run does not tune.
+    pub extra: [f64; N_EXTRA],
 }
 
 /// Result of one evaluation (worker -> coordinator response).

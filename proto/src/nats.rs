@@ -179,8 +179,11 @@ mod tests {
             generation: 7,
             index: 99,
             weights: core::array::from_fn(|i| 10f64.powf(i as f64 - 0.3) * (1.0 + 1e-16)),
+            extra: [0.1 + 1e-17, f64::NAN],
         };
-        assert_eq!(decode_candidate(&encode_candidate(&c)).unwrap(), c);
+        let back = decode_candidate(&encode_candidate(&c)).unwrap();
+        assert_eq!((back.weights, back.extra[0]), (c.weights, c.extra[0]));
+        assert!(back.extra[1].is_nan());
         let mut o = Outcome::empty_for(&c);
         o.rms = core::array::from_fn(|i| (i as f64).sqrt() + f64::EPSILON);
         o.ratios[3] = f64::NAN;
@@ -201,6 +204,7 @@ mod tests {
             generation: 2,
             index: 3,
             weights: [1.0; N_WEIGHTS],
+            extra: [f64::NAN; crate::N_EXTRA],
         };
         let b = encode_candidate(&c);
         assert!(decode_candidate(&b[..b.len() - 1]).is_err());

@@ -455,3 +455,129 @@ fn the_lqg_example_holds_its_margin_on_every_payload_continuous_and_sampled() {
         );
     }
 }
+
+/// `[sensing] tune` makes the filter's knobs design variables (`examples/lqg-tuned.toml`, a
+/// small GA): the same best with 0 and 2 workers; best.json gives the tuned values inside
+/// their boxes; `hmas evaluate` of the best weights with those values reproduces best.json bit
+/// for bit (and without them gives another result: the knobs matter); the controller export
+/// and `hmas compare --weights best.json` build the filter from them.
+#[test]
+fn tuned_filter_knobs_are_part_of_the_design() {
+    let base = temp_dir("tuned");
+    let example = Path::new(env!("CARGO_MANIFEST_DIR")).join("../examples/lqg-tuned.toml");
+    let cfg = example.to_str().unwrap();
+    let mut best = Vec::new();
+    for workers in ["0", "2"] {
+        let dir = base.join(format!("w{workers}"));
+        let o = hmas(&[
+            "run",
+            "--config",
+            cfg,
+            "--out",
+            dir.to_str().unwrap(),
+            "--workers",
+            workers,
+            "--population",
+            "10",
+            "--generations",
+            "4",
+        ]);
+        assert!(o.status.success(), "{}", stderr(&o));
+        assert!(stderr(&o).contains("tuned filter ([sensing] tune): process_noise = "));
+        best.push(std::fs::read_to_string(dir.join("best.json")).unwrap());
+    }
+    assert_eq!(
+        best[0], best[1],
+        "tuned LQG: 2 workers differ from in-process"
+    );
+    let dir = base.join("w0");
+    let b: Value = serde_json::from_str(&best[0]).unwrap();
+    let sp = b["filter"]["process_noise"].as_f64().unwrap();
+    let su = b["filter"]["input_noise"].as_f64().unwrap();
+    assert!(
+        (1e-3..=1e3).contains(&sp) && (1e-1..=1e4).contains(&su),
+        "{sp} {su}"
+    );
+
+    // The evaluator of the best point, through `hmas evaluate`.
+    let line = |filter: Value| {
+        let mut l = b["weights"].clone();
+        if !filter.is_null() {
+            l["filter"] = filter;
+        }
+        l.to_string() + "\n"
+    };
+    let input = base.join("points.jsonl");
+    std::fs::write(&input, line(b["filter"].clone()) + &line(Value::Null)).unwrap();
+    let o = hmas(&[
+        "evaluate",
+        "--input",
+        input.to_str().unwrap(),
+        "--config",
+        cfg,
+        "--threads",
+        "1",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let rows: Vec<Value> = String::from_utf8_lossy(&o.stdout)
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(
+        rows[0]["h"].as_f64().unwrap().to_bits(),
+        b["h"].as_f64().unwrap().to_bits()
+    );
+    assert_eq!(rows[0]["fitness"], b["fitness"]);
+    assert_ne!(
+        rows[1]["h"], b["h"],
+        "the configured knobs give the same H as the tuned ones"
+    );
+
+    // The controller export's filter is the tuned one.
+    let out = dir.join("controller.json");
+    let o = hmas(&[
+        "export",
+        dir.to_str().unwrap(),
+        "--controller",
+        "--sample-rate",
+        "20000",
+        "--allow-unstable",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let c: Value = serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
+    assert_eq!(c["filter"]["process_noise"].as_f64(), Some(sp));
+    assert_eq!(c["filter"]["input_noise"].as_f64(), Some(su));
+    assert_eq!(
+        c["filter"]["tuned"],
+        serde_json::json!(["process_noise", "input_noise"])
+    );
+    let m =
+        String::from_utf8_lossy(&hmas(&["export", dir.to_str().unwrap(), "--format", "m"]).stdout)
+            .to_string();
+    assert!(
+        m.contains("input_noise = ") && m.contains("tuned filter knob"),
+        "{m}"
+    );
+
+    // compare with the run's best.json: the "LQG (weights)" column is the run's design.
+    let o = hmas(&[
+        "compare",
+        "--config",
+        cfg,
+        "--weights",
+        dir.join("best.json").to_str().unwrap(),
+        "--scenario",
+        "random",
+        "--json",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: Value = serde_json::from_slice(&o.stdout).unwrap();
+    let h = v["controllers"]["lqg_weights"]["h"].as_f64().unwrap();
+    assert!(
+        (h / b["h"].as_f64().unwrap() - 1.0).abs() < 1e-9,
+        "{h} vs {}",
+        b["h"]
+    );
+}

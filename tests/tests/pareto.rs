@@ -141,6 +141,17 @@ fn every_front_design_re_evaluates_to_its_objectives_and_exports() {
     assert!(designs.len() >= 3, "{} designs", designs.len());
     assert!(f["hypervolume"].as_f64().unwrap() > 0.0);
     assert_eq!(designs.iter().filter(|d| d["knee"] == true).count(), 1);
+    let md = std::fs::read_to_string(dir.join("report.md")).unwrap();
+    assert!(md.contains(" force RMS (N) | α |"), "{md}");
+    // The finished file states every design's margins (full state: no sensor loops).
+    for d in designs {
+        let a = d["margins"]["input"]["multiloop"]["alpha"]
+            .as_f64()
+            .unwrap();
+        assert!(a > 0.0 && a < 2.0, "{a}");
+        assert_eq!(d["margins"]["law"], "lqr");
+        assert!(d["margins"].get("output").is_none());
+    }
 
     // Re-evaluate every design's weights with `hmas evaluate`.
     let lines: String = designs

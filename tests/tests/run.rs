@@ -519,3 +519,32 @@ fn inconsistent_or_other_build_checkpoints_are_refused() {
     assert!(o.status.success(), "{}", stderr(&o));
     assert_eq!(generations_done(&dir), 5);
 }
+
+/// A run with a margin requirement states its price: the same search without it, whose best H
+/// is what a separate run without the requirement (same seed and budget) finds, bit for bit.
+#[test]
+fn a_margin_requirement_reports_its_price_in_h() {
+    let base = temp_dir("price");
+    let cfg = base.join("margin.toml");
+    std::fs::create_dir_all(&base).unwrap();
+    std::fs::write(&cfg, "[fitness]\nmin_disk_margin = 0.667\n").unwrap();
+    let small = ["--population", "12", "--generations", "6"];
+    let mut args = vec!["--config", cfg.to_str().unwrap()];
+    args.extend_from_slice(&small);
+    let with: serde_json::Value =
+        serde_json::from_str(&run_to(&base.join("with"), "0", &args)).unwrap();
+    let without: serde_json::Value =
+        serde_json::from_str(&run_to(&base.join("without"), "0", &small)).unwrap();
+    let p: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(base.join("with/price_of_margin.json")).unwrap(),
+    )
+    .unwrap();
+    assert_eq!(p["h_with"], with["h"]);
+    assert_eq!(p["h_without"], without["h"]);
+    assert_eq!(p["min_disk_margin"], 0.667);
+    let md = std::fs::read_to_string(base.join("with/report.md")).unwrap();
+    assert!(md.contains("## The price of the margin"), "{md}");
+    assert!(!std::fs::read_to_string(base.join("without/report.md"))
+        .unwrap()
+        .contains("price of the margin"));
+}

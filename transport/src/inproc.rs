@@ -89,7 +89,7 @@ impl Link for InProcessLink {
                 return;
             }
             let t = Instant::now();
-            let mut o = to_wire(&ev.evaluate(&c.weights));
+            let mut o = to_wire(&ev.evaluate_point(&c.weights, &c.extra));
             o.run_id = c.run_id;
             o.generation = c.generation;
             o.index = c.index;

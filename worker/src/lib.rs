@@ -49,13 +49,13 @@ impl std::str::FromStr for Lie {
     }
 }
 
-/// The evaluation of `w`, falsified as `lie` says.
+/// The evaluation of candidate `c`, falsified as `lie` says.
 pub(crate) fn evaluate_as_asked(
     ev: &hmas_model::evaluator::Evaluator,
-    w: &[f64; hmas_proto::N_WEIGHTS],
+    c: &hmas_proto::Candidate,
     lie: Option<Lie>,
 ) -> hmas_model::evaluator::Outcome {
-    let honest = ev.evaluate(w);
+    let honest = ev.evaluate_point(&c.weights, &c.extra);
     match lie {
         None => honest,
         Some(Lie::Forge) if honest.status == hmas_model::evaluator::Status::Ok => {

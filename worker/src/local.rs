@@ -142,7 +142,7 @@ pub fn serve(opts: LocalOptions) -> ExitCode {
     match run_worker(&prefix, worker_id, hello, |c| {
         crate::hang_if_asked(opts.hang_after, done);
         done += 1;
-        to_wire(&crate::evaluate_as_asked(&evaluator, &c.weights, opts.lie))
+        to_wire(&crate::evaluate_as_asked(&evaluator, c, opts.lie))
     }) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {

@@ -324,7 +324,7 @@ async fn serve_run(
                     }
                     crate::hang_if_asked(hang_after, done.fetch_add(1, Ordering::Relaxed));
                     let t0 = Instant::now();
-                    let mut out = to_wire(&crate::evaluate_as_asked(&ev, &c.weights, lie));
+                    let mut out = to_wire(&crate::evaluate_as_asked(&ev, &c, lie));
                     out.eval_ns = u64::try_from(t0.elapsed().as_nanos()).unwrap_or(u64::MAX);
                     out.run_id = c.run_id;
                     out.generation = c.generation;

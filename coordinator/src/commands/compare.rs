@@ -7,7 +7,7 @@ use anyhow::{anyhow, bail, Result};
 use hmas_model::compare::compare;
 use hmas_model::config::{EvaluatorKind, ScenarioKind};
 
-use super::load_weights;
+use super::load_design;
 use crate::config::RunConfig;
 use crate::report;
 
@@ -19,8 +19,12 @@ pub fn run(
     weights: Option<&Path>,
     json: bool,
 ) -> Result<()> {
-    let cfg = RunConfig::load_or_default(config)?.model;
-    let w = weights.map(load_weights).transpose()?;
+    let mut cfg = RunConfig::load_or_default(config)?.model;
+    let d = weights.map(load_design).transpose()?;
+    if let Some(d) = &d {
+        d.apply(&mut cfg);
+    }
+    let w = d.map(|d| d.weights);
     let scenarios = match scenario {
         Some(s) => vec![s],
         None => vec![ScenarioKind::Random, ScenarioKind::Bump],

@@ -53,11 +53,15 @@ pub fn run(
     if !what.controller {
         return emit(&d, format, out);
     }
-    let cfg = if pareto {
+    let mut cfg = if pareto {
         crate::run::load::<ParetoRun>(run_dir)?.1
     } else {
         crate::run::load::<crate::evaluated::RunState>(run_dir)?.1
     };
+    // The filter of a design with tuned knobs is built from its values.
+    for (k, v) in &d.filter {
+        cfg.sensing.set(*k, *v);
+    }
     let ev = Evaluator::from_config(&cfg).map_err(|e| anyhow!("{e}"))?;
     let x = crate::export_controller::ControllerExport::new(
         &ev,

@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{anyhow, Result};
 use hmas_model::evaluator::Evaluator;
 
-use super::{emit, load_weights};
+use super::{emit, load_design};
 use crate::config::RunConfig;
 use crate::export::{Design, Format};
 
@@ -15,8 +15,10 @@ pub fn run(
     format: Format,
     out: Option<PathBuf>,
 ) -> Result<()> {
-    let cfg = RunConfig::load_or_default(config)?.model;
-    let w = load_weights(weights)?;
+    let mut cfg = RunConfig::load_or_default(config)?.model;
+    let d = load_design(weights)?;
+    d.apply(&mut cfg);
+    let w = d.weights;
     let ev = Evaluator::from_config(&cfg).map_err(|e| anyhow!("{e}"))?;
     let outcome = ev.evaluate(&w);
     let design =

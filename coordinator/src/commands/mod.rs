@@ -16,9 +16,48 @@ use anyhow::{anyhow, bail, Context, Result};
 use crate::export::{render, Design, Format};
 use crate::report;
 
-/// A weights file `{"q": [11], "r": [4]}`, a run's `best.json`, or a run directory (its
-/// `best.json`).
+/// A design read from a weights file: its weights and, from a run that tuned them, the
+/// filter's knobs (`filter`).
+pub struct LoadedDesign {
+    pub weights: hmas_model::control::Weights,
+    pub filter: Vec<(hmas_model::config::Knob, f64)>,
+}
+
+impl LoadedDesign {
+    /// `cfg` with the design's filter knobs in `[sensing]` (a full-state config ignores them,
+    /// with a warning).
+    pub fn apply(&self, cfg: &mut hmas_model::config::Config) {
+        if self.filter.is_empty() {
+            return;
+        }
+        if cfg.control.controller.is_lqr() {
+            eprintln!(
+                "hmas: warning: the weights file gives tuned filter knobs, but the config is \
+                 full-state (controller = \"lqr\"): they are ignored"
+            );
+            return;
+        }
+        for (k, v) in &self.filter {
+            cfg.sensing.set(*k, *v);
+        }
+    }
+}
+
+/// A weights file `{"q": [11], "r": [4]}` (with `filter` when the filter's knobs were
+/// tuned), a run's `best.json`, or a run directory (its `best.json`).
+pub fn load_design(path: &Path) -> Result<LoadedDesign> {
+    let (v, path) = read_json(path)?;
+    let weights = report::parse_weights(&v).map_err(|e| anyhow!("{}: {e}", path.display()))?;
+    let filter = report::parse_filter(&v).map_err(|e| anyhow!("{}: {e}", path.display()))?;
+    Ok(LoadedDesign { weights, filter })
+}
+
+/// The weights of a weights file (see [`load_design`]).
 pub fn load_weights(path: &Path) -> Result<hmas_model::control::Weights> {
+    Ok(load_design(path)?.weights)
+}
+
+fn read_json(path: &Path) -> Result<(serde_json::Value, PathBuf)> {
     let file;
     let path = if path.is_dir() {
         file = path.join(crate::run::BEST);
@@ -30,7 +69,7 @@ pub fn load_weights(path: &Path) -> Result<hmas_model::control::Weights> {
         .with_context(|| format!("cannot read weights {}", path.display()))?;
     let v: serde_json::Value = serde_json::from_str(&text)
         .with_context(|| format!("{} is not valid JSON", path.display()))?;
-    report::parse_weights(&v).map_err(|e| anyhow!("{}: {e}", path.display()))
+    Ok((v, path.to_path_buf()))
 }
 
 /// Writes an export to `out`, or to stdout for the text formats.

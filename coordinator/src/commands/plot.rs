@@ -94,19 +94,24 @@ pub fn run(
     let (cfg, extra, history) = match run_dir {
         Some(d) => {
             let (ck, cfg) = crate::run::load::<crate::evaluated::RunState>(d)?;
-            let w = ck
+            let p = ck
                 .state
-                .best_weights()
+                .best_point()
                 .ok_or_else(|| anyhow!("the run has no result yet"))?;
+            let ev = Evaluator::from_config(&cfg).map_err(|e| anyhow!("{e}"))?;
             (
-                cfg,
-                Some(("LQR (GA)".to_string(), w)),
+                crate::run::config_of(&cfg, &ev, &p),
+                Some(("LQR (GA)".to_string(), p.weights)),
                 ck.state.history.clone(),
             )
         }
         None => {
-            let cfg = RunConfig::load_or_default(config)?.model;
-            let w = weights.map(super::load_weights).transpose()?;
+            let mut cfg = RunConfig::load_or_default(config)?.model;
+            let d = weights.map(super::load_design).transpose()?;
+            if let Some(d) = &d {
+                d.apply(&mut cfg);
+            }
+            let w = d.map(|d| d.weights);
             (cfg, w.map(|w| ("LQR (weights)".to_string(), w)), Vec::new())
         }
     };

@@ -20,18 +20,25 @@ use crate::{report, run};
 /// A flag that Ctrl-C, SIGTERM or SIGHUP sets (a second one aborts at once). The run then
 /// ends after the last complete generation, shuts its workers down, removes their shared
 /// memory, prints the resume command and exits with 130.
+/// The flag is one per process (a signal handler can be installed once), so everything that
+/// runs after the search (the price of the margin) sees the same Ctrl-C.
 pub(crate) fn interrupt_flag() -> std::sync::Arc<std::sync::atomic::AtomicBool> {
-    let flag = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
-    let f = flag.clone();
-    let _ = ctrlc::set_handler(move || {
-        if f.swap(true, std::sync::atomic::Ordering::SeqCst) {
-            std::process::exit(130);
-        }
-        eprintln!(
-            "\ninterrupt: finishing with the last complete generation (Ctrl-C again to abort)"
-        );
-    });
-    flag
+    static FLAG: std::sync::OnceLock<std::sync::Arc<std::sync::atomic::AtomicBool>> =
+        std::sync::OnceLock::new();
+    FLAG.get_or_init(|| {
+        let flag = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let f = flag.clone();
+        let _ = ctrlc::set_handler(move || {
+            if f.swap(true, std::sync::atomic::Ordering::SeqCst) {
+                std::process::exit(130);
+            }
+            eprintln!(
+                "\ninterrupt: finishing with the last complete generation (Ctrl-C again to abort)"
+            );
+        });
+        flag
+    })
+    .clone()
 }
 
 /// A new run in `dir` (which must not hold one).
@@ -43,6 +50,7 @@ pub fn start(cfg: RunConfig, dir: &Path, exec: &ExecOptions) -> Result<()> {
     } else {
         vec![]
     };
+    let seeds: Vec<hmas_ga::Point> = seeds.into_iter().map(|w| cfg.seed_point(w)).collect();
     let state = RunState::new(cfg.ga_settings(), &seeds);
     let ck = Checkpoint {
         config_toml: cfg.to_toml_string(),
@@ -183,7 +191,7 @@ pub(crate) fn session<S: Search>(
     let this = checkpoint::build_identity(&identity);
     if ck.state.rows() > 0 && ck.build != this {
         let was = if ck.build.is_empty() {
-            "an unrecorded build (checkpoint format 1)"
+            "an unrecorded build"
         } else {
             ck.build.as_str()
         };
@@ -250,7 +258,18 @@ fn finish_ga(
     backend_name: &str,
     integrity: &[String],
 ) -> Result<()> {
-    let best = ck.state.best_weights().expect("finished run has a best");
+    let point = ck.state.best_point().expect("finished run has a best");
+    let best = point.weights;
+    // With tuned filter knobs, the design is the weights and the filter of its knobs: the
+    // comparisons, figures and exports after the search are of that design.
+    let tuned = run::config_of(cfg, evaluator, &point);
+    // A best point whose filter cannot be designed (every candidate failed) still gets its
+    // report: with the configured filter, and the reason on the terminal.
+    let tuned_ev = run::evaluator_of(evaluator, &point).unwrap_or_else(|e| {
+        eprintln!("hmas: warning: the best point's tuned filter: {e:#}");
+        evaluator.clone()
+    });
+    let (cfg, evaluator) = (&tuned, &tuned_ev);
     let o = ck.state.best.as_ref().expect("best").1 .0;
     eprintln!(
         "done: best H = {:.4} ({}; passive = {}), {} evaluations, {:.1} s",
@@ -260,6 +279,14 @@ fn finish_ga(
         ck.state.evaluations,
         ck.state.elapsed_s
     );
+    let knobs = run::tuned_of(evaluator, &point);
+    if !knobs.is_empty() {
+        let list: Vec<String> = knobs
+            .iter()
+            .map(|(k, v)| format!("{} = {v:.4e}", k.name()))
+            .collect();
+        eprintln!("  tuned filter ([sensing] tune): {}", list.join(", "));
+    }
     let st = &ck.state;
     if st.generation + 1 < st.settings.ga.generations {
         eprintln!(
@@ -299,6 +326,18 @@ fn finish(
     integrity: &[String],
     best: &hmas_model::control::Weights,
 ) -> Result<Vec<String>> {
+    // With a margin requirement, what it costs: the same search without it (it starts from
+    // the run's own config, ck's, as the run did).
+    let margin_price = match crate::margin_price::price(ck, dir) {
+        Ok(Some(p)) => crate::margin_price::lines(&p),
+        Ok(None) => Vec::new(),
+        Err(e) => vec![format!(
+            "the price of the margin could not be computed: {e:#}"
+        )],
+    };
+    for l in &margin_price {
+        eprintln!("  {l}");
+    }
     let mut failures = Vec::new();
     let mut note = |what: &str, e: String| failures.push(format!("{what}: {e}"));
     let mut tables: Vec<String> = Vec::new();
@@ -323,7 +362,7 @@ fn finish(
     }
     let scenarios = [ScenarioKind::Random, ScenarioKind::Bump];
     let extra = ("LQR (GA)".to_string(), *best);
-    let figs = match super::plot::make_plots(
+    let mut figs = match super::plot::make_plots(
         cfg,
         &scenarios,
         Some(&extra),
@@ -343,6 +382,19 @@ fn finish(
             None
         }
     };
+    if let Some(d) = &design {
+        match evaluator.design_profile(&d.k) {
+            Ok(Some(p)) => {
+                let fig = crate::margins_report::margin_figure("LQR (GA)", d.law, &p);
+                match crate::plot::write_figure(&dir.join("plots"), &fig) {
+                    Ok((_, png)) => figs.push(png),
+                    Err(e) => note("the margin figure", e),
+                }
+            }
+            Ok(None) => {}
+            Err(e) => note("the margin figure", e.to_string()),
+        }
+    }
     if !failures.is_empty() {
         let odd = cfg.implausible();
         if !odd.is_empty() {
@@ -372,6 +424,7 @@ fn finish(
                 report::explain(&cfg.fitness.indexed(&o.ratios, &o.comfort_ratios))
             })
             .unwrap_or_default(),
+        margin_price,
     });
     checkpoint::write_atomic(&dir.join("report.md"), md.as_bytes())?;
     Ok(failures)

@@ -1,4 +1,4 @@
-//! NSGA-II (Deb et al. 2002) on the 15 log10 weights, as SPEC §12 defines it: binary
+//! NSGA-II (Deb et al. 2002) on the 15 log10 weights (and the run's extra design variables), as SPEC §12 defines it: binary
 //! tournaments on (rank, crowding distance), SBX crossover and polynomial mutation in pymoo's
 //! bounded forms, survival of the best half of parents + children by constrained
 //! non-dominated sorting and crowding. Alongside, an archive of the feasible non-dominated
@@ -11,13 +11,14 @@
 use super::dominance::{crowding_distance, dominates, non_dominated_sort, Point};
 use super::hypervolume::{contribution, hypervolume};
 use super::settings::ParetoSettings;
-use crate::batch::{BatchError, BatchEvaluator, WeightSet, N_WEIGHTS};
+use crate::batch::{BatchError, BatchEvaluator, Point as Design, N_WEIGHTS};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-/// The searched variables of a design: the log10 of its 15 weights.
-pub type Genes = [f64; N_WEIGHTS];
+/// The searched variables of a design: the log10 of its 15 weights, then the log10 of its
+/// extra design variables.
+pub type Genes = Vec<f64>;
 
 /// What NSGA-II needs of an outcome.
 pub trait MultiScored: Clone {
@@ -78,14 +79,33 @@ pub struct ParetoState<O> {
 impl<O: MultiScored> ParetoState<O> {
     /// A new run: the initial population drawn uniformly in the box, `seeds` (weight sets,
     /// e.g. Bryson's) in front; `reference` is the hypervolume's reference point.
-    pub fn new(settings: ParetoSettings, reference: Vec<f64>, seeds: &[WeightSet]) -> Self {
+    pub fn new(settings: ParetoSettings, reference: Vec<f64>, seeds: &[Design]) -> Self {
         let mut rng = ChaCha8Rng::seed_from_u64(settings.pareto.seed);
-        let (lo, hi) = (settings.lo, settings.hi);
+        let n = settings.n_genes();
         let mut initial: Vec<Genes> = (0..settings.pareto.population)
-            .map(|_| std::array::from_fn(|_| lo + rng.random::<f64>() * (hi - lo)))
+            .map(|_| {
+                (0..n)
+                    .map(|i| {
+                        let (lo, hi) = settings.bounds(i);
+                        lo + rng.random::<f64>() * (hi - lo)
+                    })
+                    .collect()
+            })
             .collect();
-        for (slot, w) in initial.iter_mut().zip(seeds) {
-            *slot = std::array::from_fn(|i| w[i].log10().clamp(lo, hi));
+        for (slot, p) in initial.iter_mut().zip(seeds) {
+            *slot = (0..n)
+                .map(|i| {
+                    let (lo, hi) = settings.bounds(i);
+                    match i.checked_sub(N_WEIGHTS) {
+                        None => p.weights[i].log10().clamp(lo, hi),
+                        // An extra variable the seed does not give starts at its box's middle.
+                        Some(j) if p.extra[j] > 0.0 && p.extra[j].is_finite() => {
+                            p.extra[j].log10().clamp(lo, hi)
+                        }
+                        Some(_) => 0.5 * (lo + hi),
+                    }
+                })
+                .collect();
         }
         ParetoState {
             seeded: seeds.len().min(initial.len()),
@@ -105,13 +125,17 @@ impl<O: MultiScored> ParetoState<O> {
         }
     }
 
-    /// The weights of a design (10^genes, inside the box).
-    pub fn weights(&self, g: &Genes) -> WeightSet {
-        let (a, b) = (
-            libm::pow(10.0, self.settings.lo),
-            libm::pow(10.0, self.settings.hi),
-        );
-        std::array::from_fn(|i| libm::pow(10.0, g[i]).clamp(a, b))
+    /// The design of genes `g`: 10^genes, each inside its box.
+    pub fn point(&self, g: &Genes) -> Design {
+        let value = |i: usize| {
+            let (lo, hi) = self.settings.bounds(i);
+            libm::pow(10.0, g[i]).clamp(libm::pow(10.0, lo), libm::pow(10.0, hi))
+        };
+        let mut p = Design::weights(std::array::from_fn(value));
+        for j in 0..self.settings.extra.len() {
+            p.extra[j] = value(N_WEIGHTS + j);
+        }
+        p
     }
 
     pub fn finished(&self) -> bool {
@@ -140,9 +164,18 @@ impl<O: MultiScored> ParetoState<O> {
         let bad = |what: String| Err(format!("inconsistent state: {what}"));
         let n = s.pareto.population;
         let m = s.pareto.objectives.len();
-        let in_box = |g: &Genes| g.iter().all(|x| x.is_finite() && *x >= s.lo && *x <= s.hi);
+        let in_box = |g: &Genes| {
+            g.len() == s.n_genes()
+                && g.iter().enumerate().all(|(i, x)| {
+                    let (lo, hi) = s.bounds(i);
+                    x.is_finite() && *x >= lo && *x <= hi
+                })
+        };
         if !(s.lo.is_finite() && s.hi.is_finite() && s.hi > s.lo) {
             return bad(format!("variable box [{}, {}]", s.lo, s.hi));
+        }
+        if s.extra.len() > crate::batch::MAX_EXTRA || !s.extra.iter().all(|b| b.is_valid()) {
+            return bad(format!("{} extra variable boxes", s.extra.len()));
         }
         if self.reference.len() != m || self.reference.iter().any(|r| !r.is_finite()) {
             return bad(format!(
@@ -262,14 +295,14 @@ impl<O: MultiScored> ParetoState<O> {
         let mut todo: Vec<Genes> = Vec::new();
         for g in &genes {
             if !known.iter().any(|k| same(&k.genes, g)) && !todo.iter().any(|t| same(t, g)) {
-                todo.push(*g);
+                todo.push(g.clone());
             }
         }
-        let weights: Vec<WeightSet> = todo.iter().map(|g| self.weights(g)).collect();
-        let out = if weights.is_empty() {
+        let points: Vec<Design> = todo.iter().map(|g| self.point(g)).collect();
+        let out = if points.is_empty() {
             Vec::new()
         } else {
-            eval.evaluate_batch(generation, &weights)?
+            eval.evaluate_batch(generation, &points)?
         };
         if out.len() != todo.len() {
             return Err(BatchError::Failed(format!(
@@ -342,7 +375,10 @@ impl<O: MultiScored> ParetoState<O> {
         let mut kids = Vec::with_capacity(n);
         while kids.len() < n {
             let (a, b) = (self.tournament(), self.tournament());
-            let (mut c1, mut c2) = (self.population[a].genes, self.population[b].genes);
+            let (mut c1, mut c2) = (
+                self.population[a].genes.clone(),
+                self.population[b].genes.clone(),
+            );
             if self.rng.random::<f64>() < self.settings.pareto.crossover {
                 sbx(&self.settings, &mut c1, &mut c2, &mut self.rng);
             }
@@ -429,8 +465,8 @@ fn survival<O: MultiScored>(all: &[Member<O>], n: usize) -> (Vec<usize>, Vec<usi
 /// the two children's values exchanged with probability 0.5).
 fn sbx(s: &ParetoSettings, a: &mut Genes, b: &mut Genes, rng: &mut ChaCha8Rng) {
     let eta = s.pareto.eta_c;
-    let (xl, xu) = (s.lo, s.hi);
-    for i in 0..N_WEIGHTS {
+    for i in 0..a.len() {
+        let (xl, xu) = s.bounds(i);
         if rng.random::<f64>() >= 0.5 || (a[i] - b[i]).abs() <= 1e-14 {
             continue;
         }
@@ -458,9 +494,9 @@ fn sbx(s: &ParetoSettings, a: &mut Genes, b: &mut Genes, rng: &mut ChaCha8Rng) {
 /// Polynomial mutation, bounded, as pymoo's `PM`.
 fn polynomial_mutation(s: &ParetoSettings, x: &mut Genes, rng: &mut ChaCha8Rng) {
     let eta = s.pareto.eta_m;
-    let (xl, xu) = (s.lo, s.hi);
     let pow = 1.0 / (eta + 1.0);
-    for v in x.iter_mut() {
+    for (i, v) in x.iter_mut().enumerate() {
+        let (xl, xu) = s.bounds(i);
         if rng.random::<f64>() >= s.mutation_rate {
             continue;
         }
@@ -501,10 +537,10 @@ mod tests {
     /// that cuts off part of the front; known front f2 = 1 − √f1 where feasible.
     struct Zdt;
     impl BatchEvaluator<Two> for Zdt {
-        fn evaluate_batch(&mut self, _g: u32, w: &[WeightSet]) -> Result<Vec<Two>, BatchError> {
+        fn evaluate_batch(&mut self, _g: u32, w: &[Design]) -> Result<Vec<Two>, BatchError> {
             Ok(w.iter()
-                .map(|w| {
-                    let x: Vec<f64> = w.iter().map(|v| v.log10() / 15.0).collect();
+                .map(|p| {
+                    let x: Vec<f64> = p.weights.iter().map(|v| v.log10() / 15.0).collect();
                     let g = 1.0 + 9.0 * x[1..].iter().sum::<f64>() / 14.0;
                     let f1 = x[0];
                     let f2 = g * (1.0 - (f1 / g).sqrt());
@@ -522,7 +558,7 @@ mod tests {
 
     struct FailAt(usize, usize);
     impl BatchEvaluator<Two> for FailAt {
-        fn evaluate_batch(&mut self, g: u32, w: &[WeightSet]) -> Result<Vec<Two>, BatchError> {
+        fn evaluate_batch(&mut self, g: u32, w: &[Design]) -> Result<Vec<Two>, BatchError> {
             self.1 += 1;
             if self.1 == self.0 {
                 return Err(BatchError::Interrupted);
@@ -614,8 +650,8 @@ mod tests {
         let s = settings(2);
         let mut rng = ChaCha8Rng::seed_from_u64(3);
         for _ in 0..2000 {
-            let mut a: Genes = std::array::from_fn(|_| rng.random::<f64>() * 15.0);
-            let mut b: Genes = std::array::from_fn(|_| rng.random::<f64>() * 15.0);
+            let mut a: Genes = (0..15).map(|_| rng.random::<f64>() * 15.0).collect();
+            let mut b: Genes = (0..15).map(|_| rng.random::<f64>() * 15.0).collect();
             sbx(&s, &mut a, &mut b, &mut rng);
             polynomial_mutation(&s, &mut a, &mut rng);
             assert!(a.iter().chain(&b).all(|x| (0.0..=15.0).contains(x)));

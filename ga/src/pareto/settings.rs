@@ -2,7 +2,7 @@
 //! and the settings derived from it and the weight box. The objective groups stay names here:
 //! which index a name means is the model's business, resolved by the caller.
 
-use crate::batch::N_WEIGHTS;
+use crate::batch::{GeneBox, MAX_EXTRA, N_WEIGHTS};
 use crate::settings::{GaConfigError, MAX_POPULATION};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
@@ -182,12 +182,25 @@ pub struct ParetoSettings {
     /// The box of the searched variables: log10 of [w_min, w_max].
     pub lo: f64,
     pub hi: f64,
-    /// Polynomial-mutation probability per variable (`mutation`, 0 resolved to 1/15).
+    /// Polynomial-mutation probability per variable (`mutation`, 0 resolved to 1/n, n the
+    /// number of variables).
     pub mutation_rate: f64,
+    /// The boxes (log10) of the design variables after the 15 weights; empty for a search of
+    /// the weights alone.
+    pub extra: Vec<GeneBox>,
 }
 
 impl ParetoSettings {
     pub fn new(p: &ParetoConfig, w_min: f64, w_max: f64) -> Self {
+        Self::with_extra(p, w_min, w_max, Vec::new())
+    }
+
+    /// The same with extra design variables of boxes `extra` after the weights.
+    pub fn with_extra(p: &ParetoConfig, w_min: f64, w_max: f64, extra: Vec<GeneBox>) -> Self {
+        assert!(
+            extra.len() <= MAX_EXTRA,
+            "at most {MAX_EXTRA} extra variables"
+        );
         ParetoSettings {
             pareto: p.clone(),
             lo: w_min.log10(),
@@ -195,8 +208,22 @@ impl ParetoSettings {
             mutation_rate: if p.mutation > 0.0 {
                 p.mutation
             } else {
-                1.0 / N_WEIGHTS as f64
+                1.0 / (N_WEIGHTS + extra.len()) as f64
             },
+            extra,
+        }
+    }
+
+    /// Variables per design: the 15 log-weights and the extra ones.
+    pub fn n_genes(&self) -> usize {
+        N_WEIGHTS + self.extra.len()
+    }
+
+    /// The box (log10) of variable `i`.
+    pub fn bounds(&self, i: usize) -> (f64, f64) {
+        match i.checked_sub(N_WEIGHTS) {
+            None => (self.lo, self.hi),
+            Some(j) => (self.extra[j].lo, self.extra[j].hi),
         }
     }
 

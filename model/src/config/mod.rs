@@ -17,7 +17,7 @@ mod validate;
 
 pub use conditions::{Aggregate, Condition, ConditionCfg, MAX_CONDITIONS};
 pub use fitness::{Actuator, Fitness, Penalty, N_COMFORT};
-pub use sensing::{ControlLaw, NoiseDensities, SensingCfg};
+pub use sensing::{ControlLaw, Knob, NoiseDensities, SensingCfg, TuneBounds};
 pub use uncertainty::{UncertaintyCfg, UncertaintyUse, DERIVED};
 
 pub use plausible::{Range, RANGES};
@@ -366,6 +366,46 @@ mod tests {
     fn with(replace: &str, by: &str) -> Result<Config, ConfigError> {
         assert!(DEFAULT_CONFIG.contains(replace), "{replace}");
         Config::from_toml_str(&DEFAULT_CONFIG.replacen(replace, by, 1))
+    }
+
+    #[test]
+    fn tuned_knobs_are_checked_and_only_for_lqg() {
+        let lqg = "[control]\ncontroller = \"lqg\"\n[sensing]\n";
+        let ok = Config::from_toml_str(&format!("{lqg}tune = [\"input_noise\"]")).unwrap();
+        assert_eq!(ok.sensing.tune, vec![Knob::InputNoise]);
+        assert_ne!(
+            ok.model_hash(),
+            Config::from_toml_str(lqg).unwrap().model_hash()
+        );
+        let e = Config::from_toml_str("[sensing]\ntune = [\"input_noise\"]")
+            .unwrap_err()
+            .0;
+        assert!(e.contains("sensing.tune") && e.contains("lqg"), "{e}");
+        let e = Config::from_toml_str(&format!(
+            "{lqg}tune = [\"process_noise\", \"process_noise\"]"
+        ))
+        .unwrap_err()
+        .0;
+        assert!(e.contains("sensing.tune[1]") && e.contains("twice"), "{e}");
+        let e = Config::from_toml_str(&format!("{lqg}tune = [\"sensor_noise\"]"))
+            .unwrap_err()
+            .0;
+        assert!(e.contains("sensing.tune"), "{e}");
+        let e = Config::from_toml_str(&format!(
+            "{lqg}tune_bounds = {{ input_noise = [100.0, 10.0] }}"
+        ))
+        .unwrap_err()
+        .0;
+        assert!(
+            e.contains("sensing.tune_bounds.input_noise") && e.contains("lo < hi"),
+            "{e}"
+        );
+        // The tuned values of a design go where the configured ones were.
+        let s = ok.sensing.with_tuned(&[42.0]);
+        assert_eq!(
+            (s.input_noise, s.process_noise),
+            (42.0, ok.sensing.process_noise)
+        );
     }
 
     #[test]

@@ -46,6 +46,72 @@ pub struct SensingCfg {
     /// then left out of the config's text and hash.
     #[serde(default, skip_serializing_if = "is_zero")]
     pub input_noise: f64,
+    /// The knobs the search tunes (SPEC §15): one log10 design variable each, after the 15
+    /// weights, in this order; the configured value is then only the seed's.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub tune: Vec<Knob>,
+    /// The box of each tuned knob.
+    #[serde(default, skip_serializing_if = "TuneBounds::is_default")]
+    pub tune_bounds: TuneBounds,
+}
+
+/// A design knob of the Kalman filter that the search can tune.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Knob {
+    /// σ_p (`process_noise`).
+    ProcessNoise,
+    /// σ_u, N·√s (`input_noise`).
+    InputNoise,
+}
+
+impl Knob {
+    pub const ALL: [Knob; 2] = [Knob::ProcessNoise, Knob::InputNoise];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Knob::ProcessNoise => "process_noise",
+            Knob::InputNoise => "input_noise",
+        }
+    }
+}
+
+/// `[sensing] tune_bounds`: `[lo, hi]` of each knob (SPEC §15's defaults).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TuneBounds {
+    #[serde(default = "b_process")]
+    pub process_noise: [f64; 2],
+    #[serde(default = "b_input")]
+    pub input_noise: [f64; 2],
+}
+
+fn b_process() -> [f64; 2] {
+    [1e-3, 1e3]
+}
+fn b_input() -> [f64; 2] {
+    [1e-1, 1e4]
+}
+
+impl Default for TuneBounds {
+    fn default() -> Self {
+        TuneBounds {
+            process_noise: b_process(),
+            input_noise: b_input(),
+        }
+    }
+}
+
+impl TuneBounds {
+    pub fn is_default(&self) -> bool {
+        *self == TuneBounds::default()
+    }
+    pub fn of(&self, k: Knob) -> [f64; 2] {
+        match k {
+            Knob::ProcessNoise => self.process_noise,
+            Knob::InputNoise => self.input_noise,
+        }
+    }
 }
 
 fn is_zero(x: &f64) -> bool {
@@ -100,6 +166,8 @@ impl Default for SensingCfg {
             noise: NoiseDensities::default(),
             process_noise: 0.0,
             input_noise: 0.0,
+            tune: Vec::new(),
+            tune_bounds: TuneBounds::default(),
         }
     }
 }
@@ -107,6 +175,32 @@ impl Default for SensingCfg {
 impl SensingCfg {
     pub fn is_default(&self) -> bool {
         *self == SensingCfg::default()
+    }
+
+    /// The value of knob `k`.
+    pub fn knob(&self, k: Knob) -> f64 {
+        match k {
+            Knob::ProcessNoise => self.process_noise,
+            Knob::InputNoise => self.input_noise,
+        }
+    }
+
+    /// The same sensing with tuned knob `tune[j]` set to `values[j]` (values beyond `tune`
+    /// ignored). The values are checked by [`Self::validate`] like configured ones.
+    pub fn with_tuned(&self, values: &[f64]) -> SensingCfg {
+        let mut s = self.clone();
+        for (k, v) in self.tune.iter().zip(values) {
+            s.set(*k, *v);
+        }
+        s
+    }
+
+    /// Sets knob `k` to `v`.
+    pub fn set(&mut self, k: Knob, v: f64) {
+        match k {
+            Knob::ProcessNoise => self.process_noise = v,
+            Knob::InputNoise => self.input_noise = v,
+        }
     }
 
     /// The density of a sensor kind.
@@ -161,6 +255,25 @@ impl SensingCfg {
                  near 1e4)",
                 self.input_noise
             )));
+        }
+        for (i, k) in self.tune.iter().enumerate() {
+            if self.tune[..i].contains(k) {
+                return Err(ConfigError(format!(
+                    "config field `sensing.tune[{i}]`: `{}` is listed twice",
+                    k.name()
+                )));
+            }
+        }
+        for k in Knob::ALL {
+            let [lo, hi] = self.tune_bounds.of(k);
+            let top = if k == Knob::InputNoise { 1e5 } else { 1e6 };
+            if !(lo.is_finite() && hi.is_finite() && lo > 0.0 && lo < hi && hi <= top) {
+                return Err(ConfigError(format!(
+                    "config field `sensing.tune_bounds.{}` = [{lo}, {hi}]: must be [lo, hi] with \
+                     0 < lo < hi <= {top:e} (the knob is searched in log10 between them)",
+                    k.name()
+                )));
+            }
         }
         Ok(())
     }

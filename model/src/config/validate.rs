@@ -219,6 +219,13 @@ impl Config {
             )));
         }
         self.sensing.validate()?;
+        if !self.sensing.tune.is_empty() && self.control.controller != super::ControlLaw::Lqg {
+            return Err(ConfigError(
+                "config field `sensing.tune`: the filter's knobs are design variables only of an \
+                 output-feedback design; set [control] controller = \"lqg\" or drop sensing.tune"
+                    .into(),
+            ));
+        }
         if self.control.controller == super::ControlLaw::Lqg
             && a.rate_rms_max > 0.0
             && a.bandwidth_hz == 0.0

@@ -2,9 +2,10 @@
 //! plant: at the plant input for every design, and at the measurements for an LQG one;
 //! continuous, or sampled at an ECU's rate (SPEC §17's timing).
 
+use super::response::Response;
 use super::{
-    analyse, output_feedback_analysis, state_feedback, zoh, LoopMargins, MarginError, Modal, Scope,
-    SensedPlant,
+    analyse, output_feedback_analysis, output_feedback_profile, profile_response, state_feedback,
+    zoh, LoopMargins, MarginError, Modal, ProfilePoint, Scope, SensedPlant,
 };
 use crate::lqg::Filter;
 use crate::model::Plant;
@@ -45,6 +46,31 @@ pub fn state_feedback_margins(
         sensors: Vec::new(),
         dt: 0.0,
     })
+}
+
+/// The margins over frequency at the plant input of the continuous loop of `plant` under
+/// full-state K (`filter` `None`) or K on `filter`'s estimate; `Ok(None)` when it is unstable.
+pub fn input_profile(
+    plant: &Plant,
+    filter: Option<&Filter>,
+    k: &Mat<f64>,
+) -> Result<Option<Vec<ProfilePoint>>, MarginError> {
+    match filter {
+        None => profile_response(state_feedback(&plant.a, &plant.b_u, k), |sys| {
+            Response::new(sys, None)
+        }),
+        Some(f) => {
+            let (c_m, d_m) = f.sensed(plant);
+            let sensed = SensedPlant {
+                a: plant.a.clone(),
+                b_u: plant.b_u.clone(),
+                c_m,
+                d_m,
+                dt: 0.0,
+            };
+            output_feedback_profile(&sensed, &f.controller(k))
+        }
+    }
 }
 
 /// Output feedback: K on the estimate of `filter`, on `plant` (whose own sensor rows the

@@ -154,8 +154,33 @@ pub fn analyse_response(
     respond: impl FnOnce(LoopSystem) -> Response,
     scope: Scope,
 ) -> Result<LoopMargins, MarginError> {
-    let n = sys.a.nrows();
     let m = sys.c.nrows();
+    let (stability, ready) = prepare(sys, respond)?;
+    let Some((resp, ws)) = ready else {
+        return Ok(LoopMargins {
+            stability,
+            stable: false,
+            margins: Margins::unstable(m, scope == Scope::All),
+        });
+    };
+    let sweep = Sweep::new(&resp, &ws)?;
+    let margins = sweep.margins(scope)?;
+    Ok(LoopMargins {
+        stability,
+        stable: true,
+        margins,
+    })
+}
+
+/// The loop's stability (the largest real part of its poles, or spectral radius when
+/// sampled) and, when it is stable, its response and the frequency grid of the search.
+type Prepared = (f64, Option<(Response, Vec<f64>)>);
+
+fn prepare(
+    sys: LoopSystem,
+    respond: impl FnOnce(LoopSystem) -> Response,
+) -> Result<Prepared, MarginError> {
+    let n = sys.a.nrows();
     if !(crate::linalg::all_finite(sys.a.as_ref())
         && crate::linalg::all_finite(sys.b.as_ref())
         && crate::linalg::all_finite(sys.c.as_ref()))
@@ -178,11 +203,7 @@ pub fn analyse_response(
         stability < 0.0
     };
     if !stable {
-        return Ok(LoopMargins {
-            stability,
-            stable,
-            margins: Margins::unstable(m, scope == Scope::All),
-        });
+        return Ok((stability, None));
     }
     let resp = respond(sys);
     let open: Vec<(f64, f64)> = match resp.poles() {
@@ -190,15 +211,43 @@ pub fn analyse_response(
         None => eigenvalues_only(&to_colmajor(resp.sys.a.as_ref()), n)
             .map_err(|_| MarginError::Eigen)?,
     };
-    let dt = resp.sys.dt;
-    let ws = grid(&open, &cl, dt);
-    let sweep = Sweep::new(&resp, &ws)?;
-    let margins = sweep.margins(scope)?;
-    Ok(LoopMargins {
-        stability,
-        stable,
-        margins,
-    })
+    let ws = grid(&open, &cl, resp.sys.dt);
+    Ok((stability, Some((resp, ws))))
+}
+
+/// One frequency of a margin profile (for a figure): the multiloop disk margin
+/// α(ω) = 1/μ_ub(M(jω)) and each loop's α_i(ω) = 1/|M_ii(jω)|. The margins of [`analyse`] are
+/// the minima of these over ω (found there by refinement between grid points).
+#[derive(Debug, Clone, PartialEq)]
+pub struct ProfilePoint {
+    pub f_hz: f64,
+    pub multiloop: f64,
+    pub loops: Vec<f64>,
+}
+
+/// The margins of a stable loop over the frequency grid of [`analyse`] (ω > 0, or up to π/T
+/// for a sampled loop); `Ok(None)` for an unstable loop, which has no margin to draw.
+pub fn profile_response(
+    sys: LoopSystem,
+    respond: impl FnOnce(LoopSystem) -> Response,
+) -> Result<Option<Vec<ProfilePoint>>, MarginError> {
+    let Some((resp, ws)) = prepare(sys, respond)?.1 else {
+        return Ok(None);
+    };
+    let out = ws
+        .iter()
+        .filter(|w| **w > 0.0)
+        .filter_map(|&w| m_of(&resp.at(w)).map(|m| (w, m)))
+        .map(|(w, m)| {
+            let (mu, _) = mu_upper(&m, &osborne(&m));
+            ProfilePoint {
+                f_hz: w / (2.0 * PI),
+                multiloop: 1.0 / mu,
+                loops: (0..m.m).map(|i| 1.0 / m.at(i, i).abs()).collect(),
+            }
+        })
+        .collect();
+    Ok(Some(out))
 }
 
 /// M = (I + L)⁻¹ − I/2; `None` when I + L is singular (a closed-loop pole on the point).
@@ -591,11 +640,31 @@ pub fn output_feedback_analysis(
     plant_modal: Option<&Modal>,
     scope: Scope,
 ) -> Result<LoopMargins, MarginError> {
+    let (sys, g1, g2) = output_feedback_series(p, ctrl, at_output, plant_modal)?;
+    analyse_response(sys, |sys| Response::series(sys, g1, g2), scope)
+}
+
+/// [`output_feedback_analysis`]'s margins over frequency at the plant input.
+pub fn output_feedback_profile(
+    p: &SensedPlant,
+    ctrl: &Controller,
+) -> Result<Option<Vec<ProfilePoint>>, MarginError> {
+    let (sys, g1, g2) = output_feedback_series(p, ctrl, false, None)?;
+    profile_response(sys, |sys| Response::series(sys, g1, g2))
+}
+
+/// The output-feedback loop and its two factors, in the order the loop multiplies them.
+fn output_feedback_series(
+    p: &SensedPlant,
+    ctrl: &Controller,
+    at_output: bool,
+    plant_modal: Option<&Modal>,
+) -> Result<(LoopSystem, Transfer, Transfer), MarginError> {
     let sys = output_feedback(p, ctrl, at_output)?;
     let py = Transfer::new(&p.a, &p.b_u, &p.c_m, &p.d_m, plant_modal);
     let ck = Transfer::new(&ctrl.a, &ctrl.b, &ctrl.c, &ctrl.d, None);
     let (g1, g2) = if at_output { (py, ck) } else { (ck, py) };
-    analyse_response(sys, |sys| Response::series(sys, g1, g2), scope)
+    Ok((sys, g1, g2))
 }
 
 /// The output-feedback loop −C(s) P_y(s) broken at the plant input (states: plant, then
