@@ -97,7 +97,7 @@ impl ControllerExport {
         let margins = plants
             .iter()
             .map(|(p, plant)| {
-                output_feedback_margins(plant, &filter, &design.k, 0.0, Scope::All)
+                output_feedback_margins(plant, &filter, &design.k, 0.0, Scope::All, None)
                     .map(|m| (*p, m))
                     .map_err(|e| anyhow!("margins with payload {p} kg: {e}"))
             })

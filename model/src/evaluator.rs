@@ -712,7 +712,7 @@ impl Evaluator {
     pub fn design_margins(&self, k: &Mat<f64>) -> Result<DesignMargins, MarginError> {
         match (&self.law, &self.filter) {
             (ControlLaw::Lqg, Some(f)) => {
-                output_feedback_margins(&self.plant, f, k, 0.0, Scope::All)
+                output_feedback_margins(&self.plant, f, k, 0.0, Scope::All, None)
             }
             _ => state_feedback_margins(&self.plant, k, None, Scope::All),
         }
@@ -738,17 +738,15 @@ impl Evaluator {
         k: &Mat<f64>,
         scope: Scope,
     ) -> Result<DesignMargins, MarginError> {
-        let modal = || {
-            c.modal
-                .get_or_init(|| Modal::new(&c.plant.a, &c.plant.b_u))
-                .as_ref()
-        };
-        let modal = (self.law != ControlLaw::Lqg).then(modal).flatten();
+        let modal = c
+            .modal
+            .get_or_init(|| Modal::new(&c.plant.a, &c.plant.b_u))
+            .as_ref();
         self.plant_margins(&c.plant, k, scope, modal)
     }
 
     /// The margins of gain `k` on `plant` by the evaluator's law (`modal`: the plant's cached
-    /// modal form, full state only).
+    /// modal form of (A, B_u)).
     fn plant_margins(
         &self,
         plant: &Plant,
@@ -757,7 +755,7 @@ impl Evaluator {
         modal: Option<&Modal>,
     ) -> Result<DesignMargins, MarginError> {
         match (&self.law, &self.filter) {
-            (ControlLaw::Lqg, Some(f)) => output_feedback_margins(plant, f, k, 0.0, scope),
+            (ControlLaw::Lqg, Some(f)) => output_feedback_margins(plant, f, k, 0.0, scope, modal),
             _ => state_feedback_margins(plant, k, modal, scope),
         }
     }

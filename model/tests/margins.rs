@@ -121,7 +121,7 @@ fn margins_agree_with_an_independent_reference() {
             want["k_fro"].as_f64().unwrap(),
             1e-9,
         );
-        let m = output_feedback_margins(&ev.plant, &f, &k, 0.0, Scope::All).unwrap();
+        let m = output_feedback_margins(&ev.plant, &f, &k, 0.0, Scope::All, None).unwrap();
         check(&name, &m, &want);
         if pn == 1.0 {
             let want = case("lqg_bryson_pn1_5khz");

@@ -82,7 +82,10 @@ pub fn output_feedback_margins(
     k: &Mat<f64>,
     dt: f64,
     scope: Scope,
+    plant_modal: Option<&Modal>,
 ) -> Result<DesignMargins, MarginError> {
+    // The cached modal form is of the continuous plant (A, B_u) only.
+    let plant_modal = plant_modal.filter(|_| dt == 0.0);
     let (c_m, d_m) = filter.sensed(plant);
     let (sensed, ctrl) = if dt > 0.0 {
         let (phi, gamma) = zoh(&plant.a, &plant.b_u, dt);
@@ -111,9 +114,15 @@ pub fn output_feedback_margins(
             filter.controller(k),
         )
     };
-    let input = output_feedback_analysis(&sensed, &ctrl, false, None, scope)?;
+    let input = output_feedback_analysis(&sensed, &ctrl, false, plant_modal, scope)?;
     let output = if scope == Scope::All {
-        Some(output_feedback_analysis(&sensed, &ctrl, true, None, scope)?)
+        Some(output_feedback_analysis(
+            &sensed,
+            &ctrl,
+            true,
+            plant_modal,
+            scope,
+        )?)
     } else {
         None
     };
@@ -152,7 +161,7 @@ pub fn sampled_check(
     let ctrl = filter
         .controller_zoh(k, dt)
         .map_err(|_| MarginError::NotFinite)?;
-    let margins = output_feedback_margins(plant, filter, k, dt, Scope::All)?;
+    let margins = output_feedback_margins(plant, filter, k, dt, Scope::All, None)?;
     Ok(SampledCheck {
         rate_hz,
         loop_radius: margins.input.stability,
