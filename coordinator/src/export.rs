@@ -83,6 +83,9 @@ impl Design {
     ) -> Result<Self, hmas_model::riccati::CareError> {
         let sol = ev.lqr(weights)?;
         let (q_c, r_c, n_c) = ev.design.weighting(weights);
+        // Q_c = Cᵀ Q_y C is symmetric only to rounding (3e-5 on entries near 5e14), which tools
+        // such as python-control's lqr refuse: the export holds the exactly symmetric part.
+        let (q_c, r_c) = (symmetric(&q_c), symmetric(&r_c));
         let margins = ev.design_margins(&sol.k).map_err(|e| e.to_string());
         let margins_worst = if ev.conditions.len() > 1 {
             ev.margins_for_gain(&sol.k, Scope::All).ok().and_then(|v| {
@@ -111,6 +114,11 @@ impl Design {
             filter: ev.tuned_values(),
         })
     }
+}
+
+/// (M + Mᵀ)/2, exactly symmetric (each pair is the same sum).
+fn symmetric(m: &Mat<f64>) -> Mat<f64> {
+    Mat::from_fn(m.nrows(), m.ncols(), |i, j| 0.5 * (m[(i, j)] + m[(j, i)]))
 }
 
 /// `margins` (on the design plant, by the run's law) and `margins_worst_condition` (with
@@ -329,6 +337,37 @@ pub fn npz(d: &Design) -> Vec<u8> {
         ("disturbances", npy_names(&DISTURBANCE_NAMES)),
         ("outputs", npy_names(&OUTPUT_NAMES)),
     ];
+    // The margins at the plant input on the design plant: one row [α, gain margin dB (inf for
+    // α ≥ 2), phase margin deg, frequency Hz] for all four actuators at once, one per actuator
+    // alone, and the loop's stability (largest pole real part).
+    if let Ok(m) = &d.margins {
+        let row = |x: &hmas_model::margins::Margin| {
+            [
+                x.alpha,
+                x.gm_db().unwrap_or(f64::INFINITY),
+                x.pm_deg(),
+                x.f_hz,
+            ]
+        };
+        let i = &m.input.margins;
+        entries.push((
+            "margin_multiloop",
+            npy_array("<f8", &[4], &f64_bytes(&row(&i.multiloop))),
+        ));
+        let loops: Vec<f64> = i.loops.iter().flat_map(row).collect();
+        entries.push((
+            "margin_loops",
+            npy_array("<f8", &[i.loops.len(), 4], &f64_bytes(&loops)),
+        ));
+        entries.push((
+            "margin_columns",
+            npy_names(&["alpha", "gm_db", "pm_deg", "f_hz"]),
+        ));
+        entries.push((
+            "closed_loop_max_re",
+            npy_array("<f8", &[1], &f64_bytes(&[m.input.stability])),
+        ));
+    }
     if let Some((rms, ratios, force)) = &d.rms {
         entries.push(("rms", npy_array("<f8", &[N_OUT], &f64_bytes(rms))));
         entries.push(("ratios", npy_array("<f8", &[N_OUT], &f64_bytes(ratios))));

@@ -436,6 +436,13 @@ impl Kind {
 }
 
 fn main() -> ExitCode {
+    // Output into a closed pipe (`hmas compare | head`) ends the process quietly, as for any
+    // Unix tool, instead of a panic on the failed write.
+    #[cfg(unix)]
+    // SAFETY: restoring the default action of one signal before any thread is started.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
     // iceoryx2 warns once per process that no config file exists; IOX2_LOG_LEVEL overrides.
     iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
     // Candidates are evaluated side by side; faer must not split small products across threads.
@@ -456,7 +463,11 @@ fn main() -> ExitCode {
         Ok(code) => code,
         Err(e) => {
             eprintln!("hmas: error: {e:#}");
-            ExitCode::from(1)
+            // 2: the search finished, but its best design is infeasible.
+            let infeasible = e
+                .downcast_ref::<hmas_coordinator::commands::run::InfeasibleBest>()
+                .is_some();
+            ExitCode::from(if infeasible { 2 } else { 1 })
         }
     }
 }

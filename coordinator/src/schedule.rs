@@ -81,14 +81,25 @@ fn over(cfg: &RunConfig, speeds: &[f64], payloads: &[f64]) -> RunConfig {
 /// Runs (or resumes, or reuses) the GA run in `dir` and returns its best weights.
 fn ga_run(cfg: RunConfig, dir: &Path, exec: &ExecOptions, what: &str) -> Result<Weights> {
     let done = dir.join("report.md").exists() && dir.join(crate::run::BEST).exists();
-    if done {
+    let ran = if done {
         eprintln!("{what}: reusing the finished run in {}", dir.display());
+        Ok(())
     } else if crate::run::checkpoint_path(dir).exists() {
         eprintln!("{what}: resuming {}", dir.display());
-        crate::commands::run::resume(dir, None, false, exec)?;
+        crate::commands::run::resume(dir, None, false, exec)
     } else {
         eprintln!("{what}: a new run in {}", dir.display());
-        crate::commands::run::start(cfg, dir, exec)?;
+        crate::commands::run::start(cfg, dir, exec)
+    };
+    // An infeasible best is a result like any other here: the schedule's checks judge it.
+    match ran {
+        Err(e)
+            if e.downcast_ref::<crate::commands::run::InfeasibleBest>()
+                .is_some() =>
+        {
+            eprintln!("{what}: {e}")
+        }
+        other => other?,
     }
     crate::commands::load_weights(dir).with_context(|| format!("the best design of {what}"))
 }

@@ -30,6 +30,12 @@ pub fn hmas(args: &[&str]) -> Output {
         .expect("run hmas")
 }
 
+/// A search that ended normally, its files written: exit 0 (a feasible best design) or 2 (the
+/// best design is infeasible: a small test search often ends there).
+pub fn finished(o: &Output) -> bool {
+    matches!(o.status.code(), Some(0) | Some(2))
+}
+
 pub fn stdout(o: &Output) -> String {
     String::from_utf8_lossy(&o.stdout).into_owned()
 }

@@ -863,3 +863,77 @@ fn a_gain_schedule_with_its_checks_and_exports() {
     ]);
     assert!(!e.status.success() && stderr(&e).contains("strictly increasing"));
 }
+
+/// `hmas compare | head`: a closed pipe ends the process quietly, without a panic.
+#[test]
+fn a_closed_pipe_is_not_a_panic() {
+    let mut child = Command::new(bin("hmas"))
+        .args(["compare", "--scenario", "random"])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    drop(child.stdout.take());
+    let o = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        !err.contains("panicked") && !err.contains("Broken pipe"),
+        "{err}"
+    );
+}
+
+/// Weights from a run directory (or its best.json) are evaluated on the run's own config, not
+/// the embedded defaults; a `--config` that differs is used with a warning naming the keys.
+#[test]
+fn weights_from_a_run_use_the_runs_config() {
+    let base = temp_dir("own-config");
+    std::fs::create_dir_all(&base).unwrap();
+    let suv = base.join("suv.toml");
+    std::fs::write(&suv, "[vehicle]\nm_s = 1500.0\ni_x = 600.0\ni_y = 2400.0\n").unwrap();
+    let dir = base.join("run");
+    let o = hmas(&[
+        "run",
+        "--config",
+        suv.to_str().unwrap(),
+        "--out",
+        dir.to_str().unwrap(),
+        "--workers",
+        "0",
+        "--population",
+        "8",
+        "--generations",
+        "3",
+    ]);
+    assert!(o.status.code() != Some(1), "{}", stderr(&o));
+    let k_of = |args: &[&str]| -> (Value, String) {
+        let o = hmas(args);
+        assert!(o.status.success(), "{}", stderr(&o));
+        let v: Value = serde_json::from_slice(&o.stdout).unwrap();
+        (v["k"].clone(), stderr(&o))
+    };
+    let (exported, _) = k_of(&["export", dir.to_str().unwrap(), "--format", "json"]);
+    let d = dir.to_str().unwrap();
+    let best = dir.join("best.json");
+    for w in [d, best.to_str().unwrap()] {
+        let (k, err) = k_of(&["gain", "--weights", w, "--format", "json"]);
+        assert_eq!(k, exported, "gain --weights {w}");
+        assert!(!err.contains("warning"), "{err}");
+    }
+    // The embedded defaults given explicitly differ from the run's SUV: used, with a warning.
+    let defaults = base.join("defaults.toml");
+    std::fs::write(&defaults, "").unwrap();
+    let (k, err) = k_of(&[
+        "gain",
+        "--weights",
+        d,
+        "--config",
+        defaults.to_str().unwrap(),
+        "--format",
+        "json",
+    ]);
+    assert_ne!(k, exported);
+    assert!(
+        err.contains("warning") && err.contains("vehicle.m_s") && err.contains("vehicle.i_x"),
+        "{err}"
+    );
+}

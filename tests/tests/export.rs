@@ -3,7 +3,7 @@
 //! gen_export_fixture.py) returned the exported K, and the current exports still carry the arrays
 //! SciPy was given.
 
-use hmas_tests::{hmas, stderr, stdout, temp_dir};
+use hmas_tests::{finished, hmas, stderr, stdout, temp_dir};
 use serde_json::Value;
 use std::collections::HashMap;
 use std::path::Path;
@@ -138,6 +138,15 @@ fn scipy_rebuilds_k_from_every_export() {
             ]);
             assert!(o.status.success(), "{}", stderr(&o));
             let e = read(&out);
+            // Q_c and R_c are exactly symmetric (python-control's lqr checks).
+            for key in ["Q_c", "R_c"] {
+                let m = &e[key];
+                for (i, row) in m.iter().enumerate() {
+                    for (j, x) in row.iter().enumerate() {
+                        assert_eq!(x.to_bits(), m[j][i].to_bits(), "{case} {fmt} {key}");
+                    }
+                }
+            }
             // The data SciPy solved is the data exported now.
             for key in ["A", "B_u", "Q_c", "R_c", "N_c"] {
                 let d = rel_diff(&e[key], &matrix(&c[key]));
@@ -146,6 +155,27 @@ fn scipy_rebuilds_k_from_every_export() {
             // SciPy's K for that data is the exported K (the CARE is conditioned to ~1e-12 here).
             let d = rel_diff(&e["K"], &matrix(&c["k_scipy"][fmt]));
             assert!(d < 1e-9, "{case} {fmt}: K differs from SciPy's by {d:e}");
+        }
+        // The npz archive carries the same loop-at-a-time margins as the json export.
+        let json: Value = serde_json::from_str(
+            &std::fs::read_to_string(dir.join(format!("{case}.json"))).unwrap(),
+        )
+        .unwrap();
+        let bytes = std::fs::read(dir.join(format!("{case}.npz"))).unwrap();
+        let mut zip = zip::ZipArchive::new(std::io::Cursor::new(bytes)).unwrap();
+        let loops = npz_matrix(&mut zip, "margin_loops");
+        assert_eq!(loops.len(), 4);
+        for (i, row) in loops.iter().enumerate() {
+            let want = json["margins"]["input"]["loops"][i]["alpha"]
+                .as_f64()
+                .unwrap();
+            assert_eq!(row[0], want, "{case}: loop {i}");
+            assert_eq!(
+                row[3],
+                json["margins"]["input"]["loops"][i]["f_hz"]
+                    .as_f64()
+                    .unwrap()
+            );
         }
     }
 }
@@ -482,7 +512,7 @@ fn tuned_filter_knobs_are_part_of_the_design() {
             "--generations",
             "4",
         ]);
-        assert!(o.status.success(), "{}", stderr(&o));
+        assert!(finished(&o), "{}", stderr(&o));
         assert!(stderr(&o).contains("tuned filter ([sensing] tune): process_noise = "));
         best.push(std::fs::read_to_string(dir.join("best.json")).unwrap());
     }

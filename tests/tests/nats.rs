@@ -5,7 +5,7 @@
 //!
 //! Needs `nats-server` (Debian package `nats-server`; `.ci/run` installs it).
 
-use hmas_tests::{bin, hmas, stderr, temp_dir};
+use hmas_tests::{bin, finished, hmas, stderr, temp_dir};
 use std::net::TcpListener;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
@@ -642,7 +642,7 @@ fn tls_is_used_where_configured() {
     let mut args = vec!["run", "--out", dir.to_str().unwrap(), "--workers", "0"];
     args.extend_from_slice(&tiny);
     let o = hmas(&args);
-    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(finished(&o), "{}", stderr(&o));
     let reference = std::fs::read_to_string(dir.join("best.json")).unwrap();
     let net = Net::with_tls(&base, 2, true);
     let ca = net.ca.clone().unwrap();
@@ -671,7 +671,7 @@ fn tls_is_used_where_configured() {
         .args(tiny)
         .output()
         .unwrap();
-    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(finished(&o), "{}", stderr(&o));
     assert!(stderr(&o).contains("remote worker 1000 joined"));
     assert_eq!(
         std::fs::read_to_string(run.join("best.json")).unwrap(),

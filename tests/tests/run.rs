@@ -1,7 +1,7 @@
 //! `hmas run` / `resume` / `export` with real processes: determinism across worker counts,
 //! a worker killed mid-run, the coordinator killed and resumed, damaged checkpoints.
 
-use hmas_tests::{bin, hmas, stderr, temp_dir};
+use hmas_tests::{bin, finished, hmas, stderr, temp_dir};
 use std::path::Path;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
@@ -12,7 +12,7 @@ fn run_to(dir: &Path, workers: &str, extra: &[&str]) -> String {
     let mut args = vec!["run", "--out", dir.to_str().unwrap(), "--workers", workers];
     args.extend_from_slice(extra);
     let o = hmas(&args);
-    assert!(o.status.success(), "hmas run failed: {}", stderr(&o));
+    assert!(finished(&o), "hmas run failed: {}", stderr(&o));
     std::fs::read_to_string(dir.join("best.json")).expect("best.json")
 }
 
@@ -227,7 +227,7 @@ fn damaged_checkpoints_are_refused_and_left_alone() {
         "--workers",
         "0",
     ]);
-    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(finished(&o), "{}", stderr(&o));
     assert_eq!(generations_done(&dir), 5);
     // A new run into a directory that holds one is refused.
     let o = hmas(&["run", "--out", dir.to_str().unwrap()]);
@@ -516,7 +516,7 @@ fn inconsistent_or_other_build_checkpoints_are_refused() {
     );
     assert_eq!(std::fs::read(&path).unwrap(), encode(&other), "left alone");
     let o = resume(&["--allow-other-build"]);
-    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(finished(&o), "{}", stderr(&o));
     assert_eq!(generations_done(&dir), 5);
 }
 
@@ -547,4 +547,42 @@ fn a_margin_requirement_reports_its_price_in_h() {
     assert!(!std::fs::read_to_string(base.join("without/report.md"))
         .unwrap()
         .contains("price of the margin"));
+}
+
+/// A search whose best design is infeasible writes every file and exits with status 2, so
+/// that a script can tell it from a feasible result (0) and from a failure (1).
+#[test]
+fn an_infeasible_best_exits_with_status_2() {
+    let base = temp_dir("infeasible");
+    std::fs::create_dir_all(&base).unwrap();
+    let cfg = base.join("caps.toml");
+    std::fs::write(
+        &cfg,
+        "[fitness]\nc = [0.1, 0.1, 0.1, 0.1, 0.1, 1.2, 1.2, 1.2, 1.2, 1.2, 1.2]\n",
+    )
+    .unwrap();
+    let dir = base.join("run");
+    let o = hmas(&[
+        "run",
+        "--config",
+        cfg.to_str().unwrap(),
+        "--out",
+        dir.to_str().unwrap(),
+        "--workers",
+        "0",
+        "--population",
+        "8",
+        "--generations",
+        "3",
+    ]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("the best design is infeasible"),
+        "{}",
+        stderr(&o)
+    );
+    let best: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("best.json")).unwrap()).unwrap();
+    assert_eq!(best["feasible"], false);
+    assert!(dir.join("report.md").exists());
 }

@@ -19,7 +19,10 @@ pub fn run(
     weights: Option<&Path>,
     json: bool,
 ) -> Result<()> {
-    let mut cfg = RunConfig::load_or_default(config)?.model;
+    let mut cfg = match weights {
+        Some(w) => super::config_for_weights(w, config)?,
+        None => RunConfig::load_or_default(config)?.model,
+    };
     let d = weights.map(load_design).transpose()?;
     if let Some(d) = &d {
         d.apply(&mut cfg);

@@ -6,7 +6,6 @@ use anyhow::{anyhow, Result};
 use hmas_model::evaluator::Evaluator;
 
 use super::{emit, load_design};
-use crate::config::RunConfig;
 use crate::export::{Design, Format};
 
 pub fn run(
@@ -15,7 +14,7 @@ pub fn run(
     format: Format,
     out: Option<PathBuf>,
 ) -> Result<()> {
-    let mut cfg = RunConfig::load_or_default(config)?.model;
+    let mut cfg = super::config_for_weights(weights, config)?;
     let d = load_design(weights)?;
     d.apply(&mut cfg);
     let w = d.weights;

@@ -72,6 +72,85 @@ fn read_json(path: &Path) -> Result<(serde_json::Value, PathBuf)> {
     Ok((v, path.to_path_buf()))
 }
 
+/// The model configuration a design read from `weights` is evaluated with: the run's own
+/// `config.toml` when `weights` is a run directory or a file in one (its `best.json`), unless
+/// `config` is given; a `config` that differs from the run's own is used, with a warning that
+/// names the differing keys. Elsewhere `config`, or the embedded defaults.
+pub fn config_for_weights(
+    weights: &Path,
+    config: Option<&Path>,
+) -> Result<hmas_model::config::Config> {
+    let dir = if weights.is_dir() {
+        Some(weights)
+    } else {
+        weights.parent()
+    };
+    let own = dir
+        .filter(|d| d.join(crate::run::CHECKPOINT).exists())
+        .map(|d| d.join(crate::run::CONFIG))
+        .filter(|c| c.exists());
+    let Some(own) = own else {
+        return Ok(crate::config::RunConfig::load_or_default(config)?.model);
+    };
+    let run = crate::config::RunConfig::load(&own)?.model;
+    let Some(config) = config else {
+        return Ok(run);
+    };
+    let given = crate::config::RunConfig::load(config)?.model;
+    let differ = differing_keys(&run, &given);
+    if !differ.is_empty() {
+        eprintln!(
+            "hmas: warning: {} differs from the run's own {} in {}: the weights were tuned for \
+             the run's; drop --config to use it",
+            config.display(),
+            own.display(),
+            differ.join(", ")
+        );
+    }
+    Ok(given)
+}
+
+/// The dotted keys whose values differ between two configurations.
+fn differing_keys(a: &hmas_model::config::Config, b: &hmas_model::config::Config) -> Vec<String> {
+    fn flat(prefix: &str, v: &toml::Value, out: &mut std::collections::BTreeMap<String, String>) {
+        match v {
+            toml::Value::Table(t) => {
+                for (k, x) in t {
+                    let key = if prefix.is_empty() {
+                        k.clone()
+                    } else {
+                        format!("{prefix}.{k}")
+                    };
+                    flat(&key, x, out);
+                }
+            }
+            other => {
+                out.insert(prefix.to_string(), other.to_string());
+            }
+        }
+    }
+    let (mut fa, mut fb) = (Default::default(), Default::default());
+    flat(
+        "",
+        &toml::Value::try_from(a).expect("a config serialises"),
+        &mut fa,
+    );
+    flat(
+        "",
+        &toml::Value::try_from(b).expect("a config serialises"),
+        &mut fb,
+    );
+    let mut keys: Vec<String> = fa
+        .keys()
+        .chain(fb.keys())
+        .filter(|k| fa.get(*k) != fb.get(*k))
+        .cloned()
+        .collect();
+    keys.sort();
+    keys.dedup();
+    keys
+}
+
 /// Writes an export to `out`, or to stdout for the text formats.
 pub fn emit(design: &Design, format: Format, out: Option<PathBuf>) -> Result<()> {
     write_out(&render(design, format), format, out)

@@ -106,7 +106,10 @@ pub fn run(
             )
         }
         None => {
-            let mut cfg = RunConfig::load_or_default(config)?.model;
+            let mut cfg = match weights {
+                Some(w) => super::config_for_weights(w, config)?,
+                None => RunConfig::load_or_default(config)?.model,
+            };
             let d = weights.map(super::load_design).transpose()?;
             if let Some(d) = &d {
                 d.apply(&mut cfg);

@@ -309,7 +309,24 @@ fn finish_ga(
             failures.join("\n  ")
         );
     }
+    if !o.feasible {
+        return Err(InfeasibleBest {
+            violation: o.violation,
+        }
+        .into());
+    }
     Ok(())
+}
+
+/// A finished search whose best design violates its constraints: every file is written, and
+/// `hmas` exits with status 2 so that a script can tell (docs/usage.md).
+#[derive(Debug, thiserror::Error)]
+#[error(
+    "the best design is infeasible (constraint violation {violation:.4}): its caps or limits \
+     cannot all be met; report.md says which indices are over their caps"
+)]
+pub struct InfeasibleBest {
+    pub violation: f64,
 }
 
 /// The tables, figures and `report.md` of a finished search. A step that fails (a

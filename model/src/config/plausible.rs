@@ -59,27 +59,55 @@ pub const RANGES: &[Range] = &[
     r("scenario.bump.v_kmh", "km/h", 1.0, 100.0, |c| {
         c.scenario.bump.v_kmh
     }),
+    r("scenario.bump.h_b", "m", 0.005, 0.3, |c| {
+        c.scenario.bump.h_b
+    }),
+    r("scenario.bump.l_b", "m", 0.05, 5.0, |c| c.scenario.bump.l_b),
+    r("fitness.design_payload", "kg", 0.0, 1500.0, |c| {
+        c.fitness.design_payload
+    }),
     r("control.c_sky", "N·s/m", 0.0, 2.0e4, |c| c.control.c_sky),
     r("control.u_ref", "N", 1.0, 2.0e4, |c| c.control.u_ref),
 ];
+
+/// The plausible speed (km/h) and payload (kg) of an operating condition.
+pub const CONDITION_RANGES: ((f64, f64), (f64, f64)) = ((1.0, 250.0), (0.0, 1500.0));
 
 impl Config {
     /// One line per field outside its plausible range: the field, its value and unit, the range
     /// and what the value most likely means. Empty for a plausible car.
     pub fn implausible(&self) -> Vec<String> {
-        RANGES
-            .iter()
-            .filter_map(|rg| {
-                let v = (rg.get)(self);
-                (v < rg.min || v > rg.max).then(|| {
-                    format!(
-                        "`{}` = {v} {}: outside the plausible range {}–{} {} of a passenger car \
-                         (a unit slip?)",
-                        rg.field, rg.unit, rg.min, rg.max, rg.unit
-                    )
-                })
+        let line = |field: &str, v: f64, unit: &str, min: f64, max: f64| {
+            (v < min || v > max).then(|| {
+                format!(
+                    "`{field}` = {v} {unit}: outside the plausible range {min}–{max} {unit} of a \
+                     passenger car (a unit slip?)"
+                )
             })
-            .collect()
+        };
+        let mut out: Vec<String> = RANGES
+            .iter()
+            .filter_map(|rg| line(rg.field, (rg.get)(self), rg.unit, rg.min, rg.max))
+            .collect();
+        // Each operating condition's speed and payload, like the scenario's.
+        for (i, c) in self.conditions.iter().enumerate() {
+            let (v, p) = CONDITION_RANGES;
+            out.extend(line(
+                &format!("conditions[{i}].v_kmh"),
+                c.v_kmh,
+                "km/h",
+                v.0,
+                v.1,
+            ));
+            out.extend(line(
+                &format!("conditions[{i}].payload"),
+                c.payload,
+                "kg",
+                p.0,
+                p.1,
+            ));
+        }
+        out
     }
 }
 
@@ -94,6 +122,17 @@ mod tests {
             ("[vehicle]\nl_f = 1200.0\n", "vehicle.l_f"),
             ("[vehicle]\nm_s = 1.5\n", "vehicle.m_s"),
             ("[vehicle]\nk_t = 300.0\n", "vehicle.k_t"),
+            ("[scenario.bump]\nh_b = 30.0\n", "scenario.bump.h_b"),
+            ("[scenario.bump]\nl_b = 300.0\n", "scenario.bump.l_b"),
+            (
+                "[[conditions]]\nv_kmh = 72.0\npayload = -300.0\n",
+                "conditions[0].payload",
+            ),
+            (
+                "[[conditions]]\nv_kmh = 72.0\npayload = 300000.0\n",
+                "conditions[0].payload",
+            ),
+            ("[[conditions]]\nv_kmh = 280.0\n", "conditions[0].v_kmh"),
         ] {
             let c = Config::from_toml_str(text).unwrap();
             let msgs = c.implausible();
