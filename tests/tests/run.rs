@@ -410,9 +410,13 @@ fn a_second_resume_is_refused_while_a_run_holds_the_directory() {
     let o = hmas(&["run", "--out", dir.to_str().unwrap()]);
     assert_eq!(o.status.code(), Some(1));
     assert!(child.wait().unwrap().success());
-    // The run finished on its own, its checkpoint whole: a resume now reads it.
+    // The run finished on its own, its checkpoint whole: a resume now reads it, and with
+    // nothing left to do leaves the finished run's files as they are.
+    let report = std::fs::read(dir.join("report.md")).unwrap();
     let o = hmas(&["resume", dir.to_str().unwrap(), "--workers", "0"]);
     assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stderr(&o).contains("nothing to do"), "{}", stderr(&o));
+    assert_eq!(std::fs::read(dir.join("report.md")).unwrap(), report);
     let left: Vec<_> = std::fs::read_dir(&dir)
         .unwrap()
         .filter_map(|e| e.ok())

@@ -124,6 +124,9 @@ pub fn resume(
     let lock = RunLock::acquire(&run_dir)?;
     if kind == <crate::pareto::ParetoRun as checkpoint::Stored>::KIND {
         let (ck, cfg) = reopen::<crate::pareto::ParetoRun>(dir, &run_dir, generations)?;
+        if done_already(&ck, &run_dir, generations) {
+            return Ok(());
+        }
         session(
             cfg,
             &run_dir,
@@ -135,8 +138,34 @@ pub fn resume(
         )
     } else {
         let (ck, cfg) = reopen::<RunState>(dir, &run_dir, generations)?;
+        if done_already(&ck, &run_dir, generations) {
+            // The same exit status as when it finished.
+            return match &ck.state.best {
+                Some((_, o)) if !o.feasible => Err(InfeasibleBest {
+                    violation: o.violation,
+                }
+                .into()),
+                _ => Ok(()),
+            };
+        }
         session(cfg, &run_dir, ck, exec, allow_other_build, lock, finish_ga)
     }
+}
+
+/// A finished run with its report, resumed without `--generations`: nothing to do (its files,
+/// the report's integrity lines among them, are left as they are).
+fn done_already<S: Search>(ck: &Checkpoint<S>, run_dir: &Path, generations: Option<usize>) -> bool {
+    let done = generations.is_none() && ck.state.finished() && run_dir.join("report.md").exists();
+    if done {
+        eprintln!(
+            "{} is finished ({} generations): nothing to do; `hmas resume {} --generations G` \
+             extends it",
+            run_dir.display(),
+            ck.state.rows(),
+            run_dir.display()
+        );
+    }
+    done
 }
 
 /// A run's checkpoint, checked and extended to `generations`.
@@ -160,12 +189,14 @@ fn reopen<S: Search>(
     if !run_dir.join(run::CONFIG).exists() {
         std::fs::write(run_dir.join(run::CONFIG), &ck.config_toml)?;
     }
-    eprintln!(
-        "resuming {} at generation {} ({} evaluations done)",
-        run_dir.display(),
-        ck.state.rows(),
-        ck.state.evaluations()
-    );
+    if generations.is_some() || !ck.state.finished() {
+        eprintln!(
+            "resuming {} at generation {} ({} evaluations done)",
+            run_dir.display(),
+            ck.state.rows(),
+            ck.state.evaluations()
+        );
+    }
     Ok((ck, cfg))
 }
 
