@@ -59,17 +59,7 @@ pub fn input_profile(
         None => profile_response(state_feedback(&plant.a, &plant.b_u, k), |sys| {
             Response::new(sys, None)
         }),
-        Some(f) => {
-            let (c_m, d_m) = f.sensed(plant);
-            let sensed = SensedPlant {
-                a: plant.a.clone(),
-                b_u: plant.b_u.clone(),
-                c_m,
-                d_m,
-                dt: 0.0,
-            };
-            output_feedback_profile(&sensed, &f.controller(k))
-        }
+        Some(f) => output_feedback_profile(&continuous_sensed(plant, f), &f.controller(k)),
     }
 }
 
@@ -86,8 +76,8 @@ pub fn output_feedback_margins(
 ) -> Result<DesignMargins, MarginError> {
     // The cached modal form is of the continuous plant (A, B_u) only.
     let plant_modal = plant_modal.filter(|_| dt == 0.0);
-    let (c_m, d_m) = filter.sensed(plant);
     let (sensed, ctrl) = if dt > 0.0 {
+        let (c_m, d_m) = filter.sensed(plant);
         let (phi, gamma) = zoh(&plant.a, &plant.b_u, dt);
         let ctrl = filter
             .controller_zoh(k, dt)
@@ -103,16 +93,7 @@ pub fn output_feedback_margins(
             ctrl,
         )
     } else {
-        (
-            SensedPlant {
-                a: plant.a.clone(),
-                b_u: plant.b_u.clone(),
-                c_m,
-                d_m,
-                dt: 0.0,
-            },
-            filter.controller(k),
-        )
+        (continuous_sensed(plant, filter), filter.controller(k))
     };
     let input = output_feedback_analysis(&sensed, &ctrl, false, plant_modal, scope)?;
     let output = if scope == Scope::All {
@@ -168,4 +149,16 @@ pub fn sampled_check(
         controller_radius: super::spectral_radius(&ctrl.a),
         margins,
     })
+}
+
+/// The continuous plant from the commands to `filter`'s sensors (the plant's own sensor rows).
+fn continuous_sensed(plant: &Plant, filter: &Filter) -> SensedPlant {
+    let (c_m, d_m) = filter.sensed(plant);
+    SensedPlant {
+        a: plant.a.clone(),
+        b_u: plant.b_u.clone(),
+        c_m,
+        d_m,
+        dt: 0.0,
+    }
 }
