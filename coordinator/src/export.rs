@@ -4,6 +4,7 @@
 //! as JSON, a MATLAB/Octave `.m` script or a NumPy `.npz` archive; CSV and `.npy` hold K alone.
 
 use crate::report::{mat_json, poles_json, weights_json};
+use anyhow::Result;
 use faer::Mat;
 use hmas_model::config::{Knob, N_OUT};
 use hmas_model::control::Weights;
@@ -24,12 +25,18 @@ pub enum Format {
     Npz,
     /// A MATLAB/Octave script defining every array; lqr(A, Bu, Qc, Rc, Nc) returns its K.
     M,
+    /// C99 sources of the sampled controller (--controller --sample-rate) or of the vehicle
+    /// (--plant), into the directory --out.
+    C,
+    /// An FMI 2.0 co-simulation FMU of the sampled controller (--controller --sample-rate) or of
+    /// the vehicle (--plant), to --out FILE.fmu; needs a C compiler.
+    Fmu,
 }
 
 impl Format {
     /// Binary formats are written to a file only.
     pub fn is_binary(self) -> bool {
-        matches!(self, Format::Npy | Format::Npz)
+        matches!(self, Format::Npy | Format::Npz | Format::Fmu)
     }
 
     pub fn extension(self) -> &'static str {
@@ -39,6 +46,8 @@ impl Format {
             Format::Npy => "npy",
             Format::Npz => "npz",
             Format::M => "m",
+            Format::C => "c",
+            Format::Fmu => "fmu",
         }
     }
 }
@@ -164,8 +173,8 @@ pub fn margins_comment(d: &Design, prefix: &str) -> String {
     s
 }
 
-pub fn render(d: &Design, format: Format) -> Vec<u8> {
-    match format {
+pub fn render(d: &Design, format: Format) -> Result<Vec<u8>> {
+    Ok(match format {
         Format::Json => {
             let mut s = serde_json::to_string_pretty(&json_doc(d)).expect("json");
             s.push('\n');
@@ -175,7 +184,12 @@ pub fn render(d: &Design, format: Format) -> Vec<u8> {
         Format::Npy => npy(&d.k),
         Format::Npz => npz(d),
         Format::M => matlab(d).into_bytes(),
-    }
+        Format::C | Format::Fmu => anyhow::bail!(
+            "--format {} is the car's code: of the sampled controller (`hmas export RUN \
+             --controller --sample-rate HZ`) or of the vehicle (`hmas export RUN --plant`)",
+            format.extension()
+        ),
+    })
 }
 
 pub fn json_doc(d: &Design) -> Value {

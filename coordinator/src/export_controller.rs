@@ -25,6 +25,11 @@ pub struct ControllerExport {
     pub filter: Filter,
     pub continuous: Controller,
     pub discrete: Option<Controller>,
+    /// The sampled controller as the ECU steps it (`--format c`, `fmu`), with the saturation of
+    /// `[actuator]` when configured.
+    pub ecu: Option<hmas_model::ecu::EcuController>,
+    /// The first 16 hex digits of the run's model hash: the design's identity in C and FMUs.
+    pub config_hash: String,
     /// Whether the run tuned the weights with the filter in the loop.
     pub tuned_with: &'static str,
     /// The filter's design knobs σ_p, σ_u and whether the search tuned each.
@@ -71,6 +76,7 @@ pub const AUTO_RATES: [f64; 9] = [
 impl ControllerExport {
     pub fn new(
         ev: &Evaluator,
+        config_hash: String,
         design: Design,
         sample_rate: Option<SampleRate>,
         allow_unstable: bool,
@@ -215,19 +221,23 @@ impl ControllerExport {
                 ));
             }
         }
-        let discrete = match discrete {
+        let saturation = ev.actuator.saturate.then_some(ev.actuator.f_sat);
+        let ecu = match discrete {
             Some(r) => Some(
                 filter
-                    .controller_zoh(&design.k, 1.0 / r)
+                    .ecu(&design.k, 1.0 / r, saturation)
                     .map_err(|e| anyhow!("discretising at {r} Hz: {e}"))?,
             ),
             None => None,
         };
+        let discrete = ecu.as_ref().map(|e| e.discrete());
         Ok(ControllerExport {
             design,
             filter,
             continuous,
             discrete,
+            ecu,
+            config_hash,
             tuned_with,
             knobs: lqg
                 .knob_values()
@@ -264,10 +274,10 @@ impl ControllerExport {
         s
     }
 
-    fn inputs(&self) -> Vec<String> {
+    pub fn inputs(&self) -> Vec<String> {
         self.filter.sensors.iter().map(|s| s.name()).collect()
     }
-    fn input_units(&self) -> Vec<&'static str> {
+    pub fn input_units(&self) -> Vec<&'static str> {
         self.filter.sensors.iter().map(|s| s.unit()).collect()
     }
     fn states(&self) -> Vec<String> {
@@ -356,30 +366,31 @@ pub fn json_doc(x: &ControllerExport) -> Value {
     v
 }
 
-/// The checks as comment lines of a script.
-fn checks_comment(x: &ControllerExport) -> String {
-    let mut s = String::new();
+/// The checks of the loops, one line each (comment lines of a script or of C).
+pub fn check_lines(x: &ControllerExport) -> Vec<String> {
+    let mut s = Vec::new();
     for (p, m) in &x.margins {
-        for l in margins_lines(&format!("continuous loop, payload {p} kg"), m) {
-            s.push_str(&format!("% {l}\n"));
-        }
+        s.extend(margins_lines(
+            &format!("continuous loop, payload {p} kg"),
+            m,
+        ));
     }
     for (p, c) in &x.sampled {
-        s.push_str(&format!(
-            "% sampled at {} Hz, payload {p} kg: loop spectral radius {:.6} ({})\n",
+        s.push(format!(
+            "sampled at {} Hz, payload {p} kg: loop spectral radius {:.6} ({})",
             c.rate_hz,
             c.loop_radius,
             if c.stable() { "stable" } else { "UNSTABLE" }
         ));
-        for l in margins_lines("  sampled loop", &c.margins) {
-            s.push_str(&format!("% {l}\n"));
-        }
+        s.extend(margins_lines("  sampled loop", &c.margins));
     }
-    s.push_str(&format!("% {}\n", x.controller_note()));
-    for w in &x.warnings {
-        s.push_str(&format!("% WARNING: {w}\n"));
-    }
+    s.push(x.controller_note());
+    s.extend(x.warnings.iter().map(|w| format!("WARNING: {w}")));
     s
+}
+
+fn checks_comment(x: &ControllerExport) -> String {
+    check_lines(x).iter().map(|l| format!("% {l}\n")).collect()
 }
 
 /// A MATLAB/Octave script: `ss(Ak, Bk, Ck, Dk)` is the controller from the measurements to the
@@ -436,8 +447,8 @@ pub fn render(x: &ControllerExport, format: Format) -> Result<Vec<u8>> {
     }
 }
 
-/// The filter's design knobs as a script comment line (`%`).
-fn knobs_comment(x: &ControllerExport) -> String {
+/// The filter's design knobs, one line.
+pub fn knobs_line(x: &ControllerExport) -> String {
     let list: Vec<String> = x
         .knobs
         .iter()
@@ -449,5 +460,9 @@ fn knobs_comment(x: &ControllerExport) -> String {
             )
         })
         .collect();
-    format!("% filter knobs: {}\n", list.join(", "))
+    format!("filter knobs: {}", list.join(", "))
+}
+
+fn knobs_comment(x: &ControllerExport) -> String {
+    format!("% {}\n", knobs_line(x))
 }

@@ -166,6 +166,40 @@ enum Cmd {
         /// With --sample-rate: write the controller even if its sampled loop is unstable.
         #[arg(long)]
         allow_unstable: bool,
+        /// Write the vehicle instead (the design plant with the commands and road heights as
+        /// inputs, the 11 indices and every catalogue sensor as outputs): --format c or fmu;
+        /// --sample-rate sets the step it precomputes and proposes.
+        #[arg(long)]
+        plant: bool,
+    },
+    /// Run a design's sampled loop as the car would (SPEC §17 timing: the controller at its
+    /// tick, the vehicle held over it, the road held, no sensor noise, from rest): DIR/road.csv
+    /// (the road record, the same that an FMU or C test bench takes) and DIR/sampled.csv (the
+    /// commands and every vehicle output per tick), with the RMS table.
+    Simulate {
+        /// Run directory or checkpoint file.
+        run: PathBuf,
+        /// Of a Pareto run: the front's design N.
+        #[arg(long, value_name = "N")]
+        design: Option<usize>,
+        /// The controller's rate: HZ, or auto as for `hmas export --controller`.
+        #[arg(long, value_name = "HZ|auto")]
+        sample_rate: hmas_coordinator::export_controller::SampleRate,
+        /// Seconds of random road at the first condition's speed (ignored with --road).
+        #[arg(long, default_value_t = 5.0)]
+        seconds: f64,
+        /// Seed of the random road.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// A road record to run on instead (a road.csv that hmas simulate wrote, at this rate).
+        #[arg(long, value_name = "FILE")]
+        road: Option<PathBuf>,
+        /// Simulate a controller whose sampled loop is unstable (it diverges: the run says when).
+        #[arg(long)]
+        allow_unstable: bool,
+        /// Output directory.
+        #[arg(long)]
+        out: PathBuf,
     },
     /// Solve a continuous algebraic Riccati equation from a JSON file {"a","b","q","r","n"?}.
     Care {
@@ -581,6 +615,7 @@ fn dispatch(cmd: Cmd, allow: bool) -> Result<ExitCode> {
             controller,
             sample_rate,
             allow_unstable,
+            plant,
         } => commands::export::run(
             &run,
             design,
@@ -588,9 +623,31 @@ fn dispatch(cmd: Cmd, allow: bool) -> Result<ExitCode> {
             out,
             commands::export::What {
                 controller,
+                plant,
                 sample_rate,
                 allow_unstable,
             },
+        )?,
+        Cmd::Simulate {
+            run,
+            design,
+            sample_rate,
+            seconds,
+            seed,
+            road,
+            allow_unstable,
+            out,
+        } => commands::simulate::run(
+            &run,
+            design,
+            sample_rate,
+            commands::simulate::Road {
+                seconds,
+                seed,
+                file: road,
+            },
+            allow_unstable,
+            &out,
         )?,
         Cmd::Worker(w) => return Ok(worker(w)),
     }

@@ -18,6 +18,7 @@ pub mod comfort;
 pub mod compare;
 pub mod config;
 pub mod control;
+pub mod ecu;
 pub mod evaluator;
 pub mod linalg;
 pub mod lqg;

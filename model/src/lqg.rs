@@ -170,6 +170,31 @@ struct Row {
     q: [f64; N_W],
 }
 
+/// Every sensor of the catalogue, in its order: zs_acc_1..4, stroke_1..4, zt_acc_1..4, e_1..4.
+pub fn catalogue() -> Vec<Sensor> {
+    [
+        SensorKind::ZsAcc,
+        SensorKind::Stroke,
+        SensorKind::ZtAcc,
+        SensorKind::E,
+    ]
+    .into_iter()
+    .flat_map(|kind| (0..4).map(move |corner| Sensor { kind, corner }))
+    .collect()
+}
+
+/// The measurement rows of `sensors` on `plant` as a real sensor sees them:
+/// y = C x + D_u u + D_q q, with the road heights q₁..q₄ (an accelerometer on the wheel feels
+/// the tyre's force on the road; the filter treats that term as its road states' business).
+pub fn sensor_rows(plant: &Plant, sensors: &[Sensor]) -> (Mat<f64>, Mat<f64>, Mat<f64>) {
+    let rows: Vec<Row> = sensors.iter().map(|s| row(plant, *s)).collect();
+    (
+        Mat::from_fn(rows.len(), plant.n_x(), |r, j| rows[r].x[j]),
+        Mat::from_fn(rows.len(), N_U, |r, j| rows[r].u[j]),
+        Mat::from_fn(rows.len(), 4, |r, j| rows[r].q[j]),
+    )
+}
+
 fn row(plant: &Plant, s: Sensor) -> Row {
     let n = plant.n_x();
     let mut r = Row {
@@ -502,6 +527,20 @@ impl Filter {
     /// default design); the loop cancels them in continuous time, a 1 kHz hold of A_k does not.
     /// F is stable and its hold is accurate.
     pub fn controller_zoh(&self, k: &Mat<f64>, dt: f64) -> Result<Controller, LinalgError> {
+        Ok(self.ecu(k, dt, None)?.discrete())
+    }
+
+    /// The sampled controller as an ECU runs it (SPEC §17, §18): the estimator's hold
+    /// x̂[k+1] = Φ x̂[k] + Γ_u u_applied[k] + Γ_y y[k] and the command u[k+1] = −K̄ x̂[k+1],
+    /// clipped to ±`saturation` when the actuator saturates (the estimator is then fed the
+    /// applied force, as in continuous time). [`crate::ecu::EcuController::discrete`] folds the
+    /// unsaturated law into A_d = Φ − Γ_u K̄.
+    pub fn ecu(
+        &self,
+        k: &Mat<f64>,
+        dt: f64,
+        saturation: Option<f64>,
+    ) -> Result<crate::ecu::EcuController, LinalgError> {
         // A sample time beyond a few seconds is no ECU's, and F dt must not overflow the
         // exponential's scaling.
         if !(dt.is_finite() && dt > 0.0 && dt <= 10.0) {
@@ -525,24 +564,12 @@ impl Filter {
             }
         });
         let e = crate::linalg::expm::expm(blk.as_ref());
-        let phi = e.submatrix(0, 0, nf, nf).to_owned();
-        let gu = e.submatrix(0, nf, nf, N_U).to_owned();
-        let gy = e.submatrix(0, nf + N_U, nf, p).to_owned();
-        let a = &phi - &gu * &kbar;
-        if !(a
-            .col_iter()
-            .chain(gy.col_iter())
-            .all(|c| c.iter().all(|v| v.is_finite())))
-        {
+        // [Φ | Γ_u | Γ_y]: the first nf rows of the exponential.
+        let hold = e.submatrix(0, 0, nf, m).to_owned();
+        if !hold.col_iter().all(|c| c.iter().all(|v| v.is_finite())) {
             return Err(LinalgError::NotFinite);
         }
-        Ok(Controller {
-            a,
-            b: gy,
-            c: -&kbar,
-            d: Mat::zeros(N_U, p),
-            dt,
-        })
+        crate::ecu::EcuController::new(hold, -&kbar, p, dt, saturation)
     }
 
     /// The controller as a state-space system from the measurements y_m to the commanded

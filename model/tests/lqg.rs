@@ -529,3 +529,63 @@ fn an_lqg_power_limit_is_checked_without_a_force_rate() {
     forged.force_rate_rms = [1.0; 4];
     assert!(ev.consistent(&forged).is_err());
 }
+
+/// The loop as the ECU runs it (`hmas_model::ecu`: the controller's step, the vehicle held over
+/// each tick, the road held, from rest) against the continuous LQG loop's time-domain run (noise
+/// off), at 5 kHz; and its saturation: a limit never reached changes no bit, a low one bounds
+/// every command.
+#[test]
+fn the_ecu_loop_reproduces_the_continuous_loop() {
+    use hmas_model::config::{EvaluatorKind, ScenarioKind};
+    use hmas_model::ecu::{run, Vehicle};
+    let mut cfg = Config::default();
+    cfg.evaluator.dt = 2e-4;
+    let td = Evaluator::new(&cfg, EvaluatorKind::Time, ScenarioKind::Random)
+        .unwrap()
+        .with_law(hmas_model::config::ControlLaw::Lqg)
+        .unwrap();
+    let Response::Time(t) = &td.nominal().response else {
+        unreachable!()
+    };
+    let f = td.filter.clone().unwrap();
+    let k = td
+        .lqr(&hmas_model::compare::bryson_for(&cfg).unwrap())
+        .unwrap()
+        .k;
+    let mut cl = f.closed_loop(&td.plant, &k);
+    cl.noise = None;
+    let want = t.rms(&cl).unwrap();
+    let dt = t.road.dt;
+    let sensors: Vec<String> = f.sensors.iter().map(|s| s.name()).collect();
+    let vehicle = Vehicle::new(&td.plant, &hmas_model::lqg::catalogue(), dt).unwrap();
+    assert_eq!(vehicle.n_out(), 11 + 16);
+    let ecu = f.ecu(&k, dt, None).unwrap();
+    let free = run(&ecu, &vehicle, &sensors, &t.road.q).unwrap();
+    let rms = free.rms();
+    for (j, w) in want.y.iter().enumerate() {
+        let e = (rms[4 + j] / w - 1.0).abs();
+        assert!(
+            e < 0.01,
+            "index {j}: ECU loop {} against continuous {w} ({:.3} %)",
+            rms[4 + j],
+            100.0 * e
+        );
+    }
+    // The step is the discrete controller A_d = Φ − Γ_u K̄ of the export, to rounding.
+    let d = ecu.discrete();
+    let zoh = f.controller_zoh(&k, dt).unwrap();
+    let diff = (&d.a - &zoh.a).norm_max() / zoh.a.norm_max();
+    assert!(diff < 1e-14, "A_d differs by {diff:e}");
+    // A limit above every command changes nothing; a low one bounds them all.
+    let peak = free.u.iter().flatten().fold(0.0f64, |m, u| m.max(u.abs()));
+    let high = f.ecu(&k, dt, Some(2.0 * peak)).unwrap();
+    assert_eq!(run(&high, &vehicle, &sensors, &t.road.q).unwrap(), free);
+    let low = f.ecu(&k, dt, Some(0.3 * peak)).unwrap();
+    let clipped = run(&low, &vehicle, &sensors, &t.road.q).unwrap();
+    assert!(clipped.u.iter().flatten().all(|u| u.abs() <= 0.3 * peak));
+    assert!(clipped.u.iter().flatten().any(|u| u.abs() == 0.3 * peak));
+    // Another tick than the vehicle's, or a sensor it has not, is refused.
+    let other = Vehicle::new(&td.plant, &hmas_model::lqg::catalogue(), dt * 2.0).unwrap();
+    assert!(run(&ecu, &other, &sensors, &t.road.q).is_err());
+    assert!(run(&ecu, &vehicle, &["nope".to_string()], &t.road.q).is_err());
+}

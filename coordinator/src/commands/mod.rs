@@ -8,6 +8,7 @@ pub mod export;
 pub mod gain;
 pub mod plot;
 pub mod run;
+pub mod simulate;
 
 use std::path::{Path, PathBuf};
 
@@ -153,7 +154,7 @@ fn differing_keys(a: &hmas_model::config::Config, b: &hmas_model::config::Config
 
 /// Writes an export to `out`, or to stdout for the text formats.
 pub fn emit(design: &Design, format: Format, out: Option<PathBuf>) -> Result<()> {
-    write_out(&render(design, format), format, out)
+    write_out(&render(design, format)?, format, out)
 }
 
 /// Writes an export to `out`, or to stdout when it is text.

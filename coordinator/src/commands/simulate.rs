@@ -1,0 +1,188 @@
+//! `hmas simulate`: a design's sampled loop run as the car runs it (SPEC §17 timing), on a
+//! random road that it writes as a record (or on a record given), so that an FMU or a C test
+//! bench can be run on the same road and compared with hmas's own run.
+
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+use anyhow::{anyhow, bail, Context, Result};
+use hmas_model::ecu::EcuRun;
+use hmas_model::model::CONTROL_NAMES;
+use hmas_model::road::{RandomRoad, RoadSpectrum};
+
+use super::export::{controller_export, load, What};
+use crate::export_controller::SampleRate;
+
+/// The road of a run: generated, or read from a record.
+pub struct Road {
+    pub seconds: f64,
+    pub seed: u64,
+    pub file: Option<PathBuf>,
+}
+
+/// Ticks a run may have (10 million: about 80 minutes at 2 kHz).
+const MAX_TICKS: usize = 10_000_000;
+
+/// The header of a road record.
+const ROAD_HEADER: &str = "t,road_q1,road_q2,road_q3,road_q4";
+
+pub fn run(
+    run_dir: &Path,
+    design: Option<usize>,
+    rate: SampleRate,
+    road: Road,
+    allow_unstable: bool,
+    out: &Path,
+) -> Result<()> {
+    let loaded = load(run_dir, design)?;
+    let what = What {
+        controller: true,
+        plant: false,
+        sample_rate: Some(rate),
+        allow_unstable,
+    };
+    let x = controller_export(&loaded, &what)?;
+    let ecu = x.ecu.as_ref().expect("a sample rate was given");
+    let dt = ecu.dt;
+    let vehicle = crate::ecu_fmu::vehicle_of(&loaded, dt)?;
+    let q = match &road.file {
+        Some(p) => read_road(p, dt)?,
+        None => {
+            if !(road.seconds.is_finite() && road.seconds > 0.0) {
+                bail!("--seconds {}: a positive duration in s", road.seconds);
+            }
+            let steps = (road.seconds / dt).round() as usize;
+            if !(1..=MAX_TICKS).contains(&steps) {
+                bail!(
+                    "--seconds {} at {} Hz is {steps} ticks: between 1 and {MAX_TICKS}",
+                    road.seconds,
+                    1.0 / dt
+                );
+            }
+            let cfg = &loaded.cfg;
+            let c0 = cfg.conditions()[0];
+            let spectrum = RoadSpectrum::from_config(&cfg.for_condition(&c0), c0.v_kmh / 3.6);
+            let mut q = RandomRoad::generate(spectrum, dt, steps, road.seed)
+                .samples(steps)
+                .q;
+            q.truncate(steps);
+            q
+        }
+    };
+    let run = hmas_model::ecu::run(ecu, &vehicle, &x.inputs(), &q).map_err(|e| anyhow!("{e}"))?;
+    std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
+    let road_path = out.join("road.csv");
+    if road.file.is_none() {
+        write(&road_path, &road_csv(&q, dt))?;
+    }
+    let names: Vec<String> = CONTROL_NAMES
+        .iter()
+        .map(|s| s.to_string())
+        .chain(vehicle.names.iter().cloned())
+        .collect();
+    write(&out.join("sampled.csv"), &run_csv(&run, &names))?;
+    let units: Vec<&str> = ["N"; 4]
+        .into_iter()
+        .chain(vehicle.units.iter().copied())
+        .collect();
+    println!(
+        "sampled loop at {} Hz, {} ticks ({} s), from rest, no sensor noise:",
+        1.0 / dt,
+        q.len(),
+        q.len() as f64 * dt
+    );
+    println!("{:<10} {:>14}  unit", "signal", "RMS");
+    for ((n, u), r) in names.iter().zip(&units).zip(run.rms()) {
+        println!("{n:<10} {r:>14.6e}  {u}");
+    }
+    Ok(())
+}
+
+fn write(p: &Path, text: &str) -> Result<()> {
+    std::fs::write(p, text).with_context(|| format!("cannot write {}", p.display()))?;
+    eprintln!("wrote {}", p.display());
+    Ok(())
+}
+
+/// A road record: t and the four heights per tick, each value in its shortest exact form.
+fn road_csv(q: &[[f64; 4]], dt: f64) -> String {
+    let mut s = format!("{ROAD_HEADER}\n");
+    for (k, r) in q.iter().enumerate() {
+        let _ = writeln!(
+            s,
+            "{:e},{:e},{:e},{:e},{:e}",
+            k as f64 * dt,
+            r[0],
+            r[1],
+            r[2],
+            r[3]
+        );
+    }
+    s
+}
+
+fn run_csv(run: &EcuRun, names: &[String]) -> String {
+    let mut s = format!("t,{}\n", names.join(","));
+    for (k, (u, o)) in run.u.iter().zip(&run.out).enumerate() {
+        let _ = write!(s, "{:e}", k as f64 * run.dt);
+        for v in u.iter().chain(o) {
+            let _ = write!(s, ",{v:e}");
+        }
+        s.push('\n');
+    }
+    s
+}
+
+/// Reads a road record, checking its header, its values and its tick.
+fn read_road(p: &Path, dt: f64) -> Result<Vec<[f64; 4]>> {
+    let text =
+        std::fs::read_to_string(p).with_context(|| format!("cannot read {}", p.display()))?;
+    let mut lines = text.lines();
+    if lines.next().map(str::trim) != Some(ROAD_HEADER) {
+        bail!(
+            "{}: not a road record (its first line must be `{ROAD_HEADER}`, as hmas simulate writes)",
+            p.display()
+        );
+    }
+    let mut q = Vec::new();
+    for (i, line) in lines.enumerate().filter(|(_, l)| !l.trim().is_empty()) {
+        let v: Vec<f64> = line
+            .split(',')
+            .map(|x| x.trim().parse::<f64>())
+            .collect::<Result<_, _>>()
+            .map_err(|e| anyhow!("{} line {}: {e}", p.display(), i + 2))?;
+        if v.len() != 5 || !v.iter().all(|x| x.is_finite()) {
+            bail!(
+                "{} line {}: five finite numbers (t and four heights in m) expected",
+                p.display(),
+                i + 2
+            );
+        }
+        let t = q.len() as f64 * dt;
+        if (v[0] - t).abs() > 1e-9 * t.max(1.0) {
+            bail!(
+                "{} line {}: t = {} but the tick at {} Hz puts it at {t}: record the road at \
+                 the controller's rate",
+                p.display(),
+                i + 2,
+                v[0],
+                1.0 / dt
+            );
+        }
+        if v[1..].iter().any(|h| h.abs() > 1.0) {
+            bail!(
+                "{} line {}: a road height beyond 1 m (a unit slip? heights are in m)",
+                p.display(),
+                i + 2
+            );
+        }
+        q.push([v[1], v[2], v[3], v[4]]);
+        if q.len() > MAX_TICKS {
+            bail!("{}: more than {MAX_TICKS} ticks", p.display());
+        }
+    }
+    if q.is_empty() {
+        bail!("{}: no samples", p.display());
+    }
+    Ok(q)
+}

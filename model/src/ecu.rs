@@ -1,0 +1,344 @@
+//! The loop that an ECU runs (SPEC §17, §18): the sampled controller's step and the vehicle
+//! held over each tick, with the timing of the car. Both are kept as plain row-major arrays
+//! stepped by row-wise dot products accumulated from 0 in column order, so that the C that
+//! `hmas export --format c` and `--format fmu` generate does the same floating-point operations
+//! in the same order and gives the same bits (Rust never contracts a product and a sum into an
+//! FMA; the C is compiled with `-ffp-contract=off`).
+//!
+//! Timing, with T the tick: the command u_k is held on [kT, (k+1)T); the measurement taken at
+//! kT sees it, y_k = C_m x(kT) + D_m u_k + D_q q_k; the step after the sample advances the
+//! estimate and writes u_{k+1}, the command of the next tick. The road is held over each tick.
+
+use faer::Mat;
+
+use crate::linalg::expm::expm;
+use crate::linalg::LinalgError;
+use crate::lqg::{sensor_rows, Controller, Sensor};
+use crate::model::{Plant, N_U, N_Y, OUTPUT_NAMES, OUTPUT_UNITS};
+
+/// Row-major copy of a matrix.
+fn rows_of(m: &Mat<f64>) -> Vec<f64> {
+    (0..m.nrows())
+        .flat_map(|i| (0..m.ncols()).map(move |j| m[(i, j)]))
+        .collect()
+}
+
+/// `out[i] = Σ_j a[i][j] v[j]`, each sum from 0 in column order (the C does the same).
+fn mat_vec(a: &[f64], v: &[f64], out: &mut [f64]) {
+    let w = v.len();
+    for (i, o) in out.iter_mut().enumerate() {
+        let row = &a[i * w..(i + 1) * w];
+        let mut acc = 0.0;
+        for j in 0..w {
+            acc += row[j] * v[j];
+        }
+        *o = acc;
+    }
+}
+
+/// The sampled output-feedback controller: x̂[k+1] = Φ x̂[k] + Γ_u u[k] + Γ_y y[k],
+/// u[k+1] = sat(C_d x̂[k+1]) with C_d = −K̄ (no direct term: u is known before y is sampled).
+#[derive(Debug, Clone, PartialEq)]
+pub struct EcuController {
+    /// [Φ | Γ_u | Γ_y], n × (n + 4 + p), row-major.
+    pub hold: Vec<f64>,
+    /// C_d = −K̄, 4 × n, row-major.
+    pub gain: Vec<f64>,
+    /// Estimator states and measurements.
+    pub n: usize,
+    pub p: usize,
+    /// The tick T, s.
+    pub dt: f64,
+    /// With `[actuator] saturate`: the command is clipped to ±f_sat (N) and the estimator is fed
+    /// the clipped command.
+    pub saturation: Option<f64>,
+}
+
+/// The controller's memory between ticks: the estimate and the command being applied.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EcuState {
+    pub xi: Vec<f64>,
+    pub u: [f64; N_U],
+    /// [x̂; u; y] of the step, kept so that a step allocates nothing.
+    scratch: Vec<f64>,
+}
+
+impl EcuController {
+    /// `hold` = [Φ | Γ_u | Γ_y] (n × (n + 4 + p)), `c_d` = −K̄ (4 × n).
+    pub fn new(
+        hold: Mat<f64>,
+        c_d: Mat<f64>,
+        p: usize,
+        dt: f64,
+        saturation: Option<f64>,
+    ) -> Result<Self, LinalgError> {
+        let n = hold.nrows();
+        assert_eq!(
+            hold.ncols(),
+            n + N_U + p,
+            "[Φ | Γ_u | Γ_y] has n + 4 + p columns"
+        );
+        assert_eq!((c_d.nrows(), c_d.ncols()), (N_U, n), "C_d is 4 × n");
+        let (hold, gain) = (rows_of(&hold), rows_of(&c_d));
+        if !hold.iter().chain(&gain).all(|v| v.is_finite())
+            || saturation.is_some_and(|f| !(f.is_finite() && f > 0.0))
+        {
+            return Err(LinalgError::NotFinite);
+        }
+        Ok(EcuController {
+            hold,
+            gain,
+            n,
+            p,
+            dt,
+            saturation,
+        })
+    }
+
+    /// ξ_0 = 0, so u_0 = 0: the controller starts with the loop closed and no command.
+    pub fn init(&self) -> EcuState {
+        EcuState {
+            xi: vec![0.0; self.n],
+            u: [0.0; N_U],
+            scratch: vec![0.0; self.n + N_U + self.p],
+        }
+    }
+
+    /// One tick, right after sampling `y` (length p): advances the estimate and sets the
+    /// command of the next tick in `s.u`.
+    pub fn step(&self, s: &mut EcuState, y: &[f64]) {
+        assert_eq!(y.len(), self.p, "one value per sensor");
+        let (n, p) = (self.n, self.p);
+        s.scratch[..n].copy_from_slice(&s.xi);
+        s.scratch[n..n + N_U].copy_from_slice(&s.u);
+        s.scratch[n + N_U..n + N_U + p].copy_from_slice(y);
+        mat_vec(&self.hold, &s.scratch, &mut s.xi);
+        let mut u = [0.0; N_U];
+        mat_vec(&self.gain, &s.xi, &mut u);
+        if let Some(f) = self.saturation {
+            for v in &mut u {
+                *v = clip(*v, f);
+            }
+        }
+        s.u = u;
+    }
+
+    /// The unsaturated law as one discrete system from y to u:
+    /// A_d = Φ + Γ_u C_d, B_d = Γ_y, C_d, D_d = 0.
+    pub fn discrete(&self) -> Controller {
+        let (n, p, w) = (self.n, self.p, self.n + N_U + self.p);
+        let phi = Mat::from_fn(n, n, |i, j| self.hold[i * w + j]);
+        let gu = Mat::from_fn(n, N_U, |i, j| self.hold[i * w + n + j]);
+        let gy = Mat::from_fn(n, p, |i, j| self.hold[i * w + n + N_U + j]);
+        let c = Mat::from_fn(N_U, n, |i, j| self.gain[i * n + j]);
+        Controller {
+            a: &phi + &gu * &c,
+            b: gy,
+            c,
+            d: Mat::zeros(N_U, p),
+            dt: self.dt,
+        }
+    }
+
+    /// [Φ | Γ_u | Γ_y] as a matrix.
+    pub fn hold_matrix(&self) -> Mat<f64> {
+        let w = self.n + N_U + self.p;
+        Mat::from_fn(self.n, w, |i, j| self.hold[i * w + j])
+    }
+}
+
+/// The saturation of a command: clip(v, ±f) (NaN stays NaN, and the C does the same).
+fn clip(v: f64, f: f64) -> f64 {
+    if v > f {
+        f
+    } else if v < -f {
+        -f
+    } else {
+        v
+    }
+}
+
+/// The vehicle as a sampled system with inputs w = [u (4); q (4)]: x[k+1] = Φ x[k] + Γ w[k],
+/// and outputs o = C x + D w, the 11 indices and then the sensors.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Vehicle {
+    /// States (22, or 26 with actuator lags).
+    pub n: usize,
+    /// [A | B_u | B_q], n × (n + 8), row-major: the continuous plant, which an FMU discretises
+    /// for any step an importer asks for.
+    pub continuous: Vec<f64>,
+    /// [C | D_u | D_q], outputs × (n + 8), row-major.
+    pub out: Vec<f64>,
+    pub names: Vec<String>,
+    pub units: Vec<&'static str>,
+    /// The held system at `dt`: [Φ | Γ_u | Γ_q], n × (n + 8).
+    pub hold: Vec<f64>,
+    pub dt: f64,
+}
+
+/// Inputs of the vehicle: the commands, then the road heights.
+pub const VEHICLE_INPUTS: usize = 2 * N_U;
+
+impl Vehicle {
+    /// `plant` with the 11 indices and `sensors` as outputs, held over `dt`.
+    pub fn new(plant: &Plant, sensors: &[Sensor], dt: f64) -> Result<Self, LinalgError> {
+        if !(dt.is_finite() && dt > 0.0 && dt <= 10.0) {
+            return Err(LinalgError::NotFinite);
+        }
+        let n = plant.n_x();
+        let w = n + VEHICLE_INPUTS;
+        let abc = Mat::from_fn(n, w, |i, j| {
+            if j < n {
+                plant.a[(i, j)]
+            } else if j < n + N_U {
+                plant.b_u[(i, j - n)]
+            } else {
+                plant.b_w[(i, j - n - N_U)]
+            }
+        });
+        let (cm, dm, dq) = sensor_rows(plant, sensors);
+        let n_out = N_Y + sensors.len();
+        let out = Mat::from_fn(n_out, w, |i, j| match (i < N_Y, j) {
+            (true, j) if j < n => plant.c[(i, j)],
+            (true, j) if j < n + N_U => plant.d_u[(i, j - n)],
+            (true, j) => plant.d_w[(i, j - n - N_U)],
+            (false, j) if j < n => cm[(i - N_Y, j)],
+            (false, j) if j < n + N_U => dm[(i - N_Y, j - n)],
+            (false, j) => dq[(i - N_Y, j - n - N_U)],
+        });
+        let hold = hold_of(&abc, dt)?;
+        Ok(Vehicle {
+            n,
+            continuous: rows_of(&abc),
+            out: rows_of(&out),
+            names: OUTPUT_NAMES
+                .iter()
+                .map(|s| s.to_string())
+                .chain(sensors.iter().map(|s| s.name()))
+                .collect(),
+            units: OUTPUT_UNITS
+                .iter()
+                .copied()
+                .chain(sensors.iter().map(|s| s.unit()))
+                .collect(),
+            hold,
+            dt,
+        })
+    }
+
+    pub fn n_out(&self) -> usize {
+        self.names.len()
+    }
+
+    /// The outputs at a tick: o = C x + D [u; q].
+    pub fn outputs(&self, x: &[f64], u: &[f64; N_U], q: &[f64; 4], o: &mut [f64]) {
+        let xw = self.state_and_inputs(x, u, q);
+        mat_vec(&self.out, &xw, o);
+    }
+
+    /// One tick: x ← Φ x + Γ [u; q].
+    pub fn step(&self, x: &mut [f64], u: &[f64; N_U], q: &[f64; 4]) {
+        let xw = self.state_and_inputs(x, u, q);
+        mat_vec(&self.hold, &xw, x);
+    }
+
+    fn state_and_inputs(&self, x: &[f64], u: &[f64; N_U], q: &[f64; 4]) -> Vec<f64> {
+        x.iter().chain(u).chain(q).copied().collect()
+    }
+}
+
+/// [Φ | Γ] of [A | B] held over `dt`, from one exponential of [[A dt, B dt], [0, 0]].
+fn hold_of(abc: &Mat<f64>, dt: f64) -> Result<Vec<f64>, LinalgError> {
+    let (n, w) = (abc.nrows(), abc.ncols());
+    let blk = Mat::from_fn(w, w, |i, j| if i < n { abc[(i, j)] * dt } else { 0.0 });
+    let e = expm(blk.as_ref());
+    let hold = rows_of(&e.submatrix(0, 0, n, w).to_owned());
+    if hold.iter().all(|v| v.is_finite()) {
+        Ok(hold)
+    } else {
+        Err(LinalgError::NotFinite)
+    }
+}
+
+/// A run of the sampled loop: per tick k, the command u_k and the vehicle's outputs at kT.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EcuRun {
+    pub dt: f64,
+    pub u: Vec<[f64; N_U]>,
+    pub out: Vec<Vec<f64>>,
+}
+
+impl EcuRun {
+    /// The RMS over the run of each command, then of each output.
+    pub fn rms(&self) -> Vec<f64> {
+        let k = self.u.len().max(1) as f64;
+        let mut s = vec![0.0; N_U + self.out.first().map_or(0, |o| o.len())];
+        for (u, o) in self.u.iter().zip(&self.out) {
+            for (acc, v) in s.iter_mut().zip(u.iter().chain(o)) {
+                *acc += v * v;
+            }
+        }
+        s.iter().map(|v| (v / k).sqrt()).collect()
+    }
+}
+
+/// Why a sampled run cannot be made.
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum EcuError {
+    #[error("the controller samples every {ctrl} s and the vehicle is held over {plant} s: the same tick is needed")]
+    Tick { ctrl: f64, plant: f64 },
+    #[error("the controller's sensor {0} is not an output of the vehicle")]
+    Sensor(String),
+    #[error("the sampled loop diverged at tick {0} (a non-finite value): is the loop stable at this rate?")]
+    Diverged(usize),
+}
+
+/// Runs the loop on `road` (one sample per tick, held) from rest (x = 0, ξ = 0, u = 0), with
+/// the controller's sensors named by `sensors` among the vehicle's outputs, noise-free.
+pub fn run(
+    ctrl: &EcuController,
+    vehicle: &Vehicle,
+    sensors: &[String],
+    road: &[[f64; 4]],
+) -> Result<EcuRun, EcuError> {
+    if ctrl.dt != vehicle.dt {
+        return Err(EcuError::Tick {
+            ctrl: ctrl.dt,
+            plant: vehicle.dt,
+        });
+    }
+    let idx = sensors
+        .iter()
+        .map(|s| {
+            vehicle
+                .names
+                .iter()
+                .position(|n| n == s)
+                .ok_or_else(|| EcuError::Sensor(s.clone()))
+        })
+        .collect::<Result<Vec<_>, _>>()?;
+    let mut x = vec![0.0; vehicle.n];
+    let mut s = ctrl.init();
+    let mut o = vec![0.0; vehicle.n_out()];
+    let mut y = vec![0.0; idx.len()];
+    let mut run = EcuRun {
+        dt: ctrl.dt,
+        u: Vec::with_capacity(road.len()),
+        out: Vec::with_capacity(road.len()),
+    };
+    for (k, q) in road.iter().enumerate() {
+        let u = s.u;
+        vehicle.outputs(&x, &u, q, &mut o);
+        if !o.iter().chain(&u).all(|v| v.is_finite()) {
+            return Err(EcuError::Diverged(k));
+        }
+        for (yi, &i) in y.iter_mut().zip(&idx) {
+            *yi = o[i];
+        }
+        run.u.push(u);
+        run.out.push(o.clone());
+        vehicle.step(&mut x, &u, q);
+        ctrl.step(&mut s, &y);
+    }
+    Ok(run)
+}

@@ -1,0 +1,396 @@
+//! The car's code (SPEC §17, §18): the generated C of the sampled controller and the vehicle,
+//! closed in a C test bench, gives hmas's own run of that loop bit for bit; the two FMUs pass
+//! FMPy's validation and, connected by a master loop over FMPy, reproduce it too; the files are
+//! deterministic; and what cannot be written says why.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use hmas_tests::{finished, hmas, stderr, stdout, temp_dir};
+
+/// The ECU's rate of the tests: the LQG example's loop holds at it.
+const RATE: &str = "5000";
+/// The actuator limit of the test design: low enough to clip on the road of the test.
+const F_SAT: f64 = 40.0;
+
+/// A small GA of the LQG example with a saturating actuator.
+fn lqg_run(base: &Path) -> PathBuf {
+    let example = Path::new(env!("CARGO_MANIFEST_DIR")).join("../examples/lqg.toml");
+    let mut cfg = std::fs::read_to_string(example).unwrap();
+    cfg.push_str(&format!("\n[actuator]\nsaturate = true\nf_sat = {F_SAT}\n"));
+    let cfg_path = base.join("lqg-saturating.toml");
+    std::fs::write(&cfg_path, cfg).unwrap();
+    let dir = base.join("run");
+    let o = hmas(&[
+        "run",
+        "--config",
+        cfg_path.to_str().unwrap(),
+        "--out",
+        dir.to_str().unwrap(),
+        "--population",
+        "12",
+        "--generations",
+        "4",
+    ]);
+    assert!(finished(&o), "{}", stderr(&o));
+    dir
+}
+
+fn export(run: &Path, extra: &[&str]) {
+    let mut args = vec!["export", run.to_str().unwrap()];
+    args.extend_from_slice(extra);
+    let o = hmas(&args);
+    assert!(o.status.success(), "export {extra:?}: {}", stderr(&o));
+}
+
+/// Rows of numbers of a CSV file with a header.
+fn csv_rows(text: &str) -> (Vec<String>, Vec<Vec<f64>>) {
+    let mut lines = text.lines();
+    let header = lines
+        .next()
+        .unwrap()
+        .split(',')
+        .map(str::to_string)
+        .collect();
+    let rows = lines
+        .filter(|l| !l.is_empty())
+        .map(|l| l.split(',').map(|v| v.parse::<f64>().unwrap()).collect())
+        .collect();
+    (header, rows)
+}
+
+/// The Python with FMPy: $HMAS_PYTHON, else the venv `.ci/run` makes, else python3.
+fn python() -> PathBuf {
+    if let Some(p) = std::env::var_os("HMAS_PYTHON") {
+        return p.into();
+    }
+    let venv = Path::new(env!("CARGO_MANIFEST_DIR")).join("../target/pyenv/bin/python");
+    if venv.exists() {
+        venv
+    } else {
+        "python3".into()
+    }
+}
+
+#[test]
+fn the_cars_code_runs_the_loop_as_hmas_does() {
+    let base = temp_dir("car-code");
+    let run = lqg_run(&base);
+    let sim = base.join("sim");
+    let o = hmas(&[
+        "simulate",
+        run.to_str().unwrap(),
+        "--sample-rate",
+        RATE,
+        "--seconds",
+        "2",
+        "--out",
+        sim.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stdout(&o).contains("10000 ticks"), "{}", stdout(&o));
+    let (names, reference) = csv_rows(&std::fs::read_to_string(sim.join("sampled.csv")).unwrap());
+    assert_eq!(reference.len(), 10_000);
+    // The limit is active on this road, so the saturating branch is what is compared.
+    let clipped = reference
+        .iter()
+        .filter(|r| r[1..5].iter().any(|u| u.abs() == F_SAT))
+        .count();
+    assert!(
+        clipped > 0,
+        "the actuator limit never clipped: the test would not cover it"
+    );
+    assert!(reference.iter().flatten().all(|v| v.is_finite()));
+
+    // The C, compiled as docs/export.md says, closed with the vehicle's C in a test bench.
+    let c = base.join("c");
+    export(
+        &run,
+        &[
+            "--controller",
+            "--sample-rate",
+            RATE,
+            "--format",
+            "c",
+            "--out",
+            c.to_str().unwrap(),
+        ],
+    );
+    export(
+        &run,
+        &[
+            "--plant",
+            "--sample-rate",
+            RATE,
+            "--format",
+            "c",
+            "--out",
+            c.to_str().unwrap(),
+        ],
+    );
+    let header = std::fs::read_to_string(c.join("hmas_controller.h")).unwrap();
+    for must in [
+        "config (model) hash:",
+        "weights q1..q11:",
+        "filter knobs:",
+        "sample rate: 5000 Hz",
+        "saturation: the command is clipped to +-40 N",
+        "multiloop disk margin",
+        "y[0]  zs_acc_1",
+    ] {
+        assert!(
+            header.contains(must),
+            "the header lacks `{must}`:\n{header}"
+        );
+    }
+    let bench_src = Path::new(env!("CARGO_MANIFEST_DIR")).join("c/closed_loop.c");
+    let bench = base.join("closed_loop");
+    let cc = Command::new("cc")
+        .args([
+            "-std=c99",
+            "-O2",
+            "-ffp-contract=off",
+            "-Wall",
+            "-Wextra",
+            "-Werror",
+            "-pedantic",
+            "-I",
+        ])
+        .arg(&c)
+        .arg(&bench_src)
+        .arg(c.join("hmas_controller.c"))
+        .arg(c.join("hmas_vehicle.c"))
+        .arg("-o")
+        .arg(&bench)
+        .output()
+        .expect("cc: a C compiler is needed for this test");
+    assert!(
+        cc.status.success(),
+        "{}",
+        String::from_utf8_lossy(&cc.stderr)
+    );
+    let controller: serde_json::Value = {
+        let p = base.join("controller.json");
+        export(
+            &run,
+            &[
+                "--controller",
+                "--sample-rate",
+                RATE,
+                "--out",
+                p.to_str().unwrap(),
+            ],
+        );
+        serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap()
+    };
+    let sensors: Vec<String> = controller["inputs"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| {
+            let n = v.as_str().unwrap();
+            // Column 0 of sampled.csv is t, then 4 commands, then the vehicle's outputs.
+            (names.iter().position(|h| h == n).unwrap() - 5).to_string()
+        })
+        .collect();
+    let o = Command::new(&bench)
+        .arg(sim.join("road.csv"))
+        .args(&sensors)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let bench_rows: Vec<Vec<f64>> = String::from_utf8_lossy(&o.stdout)
+        .lines()
+        .map(|l| l.split(',').map(|v| v.parse::<f64>().unwrap()).collect())
+        .collect();
+    assert_eq!(bench_rows.len(), reference.len());
+    for (k, (a, b)) in bench_rows.iter().zip(&reference).enumerate() {
+        for (j, (x, y)) in a.iter().zip(b).enumerate() {
+            assert!(
+                x.to_bits() == y.to_bits(),
+                "tick {k}, {}: C {x:e} but hmas {y:e}",
+                names[j]
+            );
+        }
+    }
+
+    // The FMUs: validated, and co-simulated by FMPy on the same road.
+    let fmu = |extra: &[&str], out: &Path| {
+        let mut args = extra.to_vec();
+        args.extend_from_slice(&[
+            "--sample-rate",
+            RATE,
+            "--format",
+            "fmu",
+            "--out",
+            out.to_str().unwrap(),
+        ]);
+        export(&run, &args);
+        std::fs::read(out).unwrap()
+    };
+    let ctrl = base.join("controller.fmu");
+    let veh = base.join("vehicle.fmu");
+    let ctrl_bytes = fmu(&["--controller"], &ctrl);
+    let veh_bytes = fmu(&["--plant"], &veh);
+    // Deterministic: the same design gives the same bytes, C and FMU.
+    let again = base.join("again");
+    assert_eq!(
+        fmu(&["--controller"], &again.with_extension("c.fmu")),
+        ctrl_bytes
+    );
+    assert_eq!(fmu(&["--plant"], &again.with_extension("v.fmu")), veh_bytes);
+    export(
+        &run,
+        &[
+            "--controller",
+            "--sample-rate",
+            RATE,
+            "--format",
+            "c",
+            "--out",
+            again.to_str().unwrap(),
+        ],
+    );
+    for f in ["hmas_controller.h", "hmas_controller.c"] {
+        assert_eq!(
+            std::fs::read(c.join(f)).unwrap(),
+            std::fs::read(again.join(f)).unwrap(),
+            "{f} differs between two exports"
+        );
+    }
+    let py = python();
+    let probe = Command::new(&py)
+        .args(["-c", "import fmpy, numpy"])
+        .output();
+    assert!(
+        probe.as_ref().is_ok_and(|o| o.status.success()),
+        "{} cannot import fmpy and numpy: make a venv with them (`python3 -m venv target/pyenv && \
+         target/pyenv/bin/pip install fmpy numpy`, as .ci/run does) or set HMAS_PYTHON",
+        py.display()
+    );
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("peers/fmu_cosim.py");
+    let o = Command::new(&py)
+        .arg(script)
+        .arg(&ctrl)
+        .arg(&veh)
+        .arg(sim.join("road.csv"))
+        .arg(sim.join("sampled.csv"))
+        .output()
+        .unwrap();
+    let out = stdout(&o);
+    assert!(o.status.success(), "{out}\n{}", stderr(&o));
+    let v: serde_json::Value = serde_json::from_str(out.lines().last().unwrap()).unwrap();
+    assert_eq!(v["ticks"], 10_000);
+    assert!(
+        v["worst_relative_to_rms"].as_f64().unwrap() <= 1e-9,
+        "{out}"
+    );
+    assert_eq!(v["other_step_refused"], true);
+}
+
+#[test]
+fn car_code_that_cannot_be_written_says_why() {
+    let base = temp_dir("car-code-refusals");
+    let dir = base.join("run");
+    let o = hmas(&[
+        "run",
+        "--out",
+        dir.to_str().unwrap(),
+        "--population",
+        "8",
+        "--generations",
+        "2",
+    ]);
+    assert!(finished(&o), "{}", stderr(&o));
+    let d = dir.to_str().unwrap();
+    let out = base.join("x");
+    let o_ = out.to_str().unwrap();
+    for (args, says) in [
+        (
+            vec!["export", d, "--controller", "--format", "c", "--out", o_],
+            "give --sample-rate",
+        ),
+        (
+            vec!["export", d, "--plant", "--out", o_],
+            "--format c or fmu",
+        ),
+        (vec!["export", d, "--format", "fmu", "--out", o_], "--plant"),
+        (
+            vec![
+                "export",
+                d,
+                "--plant",
+                "--controller",
+                "--format",
+                "c",
+                "--out",
+                o_,
+            ],
+            "one at a time",
+        ),
+        (
+            vec!["export", d, "--plant", "--format", "fmu"],
+            "--out FILE.fmu",
+        ),
+        (vec!["export", d, "--plant", "--format", "c"], "--out DIR"),
+    ] {
+        let o = hmas(&args);
+        assert_eq!(o.status.code(), Some(1), "{args:?}");
+        assert!(stderr(&o).contains(says), "{args:?}: {}", stderr(&o));
+    }
+    // No C compiler: a clear message and no file.
+    let fmu = base.join("v.fmu");
+    let o = Command::new(hmas_tests::bin("hmas"))
+        .args([
+            "export",
+            d,
+            "--plant",
+            "--format",
+            "fmu",
+            "--out",
+            fmu.to_str().unwrap(),
+        ])
+        .env("CC", "/nonexistent/cc")
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(1));
+    assert!(stderr(&o).contains("no C compiler"), "{}", stderr(&o));
+    assert!(!fmu.exists());
+    // A road record that is not one, or at another rate.
+    let bad = base.join("road.csv");
+    std::fs::write(
+        &bad,
+        "t,road_q1,road_q2,road_q3,road_q4\n0,0,0,0,0\n0.01,0,0,0,0\n",
+    )
+    .unwrap();
+    let o = hmas(&[
+        "simulate",
+        d,
+        "--sample-rate",
+        "2000",
+        "--road",
+        bad.to_str().unwrap(),
+        "--out",
+        o_,
+        "--allow-unstable",
+    ]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(
+        stderr(&o).contains("at the controller's rate"),
+        "{}",
+        stderr(&o)
+    );
+    std::fs::write(&bad, "time,a\n").unwrap();
+    let o = hmas(&[
+        "simulate",
+        d,
+        "--sample-rate",
+        "2000",
+        "--road",
+        bad.to_str().unwrap(),
+        "--out",
+        o_,
+        "--allow-unstable",
+    ]);
+    assert!(stderr(&o).contains("not a road record"), "{}", stderr(&o));
+}
