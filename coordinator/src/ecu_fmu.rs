@@ -25,10 +25,20 @@ pub fn controller_spec(x: &ControllerExport) -> Result<FmuSpec> {
     Ok(FmuSpec {
         id: "hmas_controller",
         description: format!(
-            "hmas sampled LQG suspension controller at {} Hz (config {}); unstable on its own, \
-             run it in closed loop only",
+            "hmas sampled LQG suspension controller at {} Hz (config {}); sampled loop: \
+             spectral radius {:.6}, smallest multiloop disk margin {:.3} over {} payload(s); \
+             unstable on its own, run it in closed loop only",
             1.0 / ecu.dt,
-            x.config_hash
+            x.config_hash,
+            x.sampled
+                .iter()
+                .map(|(_, c)| c.loop_radius)
+                .fold(0.0, f64::max),
+            x.sampled
+                .iter()
+                .map(|(_, c)| c.margins.alpha())
+                .fold(f64::INFINITY, f64::min),
+            x.sampled.len()
         ),
         inputs: x
             .inputs()

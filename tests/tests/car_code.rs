@@ -13,12 +13,12 @@ const RATE: &str = "5000";
 /// The actuator limit of the test design: low enough to clip on the road of the test.
 const F_SAT: f64 = 40.0;
 
-/// A small GA of the LQG example with a saturating actuator.
-fn lqg_run(base: &Path) -> PathBuf {
+/// A small GA of the LQG example with `actuator` as its `[actuator]` section.
+fn lqg_run(base: &Path, actuator: &str) -> PathBuf {
     let example = Path::new(env!("CARGO_MANIFEST_DIR")).join("../examples/lqg.toml");
     let mut cfg = std::fs::read_to_string(example).unwrap();
-    cfg.push_str(&format!("\n[actuator]\nsaturate = true\nf_sat = {F_SAT}\n"));
-    let cfg_path = base.join("lqg-saturating.toml");
+    cfg.push_str(&format!("\n[actuator]\n{actuator}\n"));
+    let cfg_path = base.join("lqg.toml");
     std::fs::write(&cfg_path, cfg).unwrap();
     let dir = base.join("run");
     let o = hmas(&[
@@ -72,10 +72,25 @@ fn python() -> PathBuf {
     }
 }
 
+/// The saturating branch: a limit that clips on the road of the test.
 #[test]
 fn the_cars_code_runs_the_loop_as_hmas_does() {
     let base = temp_dir("car-code");
-    let run = lqg_run(&base);
+    let run = lqg_run(&base, &format!("saturate = true\nf_sat = {F_SAT}"));
+    check_car_code(&base, &run, Some(F_SAT));
+}
+
+/// 26 states: the vehicle with the actuators' lags, its filter with 30.
+#[test]
+fn the_cars_code_of_a_lagged_actuator_runs_the_loop_as_hmas_does() {
+    let base = temp_dir("car-code-lag");
+    let run = lqg_run(&base, "bandwidth_hz = 20");
+    check_car_code(&base, &run, None);
+}
+
+/// The C bench and the FMUs against `hmas simulate` on one run at [`RATE`].
+fn check_car_code(base: &Path, run: &Path, f_sat: Option<f64>) {
+    let run = run.to_path_buf();
     let sim = base.join("sim");
     let o = hmas(&[
         "simulate",
@@ -92,14 +107,16 @@ fn the_cars_code_runs_the_loop_as_hmas_does() {
     let (names, reference) = csv_rows(&std::fs::read_to_string(sim.join("sampled.csv")).unwrap());
     assert_eq!(reference.len(), 10_000);
     // The limit is active on this road, so the saturating branch is what is compared.
-    let clipped = reference
-        .iter()
-        .filter(|r| r[1..5].iter().any(|u| u.abs() == F_SAT))
-        .count();
-    assert!(
-        clipped > 0,
-        "the actuator limit never clipped: the test would not cover it"
-    );
+    if let Some(f) = f_sat {
+        let clipped = reference
+            .iter()
+            .filter(|r| r[1..5].iter().any(|u| u.abs() == f))
+            .count();
+        assert!(
+            clipped > 0,
+            "the actuator limit never clipped: the test would not cover it"
+        );
+    }
     assert!(reference.iter().flatten().all(|v| v.is_finite()));
 
     // The C, compiled as docs/export.md says, closed with the vehicle's C in a test bench.
@@ -129,12 +146,16 @@ fn the_cars_code_runs_the_loop_as_hmas_does() {
         ],
     );
     let header = std::fs::read_to_string(c.join("hmas_controller.h")).unwrap();
+    let sat = match f_sat {
+        Some(f) => format!("saturation: the command is clipped to +-{f} N"),
+        None => "saturation: none".to_string(),
+    };
     for must in [
         "config (model) hash:",
         "weights q1..q11:",
         "filter knobs:",
         "sample rate: 5000 Hz",
-        "saturation: the command is clipped to +-40 N",
+        sat.as_str(),
         "multiloop disk margin",
         "y[0]  zs_acc_1",
     ] {
