@@ -6,8 +6,10 @@
 //!
 //! The scheduler keeps one blocking wait, on the [`Doorbell`] every link rings. A worker that
 //! holds work without an answer for `eval_timeout` is evicted (its link replaces or forgets it);
-//! a candidate whose evaluation lost its worker `max_attempts` times is reported as
-//! `status::WORKER_LOST` (`Outcome::failed(ResponseFailed)` for the GA).
+//! a candidate whose evaluation lost its worker (or got a bad answer) `max_attempts` times is
+//! evaluated by the coordinator itself when it has a [`Checker`], so that no worker, however
+//! often it comes back, can sink a candidate; without one it is reported as
+//! `status::WORKER_LOST` (`Outcome::failed(ResponseFailed)` for the GA) and counted.
 
 use std::collections::{BTreeMap, BTreeSet, VecDeque};
 use std::sync::atomic::{AtomicBool, AtomicU32, AtomicUsize, Ordering};
@@ -64,7 +66,8 @@ const MAX_STRIKES: u32 = 3;
 pub struct SchedulerConfig {
     /// A worker that holds work and produces no answer for this long is evicted.
     pub eval_timeout: Duration,
-    /// A candidate whose evaluation lost its worker this many times is reported lost.
+    /// A candidate whose evaluation lost its worker this many times is evaluated by the
+    /// coordinator (or, without a [`Checker`], reported lost).
     pub max_attempts: u32,
     /// Grace period for workers to stop before they are forced.
     pub shutdown_timeout: Duration,
@@ -111,8 +114,10 @@ pub struct SchedulerStats {
     pub ignored_answers: u64,
     /// Candidates dispatched again after their worker was lost.
     pub redispatched: u64,
-    /// Candidates given up with `status::WORKER_LOST`.
+    /// Candidates given up with `status::WORKER_LOST` (only without a [`Checker`]).
     pub lost_candidates: u64,
+    /// Candidates the coordinator evaluated itself once their attempts were used up.
+    pub rescued: u64,
     /// Answers refused on arrival as inconsistent (ratios, H or fitness not following from
     /// the RMS values, non-finite values).
     pub malformed_answers: u64,
@@ -121,6 +126,8 @@ pub struct SchedulerStats {
     /// Results the coordinator re-evaluated, and those that differed from the worker's.
     pub verified: u64,
     pub mismatches: u64,
+    /// Of `verified`: results of untrusted accounts (every one of them is re-evaluated).
+    pub verified_untrusted: u64,
 }
 
 /// A worker as the scheduler sees it.
@@ -145,6 +152,10 @@ struct Batch {
     remaining: usize,
     /// (link, worker) of each accepted result.
     producer: Vec<Option<(usize, u32)>>,
+    /// Whether the coordinator can evaluate a candidate itself (it has a [`Checker`]).
+    can_rescue: bool,
+    /// Candidates out of attempts, for the coordinator to evaluate.
+    rescue: Vec<u32>,
 }
 
 impl Batch {
@@ -164,8 +175,8 @@ impl Batch {
     }
 
     /// Candidate `index` goes to the front of the queue again, `attempted` counting one more
-    /// attempt; out of attempts, it gets `status::WORKER_LOST` instead. A candidate answered
-    /// meanwhile is left alone.
+    /// attempt; out of attempts, it goes to the coordinator ([`Batch::rescue`]), or without a
+    /// checker gets `status::WORKER_LOST`. A candidate answered meanwhile is left alone.
     fn retry(
         &mut self,
         index: u32,
@@ -175,13 +186,17 @@ impl Batch {
         stats: &mut SchedulerStats,
     ) {
         let idx = index as usize;
-        if idx >= self.results.len() || self.results[idx].is_some() {
+        if idx >= self.results.len() || self.results[idx].is_some() || self.rescue.contains(&index)
+        {
             return;
         }
         if attempted {
             self.attempts[idx] += 1;
         }
-        if self.attempts[idx] >= max_attempts {
+        if self.attempts[idx] >= max_attempts && self.can_rescue {
+            self.rescue.push(index);
+            stats.rescued += 1;
+        } else if self.attempts[idx] >= max_attempts {
             self.results[idx] = Some(Outcome::worker_lost(run_id, self.generation, index));
             self.remaining -= 1;
             stats.lost_candidates += 1;
@@ -345,8 +360,9 @@ impl Scheduler {
         self.events_log.push(line);
     }
 
-    /// One more bad answer of a worker; at [`MAX_STRIKES`] it is evicted (its link restarts
-    /// or forgets it) and its unanswered candidates go to others.
+    /// One more bad answer of a worker; at [`MAX_STRIKES`] it is evicted ([`Link::strike_out`]:
+    /// a local slot is restarted, a remote account refused for the run) and its unanswered
+    /// candidates go to others.
     fn strike(&mut self, link: usize, worker: u32, why: &str, batch: Option<&mut Batch>) {
         let Some(k) = self.find(link, worker) else {
             return;
@@ -357,14 +373,18 @@ impl Scheduler {
         }
         let w = self.workers.remove(k);
         self.stats.strike_evictions += 1;
+        let by = self.links[link]
+            .account(worker)
+            .map(|a| format!(" of {a}, banned for the run"))
+            .unwrap_or_default();
         self.log(format!(
-            "{} worker {worker} evicted after {MAX_STRIKES} bad answers (last: {why})",
+            "{} worker {worker}{by} evicted after {MAX_STRIKES} bad answers (last: {why})",
             self.links[link].kind()
         ));
         if let Some(b) = batch {
             b.give_back(&w, self.cfg.max_attempts, self.run_id, &mut self.stats);
         }
-        let _ = self.links[link].evict(worker, why);
+        let _ = self.links[link].strike_out(worker, why);
     }
 
     pub fn stats(&self) -> SchedulerStats {
@@ -378,6 +398,8 @@ impl Scheduler {
             s.links.joined += ls.joined;
             s.links.refused += ls.refused;
             s.links.lost += ls.lost;
+            s.links.accounts_banned += ls.accounts_banned;
+            s.links.banned_refused += ls.banned_refused;
         }
         s
     }
@@ -645,13 +667,20 @@ impl Scheduler {
         let draw = self.sample.random::<f64>();
         // Failures too are checked in the first and sampled results: a worker must not be
         // able to sink good candidates either.
-        let must = (o.status == hmas_proto::status::OK && o.fitness < self.best_so_far)
+        // An untrusted account's results are all checked: then no result of it reaches the
+        // search unchecked, and the run's outcome does not depend on its honesty.
+        let all = self.links[key.0].verify_all(key.1);
+        let must = all
+            || (o.status == hmas_proto::status::OK && o.fitness < self.best_so_far)
             || *seen < self.policy.first
             || draw < self.policy.share;
         if !must {
             return;
         }
         *seen += 1;
+        if all {
+            self.stats.verified_untrusted += 1;
+        }
         if o.fitness < self.best_so_far {
             // Later arrivals of this batch are checked against it (which ones depends on
             // timing; the results never do).
@@ -684,6 +713,10 @@ impl Scheduler {
     ) -> Result<(), SchedulerError> {
         let (link, worker) = key;
         let kind = self.links[link].kind();
+        let by = self.links[link]
+            .account(worker)
+            .map(|a| format!(" of {a}"))
+            .unwrap_or_default();
         self.banned.insert(key);
         if let Some(k) = self.find(link, worker) {
             self.workers.remove(k);
@@ -697,7 +730,7 @@ impl Scheduler {
             }
         }
         self.log(format!(
-            "{kind} worker {worker} returned a wrong result (candidate {i}: fitness {} where the \
+            "{kind} worker {worker}{by} returned a wrong result (candidate {i}: fitness {} where the \
              coordinator computes {}): evicted and refused for the rest of the run; its {replaced} \
              result(s) of this batch re-evaluated by the coordinator",
             theirs.fitness, mine.fitness
@@ -725,6 +758,29 @@ impl Scheduler {
             let i = c.index as usize;
             b.results[i] = Some(self.own(&*checker, b, i));
             b.remaining -= 1;
+        }
+    }
+
+    /// The coordinator's own results for the candidates whose attempts ran out: none is given
+    /// up while the coordinator can evaluate it (bit-identical to a worker's result, so the run
+    /// does not depend on which workers failed).
+    fn evaluate_rescued(&mut self, b: &mut Batch) {
+        let Some(checker) = self.checker.clone() else {
+            return;
+        };
+        for index in std::mem::take(&mut b.rescue) {
+            let i = index as usize;
+            if b.results[i].is_some() {
+                continue; // a late answer of its last worker came first
+            }
+            b.results[i] = Some(self.own(&*checker, b, i));
+            b.remaining -= 1;
+            self.completed.fetch_add(1, Ordering::Relaxed);
+            self.log(format!(
+                "candidate {index} of batch {} evaluated by the coordinator after {} failed \
+                 attempts (lost or bad answers)",
+                b.generation, self.cfg.max_attempts
+            ));
         }
     }
 
@@ -819,6 +875,7 @@ impl Scheduler {
             self.check_interrupt()?;
             self.pump(Some(b))?;
             self.check_timeouts(b)?;
+            self.evaluate_rescued(b);
             if b.remaining == 0 {
                 return Ok(());
             }
@@ -862,6 +919,8 @@ impl Scheduler {
             attempts: vec![0; points.len()],
             remaining: points.len(),
             producer: vec![None; points.len()],
+            can_rescue: self.checker.is_some(),
+            rescue: Vec::new(),
         };
         self.run_batch(&mut b)?;
         self.verify(&mut b)?;

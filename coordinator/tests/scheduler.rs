@@ -387,3 +387,96 @@ fn in_process_and_mixed_links_are_bit_identical() {
         "both links took part: {summary}"
     );
 }
+
+/// The coordinator's own evaluation, as `hmas run` gives the scheduler.
+struct OwnChecker(Arc<Evaluator>);
+
+impl hmas_coordinator::scheduler::Checker for OwnChecker {
+    fn consistent(&self, _: &hmas_proto::Outcome) -> Result<(), String> {
+        Ok(())
+    }
+    fn evaluate(&self, p: &hmas_ga::Point) -> hmas_proto::Outcome {
+        hmas_transport::wire::to_wire(&self.0.evaluate_point(&p.weights, &p.extra))
+    }
+}
+
+/// A remote client that answers every candidate with a wrong batch id and, each time it is
+/// evicted, registers again at once under a new id (the account ban is the NATS link's; this
+/// link has none).
+struct Rejoiner {
+    doorbell: Arc<Doorbell>,
+    next_id: u32,
+    current: Option<u32>,
+    answers: Vec<hmas_transport::link::LinkEvent>,
+    registrations: u32,
+}
+
+impl Link for Rejoiner {
+    fn describe(&self) -> String {
+        "a re-registering bad answerer".into()
+    }
+    fn kind(&self) -> &'static str {
+        "remote"
+    }
+    fn poll(&mut self, events: &mut Vec<hmas_transport::link::LinkEvent>) -> Result<(), LinkError> {
+        if self.current.is_none() {
+            self.current = Some(self.next_id);
+            self.registrations += 1;
+            events.push(hmas_transport::link::LinkEvent::Ready {
+                worker: self.next_id,
+                capacity: 2,
+                running: 1,
+            });
+            self.next_id += 1;
+        }
+        events.append(&mut self.answers);
+        Ok(())
+    }
+    fn send(&mut self, worker: u32, c: &hmas_proto::Candidate) -> Result<(), LinkError> {
+        let mut o = hmas_proto::Outcome::empty_for(c);
+        o.generation = c.generation.wrapping_add(7);
+        self.answers
+            .push(hmas_transport::link::LinkEvent::Answer { worker, outcome: o });
+        self.doorbell.ring();
+        Ok(())
+    }
+    fn evict(&mut self, _: u32, _: &str) -> Result<(), LinkError> {
+        self.current = None;
+        self.doorbell.ring();
+        Ok(())
+    }
+    fn shutdown(&mut self, _: Duration) {}
+}
+
+/// No candidate is lost to a client that keeps coming back with bad answers: each one whose
+/// attempts run out is evaluated by the coordinator, bit-identical to in-process, and counted.
+#[test]
+fn candidates_out_of_attempts_are_evaluated_by_the_coordinator() {
+    let ev = Arc::new(Evaluator::from_config(&default_config()).unwrap());
+    let doorbell = Arc::new(Doorbell::new());
+    let rogue = Rejoiner {
+        doorbell: Arc::clone(&doorbell),
+        next_id: 1000,
+        current: None,
+        answers: Vec::new(),
+        registrations: 0,
+    };
+    let mut s = Scheduler::new(vec![Box::new(rogue)], doorbell, new_run_id(), sched_cfg()).unwrap();
+    s.set_checker(
+        Arc::new(OwnChecker(Arc::clone(&ev))),
+        hmas_coordinator::scheduler::VerifyPolicy::default(),
+    );
+    let w = weights(8, 11);
+    let wire = s.evaluate_batch_wire(0, &w).unwrap();
+    assert!(wire.iter().all(|o| o.status != status::WORKER_LOST));
+    check_exact(&ev, &w, &wire.iter().map(from_wire).collect::<Vec<_>>());
+    let st = s.stats();
+    assert_eq!((st.lost_candidates, st.rescued), (0, 8), "{st:?}");
+    // Eight candidates, three bad answers each before the coordinator takes it.
+    assert_eq!(st.ignored_answers, 24, "{st:?}");
+    assert!(st.strike_evictions >= 1, "{st:?}");
+    assert!(s
+        .integrity_log()
+        .iter()
+        .any(|l| l.contains("evaluated by the coordinator after 3 failed attempts")));
+}

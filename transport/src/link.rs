@@ -48,6 +48,10 @@ pub struct LinkStats {
     pub joined: u64,
     pub refused: u64,
     pub lost: u64,
+    /// Remote accounts (NATS users) banned for the rest of the run, and the registrations of
+    /// banned accounts refused since.
+    pub accounts_banned: u64,
+    pub banned_refused: u64,
 }
 
 /// A transport to some workers, driven by one scheduler thread.
@@ -73,6 +77,25 @@ pub trait Link {
     /// stopped; a remote worker is dropped (the scheduler ignores its id from then on).
     fn ban(&mut self, worker: u32, reason: &str) -> Result<(), LinkError> {
         self.evict(worker, reason)
+    }
+    /// Evict a worker for repeated bad answers. A link that starts its workers itself replaces
+    /// it (a fresh process of this build is as good as any); a link whose workers come on their
+    /// own refuses where it came from (a remote account), or the same client would register
+    /// again at once and go on sinking candidates.
+    fn strike_out(&mut self, worker: u32, reason: &str) -> Result<(), LinkError> {
+        self.evict(worker, reason)
+    }
+    /// Whether every result of `worker` must be re-evaluated before the search sees it (it
+    /// comes from an account the operator does not trust).
+    fn verify_all(&self, worker: u32) -> bool {
+        let _ = worker;
+        false
+    }
+    /// Who stands behind `worker` when the link can tell (a remote worker's NATS user), for
+    /// the integrity log.
+    fn account(&self, worker: u32) -> Option<String> {
+        let _ = worker;
+        None
     }
     /// Forget work sent before an abandoned batch (its answers would be stale anyway).
     fn cancel_all(&mut self) {}

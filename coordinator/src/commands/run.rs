@@ -262,6 +262,8 @@ pub(crate) fn session<S: Search>(
     let end = run::drive(dir, &mut ck, &mut be, &evaluator, &interrupt)?;
     let integrity = integrity_lines(&be);
     drop(be);
+    // The counts on the terminal too: a run that dropped or refused anything says so.
+    eprintln!("hmas: integrity: {}", integrity[0]);
     match end {
         run::End::Interrupted => {
             run::persist(dir, &ck, &evaluator).ok();
@@ -478,17 +480,38 @@ fn finish(
     Ok(failures)
 }
 
-/// What the scheduler checked of the workers' results in this session, for the report:
-/// nothing when every evaluation ran in this process.
+/// What the scheduler checked of the workers' results in this session, for the report: always
+/// what was dropped or refused (all zero when every evaluation ran in this process), so that a
+/// report without losses says so rather than staying silent; then the re-evaluations and the
+/// events.
 pub(crate) fn integrity_lines(be: &crate::scheduler::Scheduler) -> Vec<String> {
     let st = be.stats();
-    let mut out = Vec::new();
+    let mut out = vec![format!(
+        "{} candidate(s) lost (recorded as failed); {} evaluated by the coordinator after their \
+         attempts ran out; {} answer(s) refused or dropped ({} inconsistent); {} worker(s) \
+         evicted ({} for repeated bad answers, {} for no answer); {} account(s) banned for the \
+         run, {} registration(s) of banned accounts refused",
+        st.lost_candidates,
+        st.rescued,
+        st.ignored_answers,
+        st.malformed_answers,
+        st.strike_evictions + st.timeouts + st.mismatches,
+        st.strike_evictions,
+        st.timeouts,
+        st.links.accounts_banned,
+        st.links.banned_refused,
+    )];
     if st.verified > 0 || !be.integrity_log().is_empty() {
         out.push(format!(
             "{} result(s) of worker processes re-evaluated by the coordinator (each worker's \
-             first 20, every would-be best, a random sample), {} differed; {} inconsistent \
-             answer(s) refused on arrival; {} worker(s) evicted for repeated bad answers",
-            st.verified, st.mismatches, st.malformed_answers, st.strike_evictions
+             first 20, every would-be best, a random sample{}), {} differed",
+            st.verified,
+            if st.verified_untrusted > 0 {
+                format!(", and all {} of untrusted accounts", st.verified_untrusted)
+            } else {
+                String::new()
+            },
+            st.mismatches,
         ));
     }
     out.extend(be.integrity_log().iter().cloned());
