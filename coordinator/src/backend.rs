@@ -46,6 +46,8 @@ pub struct NatsOptions {
     pub subject: String,
     pub heartbeat_timeout: Duration,
     pub auth: NatsAuth,
+    /// NATS users whose every result is re-evaluated ([`RemoteConfig::untrusted_accounts`]).
+    pub untrusted_accounts: std::collections::BTreeSet<String>,
 }
 
 /// What the command line says about evaluation.
@@ -123,6 +125,7 @@ pub fn scheduler(
         let remote = RemoteConfig {
             subject: n.subject.clone(),
             lost_after: n.heartbeat_timeout,
+            untrusted_accounts: n.untrusted_accounts.clone(),
             ..RemoteConfig::new(n.url.clone(), n.auth.clone(), cfg.to_toml_string())
         };
         let link = NatsLink::start(remote, hash, run_id, Arc::clone(&doorbell))

@@ -397,8 +397,41 @@ struct Exec {
     /// random to catch wrong ones, besides every would-be best and each worker's first 20.
     #[arg(long, default_value_t = 0.03)]
     verify_share: f64,
+    /// NATS users (comma-separated) whose every result the coordinator re-evaluates before the
+    /// search sees it, so that the run's outcome does not depend on them (a wrong result bans
+    /// the user for the run). Costs the coordinator one evaluation per result of theirs.
+    #[arg(
+        long,
+        value_name = "USERS",
+        value_delimiter = ',',
+        requires = "nats",
+        env = "HMAS_NATS_UNTRUSTED"
+    )]
+    untrusted_accounts: Vec<String>,
     #[command(flatten)]
     auth: NatsArgs,
+}
+
+/// `--untrusted-accounts`: NATS user names as they appear in a worker's subjects (its inbox
+/// `_INBOX_<user>` and work branch), so that a name that could never match is an error, not a
+/// setting that silently trusts everyone.
+fn untrusted_accounts(names: &[String]) -> Result<std::collections::BTreeSet<String>> {
+    let mut out = std::collections::BTreeSet::new();
+    for n in names {
+        let n = n.trim();
+        if n.is_empty() {
+            continue;
+        }
+        if hmas_transport::nats::auth::subject_token(n) != n {
+            bail!(
+                "--untrusted-accounts: {n:?} is not a NATS user name an hmas worker can have \
+                 (letters, digits, - and _ only): give the user names of \
+                 deploy/nats/nats-server.conf, e.g. --untrusted-accounts worker2,worker3"
+            );
+        }
+        out.insert(n.to_owned());
+    }
+    Ok(out)
 }
 
 impl Exec {
@@ -417,6 +450,7 @@ impl Exec {
                     subject: self.nats_subject.clone(),
                     heartbeat_timeout: secs(self.heartbeat_timeout, "heartbeat-timeout")?,
                     auth: self.auth.auth(),
+                    untrusted_accounts: untrusted_accounts(&self.untrusted_accounts)?,
                 })
             }
             None => None,

@@ -725,7 +725,10 @@ fn a_rogue_worker_account_cannot_change_a_run() {
         "{greedy:?}"
     );
     // A flood of registrations is capped (the accepted ones never answer and are dropped).
-    let (answers, accepted) = r.register_flood(inbox, "hmas.work.worker2", 300);
+    // (They listen, through one subscription that never answers: a worker nobody listens to
+    // would be dropped at once on the server's "no responders", making room for more.)
+    r.subscribe("hmas.work.worker2.flood.>");
+    let (answers, accepted) = r.register_flood(inbox, "hmas.work.worker2.flood", 300);
     assert!(
         answers == 300 && (1..=256).contains(&accepted),
         "{accepted} of {answers} answers accepted; rogue's errors {:?}",
@@ -783,9 +786,11 @@ fn a_rogue_worker_account_cannot_change_a_run() {
         "its limit",
         "evicted after 3 bad answers",
         "without a current worker's secret ignored",
+        "NATS user worker2 banned for the rest of the run",
     ] {
         assert!(log.contains(said), "{said:?} not in: {log}");
     }
+    assert!(!log.contains("malformed answer"), "{log}");
     assert_eq!(
         std::fs::read_to_string(dir.join("best.json")).unwrap(),
         reference,
@@ -794,6 +799,225 @@ fn a_rogue_worker_account_cannot_change_a_run() {
     let md = std::fs::read_to_string(dir.join("report.md")).unwrap();
     assert!(md.contains("evicted after 3 bad answers"), "{md}");
     let _ = wait_with_timeout(&mut w1, Duration::from_secs(20));
+}
+
+/// The number just before `what` in `text` ("3 registration(s)" → 3).
+fn count_before(text: &str, what: &str) -> u64 {
+    let head = text
+        .split(what)
+        .next()
+        .filter(|h| h.len() < text.len())
+        .unwrap_or_else(|| panic!("{what:?} not in: {text}"));
+    head.trim_end()
+        .rsplit(|c: char| !c.is_ascii_digit())
+        .next()
+        .and_then(|n| n.parse().ok())
+        .unwrap_or_else(|| panic!("no count before {what:?} in: {text}"))
+}
+
+/// #26 items 10 and 12: a `worker2` client may not register into worker1's branch; one that
+/// answers with a wrong batch id and registers again at once after each eviction is stopped at
+/// its first eviction, which bans the account (the NATS user), not the registration: its new
+/// registrations are refused (logged once, counted). No candidate is lost, the run equals the
+/// in-process run, and the report and the terminal count what was refused.
+#[test]
+fn a_re_registering_bad_answerer_is_banned_by_account() {
+    use hmas_tests::rogue::{self, Rogue};
+    let base = temp_dir("nats-rejoin");
+    let size = ["--population", "20", "--generations", "150", "--seed", "5"];
+    let reference = local_reference_of(&base, &size);
+    let net = Net::new(&base, 2);
+    let mut w1 = net.worker(1, &base.join("w1.log"), &[]);
+    let dir = base.join("remote");
+    let coord_log = base.join("coordinator.log");
+    let mut coord = remote_run(&net, &dir, &coord_log, &size);
+    wait_for_generations(&mut coord, &dir, &coord_log, 2);
+    let inbox = "_INBOX_worker2";
+    let mut r = Rogue::connect(&net.server.url, ROGUE.0, ROGUE.1);
+    let foreign = r
+        .register(inbox, "hmas.work.worker1.x", 1)
+        .expect("an answer");
+    assert!(
+        !foreign.accepted
+            && foreign
+                .reason
+                .contains("outside the branch of NATS user worker2"),
+        "{foreign:?}"
+    );
+    // A registration whose work subject nobody reads: the server's "no responders" notice for
+    // its first candidate drops it at once, and is not taken for a (malformed) answer.
+    let deaf = r
+        .register(inbox, "hmas.work.worker2.deaf", 1)
+        .expect("an answer");
+    assert!(deaf.accepted, "{deaf:?}");
+    let t0 = Instant::now();
+    while !std::fs::read_to_string(&coord_log)
+        .unwrap_or_default()
+        .contains("nobody listens on its work subject")
+    {
+        assert!(
+            t0.elapsed() < Duration::from_secs(10),
+            "the deaf worker was not dropped"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let t0 = Instant::now();
+    let (mut registrations, mut bad_answers) = (0, 0);
+    let refused = loop {
+        assert!(
+            t0.elapsed() < Duration::from_secs(40),
+            "the rogue was never refused after {registrations} registrations, {bad_answers} \
+             bad answers"
+        );
+        let subject = format!("hmas.work.worker2.b{registrations}");
+        r.subscribe(&subject);
+        let me = r.register(inbox, &subject, 1).expect("an answer");
+        registrations += 1;
+        if !me.accepted {
+            break me;
+        }
+        // Wrong batch ids until evicted (three strikes), or until no more work comes.
+        let mut answered = 0;
+        let mut quiet = Instant::now();
+        while answered < 3 && quiet.elapsed() < Duration::from_secs(3) {
+            let Some(m) = r.next_msg(Duration::from_millis(200)) else {
+                continue;
+            };
+            let (Some(c), Some(reply)) = (rogue::candidate(&m), m.reply.clone()) else {
+                continue;
+            };
+            if m.subject != subject {
+                continue;
+            }
+            let wrong = rogue::forged(&c, me.worker_id, c.generation.wrapping_add(7), 1.0);
+            r.publish(&reply, None, &wrong);
+            answered += 1;
+            bad_answers += 1;
+            quiet = Instant::now();
+        }
+        r.ping();
+    };
+    assert!(refused.reason.contains("banned"), "{refused:?}");
+    assert!(
+        bad_answers >= 3,
+        "the rogue got too little work: {bad_answers}"
+    );
+    // Refused again, silently but counted.
+    let again = r
+        .register(inbox, "hmas.work.worker2.again", 1)
+        .expect("an answer");
+    assert!(
+        !again.accepted && again.reason.contains("banned"),
+        "{again:?}"
+    );
+    assert!(
+        coord.try_wait().unwrap().is_none(),
+        "the run ended before the rogue was done: make it longer"
+    );
+    let status = wait_with_timeout(&mut coord, Duration::from_secs(180));
+    let log = std::fs::read_to_string(&coord_log).unwrap();
+    assert!(status.success(), "coordinator failed: {log}");
+    assert_eq!(
+        log.matches("evicted after 3 bad answers").count(),
+        1,
+        "{log}"
+    );
+    assert!(!log.contains("malformed answer"), "{log}");
+    assert_eq!(
+        log.matches("refused a registration of the banned NATS user worker2")
+            .count(),
+        1,
+        "logged once: {log}"
+    );
+    assert_eq!(
+        std::fs::read_to_string(dir.join("best.json")).unwrap(),
+        reference,
+        "the rogue changed the result"
+    );
+    let md = std::fs::read_to_string(dir.join("report.md")).unwrap();
+    let integrity = md
+        .lines()
+        .find(|l| l.contains("candidate(s) lost"))
+        .unwrap_or_else(|| panic!("no counts in the report: {md}"));
+    assert_eq!(
+        count_before(integrity, "candidate(s) lost"),
+        0,
+        "{integrity}"
+    );
+    assert_eq!(
+        count_before(integrity, "account(s) banned"),
+        1,
+        "{integrity}"
+    );
+    assert!(
+        count_before(integrity, "registration(s) of banned accounts refused") >= 2,
+        "{integrity}"
+    );
+    assert!(
+        count_before(integrity, "answer(s) refused or dropped") >= 3,
+        "{integrity}"
+    );
+    assert!(
+        log.contains("hmas: integrity: 0 candidate(s) lost"),
+        "not on the terminal: {log}"
+    );
+    let _ = wait_with_timeout(&mut w1, Duration::from_secs(20));
+}
+
+/// #26 item 11: a genuine `hmas worker` on the `worker2` account that forges consistent results
+/// (RMS halved) only after its first 20 and only when they stay worse than its best so far
+/// (so neither the first-20 check nor the would-be-best check sees it). With
+/// `--untrusted-accounts worker2` every result of it is re-evaluated before the GA sees it:
+/// the first forgery bans it and the run equals the in-process run.
+#[test]
+fn a_stealth_forger_on_an_untrusted_account_changes_nothing() {
+    let base = temp_dir("nats-stealth");
+    let size = ["--population", "20", "--generations", "30", "--seed", "5"];
+    let reference = local_reference_of(&base, &size);
+    let net = Net::new(&base, 3);
+    let mut honest = net.worker(1, &base.join("honest.log"), &[]);
+    let liar_log = base.join("liar.log");
+    let mut liar = net
+        .command(2, &bin("hmas"))
+        .arg("worker")
+        .args(["--nats", &net.server.url, "--threads", "1", "--once"])
+        .args(["--lie", "stealth"])
+        .env("HMAS_NATS_USER", ROGUE.0)
+        .env("HMAS_NATS_PASSWORD", ROGUE.1)
+        .stdout(Stdio::null())
+        .stderr(std::fs::File::create(&liar_log).unwrap())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(300));
+    let dir = base.join("remote");
+    let o = net
+        .coordinator(&["run", "--out", dir.to_str().unwrap(), "--workers", "0"])
+        .args(["--untrusted-accounts", "worker2"])
+        .args(size)
+        .output()
+        .unwrap();
+    let log = stderr(&o);
+    assert!(o.status.success(), "{log}");
+    let _ = wait_with_timeout(&mut liar, Duration::from_secs(20));
+    let lies = std::fs::read_to_string(&liar_log).unwrap();
+    assert!(
+        lies.contains("stealth forgery"),
+        "the liar never lied (make the run longer): {lies}\n{log}"
+    );
+    assert!(log.contains("NATS user worker2 (untrusted"), "{log}");
+    assert!(
+        log.contains("of NATS user worker2 returned a wrong result"),
+        "{log}"
+    );
+    assert_eq!(
+        std::fs::read_to_string(dir.join("best.json")).unwrap(),
+        reference,
+        "the forgeries changed the result"
+    );
+    let md = std::fs::read_to_string(dir.join("report.md")).unwrap();
+    assert!(md.contains("of untrusted accounts"), "{md}");
+    assert!(md.contains("returned a wrong result"), "{md}");
+    let _ = wait_with_timeout(&mut honest, Duration::from_secs(20));
 }
 
 /// The environment of deploy/systemd/hmas-run@.service: HMAS_NATS_URL and the coordinator's

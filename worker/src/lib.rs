@@ -36,6 +36,11 @@ pub enum Lie {
     Forge,
     /// An inconsistent result: fitness −1 whatever the RMS values say.
     Garbage,
+    /// A liar that avoids the coordinator's standing checks: honest for its first 20 results
+    /// (each worker's first 20 are re-evaluated), then RMS values halved and scored
+    /// consistently, but only when the forged fitness stays worse than its best so far (every
+    /// would-be best is re-evaluated). Only a 3 % sample, or `--untrusted-accounts`, sees it.
+    Stealth,
 }
 
 impl std::str::FromStr for Lie {
@@ -44,7 +49,8 @@ impl std::str::FromStr for Lie {
         match s {
             "forge" => Ok(Lie::Forge),
             "garbage" => Ok(Lie::Garbage),
-            _ => Err(format!("--lie {s}: expected forge or garbage")),
+            "stealth" => Ok(Lie::Stealth),
+            _ => Err(format!("--lie {s}: expected forge, garbage or stealth")),
         }
     }
 }
@@ -64,6 +70,26 @@ pub(crate) fn evaluate_as_asked(
             ev.score(&m)
         }
         Some(Lie::Forge) => honest,
+        Some(Lie::Stealth) if honest.status == hmas_model::evaluator::Status::Ok => {
+            // (results so far, forgeries, best fitness answered): one liar per process.
+            static SEEN: std::sync::Mutex<(u32, u32, f64)> =
+                std::sync::Mutex::new((0, 0, f64::INFINITY));
+            let mut m = hmas_model::evaluator::Measures::of(&honest);
+            m.rms.y = m.rms.y.map(|v| 0.5 * v);
+            let forged = ev.score(&m);
+            let mut seen = SEEN.lock().unwrap_or_else(|e| e.into_inner());
+            seen.0 += 1;
+            let out = if seen.0 > 20 && forged.fitness > seen.2 {
+                seen.1 += 1;
+                eprintln!("hmas-worker: stealth forgery {}", seen.1);
+                forged
+            } else {
+                honest
+            };
+            seen.2 = seen.2.min(out.fitness);
+            out
+        }
+        Some(Lie::Stealth) => honest,
         Some(Lie::Garbage) => hmas_model::evaluator::Outcome {
             fitness: -1.0,
             ..honest

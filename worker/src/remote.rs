@@ -162,6 +162,13 @@ async fn serve(opts: RemoteOptions) -> Result<(), RemoteError> {
             pid: std::process::id(),
         };
         let reg = register_until_answered(&client, &opts.subject, &register, &mut errors).await?;
+        // Refused for another reason than the handshake (a ban, a limit): the reason alone,
+        // without the handshake's explanation, which would mislead.
+        let handshake = reg.protocol_version != register.protocol_version
+            || register.config_hash.is_some_and(|h| h != reg.config_hash);
+        if !reg.accepted && !handshake {
+            return Err(RemoteError::Refused(reg.reason));
+        }
         if !reg.accepted {
             return Err(RemoteError::Refused(format!(
                 "{} (worker: protocol {}, config {}; coordinator: protocol {}, config {}); a config \

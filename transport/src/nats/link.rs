@@ -8,7 +8,7 @@
 //! (who gets what, re-dispatch, timeouts, counting) is the scheduler's: remote workers are
 //! workers like the local ones.
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, BTreeSet};
 use std::sync::mpsc;
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
@@ -42,6 +42,10 @@ pub struct RemoteConfig {
     pub prefetch: usize,
     /// The run's config, sent to workers that have none of their own.
     pub config_toml: String,
+    /// NATS users whose every result the coordinator re-evaluates before the search sees it
+    /// (`hmas run --untrusted-accounts`). When it is not empty, a worker whose user cannot be
+    /// told ([`account_of_reply`] is `None`) counts as untrusted too.
+    pub untrusted_accounts: BTreeSet<String>,
 }
 
 impl RemoteConfig {
@@ -54,6 +58,7 @@ impl RemoteConfig {
             lost_after: Duration::from_secs(3),
             prefetch: 2,
             config_toml,
+            untrusted_accounts: BTreeSet::new(),
         }
     }
 }
@@ -67,6 +72,7 @@ impl core::fmt::Debug for RemoteConfig {
             .field("heartbeat", &self.heartbeat)
             .field("lost_after", &self.lost_after)
             .field("prefetch", &self.prefetch)
+            .field("untrusted_accounts", &self.untrusted_accounts)
             .finish_non_exhaustive()
     }
 }
@@ -79,6 +85,18 @@ enum HubEvent {
         threads: u32,
         host: String,
         pid: u32,
+        account: Option<String>,
+    },
+    /// A registration of a banned account refused; `first`: the first since the ban.
+    RefusedBanned {
+        account: Option<String>,
+        first: bool,
+    },
+    /// `account` is refused for the rest of the run; `dropped`: its other workers, removed.
+    Banned {
+        account: Option<String>,
+        dropped: Vec<u32>,
+        reason: String,
     },
     Refused {
         host: String,
@@ -108,6 +126,11 @@ enum HubCommand {
     /// Forget a worker (hung): its next heartbeat is answered "unknown".
     Evict {
         id: u32,
+    },
+    /// Forget a worker and refuse its account (NATS user) for the rest of the run.
+    Ban {
+        id: u32,
+        reason: String,
     },
     Shutdown,
 }
@@ -155,6 +178,7 @@ impl Hub {
                     workers: BTreeMap::new(),
                     next_id: REMOTE_ID_BASE,
                     unsigned_answers: 0,
+                    banned: BTreeMap::new(),
                 };
                 rt.block_on(hub.run(cmd_rx, ready_tx));
             })
@@ -219,6 +243,50 @@ struct Member {
     /// The registration secret: the last token of this worker's result subject.
     secret: String,
     last_seen: Instant,
+    account: Option<String>,
+}
+
+/// The NATS user a registration comes from, as its reply subject shows: an hmas worker with a
+/// user of its own sends requests from the inbox `_INBOX_<user>.` (`auth::subject_token`), and
+/// the shipped permissions let each user read only its own, so a client that is to learn its
+/// registration secret must register from it. `None`: the reply names no user (token, nkey or
+/// creds logins share the plain `_INBOX.`); such workers count as one account.
+pub fn account_of_reply(reply: &str) -> Option<&str> {
+    let (user, tail) = reply.strip_prefix("_INBOX_")?.split_once('.')?;
+    (!user.is_empty() && !tail.is_empty()).then_some(user)
+}
+
+/// A registration's account in logs.
+fn shown(account: Option<&str>) -> String {
+    account.map_or_else(
+        || "(workers without a NATS user of their own)".to_owned(),
+        |a| format!("NATS user {a}"),
+    )
+}
+
+/// Where a registration may place its work subject: a worker of a known user only under that
+/// user's branch `<p>.work.<user>.` (the one the shipped permissions let it read); and no
+/// registration may ask for replies inside the run's tree (a genuine worker replies from an
+/// inbox), which would give one user a second identity.
+fn check_account(
+    prefix: &str,
+    reply: &str,
+    account: Option<&str>,
+    work: &str,
+) -> Result<(), String> {
+    if reply.starts_with(&format!("{prefix}.")) {
+        return Err(format!(
+            "the registration's reply subject {reply} lies in the run's subject tree: a worker \
+             registers with a request from its own inbox"
+        ));
+    }
+    match account {
+        Some(a) if !work.starts_with(&format!("{prefix}.work.{a}.")) => Err(format!(
+            "work subject {work:?} is outside the branch of NATS user {a}: a worker registers \
+             only under its own user's branch {prefix}.work.{a}.<token>"
+        )),
+        _ => Ok(()),
+    }
 }
 
 /// 128 unpredictable bits as hex, from the OS-seeded hasher keys of the standard library: a
@@ -244,6 +312,8 @@ struct HubTask {
     next_id: u32,
     /// Answers dropped because their subject carried no current worker's secret.
     unsigned_answers: u64,
+    /// Accounts refused for the rest of the run, with the registrations refused since.
+    banned: BTreeMap<Option<String>, u64>,
 }
 
 impl HubTask {
@@ -322,7 +392,18 @@ impl HubTask {
                         let from = secret.and_then(|sec| {
                             self.workers.iter().find(|(_, w)| w.secret == sec).map(|(id, _)| *id)
                         });
+                        // The server's "no responders" notice for a candidate sent to a work
+                        // subject nobody reads: that worker is gone (or never listened), not a
+                        // malformed answer.
+                        let no_responders = m.status == Some(async_nats::StatusCode::NO_RESPONDERS);
                         match (from, nats::decode_outcome(&m.payload)) {
+                            (Some(id), _) if no_responders => {
+                                if self.workers.remove(&id).is_some() {
+                                    let reason = "nobody listens on its work subject (NATS no responders)".to_owned();
+                                    self.emit(HubEvent::Left { id, reason });
+                                }
+                            }
+                            (None, _) if no_responders => {}
                             (Some(id), Ok(o)) => self.emit(HubEvent::Result { id, outcome: Box::new(o) }),
                             (Some(id), Err(e)) => {
                                 eprintln!("hmas: ignoring a malformed answer of remote worker {id}: {e}")
@@ -365,6 +446,7 @@ impl HubTask {
                     Some(HubCommand::Evict { id }) => {
                         self.workers.remove(&id);
                     }
+                    Some(HubCommand::Ban { id, reason }) => self.ban(id, reason),
                     Some(HubCommand::Shutdown) | None => {
                         let stop = nats::encode_json(&Stop { run_id: self.run_id });
                         let _ = client.publish(nats::stop_subject(&self.cfg.subject), stop.into()).await;
@@ -390,8 +472,62 @@ impl HubTask {
         }
     }
 
+    /// Refuse the account of worker `id` for the rest of the run and drop all its workers: one
+    /// user's registrations are one client as far as trust goes.
+    fn ban(&mut self, id: u32, reason: String) {
+        let Some(w) = self.workers.remove(&id) else {
+            return;
+        };
+        let account = w.account;
+        if self.banned.contains_key(&account) {
+            return;
+        }
+        self.banned.insert(account.clone(), 0);
+        let dropped: Vec<u32> = self
+            .workers
+            .iter()
+            .filter(|(_, m)| m.account == account)
+            .map(|(id, _)| *id)
+            .collect();
+        for id in &dropped {
+            self.workers.remove(id);
+        }
+        self.emit(HubEvent::Banned {
+            account,
+            dropped,
+            reason,
+        });
+    }
+
     async fn on_register(&mut self, client: &async_nats::Client, m: async_nats::Message) {
         let Some(reply) = m.reply else { return };
+        let account = account_of_reply(reply.as_str()).map(str::to_owned);
+        if let Some(n) = self.banned.get_mut(&account) {
+            *n += 1;
+            let first = *n == 1;
+            self.emit(HubEvent::RefusedBanned {
+                account: account.clone(),
+                first,
+            });
+            let answer = Registered {
+                accepted: false,
+                reason: format!(
+                    "{} is banned for the rest of this run (evicted for wrong or bad answers)",
+                    shown(account.as_deref())
+                ),
+                protocol_version: PROTOCOL_VERSION,
+                config_hash: self.config_hash,
+                run_id: self.run_id,
+                worker_id: u32::MAX,
+                config_toml: String::new(),
+                heartbeat_ms: u64::try_from(self.cfg.heartbeat.as_millis()).unwrap_or(u64::MAX),
+                secret: String::new(),
+            };
+            let _ = client
+                .publish(reply, nats::encode_json(&answer).into())
+                .await;
+            return;
+        }
         let reg: Register = match nats::decode_json(&m.payload, "registration") {
             Ok(r) => r,
             Err(e) => {
@@ -408,6 +544,14 @@ impl HubTask {
             &self.config_hash,
         )
         .and_then(|()| nats::check_work_subject(&self.cfg.subject, &reg.work_subject))
+        .and_then(|()| {
+            check_account(
+                &self.cfg.subject,
+                reply.as_str(),
+                account.as_deref(),
+                &reg.work_subject,
+            )
+        })
         .and_then(|()| {
             if (1..=nats::MAX_WORKER_THREADS).contains(&reg.threads) {
                 Ok(())
@@ -459,6 +603,7 @@ impl HubTask {
                         subject: reg.work_subject.clone(),
                         secret,
                         last_seen: Instant::now(),
+                        account: account.clone(),
                     },
                 );
                 self.emit(HubEvent::Joined {
@@ -466,6 +611,7 @@ impl HubTask {
                     threads: reg.threads.max(1),
                     host: reg.host.clone(),
                     pid: reg.pid,
+                    account,
                 });
             }
             Err(reason) => self.emit(HubEvent::Refused {
@@ -496,9 +642,12 @@ impl HubTask {
     }
 }
 
-/// A remote worker as this link knows it (for the log line when it joins).
+/// A remote worker as this link knows it.
 struct Joined {
     threads: usize,
+    account: Option<String>,
+    /// Every result of it is re-evaluated ([`RemoteConfig::untrusted_accounts`]).
+    untrusted: bool,
 }
 
 /// Remote workers over NATS.
@@ -508,6 +657,7 @@ pub struct NatsLink {
     members: BTreeMap<u32, Joined>,
     stats: LinkStats,
     shut_down: bool,
+    untrusted: BTreeSet<String>,
 }
 
 impl NatsLink {
@@ -519,6 +669,7 @@ impl NatsLink {
         doorbell: Arc<Doorbell>,
     ) -> Result<Self, LinkError> {
         let prefetch = cfg.prefetch.max(1);
+        let untrusted = cfg.untrusted_accounts.clone();
         let hub = Hub::start(cfg, config_hash, run_id, doorbell)?;
         Ok(Self {
             hub,
@@ -526,6 +677,7 @@ impl NatsLink {
             members: BTreeMap::new(),
             stats: LinkStats::default(),
             shut_down: false,
+            untrusted,
         })
     }
 
@@ -555,13 +707,30 @@ impl Link for NatsLink {
                     threads,
                     host,
                     pid,
+                    account,
                 } => {
                     let threads = threads as usize;
                     self.stats.joined += 1;
+                    let untrusted = !self.untrusted.is_empty()
+                        && account.as_ref().is_none_or(|a| self.untrusted.contains(a));
                     eprintln!(
-                        "hmas: remote worker {id} joined: {host} pid {pid}, {threads} thread(s)"
+                        "hmas: remote worker {id} joined: {host} pid {pid}, {threads} thread(s), \
+                         {}{}",
+                        shown(account.as_deref()),
+                        if untrusted {
+                            " (untrusted: every result re-evaluated)"
+                        } else {
+                            ""
+                        }
                     );
-                    self.members.insert(id, Joined { threads });
+                    self.members.insert(
+                        id,
+                        Joined {
+                            threads,
+                            account,
+                            untrusted,
+                        },
+                    );
                     events.push(LinkEvent::Ready {
                         worker: id,
                         capacity: threads * self.prefetch,
@@ -571,6 +740,35 @@ impl Link for NatsLink {
                 HubEvent::Refused { host, pid, reason } => {
                     self.stats.refused += 1;
                     eprintln!("hmas: refused remote worker {host} pid {pid}: {reason}");
+                }
+                HubEvent::RefusedBanned { account, first } => {
+                    self.stats.banned_refused += 1;
+                    if first {
+                        eprintln!(
+                            "hmas: refused a registration of the banned {} (further ones are \
+                             refused and counted without a message)",
+                            shown(account.as_deref())
+                        );
+                    }
+                }
+                HubEvent::Banned {
+                    account,
+                    dropped,
+                    reason,
+                } => {
+                    self.stats.accounts_banned += 1;
+                    eprintln!(
+                        "hmas: {} banned for the rest of the run ({reason}); its other \
+                         worker(s) dropped: {dropped:?}",
+                        shown(account.as_deref())
+                    );
+                    for id in dropped {
+                        if self.members.remove(&id).is_some() {
+                            self.stats.lost += 1;
+                            let reason = format!("its account was banned: {reason}");
+                            events.push(LinkEvent::Lost { worker: id, reason });
+                        }
+                    }
                 }
                 HubEvent::Left { id, reason } => {
                     if let Some(m) = self.members.remove(&id) {
@@ -610,6 +808,34 @@ impl Link for NatsLink {
             eprintln!("hmas: remote worker {worker} evicted: {reason}");
         }
         self.hub.send(HubCommand::Evict { id: worker })
+    }
+
+    /// A wrong result: the worker's account is refused for the run.
+    fn ban(&mut self, worker: u32, reason: &str) -> Result<(), LinkError> {
+        self.strike_out(worker, reason)
+    }
+
+    /// Repeated bad answers: the worker's account is refused for the run, or the same client
+    /// would register again at once under a new id.
+    fn strike_out(&mut self, worker: u32, reason: &str) -> Result<(), LinkError> {
+        if self.members.remove(&worker).is_some() {
+            self.stats.lost += 1;
+            eprintln!("hmas: remote worker {worker} evicted: {reason}");
+        }
+        self.hub.send(HubCommand::Ban {
+            id: worker,
+            reason: reason.to_owned(),
+        })
+    }
+
+    fn verify_all(&self, worker: u32) -> bool {
+        self.members.get(&worker).is_some_and(|m| m.untrusted)
+    }
+
+    fn account(&self, worker: u32) -> Option<String> {
+        self.members
+            .get(&worker)
+            .map(|m| shown(m.account.as_deref()))
     }
 
     fn idle_hint(&self) -> Option<String> {
