@@ -30,6 +30,43 @@ pub fn default_text() -> String {
     format!("{DEFAULT_CONFIG}\n{DEFAULT_GA}\n{DEFAULT_PARETO}")
 }
 
+/// The model's TOML with every key spelled out: the model's own serialisation leaves out the
+/// output-feedback keys at their defaults (so that a config that does not use them hashes as
+/// before), and a printed file that claims to be complete must show them.
+fn complete_model_text(m: &Config) -> String {
+    let mut text = m.to_toml_string();
+    let insert_after = |text: &mut String, header: &str, line: String| {
+        if let Some(i) = text.find(header) {
+            text.insert_str(i + header.len(), &line);
+        }
+    };
+    if !text.contains("\ncontroller = ") {
+        let line = format!("controller = \"{}\"\n", m.control.controller.name());
+        insert_after(&mut text, "[control]\n", line);
+    }
+    if !text.contains("\nmin_disk_margin = ") {
+        let line = format!("min_disk_margin = {:?}\n", m.fitness.min_disk_margin);
+        insert_after(&mut text, "[fitness]\n", line);
+    }
+    if !text.contains("[sensing]\n") {
+        #[derive(serde::Serialize)]
+        struct S<'a> {
+            sensing: &'a hmas_model::config::SensingCfg,
+        }
+        let s = toml::to_string(&S {
+            sensing: &m.sensing,
+        })
+        .expect("sensing serialises");
+        text.push('\n');
+        text.push_str(&s);
+    }
+    if !text.contains("\ninput_noise = ") {
+        let line = format!("input_noise = {:?}\n", m.sensing.input_noise);
+        insert_after(&mut text, "[sensing]\n", line);
+    }
+    text
+}
+
 impl RunConfig {
     /// Parses and validates a whole file; a file without `[ga]` takes the default search.
     pub fn from_toml_str(text: &str) -> Result<Self> {
@@ -67,7 +104,7 @@ impl RunConfig {
         };
         format!(
             "{}\n{}",
-            self.model.to_toml_string(),
+            complete_model_text(&self.model),
             toml::to_string(&search).expect("the search sections always serialise")
         )
     }

@@ -119,6 +119,7 @@ pub fn comparison_table_titled(c: &Comparison, weights_title: &str) -> String {
         out.push_str(&sensors_price(c, weights_title));
         out.push_str(&margins_section(c, weights_title));
         out.push_str(&uncertainty_section(c, weights_title));
+        out.push_str(&validity_section(c));
         return out;
     }
     let mut out = String::new();
@@ -138,6 +139,7 @@ pub fn comparison_table_titled(c: &Comparison, weights_title: &str) -> String {
     out.push_str(&sensors_price(c, weights_title));
     out.push_str(&margins_section(c, weights_title));
     out.push_str(&uncertainty_section(c, weights_title));
+    out.push_str(&validity_section(c));
     out
 }
 
@@ -572,7 +574,22 @@ pub fn comparison_json(c: &Comparison) -> Value {
         "units": OUTPUT_UNITS.iter().chain(&COMFORT_UNITS).collect::<Vec<_>>(),
         "controllers": ctrls,
         "bryson_weights": weights_json(&c.bryson),
+        "validity": c.validity,
     })
+}
+
+/// The results that leave the model's validity (docs/model.md §6), as a block of the tables.
+pub fn validity_section(c: &Comparison) -> String {
+    if c.validity.is_empty() {
+        return String::new();
+    }
+    let mut out = String::from(
+        "\nOUTSIDE THE MODEL'S VALIDITY (the numbers above are the linear model's, not the car's):\n",
+    );
+    for l in &c.validity {
+        out.push_str(&format!("  - {l}\n"));
+    }
+    out
 }
 
 /// Weights in the file format of `--weights`: {"q": [11], "r": [4]}.
@@ -712,16 +729,17 @@ pub struct RunSummary<'a> {
     /// H of the passive suspension under the run's weights (Σ w_j).
     pub passive_h: f64,
     /// What the design does, index by index (see [`explain`]).
-    pub explained: Vec<String>,
+    pub explained: &'a [String],
     /// What the margin requirement costs in H (`crate::margin_price`), when there is one.
     pub margin_price: Vec<String>,
 }
 
 /// What a design does against the passive suspension, in a few lines: which indices improved,
 /// which got worse, which sit on their cap (the active constraints of Eq. 35), and how to ask
-/// for another trade-off. `c` are the caps of `[fitness] c`.
+/// for another trade-off. `c` are the caps of `[fitness] c`. The numbers follow the tables'
+/// convention: the improvement over passive in %, positive when the RMS is lower.
 pub fn explain(items: &[(&str, f64, f64)]) -> Vec<String> {
-    let pct = |r: f64| format!("{:+.1} %", 100.0 * (r - 1.0));
+    let pct = |r: f64| improvement_text(r);
     let list = |pick: &dyn Fn(f64, f64) -> bool, show: &dyn Fn(&str, f64, f64) -> String| {
         items
             .iter()
@@ -747,7 +765,10 @@ pub fn explain(items: &[(&str, f64, f64)]) -> Vec<String> {
         format!("{label}: {listed}")
     };
     let mut out = vec![
-        line("better than passive", &better),
+        line(
+            "better than passive (improvement, + = lower RMS, as in the tables)",
+            &better,
+        ),
         line("worse than passive", &worse),
         line(
             "on or within 0.5 % of their caps (the active constraints)",
@@ -766,12 +787,192 @@ pub fn explain(items: &[(&str, f64, f64)]) -> Vec<String> {
     {
         out.push(
             "this design spends ride comfort (zs_acc) to gain elsewhere: to put comfort first, \
-             lower its cap, e.g. `[fitness] c = { zs_acc = 0.8 }` (README, \"Results\"), weigh \
-             it more in `[fitness] w`, or tune for the ISO 2631-1 rating (examples/comfort.toml)"
+             cap it below 1 (`[fitness] c = { zs_acc = ... }`), weigh it more in `[fitness] w`, \
+             or tune for the ISO 2631-1 rating (examples/comfort.toml); how low a cap can go \
+             with this car and its actuator limits is what `hmas pareto` shows (its front), \
+             not a number this report has checked"
                 .to_string(),
         );
     }
     out
+}
+
+/// What a finished run's best design does, for the terminal and report.md: against passive
+/// (over several conditions the aggregate, labelled, and every condition where an index is
+/// worse), against Skyhook (per condition too), and which actuator limits are active. `c` is
+/// the comparison of the search's scenario with the design's column, `o` the best outcome.
+pub fn design_summary(
+    cfg: &hmas_model::config::Config,
+    c: Option<&hmas_model::compare::Comparison>,
+    o: &hmas_model::evaluator::Outcome,
+) -> Vec<String> {
+    use hmas_model::control::ControllerKind;
+    let mut out = Vec::new();
+    let n = c.map_or(0, |c| c.conditions.len());
+    if n > 1 {
+        out.push(format!(
+            "over the {n} operating conditions: the next lines give the {} over them \
+             (fitness.aggregate), as the search scored the design; best.json `conditions` has \
+             each one's values and `worst` the worst per index",
+            format!("{:?}", cfg.fitness.aggregate).to_lowercase()
+        ));
+    }
+    out.extend(explain(&cfg.fitness.indexed(&o.ratios, &o.comfort_ratios)));
+    let design_kind = if cfg.control.controller.is_lqr() {
+        ControllerKind::LqrWeights
+    } else {
+        ControllerKind::LqgWeights
+    };
+    let col = |k: ControllerKind| c.and_then(|c| c.columns.iter().position(|x| x.kind == k));
+    let per = |i: usize| -> Vec<hmas_model::evaluator::Outcome> {
+        c.and_then(|c| c.scores.get(i))
+            .map_or_else(Vec::new, |s| s.1.clone())
+    };
+    let label = |i: usize| -> String {
+        c.and_then(|c| c.conditions.get(i))
+            .map_or_else(String::new, |(cond, _)| {
+                format!("{} km/h, {} kg", cond.v_kmh, cond.payload)
+            })
+    };
+    let mine = col(design_kind).map(per).unwrap_or_default();
+    if n > 1 && mine.len() == n {
+        for (i, oc) in mine.iter().enumerate() {
+            let worse: Vec<String> = hmas_model::model::OUTPUT_NAMES
+                .iter()
+                .zip(&oc.ratios)
+                .filter(|(_, r)| **r > 1.005)
+                .map(|(name, r)| format!("{name} {}", improvement_text(*r)))
+                .collect();
+            if !worse.is_empty() {
+                out.push(format!(
+                    "condition {} ({}): worse than passive: {}",
+                    i + 1,
+                    label(i),
+                    worse.join(", ")
+                ));
+            }
+        }
+    }
+    // Against Skyhook, the simple active law: an LQR that barely beats it is worth saying.
+    if let (Some(si), Some(di)) = (col(ControllerKind::Skyhook), col(design_kind)) {
+        let h = |i: usize| c.and_then(|c| c.scores.get(i)).map(|s| s.0.h);
+        if let (Some(hd), Some(hs)) = (h(di), h(si)) {
+            if hd.is_finite() && hs.is_finite() {
+                let mut line = format!(
+                    "against Skyhook: H {hd:.4} vs {hs:.4} ({:+.2} %)",
+                    100.0 * (hd / hs - 1.0)
+                );
+                let sky = per(si);
+                if n > 1 && sky.len() == n && mine.len() == n {
+                    let better: Vec<String> = (0..n)
+                        .filter(|&i| sky[i].h < mine[i].h)
+                        .map(|i| format!("{} ({})", i + 1, label(i)))
+                        .collect();
+                    line.push_str(&format!(
+                        "; Skyhook is better in {} of {n} conditions{}",
+                        better.len(),
+                        if better.is_empty() {
+                            String::new()
+                        } else {
+                            format!(": {}", better.join(", "))
+                        }
+                    ));
+                }
+                if hd > 0.99 * hs {
+                    line.push_str(
+                        " — within 1 % of Skyhook: the active design barely pays for its \
+                         actuators and sensors here",
+                    );
+                }
+                out.push(line);
+            }
+        }
+    }
+    // The actuator limits: which bind, which never do.
+    let each = if mine.is_empty() { vec![*o] } else { mine };
+    for (i, oc) in each.iter().enumerate() {
+        let payload = c
+            .and_then(|c| c.conditions.get(i))
+            .map_or(cfg.fitness.design_payload, |(cond, _)| cond.payload);
+        for f in hmas_model::validity::flags(
+            cfg,
+            payload,
+            &oc.rms,
+            cfg.evaluator.scenario == hmas_model::config::ScenarioKind::Random
+                && cfg.evaluator.kind == hmas_model::config::EvaluatorKind::Stationary,
+        ) {
+            let at = if each.len() > 1 {
+                format!("condition {} ({}): ", i + 1, label(i))
+            } else {
+                String::new()
+            };
+            out.push(format!("OUTSIDE THE MODEL'S VALIDITY: {at}{f}"));
+        }
+    }
+    let a = &cfg.actuator;
+    let worst = |f: &dyn Fn(&hmas_model::evaluator::Outcome) -> f64| -> (f64, usize) {
+        each.iter()
+            .enumerate()
+            .map(|(i, o)| (f(o), i))
+            .fold((f64::NEG_INFINITY, 0), |m, x| if x.0 > m.0 { x } else { m })
+    };
+    let max4 = |v: &[f64; 4]| v.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    for (name, limit, unit, what, value) in [
+        (
+            "f_rms_max",
+            a.f_rms_max,
+            "N",
+            "largest corner force RMS",
+            worst(&|o| max4(&o.force_rms)),
+        ),
+        (
+            "f_peak_max",
+            a.f_peak_max,
+            "N",
+            "largest corner force peak",
+            worst(&|o| max4(&o.force_peak)),
+        ),
+        (
+            "rate_rms_max",
+            a.rate_rms_max,
+            "N/s",
+            "largest force-rate RMS",
+            worst(&|o| max4(&o.force_rate_rms)),
+        ),
+        (
+            "power_max",
+            a.power_max,
+            "W",
+            "power drawn",
+            worst(&|o| o.power_pos.iter().sum()),
+        ),
+    ] {
+        if limit <= 0.0 || !value.0.is_finite() {
+            continue;
+        }
+        let share = value.0 / limit;
+        let at = if each.len() > 1 {
+            format!(", condition {} ({})", value.1 + 1, label(value.1))
+        } else {
+            String::new()
+        };
+        out.push(format!(
+            "actuator limit {name} = {limit} {unit}: {} ({what} {:.1} {unit}, {:.0} % of it{at})",
+            if share >= 0.995 {
+                "active"
+            } else {
+                "never active"
+            },
+            value.0,
+            100.0 * share
+        ));
+    }
+    out
+}
+
+/// A ratio to passive as the tables show it: the improvement 100 (1 − ratio) in %, signed.
+pub fn improvement_text(ratio: f64) -> String {
+    format!("{:+.1} %", 100.0 * (1.0 - ratio))
 }
 
 /// A Markdown section of bullets under `head`, left out when there is nothing to say.
@@ -818,7 +1019,7 @@ pub fn run_report(r: &RunSummary) -> String {
         r.failures,
     );
     if best.is_some() {
-        section(&mut md, "## What the design does\n\n", &r.explained);
+        section(&mut md, "## What the design does\n\n", r.explained);
     }
     section(&mut md, "## The price of the margin\n\n", &r.margin_price);
     section(&mut md, "## Integrity\n\n", r.integrity);
@@ -877,10 +1078,12 @@ mod tests {
         };
         let lines = explain(&items(&r));
         assert!(
-            lines[0].starts_with("better than passive: e1 -25.0 %"),
+            lines[0].starts_with(
+                "better than passive (improvement, + = lower RMS, as in the tables): e1 +25.0 %"
+            ),
             "{lines:?}"
         );
-        assert!(lines[1].contains("zs_acc +20.0 %") && lines[1].contains("roll_acc +19.7 %"));
+        assert!(lines[1].contains("zs_acc -20.0 %") && lines[1].contains("roll_acc -19.7 %"));
         assert!(
             !lines[1].contains("pitch_acc"),
             "a ratio of 1 is neither better nor worse"

@@ -11,7 +11,7 @@ use crate::report;
 use anyhow::{anyhow, Context, Result};
 use hmas_ga::{BatchError, BatchEvaluator};
 use hmas_model::config::{Config, N_OUT};
-use hmas_model::evaluator::Evaluator;
+use hmas_model::evaluator::{Evaluator, Outcome};
 use hmas_model::model::OUTPUT_NAMES;
 use serde_json::json;
 use std::io::IsTerminal;
@@ -261,10 +261,103 @@ fn best_json(state: &RunState, ev: &Evaluator, d: Result<Design>) -> serde_json:
             v["k"] = report::mat_json(&d.k);
             v["states"] = json!(d.plant.state_names());
             crate::export::merge_margins(&mut v, &d);
+            if ev.conditions.len() > 1 {
+                if let Ok(evp) = evaluator_of(ev, &p) {
+                    let (_, each) = evp.score_gain(&d.k);
+                    if each.len() == ev.conditions.len() {
+                        label_conditions(&mut v, ev, &each);
+                    }
+                }
+            }
         }
         Err(e) => v["k_error"] = json!(format!("{e:#}")),
     }
     v
+}
+
+/// With several operating conditions, best.json says which number is which: every
+/// condition's own values under `conditions`, the aggregate (H, ratios) labelled as such, and the
+/// RMS-type values (`rms`, `force_rms`, `force_peak`, `comfort`) as the worst condition's per
+/// index, each with the condition it comes from, so that an actuator is sized from the worst
+/// case, not from one condition shown as all.
+fn label_conditions(v: &mut serde_json::Value, ev: &Evaluator, each: &[Outcome]) {
+    let named = |x: &[f64]| -> serde_json::Map<String, serde_json::Value> {
+        OUTPUT_NAMES
+            .iter()
+            .zip(x)
+            .map(|(n, x)| (n.to_string(), json!(x)))
+            .collect()
+    };
+    let conds: Vec<serde_json::Value> = ev
+        .conditions
+        .iter()
+        .zip(each)
+        .enumerate()
+        .map(|(i, (c, o))| {
+            json!({
+                "condition": i + 1,
+                "v_kmh": c.condition.v_kmh,
+                "payload": c.condition.payload,
+                "g_d_n0": c.condition.g_d_n0,
+                "weight": c.condition.weight,
+                "h": o.h,
+                "feasible": o.feasible,
+                "violation": o.violation,
+                "rms": named(&o.rms),
+                "ratios": named(&o.ratios),
+                "force_rms": o.force_rms.to_vec(),
+                "force_peak": o.force_peak.to_vec(),
+                "comfort": named_comfort(&o.comfort),
+            })
+        })
+        .collect();
+    // The largest value over the conditions and where (1-based).
+    let worst = |f: &dyn Fn(&Outcome) -> f64| -> (f64, usize) {
+        each.iter()
+            .enumerate()
+            .map(|(i, o)| (f(o), i + 1))
+            .fold((f64::NEG_INFINITY, 0), |a, b| if b.0 > a.0 { b } else { a })
+    };
+    let worst_named = |names: &[&str], f: &dyn Fn(&Outcome, usize) -> f64| {
+        let mut values = serde_json::Map::new();
+        let mut from = serde_json::Map::new();
+        for (j, n) in names.iter().enumerate() {
+            let (x, c) = worst(&|o| f(o, j));
+            values.insert(n.to_string(), json!(x));
+            from.insert(n.to_string(), json!(c));
+        }
+        (values, from)
+    };
+    let (rms, rms_from) = worst_named(&OUTPUT_NAMES, &|o, j| o.rms[j]);
+    let (ratios, ratios_from) = worst_named(&OUTPUT_NAMES, &|o, j| o.ratios[j]);
+    let (comfort, comfort_from) =
+        worst_named(&hmas_model::comfort::COMFORT_NAMES, &|o, j| o.comfort[j]);
+    let force = |f: &dyn Fn(&Outcome, usize) -> f64| -> (Vec<f64>, Vec<usize>) {
+        (0..4).map(|i| worst(&|o| f(o, i))).unzip()
+    };
+    let (force_rms, force_rms_from) = force(&|o, i| o.force_rms[i]);
+    let (force_peak, force_peak_from) = force(&|o, i| o.force_peak[i]);
+    let n = each.len();
+    v["values"] = json!(format!(
+        "{n} operating conditions: h, fitness, ratios and comfort_ratios are the aggregate \
+         (the {} over the conditions, as the search scored it); rms, force_rms, force_peak and \
+         comfort are the worst condition's per index (worst.*_from names it); every \
+         condition's own values are under `conditions`",
+        format!("{:?}", ev.fitness.aggregate).to_lowercase()
+    ));
+    v["rms"] = json!(rms);
+    v["force_rms"] = json!(force_rms);
+    v["force_peak"] = json!(force_peak);
+    v["comfort"] = json!(comfort);
+    v["worst"] = json!({
+        "ratios": ratios,
+        "rms_from": rms_from,
+        "ratios_from": ratios_from,
+        "comfort_from": comfort_from,
+        "force_rms_from": force_rms_from,
+        "force_peak_from": force_peak_from,
+    });
+    v["conditions"] = json!(conds);
 }
 
 fn history_csv(state: &RunState) -> String {

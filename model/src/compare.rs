@@ -55,6 +55,9 @@ pub struct Comparison {
     pub uncertainty_ranges: Vec<(String, f64)>,
     /// What the samples do ("check", "stability", "margin").
     pub uncertainty_use: &'static str,
+    /// Where a column's result leaves the model's validity (`crate::validity`), one line each
+    /// naming the controller and the condition.
+    pub validity: Vec<String>,
 }
 
 /// The Bryson ("LQR without GA") weights: y_ref is the passive stationary RMS on the random
@@ -169,6 +172,29 @@ pub fn compare(
             }
         }
     };
+    let mut validity = Vec::new();
+    for (i, (cond, cols)) in conditions.iter().enumerate() {
+        for col in cols {
+            for f in crate::validity::flags(
+                cfg,
+                cond.payload,
+                &col.rms.y,
+                scenario == ScenarioKind::Random && kind == EvaluatorKind::Stationary,
+            ) {
+                let at = if conditions.len() > 1 {
+                    format!(
+                        " in condition {} ({} km/h, {} kg)",
+                        i + 1,
+                        cond.v_kmh,
+                        cond.payload
+                    )
+                } else {
+                    String::new()
+                };
+                validity.push(format!("{}{at}: {f}", col.kind.title()));
+            }
+        }
+    }
     let columns = conditions[0].1.clone();
     if conditions.len() == 1 {
         conditions.clear();
@@ -210,6 +236,7 @@ pub fn compare(
         uncertainty,
         uncertainty_ranges: ranges,
         uncertainty_use: cfg.uncertainty.usage.name(),
+        validity,
     })
 }
 

@@ -34,3 +34,4 @@ pub mod stationary;
 pub mod timedomain;
 pub mod umf;
 pub mod uncertainty;
+pub mod validity;

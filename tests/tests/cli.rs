@@ -157,7 +157,34 @@ fn config_prints_a_complete_valid_file() {
     assert!(o.status.success());
     let text = stdout(&o);
     assert!(text.contains("m_s = 710.0") && text.contains("assumed"));
+    // Complete: the output-feedback keys at their defaults too, in the default text and in what
+    // a partial file resolves to (which must read back as it is).
     let dir = temp_dir("config");
+    let partial = dir.join("partial.toml");
+    std::fs::write(&partial, "[vehicle]\nm_s = 800.0\n").unwrap();
+    let o = hmas(&["config", "--config", partial.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let resolved = stdout(&o);
+    for t in [&text, &resolved] {
+        for key in [
+            "controller = \"lqr\"",
+            "[sensing]",
+            "[sensing.noise]",
+            "input_noise = 0.0",
+            "min_disk_margin = 0.0",
+            "process_noise = 0.0",
+        ] {
+            assert!(t.contains(key), "`{key}` missing from:\n{t}");
+        }
+    }
+    let back = dir.join("resolved.toml");
+    std::fs::write(&back, &resolved).unwrap();
+    let o = hmas(&["config", "--config", back.to_str().unwrap()]);
+    assert_eq!(
+        stdout(&o),
+        resolved,
+        "the resolved file reads back to itself"
+    );
     let f = dir.join("c.toml");
     std::fs::write(&f, &text).unwrap();
     let o = hmas(&[
@@ -935,5 +962,114 @@ fn weights_from_a_run_use_the_runs_config() {
     assert!(
         err.contains("warning") && err.contains("vehicle.m_s") && err.contains("vehicle.i_x"),
         "{err}"
+    );
+}
+
+/// A robust run says which number is which (#26 items 2, 5, 7): best.json's RMS-type values
+/// are the worst condition's, labelled, with each condition's own; the summary uses the
+/// tables' sign convention, labels the aggregate and names the conditions where the design is
+/// worse than passive or than Skyhook.
+#[test]
+fn a_robust_runs_numbers_say_what_they_are() {
+    let dir = temp_dir("robust-labels").join("run");
+    let example = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../examples/robust.toml");
+    let o = hmas(&[
+        "run",
+        "--config",
+        example.to_str().unwrap(),
+        "--out",
+        dir.to_str().unwrap(),
+        "--population",
+        "10",
+        "--generations",
+        "3",
+    ]);
+    assert!(hmas_tests::finished(&o), "{}", stderr(&o));
+    let b: Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("best.json")).unwrap()).unwrap();
+    let conds = b["conditions"].as_array().expect("per-condition values");
+    assert_eq!(conds.len(), 8);
+    assert!(b["values"]
+        .as_str()
+        .unwrap()
+        .contains("worst condition's per index"));
+    for i in 0..4 {
+        let each: Vec<f64> = conds
+            .iter()
+            .map(|c| c["force_rms"][i].as_f64().unwrap())
+            .collect();
+        let worst = each.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        assert_eq!(b["force_rms"][i].as_f64().unwrap(), worst, "corner {i}");
+        let from = b["worst"]["force_rms_from"][i].as_u64().unwrap() as usize;
+        assert_eq!(each[from - 1], worst);
+        assert!(each.iter().any(|f| *f < worst), "the conditions differ");
+    }
+    let zs: Vec<f64> = conds
+        .iter()
+        .map(|c| c["rms"]["zs_acc"].as_f64().unwrap())
+        .collect();
+    assert_eq!(
+        b["rms"]["zs_acc"].as_f64().unwrap(),
+        zs.iter().copied().fold(f64::NEG_INFINITY, f64::max)
+    );
+    let md = std::fs::read_to_string(dir.join("report.md")).unwrap();
+    let err = stderr(&o);
+    for text in [&md, &err] {
+        assert!(text.contains("over the 8 operating conditions"), "{text}");
+        assert!(text.contains("against Skyhook: H "), "{text}");
+    }
+    // The sign convention of the tables: an improvement is positive, a loss negative.
+    let better = md
+        .lines()
+        .find(|l| l.contains("better than passive (improvement"))
+        .unwrap();
+    assert!(!better.contains(" -"), "{better}");
+    if let Some(worse) = md
+        .lines()
+        .find(|l| l.starts_with("- worse than passive: ") && !l.ends_with("none"))
+    {
+        assert!(!worse.contains(" +"), "{worse}");
+    }
+}
+
+/// A result outside the linear model's validity is flagged (#26 item 3): a 0.3 m bump drives
+/// the eccentricity past a tenth of the magnetic gap; the default scenario stays inside.
+#[test]
+fn results_outside_the_model_are_flagged() {
+    let o = hmas(&["compare", "--json"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: Value = serde_json::from_str(&stdout(&o)).unwrap();
+    for s in v.as_array().unwrap() {
+        assert_eq!(s["validity"], serde_json::json!([]), "{}", s["scenario"]);
+    }
+    let dir = temp_dir("validity");
+    let f = dir.join("big-bump.toml");
+    std::fs::write(&f, "[scenario.bump]\nh_b = 0.3\n").unwrap();
+    let args = [
+        "compare",
+        "--scenario",
+        "bump",
+        "--config",
+        f.to_str().unwrap(),
+        "--allow-implausible",
+    ];
+    let o = hmas(&args);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(
+        stdout(&o).contains("OUTSIDE THE MODEL'S VALIDITY"),
+        "{}",
+        stdout(&o)
+    );
+    let mut json = args.to_vec();
+    json.push("--json");
+    let v: Value = serde_json::from_str(&stdout(&hmas(&json))).unwrap();
+    // One scenario is one object; both are an array.
+    let s = if v.is_array() { &v[0] } else { &v };
+    let flags = s["validity"].as_array().unwrap();
+    assert!(
+        flags
+            .iter()
+            .any(|l| l.as_str().unwrap().starts_with("Passive: eccentricity e1")),
+        "{flags:?}"
     );
 }

@@ -328,9 +328,6 @@ fn finish_ga(
             st.settings.budget
         );
     }
-    for l in report::explain(&cfg.fitness.indexed(&o.ratios, &o.comfort_ratios)) {
-        eprintln!("  {l}");
-    }
     let failures = finish(cfg, dir, ck, evaluator, backend_name, integrity, &best)?;
     println!("results in {} (report.md, plots/)", dir.display());
     if !failures.is_empty() {
@@ -389,6 +386,7 @@ fn finish(
     let mut failures = Vec::new();
     let mut note = |what: &str, e: String| failures.push(format!("{what}: {e}"));
     let mut tables: Vec<String> = Vec::new();
+    let mut searched = None;
     for (scenario, kind) in [
         (cfg.evaluator.scenario, cfg.evaluator.kind),
         (ScenarioKind::Bump, EvaluatorKind::Time),
@@ -401,6 +399,9 @@ fn finish(
                     println!("{table}");
                 }
                 tables.push(table);
+                if tables.len() == 1 && scenario == cfg.evaluator.scenario {
+                    searched = Some(c);
+                }
             }
             Err(e) => note(
                 &format!("the {} comparison ({})", scenario.name(), kind.name()),
@@ -452,6 +453,16 @@ fn finish(
             ));
         }
     }
+    // What the design does, checked against the comparison of the searched scenario.
+    let explained = ck
+        .state
+        .best
+        .as_ref()
+        .map(|b| report::design_summary(cfg, searched.as_ref(), &b.1 .0))
+        .unwrap_or_default();
+    for l in &explained {
+        eprintln!("  {l}");
+    }
     let md = report::run_report(&report::RunSummary {
         dir,
         tables: &tables,
@@ -463,15 +474,7 @@ fn finish(
         config_toml: &ck.config_toml,
         backend: backend_name,
         passive_h: cfg.fitness.passive_h(),
-        explained: ck
-            .state
-            .best
-            .as_ref()
-            .map(|b| {
-                let o = &b.1 .0;
-                report::explain(&cfg.fitness.indexed(&o.ratios, &o.comfort_ratios))
-            })
-            .unwrap_or_default(),
+        explained: &explained,
         margin_price,
     });
     checkpoint::write_atomic(&dir.join("report.md"), md.as_bytes())?;
