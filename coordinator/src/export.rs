@@ -23,7 +23,7 @@ pub enum Format {
     Npy,
     /// Every array of the json format in one NumPy archive (numpy.load).
     Npz,
-    /// A MATLAB/Octave script defining every array; lqr(A, Bu, Qc, Rc, Nc) returns its K.
+    /// A MATLAB/Octave script defining every array; lqr(A, B_u, Q_c, R_c, N_c) returns its K.
     M,
     /// C99 sources of the sampled controller (--controller --sample-rate) or of the vehicle
     /// (--plant), into the directory --out.
@@ -418,14 +418,15 @@ pub(crate) fn m_names<S: AsRef<str>>(name: &str, names: &[S]) -> String {
     format!("{name} = {{{}}};\n", quoted.join(", "))
 }
 
-/// A MATLAB/Octave script of the whole design: `K2 = lqr(A, Bu, Qc, Rc, Nc)` in it returns K.
+/// A MATLAB/Octave script of the whole design: `K2 = lqr(A, B_u, Q_c, R_c, N_c)` in it returns K.
 pub fn matlab(d: &Design) -> String {
     let mut s = String::from(
         "% hmas LQR design, u = -K*x, for the plant\n\
-         %   dx/dt = A x + Bu u + Bw w,   y = C x + Du u + Dw w\n\
-         % and the cost J = int(x'*Qc*x + 2*x'*Nc*u + u'*Rc*u) dt, where\n\
-         %   Qc = C'*Qy*C,  Rc = Du'*Qy*Du + Ry,  Nc = C'*Qy*Du  (Qy = diag(q), Ry = diag(r)).\n\
-         % Check: K2 = lqr(A, Bu, Qc, Rc, Nc); norm(K2 - K) / norm(K)\n",
+         %   dx/dt = A x + B_u u + B_w w,   y = C x + D_u u + D_w w\n\
+         % and the cost J = int(x'*Q_c*x + 2*x'*N_c*u + u'*R_c*u) dt, where\n\
+         %   Q_c = C'*Qy*C,  R_c = D_u'*Qy*D_u + Ry,  N_c = C'*Qy*D_u  (Qy = diag(q), Ry = diag(r)).\n\
+         % The arrays have the names of the npz export (and of the json, in lower case).\n\
+         % Check: K2 = lqr(A, B_u, Q_c, R_c, N_c); norm(K2 - K) / norm(K)\n",
     );
     s.push_str(&margins_comment(d, "%"));
     s.push_str(&m_names("states", &d.plant.state_names()));
@@ -434,11 +435,11 @@ pub fn matlab(d: &Design) -> String {
     s.push_str(&m_names("outputs", &OUTPUT_NAMES));
     for (name, m) in [
         ("A", &d.plant.a),
-        ("Bu", &d.plant.b_u),
-        ("Bw", &d.plant.b_w),
+        ("B_u", &d.plant.b_u),
+        ("B_w", &d.plant.b_w),
         ("C", &d.plant.c),
-        ("Du", &d.plant.d_u),
-        ("Dw", &d.plant.d_w),
+        ("D_u", &d.plant.d_u),
+        ("D_w", &d.plant.d_w),
     ] {
         s.push_str(&m_matrix(name, m));
     }
@@ -457,9 +458,9 @@ pub fn matlab(d: &Design) -> String {
             k.name()
         ));
     }
-    s.push_str(&m_matrix("Qc", &d.q_c));
-    s.push_str(&m_matrix("Rc", &d.r_c));
-    s.push_str(&m_matrix("Nc", &d.n_c));
+    s.push_str(&m_matrix("Q_c", &d.q_c));
+    s.push_str(&m_matrix("R_c", &d.r_c));
+    s.push_str(&m_matrix("N_c", &d.n_c));
     s.push_str(&m_matrix("K", &d.k));
     s.push_str(&m_matrix("X", &d.x));
     s.push_str("poles = [\n");
@@ -467,6 +468,12 @@ pub fn matlab(d: &Design) -> String {
         s.push_str(&format!("  {re:.17e} + {im:.17e}i;\n"));
     }
     s.push_str("];\n");
+    if let Some((rms, ratios, force)) = &d.rms {
+        s.push_str("% RMS of the 11 indices (in the order of outputs), their ratios to passive, the force RMS (N)\n");
+        s.push_str(&format!("rms = [{}];\n", list(rms)));
+        s.push_str(&format!("ratios = [{}];\n", list(ratios)));
+        s.push_str(&format!("force_rms = [{}];\n", list(force)));
+    }
     s
 }
 

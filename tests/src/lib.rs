@@ -51,3 +51,30 @@ pub fn temp_dir(tag: &str) -> PathBuf {
     std::fs::create_dir_all(&base).unwrap();
     base
 }
+
+/// The Python of the tests that need NumPy, FMPy or python-control: `$HMAS_PYTHON`, else the venv
+/// that `.ci/run` makes (`target/pyenv`), else `python3`; it must import `modules`, or the test
+/// fails saying how to get them.
+pub fn python(modules: &str) -> PathBuf {
+    let py: PathBuf = if let Some(p) = std::env::var_os("HMAS_PYTHON") {
+        p.into()
+    } else {
+        let venv =
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../target/pyenv/bin/python");
+        if venv.exists() {
+            venv
+        } else {
+            "python3".into()
+        }
+    };
+    let probe = Command::new(&py)
+        .args(["-c", &format!("import {modules}")])
+        .output();
+    assert!(
+        probe.as_ref().is_ok_and(|o| o.status.success()),
+        "{} cannot import {modules}: make a venv with them (`python3 -m venv target/pyenv && \
+         target/pyenv/bin/pip install fmpy numpy control`, as .ci/run does) or set HMAS_PYTHON",
+        py.display()
+    );
+    py
+}

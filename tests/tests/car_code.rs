@@ -59,20 +59,6 @@ fn csv_rows(text: &str) -> (Vec<String>, Vec<Vec<f64>>) {
     (header, rows)
 }
 
-/// The Python with FMPy: $HMAS_PYTHON, else the venv `.ci/run` makes, else python3.
-fn python() -> PathBuf {
-    if let Some(p) = std::env::var_os("HMAS_PYTHON") {
-        return p.into();
-    }
-    let venv = Path::new(env!("CARGO_MANIFEST_DIR")).join("../target/pyenv/bin/python");
-    if venv.exists() {
-        venv
-    } else {
-        "python3".into()
-    }
-}
-
-/// The saturating branch: a limit that clips on the road of the test.
 #[test]
 fn the_cars_code_runs_the_loop_as_hmas_does() {
     let base = temp_dir("car-code");
@@ -279,16 +265,7 @@ fn check_car_code(base: &Path, run: &Path, f_sat: Option<f64>) {
             "{f} differs between two exports"
         );
     }
-    let py = python();
-    let probe = Command::new(&py)
-        .args(["-c", "import fmpy, numpy"])
-        .output();
-    assert!(
-        probe.as_ref().is_ok_and(|o| o.status.success()),
-        "{} cannot import fmpy and numpy: make a venv with them (`python3 -m venv target/pyenv && \
-         target/pyenv/bin/pip install fmpy numpy`, as .ci/run does) or set HMAS_PYTHON",
-        py.display()
-    );
+    let py = hmas_tests::python("fmpy, numpy");
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("peers/fmu_cosim.py");
     let o = Command::new(&py)
         .arg(script)

@@ -56,10 +56,10 @@ fn read_m(p: &Path) -> HashMap<String, Matrix> {
     let mut out = HashMap::new();
     for (file_name, ours) in [
         ("A", "A"),
-        ("Bu", "B_u"),
-        ("Qc", "Q_c"),
-        ("Rc", "R_c"),
-        ("Nc", "N_c"),
+        ("B_u", "B_u"),
+        ("Q_c", "Q_c"),
+        ("R_c", "R_c"),
+        ("N_c", "N_c"),
         ("K", "K"),
     ] {
         let start = text
@@ -610,4 +610,50 @@ fn tuned_filter_knobs_are_part_of_the_design() {
         "{h} vs {}",
         b["h"]
     );
+}
+
+/// python-control's `lqr` rebuilds K from the npz export through the lines of docs/export.md,
+/// and from the MATLAB script's arrays, as they are (it refuses a weight that is not exactly
+/// symmetric): both the Bryson weights and the weights of a run.
+#[test]
+fn python_control_rebuilds_k_from_the_npz_and_m_exports() {
+    let py = hmas_tests::python("numpy, control");
+    let fixture: Value =
+        serde_json::from_str(include_str!("../fixtures/export_rebuild.json")).expect("fixture");
+    let dir = temp_dir("export-python-control");
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("peers/control_rebuild.py");
+    for case in ["unit", "bryson"] {
+        let wf = dir.join(format!("{case}.json"));
+        std::fs::write(&wf, fixture["cases"][case]["weights"].to_string()).unwrap();
+        let mut files = Vec::new();
+        for fmt in ["npz", "m"] {
+            let out = dir.join(format!("{case}.{fmt}"));
+            let o = hmas(&[
+                "gain",
+                "--weights",
+                wf.to_str().unwrap(),
+                "--format",
+                fmt,
+                "--out",
+                out.to_str().unwrap(),
+            ]);
+            assert!(o.status.success(), "{}", stderr(&o));
+            files.push(out);
+        }
+        let o = std::process::Command::new(&py)
+            .arg(&script)
+            .args(&files)
+            .output()
+            .unwrap();
+        assert!(
+            o.status.success(),
+            "{case}: {}{}",
+            String::from_utf8_lossy(&o.stdout),
+            String::from_utf8_lossy(&o.stderr)
+        );
+        let v: Value = serde_json::from_slice(&o.stdout).unwrap();
+        for k in ["npz", "m"] {
+            assert!(v[k].as_f64().unwrap() < 1e-6, "{case} {k}: {v}");
+        }
+    }
 }

@@ -160,10 +160,12 @@ fn killed_coordinator_resumes_to_the_same_result() {
     let m = std::fs::read_to_string(out).unwrap();
     for block in [
         "A = [",
-        "Bu = [",
-        "Qc = [",
-        "Rc = [",
-        "Nc = [",
+        "B_u = [",
+        "Q_c = [",
+        "R_c = [",
+        "N_c = [",
+        "rms = [",
+        "force_rms = [",
         "K = [",
         "Qy = diag(q);",
     ] {
