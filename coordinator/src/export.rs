@@ -192,6 +192,20 @@ pub fn render(d: &Design, format: Format) -> Result<Vec<u8>> {
     })
 }
 
+/// The whole sensor catalogue on the design plant, named: y_m = C_m x + D_m u + D_q q (the road
+/// heights q), so that an output-feedback design can be built from any export.
+fn sensor_matrices(d: &Design) -> (Vec<String>, Vec<&'static str>, Mat<f64>, Mat<f64>, Mat<f64>) {
+    let cat = hmas_model::lqg::catalogue();
+    let (c_m, d_m, d_q) = hmas_model::lqg::sensor_rows(&d.plant, &cat);
+    (
+        cat.iter().map(|s| s.name()).collect(),
+        cat.iter().map(|s| s.unit()).collect(),
+        c_m,
+        d_m,
+        d_q,
+    )
+}
+
 pub fn json_doc(d: &Design) -> Value {
     let mut v = json!({
         "weights": weights_json(&d.weights),
@@ -222,6 +236,15 @@ pub fn json_doc(d: &Design) -> Value {
             "r_c": mat_json(&d.r_c),
             "n_c": mat_json(&d.n_c),
         },
+    });
+    let (names, units, c_m, d_m, d_q) = sensor_matrices(d);
+    v["plant"]["sensors"] = json!({
+        "equations": "y_m = C_m x + D_m u + D_q q (q: the road heights road_q1..4)",
+        "names": names,
+        "units": units,
+        "c_m": mat_json(&c_m),
+        "d_m": mat_json(&d_m),
+        "d_q": mat_json(&d_q),
     });
     merge_margins(&mut v, d);
     if !d.filter.is_empty() {
@@ -314,6 +337,8 @@ fn npy_names(names: &[&str]) -> Vec<u8> {
 /// plant, the weights, Q_c/R_c/N_c, K, X, the poles (complex) and the label arrays.
 pub fn npz(d: &Design) -> Vec<u8> {
     use std::io::Write;
+    let sensors = sensor_matrices(d);
+    let sensor_names: Vec<&str> = sensors.0.iter().map(String::as_str).collect();
     let mut entries: Vec<(&str, Vec<u8>)> = vec![
         ("A", npy(&d.plant.a)),
         ("B_u", npy(&d.plant.b_u)),
@@ -326,6 +351,10 @@ pub fn npz(d: &Design) -> Vec<u8> {
         ("N_c", npy(&d.n_c)),
         ("K", npy(&d.k)),
         ("X", npy(&d.x)),
+        ("C_m", npy(&sensors.2)),
+        ("D_m", npy(&sensors.3)),
+        ("D_q", npy(&sensors.4)),
+        ("sensors", npy_names(&sensor_names)),
         (
             "q",
             npy_array("<f8", &[N_OUT], &f64_bytes(&d.weights[..N_OUT])),
@@ -461,6 +490,12 @@ pub fn matlab(d: &Design) -> String {
     s.push_str(&m_matrix("Q_c", &d.q_c));
     s.push_str(&m_matrix("R_c", &d.r_c));
     s.push_str(&m_matrix("N_c", &d.n_c));
+    let (names, _, c_m, d_m, d_q) = sensor_matrices(d);
+    s.push_str("% the sensor catalogue: y_m = C_m x + D_m u + D_q q (q: the road heights)\n");
+    s.push_str(&m_names("sensors", &names));
+    s.push_str(&m_matrix("C_m", &c_m));
+    s.push_str(&m_matrix("D_m", &d_m));
+    s.push_str(&m_matrix("D_q", &d_q));
     s.push_str(&m_matrix("K", &d.k));
     s.push_str(&m_matrix("X", &d.x));
     s.push_str("poles = [\n");

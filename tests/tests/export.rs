@@ -657,3 +657,66 @@ fn python_control_rebuilds_k_from_the_npz_and_m_exports() {
         }
     }
 }
+
+/// Every export of a design carries the whole sensor catalogue, named (#26 polish): the
+/// air-gap sensor e_i is the eccentricity index e_i's row, and only the wheel accelerometers see
+/// the road directly.
+#[test]
+fn design_exports_carry_the_sensor_catalogue() {
+    let dir = temp_dir("export-sensors");
+    let w = dir.join("w.json");
+    std::fs::write(&w, r#"{"q": [1,1,1,1,1,1,1,1,1,1,1], "r": [1,1,1,1]}"#).unwrap();
+    let w = w.to_str().unwrap();
+    let out = dir.join("d.json");
+    let o = hmas(&[
+        "gain",
+        "--weights",
+        w,
+        "--format",
+        "json",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let d: Value = serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
+    let s = &d["plant"]["sensors"];
+    let names: Vec<&str> = s["names"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_str().unwrap())
+        .collect();
+    assert_eq!(names.len(), 16);
+    let c_m = matrix(&s["c_m"]);
+    let d_q = matrix(&s["d_q"]);
+    let c = matrix(&d["plant"]["c"]);
+    for i in 0..4 {
+        let e = names
+            .iter()
+            .position(|n| *n == format!("e_{}", i + 1))
+            .unwrap();
+        assert_eq!(c_m[e], c[1 + i], "e_{} is the index e{}", i + 1, i + 1);
+        for (j, name) in names.iter().enumerate() {
+            let sees_road = d_q[j].iter().any(|v| *v != 0.0);
+            assert_eq!(sees_road, name.starts_with("zt_acc"), "{name}");
+        }
+    }
+    for fmt in ["npz", "m"] {
+        let p = dir.join(format!("d.{fmt}"));
+        let o = hmas(&[
+            "gain",
+            "--weights",
+            w,
+            "--format",
+            fmt,
+            "--out",
+            p.to_str().unwrap(),
+        ]);
+        assert!(o.status.success(), "{}", stderr(&o));
+        let bytes = std::fs::read(&p).unwrap();
+        let text = String::from_utf8_lossy(&bytes);
+        for key in ["C_m", "D_m", "D_q"] {
+            assert!(text.contains(key), "{fmt} lacks {key}");
+        }
+    }
+}
