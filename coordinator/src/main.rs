@@ -60,7 +60,8 @@ enum Cmd {
         #[arg(long)]
         json: bool,
     },
-    /// The LQR design of a weights file: K (4×22), X, the poles, the plant and Q_c, R_c, N_c.
+    /// The LQR design of a weights file: K (4×22, or 4×26 with an actuator bandwidth), X, the
+    /// poles, the plant and Q_c, R_c, N_c.
     Gain {
         /// A weights file {"q": [q_1..q_11], "r": [r_1..r_4]}, a run's best.json or a run directory.
         /// q weighs the outputs in the order zs_acc e1 e2 e3 e4 fd1 fd2 fd3 fd4 roll_acc pitch_acc;
@@ -143,9 +144,9 @@ enum Cmd {
     Export {
         /// Run directory or checkpoint file.
         run: PathBuf,
-        /// Of a Pareto run: the front's design N (numbered from 0 as in front.json).
-        #[arg(long, value_name = "N")]
-        design: Option<usize>,
+        /// Of a Pareto run: the front's design N (numbered from 0 as in front.json), or `knee`.
+        #[arg(long, value_name = "N|knee")]
+        design: Option<hmas_coordinator::pareto::FrontPick>,
         /// Output format.
         #[arg(long, value_enum, default_value = "json")]
         format: Format,
@@ -179,9 +180,9 @@ enum Cmd {
     Simulate {
         /// Run directory or checkpoint file.
         run: PathBuf,
-        /// Of a Pareto run: the front's design N.
-        #[arg(long, value_name = "N")]
-        design: Option<usize>,
+        /// Of a Pareto run: the front's design N, or `knee`.
+        #[arg(long, value_name = "N|knee")]
+        design: Option<hmas_coordinator::pareto::FrontPick>,
         /// The controller's rate: HZ, or auto as for `hmas export --controller`.
         #[arg(long, value_name = "HZ|auto")]
         sample_rate: hmas_coordinator::export_controller::SampleRate,
@@ -221,8 +222,8 @@ enum Cmd {
         #[arg(long)]
         config: Option<PathBuf>,
         /// Evaluation threads [default: the number of cores].
-        #[arg(long, default_value_t = 0)]
-        threads: usize,
+        #[arg(long)]
+        threads: Option<usize>,
     },
     /// Serve evaluations: started by `hmas run` as a local worker, or on a worker host with
     /// --nats URL to join runs over NATS.
@@ -242,14 +243,17 @@ struct SearchArgs {
     /// Run directory [default: runs/seed-<seed>-<unix time>, runs/pareto-<seed>-<unix time>].
     #[arg(long)]
     out: Option<PathBuf>,
-    /// Seed [default: the config's ga.seed or pareto.seed, 1].
+    /// Seed [default: the seed of the config's search section (`[ga]` for run and schedule,
+    /// `[pareto]` for pareto), 1].
     #[arg(long)]
     seed: Option<u64>,
-    /// Designs per generation [default: the config's ga.population or pareto.population, 100].
+    /// Designs per generation [default: the population of the config's search section (`[ga]`
+    /// for run and schedule, `[pareto]` for pareto), 100].
     #[arg(long)]
     population: Option<usize>,
-    /// Generations; the budget is population × generations evaluations [default: the config's
-    /// ga.generations or pareto.generations, 200].
+    /// Generations; the budget is population × generations evaluations [default: the
+    /// generations of the config's search section (`[ga]` for run and schedule, `[pareto]` for
+    /// pareto), 200].
     #[arg(long)]
     generations: Option<usize>,
 }
@@ -547,7 +551,8 @@ fn dispatch(cmd: Cmd, allow: bool) -> Result<ExitCode> {
             threads,
         } => {
             plausible(config.as_deref(), allow)?;
-            commands::evaluate::run(&input, config.as_deref(), threads)?
+            // 0: rayon's default, the number of cores.
+            commands::evaluate::run(&input, config.as_deref(), threads.unwrap_or(0))?
         }
         Cmd::Run(args) => {
             let cfg = args.config(allow, ga_overrides)?;

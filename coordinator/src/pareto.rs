@@ -321,9 +321,38 @@ pub fn start(cfg: RunConfig, dir: &Path, exec: &ExecOptions, ga: Option<&Path>) 
 }
 
 /// The front's design `n` (front.json's numbering) as an exportable design.
-pub fn design(dir: &Path, n: usize) -> Result<Design> {
+/// `--design`: a front design by its number (as in front.json), or `knee`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum FrontPick {
+    Index(usize),
+    Knee,
+}
+
+impl std::str::FromStr for FrontPick {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        if s == "knee" {
+            return Ok(FrontPick::Knee);
+        }
+        s.parse::<usize>().map(FrontPick::Index).map_err(|_| {
+            format!("`{s}`: a design number of the front (0, 1, ... as in front.json) or `knee`")
+        })
+    }
+}
+
+pub fn design(dir: &Path, pick: FrontPick) -> Result<Design> {
     let (ck, cfg) = run::load::<ParetoRun>(dir)?;
-    let (designs, _) = front_designs(&ck.state);
+    let (designs, knee) = front_designs(&ck.state);
+    let n = match pick {
+        FrontPick::Index(n) => n,
+        FrontPick::Knee => knee.ok_or_else(|| {
+            anyhow!(
+                "{} has no knee (a front of {} design(s) has none): choose --design N",
+                dir.display(),
+                designs.len()
+            )
+        })?,
+    };
     let d = designs.get(n).ok_or_else(|| {
         anyhow!(
             "{} has {} front design(s), numbered 0..{}: there is no design {n}",

@@ -208,6 +208,11 @@ fn every_front_design_re_evaluates_to_its_objectives_and_exports() {
         let d = &designs[n.parse::<usize>().unwrap()];
         assert_eq!(e["weights"], d["weights"], "{e}");
     }
+    // `--design knee` is the knee's number.
+    let by_name = hmas(&["export", dir.to_str().unwrap(), "--design", "knee"]);
+    assert!(by_name.status.success(), "{}", stderr(&by_name));
+    let by_number = hmas(&["export", dir.to_str().unwrap(), "--design", &knee]);
+    assert_eq!(stdout(&by_name), stdout(&by_number));
     let past = designs.len().to_string();
     let o = hmas(&["export", dir.to_str().unwrap(), "--design", &past]);
     assert_eq!(o.status.code(), Some(1));

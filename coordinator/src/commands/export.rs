@@ -24,7 +24,7 @@ pub struct What {
 
 pub fn run(
     run_dir: &Path,
-    design: Option<usize>,
+    design: Option<crate::pareto::FrontPick>,
     format: Format,
     out: Option<PathBuf>,
     what: What,
@@ -92,7 +92,7 @@ pub struct Loaded {
 }
 
 /// Loads the best design of a GA run, or design N of a Pareto run.
-pub fn load(run_dir: &Path, design: Option<usize>) -> Result<Loaded> {
+pub fn load(run_dir: &Path, design: Option<crate::pareto::FrontPick>) -> Result<Loaded> {
     let kind = crate::checkpoint::kind(&crate::run::checkpoint_path(run_dir))
         .map_err(|e| anyhow!("{e}"))?;
     let pareto = kind == ParetoRun::KIND;

@@ -321,10 +321,10 @@ fn finish_ga(
     let st = &ck.state;
     if st.generation + 1 < st.settings.ga.generations {
         eprintln!(
-            "  stopped after generation {} of {}: the budget of {} evaluations \
+            "  stopped after {} of {} generations: the budget of {} evaluations \
              (population × generations; the pattern-search steps count in it) was spent",
-            st.generation,
-            st.settings.ga.generations - 1,
+            st.generation + 1,
+            st.settings.ga.generations,
             st.settings.budget
         );
     }

@@ -28,7 +28,7 @@ const ROAD_HEADER: &str = "t,road_q1,road_q2,road_q3,road_q4";
 
 pub fn run(
     run_dir: &Path,
-    design: Option<usize>,
+    design: Option<crate::pareto::FrontPick>,
     rate: SampleRate,
     road: Road,
     allow_unstable: bool,
