@@ -194,16 +194,24 @@ pub fn render(d: &Design, format: Format) -> Result<Vec<u8>> {
 
 /// The whole sensor catalogue on the design plant, named: y_m = C_m x + D_m u + D_q q (the road
 /// heights q), so that an output-feedback design can be built from any export.
-fn sensor_matrices(d: &Design) -> (Vec<String>, Vec<&'static str>, Mat<f64>, Mat<f64>, Mat<f64>) {
+struct Sensors {
+    names: Vec<String>,
+    units: Vec<&'static str>,
+    c_m: Mat<f64>,
+    d_m: Mat<f64>,
+    d_q: Mat<f64>,
+}
+
+fn sensor_matrices(d: &Design) -> Sensors {
     let cat = hmas_model::lqg::catalogue();
     let (c_m, d_m, d_q) = hmas_model::lqg::sensor_rows(&d.plant, &cat);
-    (
-        cat.iter().map(|s| s.name()).collect(),
-        cat.iter().map(|s| s.unit()).collect(),
+    Sensors {
+        names: cat.iter().map(|s| s.name()).collect(),
+        units: cat.iter().map(|s| s.unit()).collect(),
         c_m,
         d_m,
         d_q,
-    )
+    }
 }
 
 pub fn json_doc(d: &Design) -> Value {
@@ -237,14 +245,14 @@ pub fn json_doc(d: &Design) -> Value {
             "n_c": mat_json(&d.n_c),
         },
     });
-    let (names, units, c_m, d_m, d_q) = sensor_matrices(d);
+    let sn = sensor_matrices(d);
     v["plant"]["sensors"] = json!({
         "equations": "y_m = C_m x + D_m u + D_q q (q: the road heights road_q1..4)",
-        "names": names,
-        "units": units,
-        "c_m": mat_json(&c_m),
-        "d_m": mat_json(&d_m),
-        "d_q": mat_json(&d_q),
+        "names": sn.names,
+        "units": sn.units,
+        "c_m": mat_json(&sn.c_m),
+        "d_m": mat_json(&sn.d_m),
+        "d_q": mat_json(&sn.d_q),
     });
     merge_margins(&mut v, d);
     if !d.filter.is_empty() {
@@ -338,7 +346,7 @@ fn npy_names(names: &[&str]) -> Vec<u8> {
 pub fn npz(d: &Design) -> Vec<u8> {
     use std::io::Write;
     let sensors = sensor_matrices(d);
-    let sensor_names: Vec<&str> = sensors.0.iter().map(String::as_str).collect();
+    let sensor_names: Vec<&str> = sensors.names.iter().map(String::as_str).collect();
     let mut entries: Vec<(&str, Vec<u8>)> = vec![
         ("A", npy(&d.plant.a)),
         ("B_u", npy(&d.plant.b_u)),
@@ -351,9 +359,9 @@ pub fn npz(d: &Design) -> Vec<u8> {
         ("N_c", npy(&d.n_c)),
         ("K", npy(&d.k)),
         ("X", npy(&d.x)),
-        ("C_m", npy(&sensors.2)),
-        ("D_m", npy(&sensors.3)),
-        ("D_q", npy(&sensors.4)),
+        ("C_m", npy(&sensors.c_m)),
+        ("D_m", npy(&sensors.d_m)),
+        ("D_q", npy(&sensors.d_q)),
         ("sensors", npy_names(&sensor_names)),
         (
             "q",
@@ -490,12 +498,12 @@ pub fn matlab(d: &Design) -> String {
     s.push_str(&m_matrix("Q_c", &d.q_c));
     s.push_str(&m_matrix("R_c", &d.r_c));
     s.push_str(&m_matrix("N_c", &d.n_c));
-    let (names, _, c_m, d_m, d_q) = sensor_matrices(d);
+    let sn = sensor_matrices(d);
     s.push_str("% the sensor catalogue: y_m = C_m x + D_m u + D_q q (q: the road heights)\n");
-    s.push_str(&m_names("sensors", &names));
-    s.push_str(&m_matrix("C_m", &c_m));
-    s.push_str(&m_matrix("D_m", &d_m));
-    s.push_str(&m_matrix("D_q", &d_q));
+    s.push_str(&m_names("sensors", &sn.names));
+    s.push_str(&m_matrix("C_m", &sn.c_m));
+    s.push_str(&m_matrix("D_m", &sn.d_m));
+    s.push_str(&m_matrix("D_q", &sn.d_q));
     s.push_str(&m_matrix("K", &d.k));
     s.push_str(&m_matrix("X", &d.x));
     s.push_str("poles = [\n");
