@@ -1018,6 +1018,12 @@ fn a_robust_runs_numbers_say_what_they_are() {
         assert!(text.contains("over the 8 operating conditions"), "{text}");
         assert!(text.contains("against Skyhook: H "), "{text}");
     }
+    // The random road's figures are drawn at a design condition, and say which.
+    let svg = std::fs::read_to_string(dir.join("plots/random_zs_acc_psd.svg")).unwrap();
+    assert!(
+        svg.contains("condition 1 of 8: 30 km/h, 0 kg"),
+        "the figure names its condition"
+    );
     // The sign convention of the tables: an improvement is positive, a loss negative.
     let better = md
         .lines()

@@ -40,15 +40,34 @@ pub fn make_plots(
         controllers.push((name, k));
     }
     let mut files = Vec::new();
+    // With operating conditions the random road of the figures is the first condition's (its
+    // speed, roughness and payload), said in every title; not the nominal [scenario.random],
+    // which may be none of them.
+    let conds = cfg.conditions();
+    let first = (conds.len() > 1).then(|| {
+        let c = conds[0];
+        (
+            cfg.for_condition(&c),
+            format!(
+                " — condition 1 of {}: {} km/h, {} kg",
+                conds.len(),
+                c.v_kmh,
+                c.payload
+            ),
+        )
+    });
     for &sc in scenarios {
-        let runs = simulate(cfg, sc, &controllers).map_err(|e| anyhow!("{e}"))?;
+        let (at, label) = match (&first, sc) {
+            (Some((c, l)), ScenarioKind::Random) => (c, l.as_str()),
+            _ => (cfg, ""),
+        };
+        let runs = simulate(at, sc, &controllers).map_err(|e| anyhow!("{e}"))?;
         let exact = match sc {
-            ScenarioKind::Random => {
-                Some(exact_psds(cfg, &controllers).map_err(|e| anyhow!("{e}"))?)
-            }
+            ScenarioKind::Random => Some(exact_psds(at, &controllers).map_err(|e| anyhow!("{e}"))?),
             ScenarioKind::Bump => None,
         };
-        for fig in figures_for(&runs, sc, exact.as_deref()) {
+        for mut fig in figures_for(&runs, sc, exact.as_deref()) {
+            fig.title.push_str(label);
             files.push(
                 write_figure(out, &fig)
                     .map_err(|e| anyhow!("drawing {}: {e}", fig.file_stem))?
