@@ -85,7 +85,7 @@ pub fn describe(name: &str) -> &'static str {
         "wheel vertical acceleration"
     } else if name.starts_with("stroke_") {
         "suspension stroke"
-    } else if name.starts_with("e_") || name.starts_with('e') {
+    } else if name.starts_with('e') {
         "motor eccentricity (stator against rotor)"
     } else if name.starts_with("fd") {
         "tyre dynamic load"

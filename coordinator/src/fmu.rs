@@ -244,8 +244,14 @@ pub fn build(core: &CFiles, spec: &FmuSpec) -> Result<Vec<u8>> {
         h.update(v.unit.as_bytes());
     }
     let guid = guid(&h.finalize());
-    let mut compiled = sources.clone();
-    compiled[2].1 = format!("#define FMU_GUID \"{guid}\"\n{}", spec.glue);
+    // The glue header carries the GUID that fmi2Instantiate checks.
+    let compiled: Vec<(String, String)> = sources
+        .into_iter()
+        .map(|(name, text)| match name.as_str() {
+            "fmu_model.h" => (name, format!("#define FMU_GUID \"{guid}\"\n{text}")),
+            _ => (name, text),
+        })
+        .collect();
     let lib = compile(&compiled, spec.id)?;
     let md = model_description(spec, &guid);
     let mut zip = zip::ZipWriter::new(std::io::Cursor::new(Vec::new()));

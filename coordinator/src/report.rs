@@ -898,8 +898,7 @@ pub fn design_summary(
             cfg,
             payload,
             &oc.rms,
-            cfg.evaluator.scenario == hmas_model::config::ScenarioKind::Random
-                && cfg.evaluator.kind == hmas_model::config::EvaluatorKind::Stationary,
+            hmas_model::validity::gaussian(cfg.evaluator.scenario, cfg.evaluator.kind),
         ) {
             let at = if each.len() > 1 {
                 format!("condition {} ({}): ", i + 1, label(i))
@@ -910,12 +909,7 @@ pub fn design_summary(
         }
     }
     let a = &cfg.actuator;
-    let worst = |f: &dyn Fn(&hmas_model::evaluator::Outcome) -> f64| -> (f64, usize) {
-        each.iter()
-            .enumerate()
-            .map(|(i, o)| (f(o), i))
-            .fold((f64::NEG_INFINITY, 0), |m, x| if x.0 > m.0 { x } else { m })
-    };
+    let worst = |f: &dyn Fn(&hmas_model::evaluator::Outcome) -> f64| worst_of(&each, f);
     let max4 = |v: &[f64; 4]| v.iter().copied().fold(f64::NEG_INFINITY, f64::max);
     for (name, limit, unit, what, value) in [
         (
@@ -968,6 +962,18 @@ pub fn design_summary(
         ));
     }
     out
+}
+
+/// The largest value of `f` over the conditions' outcomes and the (0-based) condition it
+/// comes from; the first of equal ones.
+pub fn worst_of(
+    each: &[hmas_model::evaluator::Outcome],
+    f: &dyn Fn(&hmas_model::evaluator::Outcome) -> f64,
+) -> (f64, usize) {
+    each.iter()
+        .enumerate()
+        .map(|(i, o)| (f(o), i))
+        .fold((f64::NEG_INFINITY, 0), |m, x| if x.0 > m.0 { x } else { m })
 }
 
 /// A ratio to passive as the tables show it: the improvement 100 (1 − ratio) in %, signed.

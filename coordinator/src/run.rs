@@ -311,12 +311,10 @@ fn label_conditions(v: &mut serde_json::Value, ev: &Evaluator, each: &[Outcome])
             })
         })
         .collect();
-    // The largest value over the conditions and where (1-based).
+    // The largest value over the conditions and where (1-based, as `conditions` numbers them).
     let worst = |f: &dyn Fn(&Outcome) -> f64| -> (f64, usize) {
-        each.iter()
-            .enumerate()
-            .map(|(i, o)| (f(o), i + 1))
-            .fold((f64::NEG_INFINITY, 0), |a, b| if b.0 > a.0 { b } else { a })
+        let (x, i) = report::worst_of(each, f);
+        (x, i + 1)
     };
     let worst_named = |names: &[&str], f: &dyn Fn(&Outcome, usize) -> f64| {
         let mut values = serde_json::Map::new();

@@ -179,7 +179,7 @@ pub fn compare(
                 cfg,
                 cond.payload,
                 &col.rms.y,
-                scenario == ScenarioKind::Random && kind == EvaluatorKind::Stationary,
+                crate::validity::gaussian(scenario, kind),
             ) {
                 let at = if conditions.len() > 1 {
                     format!(

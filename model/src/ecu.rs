@@ -11,7 +11,6 @@
 
 use faer::Mat;
 
-use crate::linalg::expm::expm;
 use crate::linalg::LinalgError;
 use crate::lqg::{sensor_rows, Controller, Sensor};
 use crate::model::{Plant, N_U, N_Y, OUTPUT_NAMES, OUTPUT_UNITS};
@@ -230,29 +229,40 @@ impl Vehicle {
         self.names.len()
     }
 
-    /// The outputs at a tick: o = C x + D [u; q].
-    pub fn outputs(&self, x: &[f64], u: &[f64; N_U], q: &[f64; 4], o: &mut [f64]) {
-        let xw = self.state_and_inputs(x, u, q);
-        mat_vec(&self.out, &xw, o);
+    /// [x; u; q] into `xw` (length n + 8): what [`Vehicle::outputs`] and [`Vehicle::step`] take,
+    /// filled once per tick into a buffer the caller keeps.
+    pub fn state_and_inputs(&self, x: &[f64], u: &[f64; N_U], q: &[f64; 4], xw: &mut [f64]) {
+        let n = self.n;
+        xw[..n].copy_from_slice(x);
+        xw[n..n + N_U].copy_from_slice(u);
+        xw[n + N_U..].copy_from_slice(q);
     }
 
-    /// One tick: x ← Φ x + Γ [u; q].
-    pub fn step(&self, x: &mut [f64], u: &[f64; N_U], q: &[f64; 4]) {
-        let xw = self.state_and_inputs(x, u, q);
-        mat_vec(&self.hold, &xw, x);
+    /// The outputs at a tick: o = [C | D] xw, xw = [x; u; q].
+    pub fn outputs(&self, xw: &[f64], o: &mut [f64]) {
+        mat_vec(&self.out, xw, o);
     }
 
-    fn state_and_inputs(&self, x: &[f64], u: &[f64; N_U], q: &[f64; 4]) -> Vec<f64> {
-        x.iter().chain(u).chain(q).copied().collect()
+    /// One tick: x ← [Φ | Γ] xw, xw = [x; u; q].
+    pub fn step(&self, xw: &[f64], x: &mut [f64]) {
+        mat_vec(&self.hold, xw, x);
     }
 }
 
-/// [Φ | Γ] of [A | B] held over `dt`, from one exponential of [[A dt, B dt], [0, 0]].
+/// [Φ | Γ] of [A | B] (n × w) held over `dt` ([`crate::margins::zoh`]), row-major.
 fn hold_of(abc: &Mat<f64>, dt: f64) -> Result<Vec<f64>, LinalgError> {
-    let (n, w) = (abc.nrows(), abc.ncols());
-    let blk = Mat::from_fn(w, w, |i, j| if i < n { abc[(i, j)] * dt } else { 0.0 });
-    let e = expm(blk.as_ref());
-    let hold = rows_of(&e.submatrix(0, 0, n, w).to_owned());
+    let n = abc.nrows();
+    let a = abc.submatrix(0, 0, n, n).to_owned();
+    let b = abc.submatrix(0, n, n, abc.ncols() - n).to_owned();
+    let (phi, gamma) = crate::margins::zoh(&a, &b, dt);
+    let hold = Mat::from_fn(n, abc.ncols(), |i, j| {
+        if j < n {
+            phi[(i, j)]
+        } else {
+            gamma[(i, j - n)]
+        }
+    });
+    let hold = rows_of(&hold);
     if hold.iter().all(|v| v.is_finite()) {
         Ok(hold)
     } else {
@@ -289,6 +299,8 @@ pub enum EcuError {
     Tick { ctrl: f64, plant: f64 },
     #[error("the controller's sensor {0} is not an output of the vehicle")]
     Sensor(String),
+    #[error("the controller reads {ctrl} sensors but {given} were named")]
+    Sensors { ctrl: usize, given: usize },
     #[error("the sampled loop diverged at tick {0} (a non-finite value): is the loop stable at this rate?")]
     Diverged(usize),
 }
@@ -307,6 +319,12 @@ pub fn run(
             plant: vehicle.dt,
         });
     }
+    if sensors.len() != ctrl.p {
+        return Err(EcuError::Sensors {
+            ctrl: ctrl.p,
+            given: sensors.len(),
+        });
+    }
     let idx = sensors
         .iter()
         .map(|s| {
@@ -321,6 +339,7 @@ pub fn run(
     let mut s = ctrl.init();
     let mut o = vec![0.0; vehicle.n_out()];
     let mut y = vec![0.0; idx.len()];
+    let mut xw = vec![0.0; vehicle.n + VEHICLE_INPUTS];
     let mut run = EcuRun {
         dt: ctrl.dt,
         u: Vec::with_capacity(road.len()),
@@ -328,7 +347,8 @@ pub fn run(
     };
     for (k, q) in road.iter().enumerate() {
         let u = s.u;
-        vehicle.outputs(&x, &u, q, &mut o);
+        vehicle.state_and_inputs(&x, &u, q, &mut xw);
+        vehicle.outputs(&xw, &mut o);
         if !o.iter().chain(&u).all(|v| v.is_finite()) {
             return Err(EcuError::Diverged(k));
         }
@@ -337,7 +357,7 @@ pub fn run(
         }
         run.u.push(u);
         run.out.push(o.clone());
-        vehicle.step(&mut x, &u, q);
+        vehicle.step(&xw, &mut x);
         ctrl.step(&mut s, &y);
     }
     Ok(run)

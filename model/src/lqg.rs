@@ -549,26 +549,25 @@ impl Filter {
         let nf = self.n_f();
         let p = self.v.len();
         let kbar = self.kbar(k);
-        let f = &self.f;
         let bu = &self.b_f - &self.l * &self.d_m;
-        let m = nf + N_U + p;
-        let blk = Mat::from_fn(m, m, |i, j| {
-            if i >= nf {
-                0.0
-            } else if j < nf {
-                f[(i, j)] * dt
-            } else if j < nf + N_U {
-                bu[(i, j - nf)] * dt
+        // [Φ | Γ_u | Γ_y]: the hold of the estimator with both the command and the
+        // measurements as held inputs.
+        let b = Mat::from_fn(nf, N_U + p, |i, j| {
+            if j < N_U {
+                bu[(i, j)]
             } else {
-                self.l[(i, j - nf - N_U)] * dt
+                self.l[(i, j - N_U)]
             }
         });
-        let e = crate::linalg::expm::expm(blk.as_ref());
-        // [Φ | Γ_u | Γ_y]: the first nf rows of the exponential.
-        let hold = e.submatrix(0, 0, nf, m).to_owned();
-        if !hold.col_iter().all(|c| c.iter().all(|v| v.is_finite())) {
-            return Err(LinalgError::NotFinite);
-        }
+        let (phi, gamma) = crate::margins::zoh(&self.f, &b, dt);
+        let hold = Mat::from_fn(nf, nf + N_U + p, |i, j| {
+            if j < nf {
+                phi[(i, j)]
+            } else {
+                gamma[(i, j - nf)]
+            }
+        });
+        // `new` refuses non-finite entries.
         crate::ecu::EcuController::new(hold, -&kbar, p, dt, saturation)
     }
 

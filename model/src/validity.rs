@@ -4,12 +4,18 @@
 //! tyre load's RMS beyond the static load (the wheel lifts off), gets numbers that the linear
 //! model cannot vouch for; every report says so.
 
-use crate::config::{Config, N_OUT};
+use crate::config::{Config, EvaluatorKind, ScenarioKind, N_OUT};
 
 /// The eccentricity RMS, as a share of the magnetic gap g₀, beyond which a result is flagged:
 /// at 3σ the rotor then comes within 30 % of g₀ of its rest position, where the UMF's
 /// linearisation is no longer small against its value.
 pub const E_RMS_SHARE: f64 = 0.1;
+
+/// Whether results of `scenario` evaluated by `kind` are stationary Gaussian RMS values, so that
+/// a flag can give the share of time beyond a level (a transient such as the bump has none).
+pub fn gaussian(scenario: ScenarioKind, kind: EvaluatorKind) -> bool {
+    scenario == ScenarioKind::Random && kind == EvaluatorKind::Stationary
+}
 
 /// 1 − Φ(x) for the standard normal distribution (Abramowitz and Stegun 7.1.26, within 1.5e-7):
 /// the share of time a Gaussian signal spends beyond x of its σ.

@@ -30,6 +30,23 @@ pub fn hmas(args: &[&str]) -> Output {
         .expect("run hmas")
 }
 
+/// `hmas run` of a small search in-process (`--workers 0`: the result is the same for any
+/// worker count): `config` or the embedded defaults, into `out`.
+pub fn small_run(
+    config: Option<&std::path::Path>,
+    out: &std::path::Path,
+    population: usize,
+    generations: usize,
+) -> Output {
+    let (pop, gens) = (population.to_string(), generations.to_string());
+    let mut args = vec!["run", "--out", out.to_str().unwrap(), "--workers", "0"];
+    if let Some(c) = config {
+        args.extend(["--config", c.to_str().unwrap()]);
+    }
+    args.extend(["--population", &pop, "--generations", &gens]);
+    hmas(&args)
+}
+
 /// A search that ended normally, its files written: exit 0 (a feasible best design) or 2 (the
 /// best design is infeasible: a small test search often ends there).
 pub fn finished(o: &Output) -> bool {

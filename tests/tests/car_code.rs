@@ -21,17 +21,7 @@ fn lqg_run(base: &Path, actuator: &str) -> PathBuf {
     let cfg_path = base.join("lqg.toml");
     std::fs::write(&cfg_path, cfg).unwrap();
     let dir = base.join("run");
-    let o = hmas(&[
-        "run",
-        "--config",
-        cfg_path.to_str().unwrap(),
-        "--out",
-        dir.to_str().unwrap(),
-        "--population",
-        "12",
-        "--generations",
-        "4",
-    ]);
+    let o = hmas_tests::small_run(Some(&cfg_path), &dir, 12, 4);
     assert!(finished(&o), "{}", stderr(&o));
     dir
 }
@@ -152,17 +142,22 @@ fn check_car_code(base: &Path, run: &Path, f_sat: Option<f64>) {
     }
     let bench_src = Path::new(env!("CARGO_MANIFEST_DIR")).join("c/closed_loop.c");
     let bench = base.join("closed_loop");
+    // The flags the exporter documents and compiles FMUs with; they hold the strict ones
+    // the C must pass and the one that keeps hmas's bits.
+    let flags = hmas_coordinator::ecu_c::C_FLAGS;
+    for f in [
+        "-std=c99",
+        "-Wall",
+        "-Wextra",
+        "-Werror",
+        "-pedantic",
+        "-ffp-contract=off",
+    ] {
+        assert!(flags.contains(&f), "C_FLAGS lacks {f}");
+    }
     let cc = Command::new("cc")
-        .args([
-            "-std=c99",
-            "-O2",
-            "-ffp-contract=off",
-            "-Wall",
-            "-Wextra",
-            "-Werror",
-            "-pedantic",
-            "-I",
-        ])
+        .args(flags)
+        .arg("-I")
         .arg(&c)
         .arg(&bench_src)
         .arg(c.join("hmas_controller.c"))
@@ -290,15 +285,7 @@ fn check_car_code(base: &Path, run: &Path, f_sat: Option<f64>) {
 fn car_code_that_cannot_be_written_says_why() {
     let base = temp_dir("car-code-refusals");
     let dir = base.join("run");
-    let o = hmas(&[
-        "run",
-        "--out",
-        dir.to_str().unwrap(),
-        "--population",
-        "8",
-        "--generations",
-        "2",
-    ]);
+    let o = hmas_tests::small_run(None, &dir, 8, 2);
     assert!(finished(&o), "{}", stderr(&o));
     let d = dir.to_str().unwrap();
     let out = base.join("x");

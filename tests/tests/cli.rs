@@ -918,20 +918,8 @@ fn weights_from_a_run_use_the_runs_config() {
     let suv = base.join("suv.toml");
     std::fs::write(&suv, "[vehicle]\nm_s = 1500.0\ni_x = 600.0\ni_y = 2400.0\n").unwrap();
     let dir = base.join("run");
-    let o = hmas(&[
-        "run",
-        "--config",
-        suv.to_str().unwrap(),
-        "--out",
-        dir.to_str().unwrap(),
-        "--workers",
-        "0",
-        "--population",
-        "8",
-        "--generations",
-        "3",
-    ]);
-    assert!(o.status.code() != Some(1), "{}", stderr(&o));
+    let o = hmas_tests::small_run(Some(&suv), &dir, 8, 3);
+    assert!(hmas_tests::finished(&o), "{}", stderr(&o));
     let k_of = |args: &[&str]| -> (Value, String) {
         let o = hmas(args);
         assert!(o.status.success(), "{}", stderr(&o));
@@ -973,17 +961,7 @@ fn weights_from_a_run_use_the_runs_config() {
 fn a_robust_runs_numbers_say_what_they_are() {
     let dir = temp_dir("robust-labels").join("run");
     let example = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../examples/robust.toml");
-    let o = hmas(&[
-        "run",
-        "--config",
-        example.to_str().unwrap(),
-        "--out",
-        dir.to_str().unwrap(),
-        "--population",
-        "10",
-        "--generations",
-        "3",
-    ]);
+    let o = hmas_tests::small_run(Some(&example), &dir, 10, 3);
     assert!(hmas_tests::finished(&o), "{}", stderr(&o));
     let b: Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("best.json")).unwrap()).unwrap();

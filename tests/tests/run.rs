@@ -568,19 +568,7 @@ fn an_infeasible_best_exits_with_status_2() {
     )
     .unwrap();
     let dir = base.join("run");
-    let o = hmas(&[
-        "run",
-        "--config",
-        cfg.to_str().unwrap(),
-        "--out",
-        dir.to_str().unwrap(),
-        "--workers",
-        "0",
-        "--population",
-        "8",
-        "--generations",
-        "3",
-    ]);
+    let o = hmas_tests::small_run(Some(&cfg), &dir, 8, 3);
     assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
     assert!(
         stderr(&o).contains("the best design is infeasible"),

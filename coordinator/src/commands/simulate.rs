@@ -45,6 +45,11 @@ pub fn run(
     let ecu = x.ecu.as_ref().expect("a sample rate was given");
     let dt = ecu.dt;
     let vehicle = crate::ecu_fmu::vehicle_of(&loaded, dt)?;
+    let mut road_from = road
+        .file
+        .as_ref()
+        .map(|p| format!("the record {}", p.display()))
+        .unwrap_or_default();
     let q = match &road.file {
         Some(p) => read_road(p, dt)?,
         None => {
@@ -60,7 +65,15 @@ pub fn run(
                 );
             }
             let cfg = &loaded.cfg;
-            let c0 = cfg.conditions()[0];
+            let conds = cfg.conditions();
+            let c0 = conds[0];
+            road_from = format!(
+                "random, seed {}, at {} km/h with G_d(n0) {:.3e} m³ (condition 1 of {})",
+                road.seed,
+                c0.v_kmh,
+                c0.g_d_n0,
+                conds.len()
+            );
             let spectrum = RoadSpectrum::from_config(&cfg.for_condition(&c0), c0.v_kmh / 3.6);
             let mut q = RandomRoad::generate(spectrum, dt, steps, road.seed)
                 .samples(steps)
@@ -91,6 +104,22 @@ pub fn run(
         q.len(),
         q.len() as f64 * dt
     );
+    // What the numbers are of: the road, the plant (the design plant, whatever the road's
+    // condition), and how stable the loop is.
+    println!("road: {road_from}");
+    println!(
+        "vehicle: the design plant ({} kg on board), {} states",
+        loaded.cfg.fitness.design_payload, vehicle.n
+    );
+    if let Some((p, c)) = x.sampled.first() {
+        println!(
+            "loop on the design plant ({p} kg): spectral radius {:.6} ({}), multiloop disk \
+             margin {}",
+            c.loop_radius,
+            if c.stable() { "stable" } else { "UNSTABLE" },
+            crate::margins_report::alpha_text(c.margins.alpha())
+        );
+    }
     println!("{:<10} {:>14}  unit", "signal", "RMS");
     for ((n, u), r) in names.iter().zip(&units).zip(run.rms()) {
         println!("{n:<10} {r:>14.6e}  {u}");
