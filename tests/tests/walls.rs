@@ -76,6 +76,69 @@ fn the_ga_and_the_wire_types_depend_on_no_shell_crate() {
         .any(|c| c == "hmas-model" || c == "faer"));
 }
 
+/// The run configuration (shared by the executable and the Python module) holds no shell crate.
+#[test]
+fn the_run_configuration_depends_on_no_shell_crate() {
+    assert_free("hmas-runconfig", FORBIDDEN);
+    let tree = normal_tree("hmas-runconfig");
+    for c in [
+        "hmas-transport",
+        "hmas-worker",
+        "hmas-proto",
+        "hmas-coordinator",
+    ] {
+        assert!(
+            !tree.iter().any(|t| t == c),
+            "hmas-runconfig depends on {c}"
+        );
+    }
+}
+
+/// The Python module (python/, a cargo project of its own) wraps the model and the run
+/// configuration only: no transport, worker, CLI or process crate enters the wheel.
+#[test]
+fn the_python_module_holds_no_transport() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let o = Command::new(env!("CARGO"))
+        .current_dir(&root)
+        .args([
+            "tree",
+            "--manifest-path",
+            "python/Cargo.toml",
+            "--locked",
+            "-e",
+            "normal",
+            "--prefix",
+            "none",
+        ])
+        .output()
+        .expect("run cargo tree");
+    assert!(
+        o.status.success(),
+        "cargo tree --manifest-path python/Cargo.toml: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let tree: Vec<String> = String::from_utf8_lossy(&o.stdout)
+        .lines()
+        .filter_map(|l| l.split_whitespace().next().map(str::to_owned))
+        .collect();
+    assert!(
+        tree.iter().any(|c| c == "hmas-model") && tree.iter().any(|c| c == "pyo3"),
+        "{tree:?}"
+    );
+    for f in FORBIDDEN.iter().chain(&[
+        "hmas-transport",
+        "hmas-worker",
+        "hmas-proto",
+        "hmas-coordinator",
+    ]) {
+        assert!(
+            !tree.iter().any(|c| c == f),
+            "the Python module depends on {f}"
+        );
+    }
+}
+
 /// Each transport owns its dependencies: without its feature, its crates are not built.
 #[test]
 fn transports_bring_their_own_dependencies() {
