@@ -139,6 +139,42 @@ fn the_python_module_holds_no_transport() {
     }
 }
 
+/// `name version` of every package of a Cargo.lock.
+fn locked(path: &Path) -> Vec<(String, String)> {
+    let text = std::fs::read_to_string(path).unwrap();
+    let mut out = Vec::new();
+    let mut name = None;
+    for l in text.lines() {
+        if let Some(n) = l.strip_prefix("name = ") {
+            name = Some(n.trim_matches('"').to_owned());
+        } else if let (Some(v), Some(n)) = (l.strip_prefix("version = "), name.take()) {
+            out.push((n, v.trim_matches('"').to_owned()));
+        }
+    }
+    out
+}
+
+/// The Python module has a Cargo.lock of its own: every crate it shares with the workspace is
+/// locked at a version the workspace uses, so that the module computes with the same code as
+/// `hmas evaluate` (update it with `cargo update --manifest-path python/Cargo.toml -p NAME
+/// --precise VERSION`).
+#[test]
+fn the_python_module_locks_the_workspace_versions() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let ws = locked(&root.join("Cargo.lock"));
+    let py = locked(&root.join("python/Cargo.lock"));
+    assert!(py.iter().any(|(n, _)| n == "faer"), "{py:?}");
+    for (n, v) in &py {
+        let theirs: Vec<&String> = ws.iter().filter(|(m, _)| m == n).map(|(_, w)| w).collect();
+        assert!(
+            theirs.is_empty() || theirs.contains(&v),
+            "python/Cargo.lock has {n} {v}, the workspace {theirs:?}: cargo update \
+             --manifest-path python/Cargo.toml -p {n} --precise {}",
+            theirs[0]
+        );
+    }
+}
+
 /// Each transport owns its dependencies: without its feature, its crates are not built.
 #[test]
 fn transports_bring_their_own_dependencies() {
