@@ -97,6 +97,7 @@ fn with_outputs(cl: &ClosedLoop, rows: &[Row]) -> ClosedLoop {
         b_s: cl.b_s.clone(),
         d_s,
         noise: cl.noise.clone(),
+        preview: cl.preview.clone(),
     }
 }
 

@@ -7,6 +7,7 @@ use crate::linalg::fma::product;
 use crate::linalg::schur::{eigenvalues_only, real_schur, RealSchur};
 use crate::linalg::{to_colmajor, LinalgError};
 use crate::model::{Plant, N_U, N_W, N_Y};
+use crate::preview::Feedforward;
 use faer::Mat;
 use std::sync::Arc;
 
@@ -46,6 +47,9 @@ pub struct ClosedLoop {
     pub d_s: Mat<f64>,
     /// The sensor noise of an output-feedback (LQG) loop; `None` under full-state feedback.
     pub noise: Option<Arc<Noise>>,
+    /// The road-preview feedforward u_ff (docs/model.md §13), added to −K x and entering like
+    /// the saturation excess (through `b_s`, `d_s`); `None` without preview.
+    pub preview: Option<Arc<Feedforward>>,
 }
 
 /// How white sensor noise enters a loop, and the loop's structure when it has one.
@@ -94,7 +98,14 @@ impl ClosedLoop {
             b_s: plant.b_u.clone(),
             d_s,
             noise: None,
+            preview: None,
         }
+    }
+
+    /// The same loop with the preview feedforward `ff`.
+    pub fn with_preview(mut self, ff: Option<Arc<Feedforward>>) -> Self {
+        self.preview = ff;
+        self
     }
 
     /// Number of states.

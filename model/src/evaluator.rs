@@ -18,6 +18,7 @@ use crate::lqg::{Filter, Sensing};
 use crate::margins::design::{output_feedback_margins, state_feedback_margins, DesignMargins};
 use crate::margins::{MarginError, Modal, Scope};
 use crate::model::{Plant, N_U, N_Y};
+use crate::preview::{Feedforward, PreviewBase, PreviewRoad};
 use crate::riccati::{CareError, CareOptions, CareSolution};
 use crate::road::{steps_for, Bump, RandomRoad, RoadSpectrum};
 use crate::stationary::Stationary;
@@ -209,18 +210,32 @@ impl Response {
             )
             .into()),
             (EvaluatorKind::Time, scenario) => {
-                let (road, start, v) = match scenario {
+                // With preview the road continues beyond the run by the preview's horizon.
+                let extra = |v: f64| match cfg.control.preview {
+                    crate::config::PreviewMode::None => 0,
+                    _ => {
+                        let wb = cfg.vehicle.l_f + cfg.vehicle.l_r;
+                        ((cfg.control.preview_ahead_s + wb / v) / e.dt).ceil() as usize + 4
+                    }
+                };
+                let split = |mut r: crate::road::RoadSamples, steps: usize| {
+                    let beyond = r.q.split_off((steps + 1).min(r.q.len()));
+                    (r, beyond)
+                };
+                let ((road, beyond), start, v) = match scenario {
                     ScenarioKind::Random => {
                         let s = &cfg.scenario.random;
                         let v = s.v_kmh / 3.6;
                         let steps = steps_for(s.duration, e.dt);
                         let road = RandomRoad::generate(RoadSpectrum::from_config(cfg, v), e.dt, steps, s.seed);
-                        (road.samples(steps), Start::Equilibrium, v)
+                        // The realisation is periodic over n_fft ≥ 2 (steps + 1) samples.
+                        let more = extra(v).min(road.n_fft - steps - 1);
+                        (split(road.samples(steps + more), steps), Start::Equilibrium, v)
                     }
                     ScenarioKind::Bump => {
                         let b = Bump::from_config(cfg);
                         let steps = steps_for(cfg.scenario.bump.duration, e.dt);
-                        (b.samples(e.dt, steps), Start::Rest, b.v)
+                        (split(b.samples(e.dt, steps + extra(b.v)), steps), Start::Rest, b.v)
                     }
                 };
                 let umf = if e.umf_harmonics { Some((Umf::new(&cfg.motor), v)) } else { None };
@@ -232,6 +247,7 @@ impl Response {
                     umf,
                     saturation,
                     noise_seed: cfg.scenario.random.seed,
+                    beyond,
                 }))
             }
         }
@@ -392,6 +408,8 @@ pub struct ConditionEval {
     /// The modal form of this plant's (A, B_u), made at the first margin a full-state design
     /// needs (it does not depend on the candidate).
     modal: Arc<OnceLock<Option<Modal>>>,
+    /// What the controller previews of this condition's road (`[control] preview`).
+    pub preview_road: Option<PreviewRoad>,
 }
 
 /// Fitness evaluator for one (config, evaluator kind, scenario).
@@ -420,6 +438,9 @@ pub struct Evaluator {
     /// The uncertain plants of `[uncertainty]` and what they do to the fitness.
     pub uncertain: Arc<Vec<UncertainPlant>>,
     pub uncertainty_use: UncertaintyUse,
+    /// The preview feedforward of one design in each condition (see
+    /// [`Self::with_design_preview`]); empty: the loops have none.
+    feedforward: Arc<Vec<Arc<Feedforward>>>,
 }
 
 /// A design over the uncertain plants (docs/model.md §11f).
@@ -469,6 +490,19 @@ impl Evaluator {
             };
             let response = Response::new(&cfg_c, kind, scenario)?;
             let passive = response.measure(&p, &ClosedLoop::new(&p, &p.passive_gain()), false)?;
+            let v = match scenario {
+                ScenarioKind::Random => c.v_kmh / 3.6,
+                ScenarioKind::Bump => cfg_c.scenario.bump.v_kmh / 3.6,
+            };
+            let ctl = &cfg.control;
+            let preview_road = PreviewRoad::new(
+                ctl.preview,
+                ctl.preview_ahead_s,
+                v,
+                cfg.vehicle.l_f + cfg.vehicle.l_r,
+                cfg.road.n_00,
+            )
+            .map_err(ConfigError)?;
             conditions.push(ConditionEval {
                 condition: c,
                 plant: p,
@@ -476,6 +510,7 @@ impl Evaluator {
                 passive: passive.rms,
                 passive_comfort: passive.comfort,
                 modal: Arc::new(OnceLock::new()),
+                preview_road,
             });
         }
         // The filter's road model: the first condition of the config (the random road's, also
@@ -498,7 +533,14 @@ impl Evaluator {
             filter_road,
             uncertain: Arc::new(crate::uncertainty::plants(cfg)?),
             uncertainty_use: cfg.uncertainty.usage,
+            feedforward: Arc::new(Vec::new()),
         };
+        if !cfg.control.preview.is_none() && cfg.control.controller == ControlLaw::Lqg {
+            return Err(ConfigError(
+                "config field `control.preview`: preview with controller = \"lqg\" (the front road from the filter's estimate) is not available yet; use controller = \"lqr\" with preview, or preview = \"none\"".into(),
+            )
+            .into());
+        }
         ev.with_law(cfg.control.controller)
     }
 
@@ -523,6 +565,50 @@ impl Evaluator {
         }
     }
 
+    /// The closed loop of condition `i` under gain `k`, with this evaluator's preview
+    /// feedforward of that condition if it has one.
+    pub fn closed_loop_at(&self, i: usize, k: &Mat<f64>) -> ClosedLoop {
+        let cl = self.closed_loop(&self.conditions[i].plant, k);
+        cl.with_preview(self.feedforward.get(i).cloned())
+    }
+
+    /// Whether the configuration previews the road.
+    pub fn previews(&self) -> bool {
+        self.conditions.iter().any(|c| c.preview_road.is_some())
+    }
+
+    /// This evaluator with the preview feedforward of the LQR design (`w`, `sol`) in every
+    /// condition (the road model and τ follow each condition's speed); without `[control]
+    /// preview`, a copy. Every measure of a gain (`score_gain`, `measure_gain`, …) then includes
+    /// the feedforward.
+    pub fn with_design_preview(
+        &self,
+        w: &Weights,
+        sol: &CareSolution,
+    ) -> Result<Evaluator, LinalgError> {
+        if !self.previews() {
+            return Ok(self.clone());
+        }
+        let base = PreviewBase::new(&self.plant, w, sol)?;
+        let ff = self
+            .conditions
+            .iter()
+            .map(|c| match &c.preview_road {
+                Some(r) => base.feedforward(r).map(Arc::new),
+                None => Err(LinalgError::NotFinite),
+            })
+            .collect::<Result<Vec<_>, _>>()?;
+        Ok(Evaluator {
+            feedforward: Arc::new(ff),
+            ..self.clone()
+        })
+    }
+
+    /// Whether the loops carry a design's preview feedforward.
+    pub fn has_feedforward(&self) -> bool {
+        !self.feedforward.is_empty()
+    }
+
     /// The first condition (the only one without `[[conditions]]`).
     pub fn nominal(&self) -> &ConditionEval {
         &self.conditions[0]
@@ -533,6 +619,7 @@ impl Evaluator {
     pub fn for_condition(&self, i: usize) -> Evaluator {
         Evaluator {
             conditions: Arc::new(vec![self.conditions[i].clone()]),
+            feedforward: Arc::new(self.feedforward.get(i).cloned().into_iter().collect()),
             ..self.clone()
         }
     }
@@ -651,8 +738,7 @@ impl Evaluator {
 
     /// RMS of the closed loop under gain K (at the nominal condition).
     pub fn rms_for_gain(&self, k: &Mat<f64>) -> Result<Rms, LinalgError> {
-        let c = self.nominal();
-        c.response.rms(&self.closed_loop(&c.plant, k))
+        self.nominal().response.rms(&self.closed_loop_at(0, k))
     }
 
     /// ISO 2631-1 comfort of the closed loop under gain `k`: stationary, the weighted
@@ -667,7 +753,7 @@ impl Evaluator {
     pub fn measure_gain(&self, k: &Mat<f64>, sheet: bool) -> Result<Measures, LinalgError> {
         let c = self.nominal();
         c.response
-            .measure(&c.plant, &self.closed_loop(&c.plant, k), sheet)
+            .measure(&c.plant, &self.closed_loop_at(0, k), sheet)
     }
 
     /// The actuator sheet (force, peak, rate, power per corner) of the closed loop under `k`
@@ -677,7 +763,7 @@ impl Evaluator {
         k: &Mat<f64>,
     ) -> Result<crate::actuator::ActuatorSheet, LinalgError> {
         let c = self.nominal();
-        let cl = self.closed_loop(&c.plant, k);
+        let cl = self.closed_loop_at(0, k);
         match &c.response {
             Response::Stationary(s) => crate::actuator::stationary(s, &c.plant, &cl),
             Response::Time(t) => crate::actuator::time_domain(t, &c.plant, &cl),
@@ -842,7 +928,10 @@ impl Evaluator {
             Ok(s) => s,
             Err(_) => return Outcome::failed(Status::CareFailed),
         };
-        self.score_gain(&sol.k).0
+        match self.with_design_preview(w, &sol) {
+            Ok(ev) => ev.score_gain(&sol.k).0,
+            Err(_) => Outcome::failed(Status::ResponseFailed),
+        }
     }
 
     /// The outcome of gain `k` (aggregated over the conditions) and, with several conditions,
@@ -858,12 +947,12 @@ impl Evaluator {
         shared.resize_with(self.conditions.len(), || None);
         let mut each = Vec::with_capacity(self.conditions.len());
         let mut alphas: Vec<(f64, f64)> = Vec::new();
-        for (c, pre) in self.conditions.iter().zip(shared) {
+        for (i, (c, pre)) in self.conditions.iter().zip(shared).enumerate() {
             let m = match pre {
                 Some(m) => m,
                 None => c
                     .response
-                    .measure(&c.plant, &self.closed_loop(&c.plant, k), sheet),
+                    .measure(&c.plant, &self.closed_loop_at(i, k), sheet),
             };
             let m = match (m, self.fitness.min_disk_margin > 0.0) {
                 (Ok(mut m), true) => {
@@ -922,6 +1011,10 @@ impl Evaluator {
     ) -> Vec<Option<Result<Measures, LinalgError>>> {
         let mut out: Vec<Option<Result<Measures, LinalgError>>> =
             (0..self.conditions.len()).map(|_| None).collect();
+        if self.has_feedforward() {
+            // Each condition's feedforward follows its own road: nothing to share.
+            return out;
+        }
         let mut groups: Vec<(f64, Vec<usize>)> = Vec::new();
         for (i, c) in self.conditions.iter().enumerate() {
             if !matches!(c.response, Response::Stationary(_)) {

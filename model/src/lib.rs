@@ -26,6 +26,7 @@ pub mod margins;
 pub mod math;
 pub mod model;
 pub mod objectives;
+pub mod preview;
 pub mod riccati;
 pub mod road;
 pub mod schedule;

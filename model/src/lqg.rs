@@ -514,6 +514,7 @@ impl Filter {
                 v: self.v.clone(),
                 fixed_block: matched.then(|| (n, Arc::clone(&self.f_schur))),
             })),
+            preview: None,
         }
     }
 

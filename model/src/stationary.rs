@@ -175,6 +175,9 @@ impl Stationary {
     /// has none.
     pub fn psd(&self, cl: &ClosedLoop, freqs: &[f64]) -> Result<Vec<[f64; N_OUT_CL]>, LinalgError> {
         let (sch, _) = stable_schur(cl)?;
+        if let Some(ff) = &cl.preview {
+            return Ok(crate::preview::stationary::psd(self, cl, ff, &sch, freqs));
+        }
         let resp = Response::new(cl, &sch, self.spectrum.delay());
         let mut x = Vec::new();
         Ok(freqs
@@ -217,6 +220,9 @@ impl Stationary {
         poles: &[(f64, f64)],
         weight: Option<&dyn Fn(f64) -> [f64; N_OUT_CL]>,
     ) -> Result<([f64; N_OUT_CL], Option<[f64; N_OUT_CL]>), LinalgError> {
+        if let Some(ff) = &cl.preview {
+            return crate::preview::stationary::integrate(self, cl, ff, sch, poles, weight);
+        }
         let quad = self.quadrature(poles);
         let resp = Response::new(cl, sch, self.spectrum.delay());
         let mut x = Vec::with_capacity(cl.n_x());
@@ -287,6 +293,10 @@ pub fn moments_on_roads(
     roads: &[&Stationary],
     cl: &ClosedLoop,
 ) -> Result<Vec<Moments>, LinalgError> {
+    if cl.preview.is_some() {
+        // The feedforward follows each road's speed: no responses to share.
+        return roads.iter().map(|r| r.moments(cl)).collect();
+    }
     let weight = weights_squared;
     let (sch, poles) = stable_schur(cl)?;
     let first = roads[0];
@@ -437,7 +447,7 @@ fn add_noise(cl: &ClosedLoop, sch: &RealSchur, acc: &mut [Moments]) -> Result<()
 }
 
 /// The real Schur form of A_cl and its eigenvalues; an unstable loop has no stationary response.
-fn stable_schur(cl: &ClosedLoop) -> Result<(RealSchur, Vec<(f64, f64)>), LinalgError> {
+pub(crate) fn stable_schur(cl: &ClosedLoop) -> Result<(RealSchur, Vec<(f64, f64)>), LinalgError> {
     let sch = cl.schur()?;
     let poles = sch.eigenvalues();
     let max_re = poles.iter().map(|p| p.0).fold(f64::NEG_INFINITY, f64::max);
@@ -448,8 +458,8 @@ fn stable_schur(cl: &ClosedLoop) -> Result<(RealSchur, Vec<(f64, f64)>), LinalgE
 }
 
 /// Gauss–Legendre order of every panel.
-const GAUSS_ORDER: usize = 8;
-const GAUSS_X: [f64; GAUSS_ORDER] = [
+pub(crate) const GAUSS_ORDER: usize = 8;
+pub(crate) const GAUSS_X: [f64; GAUSS_ORDER] = [
     -0.960_289_856_497_536_2,
     -0.796_666_477_413_626_7,
     -0.525_532_409_916_329,
@@ -459,7 +469,7 @@ const GAUSS_X: [f64; GAUSS_ORDER] = [
     0.796_666_477_413_626_7,
     0.960_289_856_497_536_2,
 ];
-const GAUSS_W: [f64; GAUSS_ORDER] = [
+pub(crate) const GAUSS_W: [f64; GAUSS_ORDER] = [
     0.101_228_536_290_376_26,
     0.222_381_034_453_374_47,
     0.313_706_645_877_887_3,
@@ -474,21 +484,21 @@ const GAUSS_W: [f64; GAUSS_ORDER] = [
 /// C Z precomputed. (sI − T) needs no elimination, only a back substitution with real
 /// coefficients; the two tracks' real and imaginary parts travel together as the four lanes of
 /// one `[f64; 4]` (left re, left im, right re, right im), which the compiler vectorises.
-struct Response {
+pub(crate) struct Response {
     /// T, column-major.
     t: Vec<f64>,
     /// Diagonal blocks (first row, size 1 or 2), bottom to top.
     blocks: Vec<(usize, usize)>,
     /// Zᵀ b_i of the four wheel inputs.
-    zb: [Vec<f64>; 4],
+    pub(crate) zb: [Vec<f64>; 4],
     /// C Z by state: `cz[r][j]` is output j's coefficient on Schur coordinate r.
     cz: Vec<[f64; N_OUT_CL]>,
-    d: Vec<[f64; 4]>,
+    pub(crate) d: Vec<[f64; 4]>,
     tau: f64,
 }
 
 impl Response {
-    fn new(cl: &ClosedLoop, sch: &RealSchur, tau: f64) -> Self {
+    pub(crate) fn new(cl: &ClosedLoop, sch: &RealSchur, tau: f64) -> Self {
         let n = cl.n_x();
         let z = from_colmajor(&sch.z, n, n);
         let zb_m = product_tn(z.as_ref(), cl.b.as_ref());
@@ -525,7 +535,7 @@ impl Response {
 
     /// C Z (jωI − T)⁻¹ r for the two complex right-hand sides packed in the lanes of `x`,
     /// solved in place (the direct feedthrough is the caller's).
-    fn respond(&self, w: f64, x: &mut [[f64; 4]]) -> [[f64; 4]; N_OUT_CL] {
+    pub(crate) fn respond(&self, w: f64, x: &mut [[f64; 4]]) -> [[f64; 4]; N_OUT_CL] {
         let n = self.zb[0].len();
         // (jωI − T) x = r, bottom block first; a solved block moves T[0..k, block] x_block
         // to the right-hand sides above it.
@@ -685,7 +695,7 @@ fn split_from_wheels(
 /// the moments I_m = ∫ x^m e^{jθx} dx by the upward recurrence I_m = [x^m e^{jθx}/(jθ)]₋₁¹ −
 /// (m/(jθ)) I_{m−1} (stable for θ > 1 at m ≤ 7: the error grows by m!/θ^m at most), then
 /// the basis' monomial coefficients.
-fn filon_weights(theta: f64) -> [(f64, f64); GAUSS_ORDER] {
+pub(crate) fn filon_weights(theta: f64) -> [(f64, f64); GAUSS_ORDER] {
     let (s, c) = m::sin_cos(theta);
     // e^{jθ} = c + js, e^{−jθ} = c − js; 1/(jθ) = −j/θ.
     let mut moments = [(0.0f64, 0.0f64); GAUSS_ORDER];

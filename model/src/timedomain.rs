@@ -43,6 +43,9 @@ pub struct TimeDomain {
     /// Seed of the sampled sensor noise of an LQG loop (its own ChaCha8 stream, 1, beside
     /// the road's 0), each sample N(0, V/dt) held over its step.
     pub noise_seed: u64,
+    /// The road after the run's last sample (the same realisation), which a preview reads
+    /// ahead; empty without preview.
+    pub beyond: Vec<[f64; 4]>,
 }
 
 /// Exact FOH discretisation of one closed loop.
@@ -62,12 +65,15 @@ pub struct Trajectory {
     pub y: Vec<[f64; N_OUT_CL]>,
 }
 
-/// Where each group of inputs sits in the input vector w = [q (4); F_h (4)?; s (4)?].
+/// Where each group of inputs sits in the input vector
+/// w = [q (4); F_h (4)?; noise?; u_ff (4)?; s (4)?].
 #[derive(Debug, Clone, Copy)]
 struct Inputs {
     umf: Option<usize>,
     /// Where the sensor noise starts, and how many sensors.
     noise: Option<(usize, usize)>,
+    /// The preview feedforward, held first-order like the road it comes from.
+    ff: Option<usize>,
     sat: Option<usize>,
     m: usize,
 }
@@ -84,11 +90,21 @@ impl TimeDomain {
             m += p;
             (m - p, p)
         });
+        let ff = cl.preview.as_ref().map(|_| {
+            m += 4;
+            m - 4
+        });
         let sat = self.saturation.map(|_| {
             m += 4;
             m - 4
         });
-        Inputs { umf, noise, sat, m }
+        Inputs {
+            umf,
+            noise,
+            ff,
+            sat,
+            m,
+        }
     }
 
     /// Column `j` of the input map and of the output feedthrough for input `j`.
@@ -103,9 +119,10 @@ impl TimeDomain {
                 );
             }
         }
-        let (b, d, col) = match (inp.umf, inp.sat) {
-            (Some(u), _) if j >= u && j < u + 4 => (&cl.b, &cl.d, 4 + j - u),
-            (_, Some(s)) if j >= s => (&cl.b_s, &cl.d_s, j - s),
+        let (b, d, col) = match (inp.umf, inp.ff, inp.sat) {
+            (Some(u), _, _) if j >= u && j < u + 4 => (&cl.b, &cl.d, 4 + j - u),
+            (_, Some(f), _) if j >= f && j < f + 4 => (&cl.b_s, &cl.d_s, j - f),
+            (_, _, Some(s)) if j >= s => (&cl.b_s, &cl.d_s, j - s),
             _ => (&cl.b, &cl.d, j),
         };
         (
@@ -182,19 +199,36 @@ impl TimeDomain {
         })
     }
 
-    fn initial_state(&self, cl: &ClosedLoop) -> Vec<f64> {
+    fn initial_state(&self, cl: &ClosedLoop, u_ff0: [f64; 4]) -> Vec<f64> {
         let n = cl.n_x();
         match self.start {
             Start::Rest => vec![0.0; n],
             Start::Equilibrium => {
                 let q0 = self.road.q[0];
                 let bq = Mat::from_fn(n, 1, |i, _| {
-                    (0..4).map(|j| cl.b[(i, j)] * q0[j]).sum::<f64>()
+                    (0..4)
+                        .map(|j| cl.b[(i, j)] * q0[j] + cl.b_s[(i, j)] * u_ff0[j])
+                        .sum::<f64>()
                 });
                 let x = cl.a.partial_piv_lu().solve(&bq);
                 (0..n).map(|i| -x[(i, 0)]).collect()
             }
         }
+    }
+
+    /// The preview feedforward at every sample (empty without preview), from the road ahead.
+    fn feedforward(&self, cl: &ClosedLoop, steps: usize) -> Result<Vec<[f64; 4]>, LinalgError> {
+        let Some(ff) = &cl.preview else {
+            return Ok(Vec::new());
+        };
+        let taps = ff.taps(self.road.dt)?;
+        let need = steps + taps.horizon();
+        let mut q = self.road.q.clone();
+        q.extend_from_slice(&self.beyond);
+        if q.len() < need {
+            return Err(LinalgError::RoadTooShort(need - q.len()));
+        }
+        Ok((0..steps).map(|k| taps.at(&q, k)).collect())
     }
 
     /// RMS over the whole run of the 11 indices and the 4 forces.
@@ -270,10 +304,12 @@ impl TimeDomain {
                 }
             }
         };
-        let mut x = self.initial_state(cl);
+        let steps = self.road.q.len();
+        let u_ff = self.feedforward(cl, steps)?;
+        let ff_at = |k: usize| u_ff.get(k).copied().unwrap_or([0.0; 4]);
+        let mut x = self.initial_state(cl, ff_at(0));
         let mut w = [0.0f64; MAX_INPUTS];
         let mut w_next = [0.0f64; MAX_INPUTS];
-        let steps = self.road.q.len();
         // The state-dependent inputs at sample k: F_h from the air-gap integral, and the
         // saturation excess of the command −K x.
         let held = |x: &[f64], k: usize, out: &mut [f64; MAX_INPUTS]| {
@@ -286,9 +322,13 @@ impl TimeDomain {
                     out[o + i] = umf.residual(&field, e, beta);
                 }
             }
+            if let Some(o) = inp.ff {
+                out[o..o + 4].copy_from_slice(&ff_at(k));
+            }
             if let (Some(f_sat), Some(o)) = (self.saturation, inp.sat) {
+                let ff = ff_at(k);
                 for i in 0..4 {
-                    let u: f64 = -(0..n).map(|j| cl.k[(i, j)] * x[j]).sum::<f64>();
+                    let u: f64 = ff[i] - (0..n).map(|j| cl.k[(i, j)] * x[j]).sum::<f64>();
                     out[o + i] = u.clamp(-f_sat, f_sat) - u;
                 }
             }
@@ -343,6 +383,10 @@ impl TimeDomain {
             w_next[..4].copy_from_slice(&self.road.q[k + 1]);
             // F_h, the noise and s are held over the step (zero-order), see the module comment.
             w_next[4..m].copy_from_slice(&w[4..m]);
+            // The feedforward is known ahead: first-order hold, like the road.
+            if let Some(o) = inp.ff {
+                w_next[o..o + 4].copy_from_slice(&ff_at(k + 1));
+            }
             let mut xn = [0.0f64; XP];
             for (j, col) in sc.iter().enumerate() {
                 let zj = if j < n {
@@ -368,7 +412,8 @@ impl TimeDomain {
     }
 }
 
-/// The largest input vector: road, UMF residual, up to 16 sensors' noise, saturation excess.
-const MAX_INPUTS: usize = 28;
+/// The largest input vector: road, UMF residual, up to 16 sensors' noise, preview
+/// feedforward, saturation excess.
+const MAX_INPUTS: usize = 32;
 /// Padded length of the output columns (a multiple of the SIMD width).
 const YP: usize = 16;

@@ -144,6 +144,42 @@ pub struct Control {
     /// "lqr" (full state, the paper's) or "lqg" (a Kalman filter on `[sensing]`).
     #[serde(default, skip_serializing_if = "ControlLaw::is_lqr")]
     pub controller: ControlLaw,
+    /// Road preview (docs/model.md §13): what the controller knows of the road ahead.
+    #[serde(default, skip_serializing_if = "PreviewMode::is_none")]
+    pub preview: PreviewMode,
+    /// With `preview = "ahead"`: how long before the front axle the road is known, s.
+    #[serde(default, skip_serializing_if = "is_zero_f64")]
+    pub preview_ahead_s: f64,
+}
+
+fn is_zero_f64(v: &f64) -> bool {
+    *v == 0.0
+}
+
+/// What the controller knows of the road ahead (SPEC §19).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum PreviewMode {
+    /// Nothing: u = −K x (the paper's).
+    #[default]
+    None,
+    /// The rear wheels' road, from the front wheels' (τ = (l_f + l_r)/v earlier).
+    Wheelbase,
+    /// The road `preview_ahead_s` ahead of the front axle too (a camera or lidar).
+    Ahead,
+}
+
+impl PreviewMode {
+    pub fn is_none(&self) -> bool {
+        *self == PreviewMode::None
+    }
+    pub fn name(self) -> &'static str {
+        match self {
+            PreviewMode::None => "none",
+            PreviewMode::Wheelbase => "wheelbase",
+            PreviewMode::Ahead => "ahead",
+        }
+    }
 }
 
 /// Which evaluator computes the RMS values.

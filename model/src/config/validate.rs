@@ -111,6 +111,24 @@ impl Config {
         let c = &self.control;
         non_negative("control.c_sky", c.c_sky, "N·s/m")?;
         positive("control.u_ref", c.u_ref, "N")?;
+        match c.preview {
+            super::PreviewMode::Ahead => {
+                if !(c.preview_ahead_s > 0.0 && c.preview_ahead_s <= 1.0) {
+                    return Err(ConfigError(format!(
+                        "config field `control.preview_ahead_s` = {}: with preview = \"ahead\" the look-ahead must be in (0, 1] s (0 is preview = \"wheelbase\")",
+                        c.preview_ahead_s
+                    )));
+                }
+            }
+            _ if c.preview_ahead_s != 0.0 => {
+                return Err(ConfigError(format!(
+                    "config field `control.preview_ahead_s` = {}: a look-ahead needs preview = \"ahead\" (preview is \"{}\"); set both or drop preview_ahead_s",
+                    c.preview_ahead_s,
+                    c.preview.name()
+                )));
+            }
+            _ => {}
+        }
 
         let e = &self.evaluator;
         positive("evaluator.dt", e.dt, "s")?;

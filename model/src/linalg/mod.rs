@@ -38,6 +38,8 @@ pub enum LinalgError {
     Unstable(f64),
     #[error("the time domain steps at most 64 states; this loop has {0}")]
     TooManyStates(usize),
+    #[error("the road ends {0} samples before the preview horizon of its last step")]
+    RoadTooShort(usize),
 }
 
 impl From<schur::SchurError> for LinalgError {

@@ -1,0 +1,194 @@
+//! Road preview (docs/model.md §13): the exact-delay design against the Padé chain, the
+//! stationary evaluation against a long time-domain run, and the cases that have no preview.
+
+use hmas_model::closed_loop::{ClosedLoop, Rms};
+use hmas_model::config::{Config, EvaluatorKind, PreviewMode, ScenarioKind};
+use hmas_model::control::{Weights, REFERENCE_DESIGN};
+use hmas_model::evaluator::{Evaluator, Response};
+use hmas_model::preview::{Feedforward, PreviewBase, PreviewRoad};
+use hmas_model::stationary::Stationary;
+use std::sync::Arc;
+
+fn with_preview(mode: PreviewMode, ahead: f64) -> Config {
+    let mut cfg = Config::default();
+    cfg.control.preview = mode;
+    cfg.control.preview_ahead_s = ahead;
+    cfg
+}
+
+fn rel(a: f64, b: f64) -> f64 {
+    (a / b - 1.0).abs()
+}
+
+/// Every RMS of the design evaluated with the Padé-chain feedforward converges to the
+/// exact-delay design's as the sections shorten (an error ∝ section length³),
+/// both on a dense plain grid (the chain's terms are not split by delay, so Filon's rule does
+/// not apply to them); and the exact design's RMS on the evaluator's own grid (Filon's rule for
+/// each delay difference) equals the dense grid's.
+#[test]
+fn the_exact_delay_design_is_the_limit_of_the_pade_chain() {
+    for (mode, ahead) in [(PreviewMode::Wheelbase, 0.0), (PreviewMode::Ahead, 0.1)] {
+        let cfg = with_preview(mode, ahead);
+        let ev = Evaluator::from_config(&cfg).unwrap();
+        let w: Weights = REFERENCE_DESIGN;
+        let sol = ev.lqr(&w).unwrap();
+        let base = PreviewBase::new(&ev.plant, &w, &sol).unwrap();
+        let road = ev.nominal().preview_road.unwrap();
+        let Response::Stationary(st) = &ev.nominal().response else {
+            panic!("stationary")
+        };
+        let dense = Stationary {
+            filon_above: f64::INFINITY,
+            points_per_decade: 800,
+            ..st.clone()
+        };
+        let rms_of = |st: &Stationary, ff: Feedforward| {
+            let cl = ClosedLoop::new(&ev.nominal().plant, &sol.k).with_preview(Some(Arc::new(ff)));
+            st.rms(&cl).unwrap()
+        };
+        let largest = |a: &Rms, b: &Rms| {
+            (0..11)
+                .map(|j| rel(a.y[j], b.y[j]))
+                .chain((0..4).map(|i| rel(a.u[i], b.u[i])))
+                .fold(0.0, f64::max)
+        };
+        let exact = rms_of(&dense, base.feedforward(&road).unwrap());
+        let quick = rms_of(st, base.feedforward(&road).unwrap());
+        let e = largest(&quick, &exact);
+        eprintln!("{mode:?}: the evaluator's grid against a dense one: {e:.2e}");
+        assert!(e < 1e-5, "{mode:?}: {e:e}");
+        let mut errs = Vec::new();
+        for per_tau in [4, 8, 16, 32, 64] {
+            let chain = rms_of(&dense, Feedforward::chain(&base, &road, per_tau).unwrap());
+            let e = largest(&chain, &exact);
+            eprintln!(
+                "{mode:?}: {per_tau:>2} Padé sections per tau: largest RMS difference {e:.2e}"
+            );
+            errs.push(e);
+        }
+        assert!(errs.windows(2).all(|p| p[1] < p[0]), "{mode:?}: {errs:?}");
+        // SPEC §19's 1e-4 at 32 sections per τ holds for the wheelbase; a look-ahead lengthens
+        // the chain (as many sections again over t_p), which doubles the error.
+        assert!(
+            errs[3] < 2e-4,
+            "{mode:?}: 32 sections per tau: {:e}",
+            errs[3]
+        );
+        assert!(
+            errs[4] < 3e-5,
+            "{mode:?}: 64 sections per tau: {:e}",
+            errs[4]
+        );
+    }
+}
+
+/// The stationary RMS with preview (the feedforward's frequency response on the true road)
+/// against a 600 s time-domain run (the feedforward as a kernel over the road samples
+/// ahead), every index and force within 3 % (the record's scatter is ~2 %).
+#[test]
+fn stationary_preview_agrees_with_a_long_time_domain_run() {
+    for (mode, ahead) in [(PreviewMode::Wheelbase, 0.0), (PreviewMode::Ahead, 0.1)] {
+        let mut cfg = with_preview(mode, ahead);
+        cfg.scenario.random.duration = 600.0;
+        cfg.scenario.random.seed = 11;
+        let st = Evaluator::new(&cfg, EvaluatorKind::Stationary, ScenarioKind::Random).unwrap();
+        let td = Evaluator::new(&cfg, EvaluatorKind::Time, ScenarioKind::Random).unwrap();
+        let w: Weights = REFERENCE_DESIGN;
+        let sol = st.lqr(&w).unwrap();
+        let a = st
+            .with_design_preview(&w, &sol)
+            .unwrap()
+            .rms_for_gain(&sol.k)
+            .unwrap();
+        let b = td
+            .with_design_preview(&w, &sol)
+            .unwrap()
+            .rms_for_gain(&sol.k)
+            .unwrap();
+        let plain = st.rms_for_gain(&sol.k).unwrap();
+        for j in 0..11 {
+            let e = rel(b.y[j], a.y[j]);
+            eprintln!(
+                "{mode:?} index {j}: stationary {:.4e} time {:.4e} ({:.2} %), without preview {:.4e}",
+                a.y[j],
+                b.y[j],
+                100.0 * e,
+                plain.y[j]
+            );
+            assert!(
+                e < 0.03,
+                "{mode:?} index {j}: time {} vs stationary {}",
+                b.y[j],
+                a.y[j]
+            );
+        }
+        for i in 0..4 {
+            let e = rel(b.u[i], a.u[i]);
+            eprintln!(
+                "{mode:?} force {i}: stationary {:.1} time {:.1} ({:.2} %), without preview {:.1}",
+                a.u[i],
+                b.u[i],
+                100.0 * e,
+                plain.u[i]
+            );
+            assert!(
+                e < 0.03,
+                "{mode:?} force {i}: time {} vs stationary {}",
+                b.u[i],
+                a.u[i]
+            );
+        }
+    }
+}
+
+/// Preview lowers the default GA design's H (SPEC §19: from 9.694 to about 8.7) and its
+/// forces, with the same feedback K.
+#[test]
+fn preview_improves_the_default_design() {
+    let plain = Evaluator::from_config(&Config::default()).unwrap();
+    let h0 = plain.evaluate(&REFERENCE_DESIGN).h;
+    let mut last = h0;
+    for (mode, ahead) in [
+        (PreviewMode::Wheelbase, 0.0),
+        (PreviewMode::Ahead, 0.05),
+        (PreviewMode::Ahead, 0.2),
+    ] {
+        let ev = Evaluator::from_config(&with_preview(mode, ahead)).unwrap();
+        let o = ev.evaluate(&REFERENCE_DESIGN);
+        eprintln!("{mode:?} {ahead} s: H {:.4} (without preview {h0:.4})", o.h);
+        assert!(o.h < last, "{mode:?} {ahead}: H {} not below {last}", o.h);
+        last = o.h;
+    }
+}
+
+/// A speed of 0 has no preview; a look-ahead without "ahead", and preview with output
+/// feedback, are refused with the field named.
+#[test]
+fn meaningless_previews_are_refused() {
+    let e = PreviewRoad::new(PreviewMode::Wheelbase, 0.0, 0.0, 2.6, 0.011).unwrap_err();
+    assert!(e.contains("speed"), "{e}");
+    assert!(PreviewRoad::new(PreviewMode::None, 0.0, 0.0, 2.6, 0.011)
+        .unwrap()
+        .is_none());
+    for (text, field) in [
+        (
+            "[control]\npreview_ahead_s = 0.2\n",
+            "control.preview_ahead_s",
+        ),
+        (
+            "[control]\npreview = \"ahead\"\n",
+            "control.preview_ahead_s",
+        ),
+        (
+            "[control]\npreview = \"ahead\"\npreview_ahead_s = 5.0\n",
+            "control.preview_ahead_s",
+        ),
+    ] {
+        let e = Config::from_toml_str(text).unwrap_err().to_string();
+        assert!(e.contains(field), "{text}: {e}");
+    }
+    let cfg = Config::from_toml_str("[control]\npreview = \"wheelbase\"\ncontroller = \"lqg\"\n")
+        .unwrap();
+    let e = Evaluator::from_config(&cfg).unwrap_err().to_string();
+    assert!(e.contains("control.preview"), "{e}");
+}
