@@ -104,15 +104,21 @@ pub fn gains(
             skyhook_gain(plant, cfg.control.c_sky),
         ),
         (ControllerKind::LqrBryson, k_bryson.clone()),
-        (ControllerKind::LqgBryson, k_bryson),
+        (ControllerKind::LqgBryson, k_bryson.clone()),
     ];
+    if ev.previews() {
+        out.push((ControllerKind::PreviewBryson, k_bryson));
+    }
     if let Some(w) = weights {
         let k = ev
             .lqr(w)
             .map_err(EvalError::of(ControllerKind::LqrWeights.title()))?
             .k;
         out.push((ControllerKind::LqrWeights, k.clone()));
-        out.push((ControllerKind::LqgWeights, k));
+        out.push((ControllerKind::LqgWeights, k.clone()));
+        if ev.previews() {
+            out.push((ControllerKind::PreviewWeights, k));
+        }
     }
     Ok(out)
 }
@@ -132,7 +138,24 @@ pub fn compare(
         Err(e) if cfg.control.controller.is_lqr() => (ev.clone(), Some(e.to_string())),
         Err(e) => return Err(e),
     };
-    let by_law = |law: ControlLaw| if law == ControlLaw::Lqg { &lqg } else { &ev };
+    // The preview columns: the same LQR gains with their designs' feedforward.
+    let bound = |k: ControllerKind, w: Option<&Weights>| -> Result<Option<Evaluator>, EvalError> {
+        match w {
+            Some(w) if ev.previews() => {
+                let sol = ev.lqr(w).map_err(EvalError::of(k.title()))?;
+                Ok(Some(
+                    ev.with_design_preview(w, &sol).map_err(named_again_fn(k))?,
+                ))
+            }
+            _ => Ok(None),
+        }
+    };
+    let evs = Evaluators {
+        preview_bryson: bound(ControllerKind::PreviewBryson, Some(&bryson))?,
+        preview_weights: bound(ControllerKind::PreviewWeights, weights)?,
+        lqr: ev.clone(),
+        lqg: lqg.clone(),
+    };
     let mut gains = gains(cfg, &ev.plant, &bryson, weights, &ev)?;
     let mut lqg_unavailable: Vec<String> = lqg_unavailable.into_iter().collect();
     if !lqg_unavailable.is_empty() {
@@ -146,7 +169,7 @@ pub fn compare(
             .map(|i| {
                 Ok((
                     ev.conditions[i].condition,
-                    columns_at(&ev.for_condition(i), &lqg.for_condition(i), &gains)?,
+                    columns_at(&evs.for_condition(i), &gains)?,
                 ))
             })
             .collect::<Result<Vec<_>, EvalError>>();
@@ -204,7 +227,7 @@ pub fn compare(
     let scores = if scenario == ScenarioKind::Random {
         gains
             .iter()
-            .map(|(c, k)| by_law(c.law()).score_gain(k))
+            .map(|(c, k)| evs.of(*c).score_gain(k))
             .collect()
     } else {
         Vec::new()
@@ -217,7 +240,8 @@ pub fn compare(
         .collect();
     let mut uncertainty = Vec::new();
     for (c, k) in &gains {
-        if let Some(u) = by_law(c.law())
+        if let Some(u) = evs
+            .of(*c)
             .uncertainty_summary(k, &ranges)
             .map_err(EvalError::of(c.title()))?
         {
@@ -240,13 +264,42 @@ pub fn compare(
     })
 }
 
-/// The columns of every controller at the single condition of `ev` (full state) and `lqg`
-/// (the same condition, the gain acting on the filter's estimate).
+/// The evaluators of the compared columns: by law, and the preview columns' with their
+/// designs' feedforward.
+#[derive(Clone)]
+struct Evaluators {
+    lqr: Evaluator,
+    lqg: Evaluator,
+    preview_bryson: Option<Evaluator>,
+    preview_weights: Option<Evaluator>,
+}
+
+impl Evaluators {
+    fn of(&self, k: ControllerKind) -> &Evaluator {
+        match k {
+            ControllerKind::PreviewBryson => self.preview_bryson.as_ref().unwrap_or(&self.lqr),
+            ControllerKind::PreviewWeights => self.preview_weights.as_ref().unwrap_or(&self.lqr),
+            k if k.law() == ControlLaw::Lqg => &self.lqg,
+            _ => &self.lqr,
+        }
+    }
+
+    fn for_condition(&self, i: usize) -> Evaluators {
+        Evaluators {
+            lqr: self.lqr.for_condition(i),
+            lqg: self.lqg.for_condition(i),
+            preview_bryson: self.preview_bryson.as_ref().map(|e| e.for_condition(i)),
+            preview_weights: self.preview_weights.as_ref().map(|e| e.for_condition(i)),
+        }
+    }
+}
+
+/// The columns of every controller at the single condition of `evs`.
 fn columns_at(
-    ev: &Evaluator,
-    lqg: &Evaluator,
+    evs: &Evaluators,
     gains: &[(ControllerKind, Mat<f64>)],
 ) -> Result<Vec<Column>, EvalError> {
+    let ev = &evs.lqr;
     let excited = excited(&ev.nominal().passive);
     // What the scenario does not excite (roll on the symmetric bump) is reported as 0.
     let comfort_of = |m: &Measures| {
@@ -273,16 +326,11 @@ fn columns_at(
         }
         _ => None,
     };
-    let linears = [linear_of(ev), linear_of(lqg)];
-    let full_state = ev;
     let mut columns = Vec::new();
     for (k, gain) in gains {
         let (k, gain) = (*k, gain.clone());
-        let (ev, linear) = if k.law() == ControlLaw::Lqg {
-            (lqg, &linears[1])
-        } else {
-            (full_state, &linears[0])
-        };
+        let ev = evs.of(k);
+        let linear = &linear_of(ev);
         let m = stable_measures(ev, &gain).map_err(EvalError::of(k.title()))?;
         let mut rms = m.rms;
         for j in 0..N_OUT {
@@ -335,6 +383,10 @@ fn columns_at(
 
 fn named_again(k: ControllerKind, e: crate::linalg::LinalgError) -> EvalError {
     EvalError::of(k.title())(EvalError::from(e))
+}
+
+fn named_again_fn(k: ControllerKind) -> impl FnOnce(crate::linalg::LinalgError) -> EvalError {
+    move |e| named_again(k, e)
 }
 
 /// The RMS and ISO values of `gain` at the single condition of `ev` (one response pass),

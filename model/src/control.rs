@@ -41,6 +41,10 @@ pub enum ControllerKind {
     LqrWeights,
     /// The given weights' gain acting on the estimate.
     LqgWeights,
+    /// The Bryson LQR with its road-preview feedforward (`[control] preview`).
+    PreviewBryson,
+    /// The given weights' LQR with its road-preview feedforward.
+    PreviewWeights,
 }
 
 impl ControllerKind {
@@ -52,6 +56,8 @@ impl ControllerKind {
             ControllerKind::LqgBryson => "lqg_bryson",
             ControllerKind::LqrWeights => "lqr_weights",
             ControllerKind::LqgWeights => "lqg_weights",
+            ControllerKind::PreviewBryson => "preview_bryson",
+            ControllerKind::PreviewWeights => "preview_weights",
         }
     }
     pub fn title(self) -> &'static str {
@@ -62,7 +68,17 @@ impl ControllerKind {
             ControllerKind::LqgBryson => "LQG without GA",
             ControllerKind::LqrWeights => "LQR (weights)",
             ControllerKind::LqgWeights => "LQG (weights)",
+            ControllerKind::PreviewBryson => "LQR + preview without GA",
+            ControllerKind::PreviewWeights => "LQR + preview (weights)",
         }
+    }
+
+    /// Whether the column adds the road-preview feedforward to its gain.
+    pub fn previews(self) -> bool {
+        matches!(
+            self,
+            ControllerKind::PreviewBryson | ControllerKind::PreviewWeights
+        )
     }
 
     /// What the gain acts on.
@@ -79,7 +95,9 @@ impl ControllerKind {
     pub fn from_weights(self) -> bool {
         matches!(
             self,
-            ControllerKind::LqrWeights | ControllerKind::LqgWeights
+            ControllerKind::LqrWeights
+                | ControllerKind::LqgWeights
+                | ControllerKind::PreviewWeights
         )
     }
 }
