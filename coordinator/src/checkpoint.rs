@@ -13,7 +13,9 @@ use std::path::Path;
 
 pub const MAGIC: &[u8; 8] = b"HMASCKPT";
 /// 3: genomes carry the tuned filter knobs after the weights (`[sensing] tune`).
-pub const FORMAT_VERSION: u32 = 3;
+/// 4: the search settings record the tied weights (`[ga] tie_left_right`); a tied genome holds
+/// one gene per free weight.
+pub const FORMAT_VERSION: u32 = 4;
 const HEADER: usize = 8 + 4 + 8 + 32;
 
 /// A search state a checkpoint can hold: its magic bytes, what a person calls it, and the
@@ -272,7 +274,7 @@ mod tests {
             }
             other => panic!("{other:?}"),
         }
-        for old in [1, 2, 9] {
+        for old in [1, 2, 3, 9] {
             let mut v = bytes.clone();
             v[8] = old;
             match decode(&v, p) {

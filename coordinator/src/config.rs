@@ -8,6 +8,7 @@ use anyhow::{anyhow, Result};
 use hmas_ga::pareto::{ParetoConfig, ParetoSettings, DEFAULT_PARETO};
 use hmas_ga::{GaConfig, DEFAULT_GA};
 use hmas_model::config::{Config, DEFAULT_CONFIG};
+use hmas_model::model::{CONTROL_NAMES, OUTPUT_NAMES};
 use hmas_model::objectives::ObjectiveSpec;
 
 pub use hmas_model::config::SEARCH_SECTIONS;
@@ -65,6 +66,36 @@ fn complete_model_text(m: &Config) -> String {
         insert_after(&mut text, "[sensing]\n", line);
     }
     text
+}
+
+/// The names of the 15 weights: q_1..q_11 by the index they weigh (`OUTPUT_NAMES`), then
+/// r_1..r_4 by the force (`CONTROL_NAMES`).
+pub fn weight_names() -> Vec<&'static str> {
+    OUTPUT_NAMES.iter().chain(&CONTROL_NAMES).copied().collect()
+}
+
+/// The weights that mirror each other across the car's centre plane, as (left, right) weight
+/// indices: every index or force of corner 1 (front left) with the same one of corner 2 (front
+/// right), corner 3 (rear left) with corner 4 (rear right) (docs/model.md §1), read from the
+/// names: e1/e2, e3/e4, fd1/fd2, fd3/fd4, r1/r2 (F_u1/F_u2), r3/r4 (F_u3/F_u4). Heave, roll
+/// and pitch acceleration have no mirror (roll changes sign, which a squared weight does not
+/// see). The unit tests check that the plant maps onto itself under this mirror.
+pub fn left_right_pairs() -> Vec<(usize, usize)> {
+    let names = weight_names();
+    let mut pairs = Vec::new();
+    for (i, n) in names.iter().enumerate() {
+        for (left, right) in [('1', '2'), ('3', '4')] {
+            if let Some(stem) = n.strip_suffix(left) {
+                let mirror = format!("{stem}{right}");
+                let j = names
+                    .iter()
+                    .position(|m| *m == mirror)
+                    .expect("every corner's index has its mirror");
+                pairs.push((i, j));
+            }
+        }
+    }
+    pairs
 }
 
 impl RunConfig {
@@ -127,16 +158,28 @@ impl RunConfig {
     }
 
     /// The search settings: `[ga]` over the fitness's weight box and the boxes of the tuned
-    /// filter knobs.
+    /// filter knobs, with the weights tied by `[ga] tie_left_right`.
     pub fn ga_settings(&self) -> hmas_ga::GaSettings {
         let f = &self.model.fitness;
         hmas_ga::GaSettings::with_extra(&self.ga, f.w_min, f.w_max, self.tuned_boxes())
+            .with_tie(self.weight_tie())
     }
 
-    /// The Pareto search's settings: `[pareto]` over the same boxes.
+    /// The Pareto search's settings: `[pareto]` over the same boxes, with the same tie.
     pub fn pareto_settings(&self) -> ParetoSettings {
         let f = &self.model.fitness;
         ParetoSettings::with_extra(&self.pareto, f.w_min, f.w_max, self.tuned_boxes())
+            .with_tie(self.weight_tie())
+    }
+
+    /// The weights both searches keep equal: [`left_right_pairs`] with `[ga] tie_left_right`,
+    /// none without.
+    pub fn weight_tie(&self) -> hmas_ga::WeightTie {
+        if self.ga.tie_left_right {
+            hmas_ga::WeightTie::new(&left_right_pairs()).expect("the mirror pairs are valid")
+        } else {
+            hmas_ga::WeightTie::none()
+        }
     }
 
     /// One box per `[sensing] tune` knob, in its order (the extra design variables).
@@ -216,5 +259,77 @@ mod tests {
         let bad = default_text().replace("m_t = 34.4", "m_t = 34.4\nm_tt = 1.0");
         let e = RunConfig::from_toml_str(&bad).unwrap_err().to_string();
         assert!(e.contains("m_tt"), "{e}");
+    }
+
+    #[test]
+    fn the_left_right_pairs_are_the_plants_mirror() {
+        let pairs = left_right_pairs();
+        assert_eq!(
+            pairs,
+            [(1, 2), (3, 4), (5, 6), (7, 8), (11, 12), (13, 14)],
+            "e1/e2 e3/e4 fd1/fd2 fd3/fd4 r1/r2 r3/r4"
+        );
+        // The mirror (left ↔ right, roll φ → −φ) maps the default car's plant onto itself, so
+        // tied weights (Q, R invariant under it) are the symmetric design problem.
+        let run = RunConfig::default();
+        let p = hmas_model::model::Plant::from_config(&run.model).unwrap();
+        // Degrees of freedom: z_s φ θ z_t1..4 z_ms1..4; the velocities follow the same map.
+        let dof: [(usize, f64); 11] = [
+            (0, 1.0),
+            (1, -1.0),
+            (2, 1.0),
+            (4, 1.0),
+            (3, 1.0),
+            (6, 1.0),
+            (5, 1.0),
+            (8, 1.0),
+            (7, 1.0),
+            (10, 1.0),
+            (9, 1.0),
+        ];
+        let x: Vec<(usize, f64)> = dof
+            .iter()
+            .copied()
+            .chain(dof.iter().map(|&(i, s)| (i + 11, s)))
+            .collect();
+        // Forces and outputs: the mirror the pairs give, roll acceleration's sign flipped.
+        let mirror = |k: usize| {
+            pairs
+                .iter()
+                .find_map(|&(a, b)| (a == k).then_some(b).or((b == k).then_some(a)))
+                .unwrap_or(k)
+        };
+        let u: Vec<(usize, f64)> = (11..15).map(|k| (mirror(k) - 11, 1.0)).collect();
+        let y: Vec<(usize, f64)> = (0..11)
+            .map(|j| {
+                let sign = if OUTPUT_NAMES[j] == "roll_acc" {
+                    -1.0
+                } else {
+                    1.0
+                };
+                (mirror(j), sign)
+            })
+            .collect();
+        let same =
+            |m: &faer::Mat<f64>, rows: &[(usize, f64)], cols: &[(usize, f64)], what: &str| {
+                let scale = (0..m.nrows())
+                    .flat_map(|i| (0..m.ncols()).map(move |j| (i, j)))
+                    .map(|(i, j)| m[(i, j)].abs())
+                    .fold(0.0, f64::max);
+                for (i, &(ri, rs)) in rows.iter().enumerate() {
+                    for (j, &(cj, cs)) in cols.iter().enumerate() {
+                        let d = (m[(ri, cj)] * rs * cs - m[(i, j)]).abs();
+                        assert!(d <= 1e-12 * scale, "{what}[{i},{j}] is not mirrored: {d}");
+                    }
+                }
+            };
+        same(&p.a, &x, &x, "A");
+        same(&p.b_u, &x, &u, "B_u");
+        same(&p.c, &y, &x, "C");
+        same(&p.d_u, &y, &u, "D_u");
+        // The road heights and UMF residuals of the four corners (q_1..4, F_h1..4).
+        let w: Vec<(usize, f64)> = [1, 0, 3, 2, 5, 4, 7, 6].map(|i| (i, 1.0)).to_vec();
+        same(&p.b_w, &x, &w, "B_w");
+        same(&p.d_w, &y, &w, "D_w");
     }
 }

@@ -110,8 +110,13 @@ impl Search for ParetoRun {
         eval: &mut dyn BatchEvaluator<Evaluated>,
         elapsed_s: f64,
     ) -> Result<(), BatchError> {
-        let mut e = Objectify {
+        let tie = self.state.settings.tie.clone();
+        let mut guarded = run::TieGuard {
             inner: eval,
+            tie: &tie,
+        };
+        let mut e = Objectify {
+            inner: &mut guarded,
             spec: &self.spec,
         };
         self.state.step(&mut e, elapsed_s)
@@ -140,11 +145,16 @@ impl Search for ParetoRun {
     fn describe(&self) -> String {
         let p = &self.state.settings.pareto;
         format!(
-            "NSGA-II {} × {} generations, seed {}, objectives {}",
+            "NSGA-II {} × {} generations, seed {}, objectives {}{}",
             p.population,
             p.generations,
             p.seed,
-            self.spec.names.join(", ")
+            self.spec.names.join(", "),
+            if self.state.settings.tie.is_tied() {
+                ", left/right weights tied"
+            } else {
+                ""
+            }
         )
     }
     fn progress(&self) -> String {
@@ -277,7 +287,7 @@ pub fn front_json(r: &ParetoRun, ev: &Evaluator, margins: bool) -> Value {
             v
         })
         .collect();
-    json!({
+    let mut v = json!({
         "objectives": r.spec.names,
         "reference_point": r.spec.reference,
         "hypervolume": r.state.hypervolume,
@@ -286,7 +296,11 @@ pub fn front_json(r: &ParetoRun, ev: &Evaluator, margins: bool) -> Value {
         "seed": r.state.settings.pareto.seed,
         "knee": knee,
         "designs": list,
-    })
+    });
+    if r.state.settings.tie.is_tied() {
+        v["tied_weights"] = json!(report::tied_names(&r.state.settings.tie));
+    }
+    v
 }
 
 /// `hmas pareto`: a new Pareto run in `dir`; `ga` marks a GA run's best design in the figures.
@@ -479,6 +493,9 @@ pub fn finish(
         r.state.evaluations,
         r.state.elapsed_s
     );
+    if let Some(line) = report::tie_line(&r.state.settings.tie) {
+        eprintln!("  {line}");
+    }
     let mut failures = Vec::new();
     // The finished front.json also states every design's stability margins (once: they are
     // not worth their cost at every generation's checkpoint).
@@ -625,6 +642,9 @@ fn report_md(
         "- wall time {:.1} s, evaluation by {backend}\n",
         r.state.elapsed_s
     ));
+    if let Some(line) = report::tie_line(&r.state.settings.tie) {
+        md.push_str(&format!("- {line}\n"));
+    }
     md.push_str(&format!(
         "- objectives (mean ratio to passive of each group, minimised): {}\n",
         p.objectives

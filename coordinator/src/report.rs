@@ -592,6 +592,35 @@ pub fn validity_section(c: &Comparison) -> String {
     out
 }
 
+/// The tied weights by name, `q` by their index, `r` by their force (`r1`..`r4`): the pairs
+/// of best.json's and front.json's `tied_weights`.
+pub fn tied_names(tie: &hmas_ga::WeightTie) -> Vec<[String; 2]> {
+    let name = |i: usize| match i.checked_sub(N_OUT) {
+        None => OUTPUT_NAMES[i].to_string(),
+        Some(k) => format!("r{}", k + 1),
+    };
+    tie.pairs()
+        .iter()
+        .map(|&(a, b)| [name(a), name(b)])
+        .collect()
+}
+
+/// The line a report and the terminal give a tied search (`None` untied): "weights tied left
+/// = right ([ga] tie_left_right): e1 = e2, …, r3 = r4 (9 variables of 15)".
+pub fn tie_line(tie: &hmas_ga::WeightTie) -> Option<String> {
+    tie.is_tied().then(|| {
+        let pairs: Vec<String> = tied_names(tie)
+            .iter()
+            .map(|[a, b]| format!("{a} = {b}"))
+            .collect();
+        format!(
+            "weights tied left = right ([ga] tie_left_right): {} ({} weight variables of 15)",
+            pairs.join(", "),
+            tie.n_free()
+        )
+    })
+}
+
 /// Weights in the file format of `--weights`: {"q": [11], "r": [4]}.
 pub fn weights_json(w: &Weights) -> Value {
     json!({ "q": w[..N_OUT].to_vec(), "r": w[N_OUT..].to_vec() })
@@ -1010,6 +1039,9 @@ pub fn run_report(r: &RunSummary) -> String {
         "- wall time {:.1} s, evaluation by {}\n",
         r.state.elapsed_s, r.backend
     ));
+    if let Some(line) = tie_line(&s.tie) {
+        md.push_str(&format!("- {line}\n"));
+    }
     if let Some(o) = best {
         md.push_str(&format!(
             "- best H = {:.4} ({}; passive = {})\n\n",
@@ -1042,7 +1074,13 @@ pub fn run_report(r: &RunSummary) -> String {
         md.push_str(&format!("![{name}]({})\n\n", rel.display()));
     }
     if let Some(w) = r.state.best_point().map(|p| p.weights) {
-        md.push_str("## Best weights\n\n| output | q |\n|---|---|\n");
+        md.push_str("## Best weights\n\n");
+        if s.tie.is_tied() {
+            md.push_str(
+                "Left and right weights tied (`[ga] tie_left_right`): each pair is one value.\n\n",
+            );
+        }
+        md.push_str("| output | q |\n|---|---|\n");
         for (j, n) in OUTPUT_NAMES.iter().enumerate() {
             md.push_str(&format!("| {n} | {:.4e} |\n", w[j]));
         }

@@ -56,13 +56,47 @@ pub trait Search: Stored + Send + Sync {
     fn set_generations(&mut self, generations: usize) -> Result<(), String>;
 }
 
+/// The evaluation behind a search, refusing a batch with a point that breaks the search's
+/// tie of the weights (`[ga] tie_left_right`). The searches keep the tie by construction (a
+/// tied genome holds only the free weights, `hmas_ga::tie`); this makes any breach an error
+/// before a worker sees it, never an asymmetric design in a tied run's results.
+pub struct TieGuard<'a> {
+    pub inner: &'a mut dyn BatchEvaluator<Evaluated>,
+    pub tie: &'a hmas_ga::WeightTie,
+}
+
+impl BatchEvaluator<Evaluated> for TieGuard<'_> {
+    fn evaluate_batch(
+        &mut self,
+        generation: u32,
+        points: &[hmas_ga::Point],
+    ) -> Result<Vec<Evaluated>, BatchError> {
+        if let Some(i) = points.iter().position(|p| !self.tie.holds(&p.weights)) {
+            return Err(BatchError::Failed(format!(
+                "candidate {i} of generation {generation} breaks the left/right tie of the \
+                 weights (ga.tie_left_right): {:?}",
+                points[i].weights
+            )));
+        }
+        self.inner.evaluate_batch(generation, points)
+    }
+    fn describe(&self) -> String {
+        self.inner.describe()
+    }
+}
+
 impl Search for RunState {
     fn step(
         &mut self,
         eval: &mut dyn BatchEvaluator<Evaluated>,
         elapsed_s: f64,
     ) -> Result<(), BatchError> {
-        hmas_ga::GaState::step(self, eval, elapsed_s)
+        let tie = self.settings.tie.clone();
+        let mut guarded = TieGuard {
+            inner: eval,
+            tie: &tie,
+        };
+        hmas_ga::GaState::step(self, &mut guarded, elapsed_s)
     }
     fn finished(&self) -> bool {
         hmas_ga::GaState::finished(self)
@@ -88,8 +122,15 @@ impl Search for RunState {
     fn describe(&self) -> String {
         let s = &self.settings.ga;
         format!(
-            "{} × {} generations, seed {}",
-            s.population, s.generations, s.seed
+            "{} × {} generations, seed {}{}",
+            s.population,
+            s.generations,
+            s.seed,
+            if self.settings.tie.is_tied() {
+                ", left/right weights tied"
+            } else {
+                ""
+            }
         )
     }
     fn progress(&self) -> String {
@@ -160,8 +201,7 @@ pub fn load<S: Search>(p: &Path) -> Result<(Checkpoint<S>, Config)> {
             path.display()
         ));
     }
-    let cfg = run.model;
-    if cfg.model_hash() != ck.model_hash {
+    if run.model.model_hash() != ck.model_hash {
         return Err(anyhow!(
             "{}: the stored config does not match its hash: the file is inconsistent",
             path.display()
@@ -170,20 +210,35 @@ pub fn load<S: Search>(p: &Path) -> Result<(Checkpoint<S>, Config)> {
     if let Some(dir) = path.parent() {
         let cfg_file = dir.join(CONFIG);
         if cfg_file.exists() {
-            let on_disk = RunConfig::load(&cfg_file)?.model;
-            if on_disk.model_hash() != ck.model_hash {
+            let on_disk = RunConfig::load(&cfg_file)?;
+            if on_disk.model.model_hash() != ck.model_hash {
                 return Err(anyhow!(
                     "{} differs from the configuration the checkpoint was made with (model hash {} vs {}): \
                      restore it, or start a new run with `hmas run --config {}`",
                     cfg_file.display(),
-                    hex(&on_disk.model_hash()),
+                    hex(&on_disk.model.model_hash()),
                     hex(&ck.model_hash),
+                    cfg_file.display()
+                ));
+            }
+            // The tie defines the genome: a run cannot continue under the other setting.
+            let (now, was) = (on_disk.ga.tie_left_right, run.ga.tie_left_right);
+            if now != was {
+                return Err(anyhow!(
+                    "{} sets `ga.tie_left_right = {now}`, but the run in {} was made with \
+                     `ga.tie_left_right = {was}` (its designs have {} weight variables, not {}): \
+                     restore `tie_left_right = {was}` to resume it, or start a new run with \
+                     `hmas run --config {}` (or `hmas pareto`) in another directory",
+                    cfg_file.display(),
+                    path.display(),
+                    run.weight_tie().n_free(),
+                    on_disk.weight_tie().n_free(),
                     cfg_file.display()
                 ));
             }
         }
     }
-    Ok((ck, cfg))
+    Ok((ck, run.model))
 }
 
 /// The first 16 hex digits of a hash, for messages.
@@ -255,6 +310,9 @@ fn best_json(state: &RunState, ev: &Evaluator, d: Result<Design>) -> serde_json:
     let tuned = tuned_of(ev, &p);
     if !tuned.is_empty() {
         v["filter"] = report::filter_json(&tuned);
+    }
+    if state.settings.tie.is_tied() {
+        v["tied_weights"] = json!(report::tied_names(&state.settings.tie));
     }
     match d {
         Ok(d) => {

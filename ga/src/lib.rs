@@ -8,9 +8,11 @@ pub mod batch;
 pub mod pareto;
 pub mod search;
 pub mod settings;
+pub mod tie;
 
 pub use batch::{
     BatchError, BatchEvaluator, GeneBox, Point, Scored, WeightSet, MAX_EXTRA, N_WEIGHTS,
 };
 pub use search::{GaState, Genome, HistoryRow};
 pub use settings::{gray_decode, Encoding, GaConfig, GaConfigError, GaSettings, DEFAULT_GA};
+pub use tie::WeightTie;

@@ -25,8 +25,9 @@ use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::sync::Arc;
 
-/// One individual: 15 genes (plus the run's extra design variables), each an integer of `bits`
-/// bits (Gray-coded if configured).
+/// One individual: a gene per free weight (15, or fewer when `[ga] tie_left_right` ties pairs
+/// of them, see [`crate::tie`]), then the run's extra design variables, each an integer of
+/// `bits` bits (Gray-coded if configured).
 pub type Genome = Vec<u64>;
 
 /// One line of `history.csv`.
@@ -122,6 +123,16 @@ impl<O: Scored> GaState<O> {
         }
         if s.extra.len() > crate::batch::MAX_EXTRA || !s.extra.iter().all(|b| b.is_valid()) {
             return bad(format!("{} extra gene boxes", s.extra.len()));
+        }
+        if let Err(e) = s.tie.validate() {
+            return bad(e);
+        }
+        if s.ga.tie_left_right != s.tie.is_tied() {
+            return bad(format!(
+                "tie_left_right = {} with {} tied pairs",
+                s.ga.tie_left_right,
+                s.tie.pairs().len()
+            ));
         }
         if !(0.0..=1.0).contains(&s.mutation_rate) {
             return bad(format!("mutation rate {}", s.mutation_rate));
@@ -534,6 +545,7 @@ mod tests {
     use super::*;
     use crate::batch::GeneBox;
     use crate::settings::gray_decode;
+    use crate::tie::WeightTie;
 
     /// The GA's whole view of an outcome, for stand-in fitness functions.
     #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -728,6 +740,80 @@ mod tests {
         assert_eq!(a.evaluations, c.evaluations);
         assert_eq!(a.history, c.history);
         assert!(a.evaluations <= s.budget);
+    }
+
+    /// The left/right pairs of the hmas weights (e1/e2, e3/e4, fd1/fd2, fd3/fd4, r1/r2, r3/r4).
+    pub(crate) fn left_right() -> WeightTie {
+        WeightTie::new(&[(1, 2), (3, 4), (5, 6), (7, 8), (11, 12), (13, 14)]).unwrap()
+    }
+
+    /// Records every point it evaluates and fails the batch on one that breaks the tie.
+    struct TieCheck(Vec<Point>, WeightTie);
+    impl BatchEvaluator<Outcome> for TieCheck {
+        fn evaluate_batch(&mut self, g: u32, w: &[Point]) -> Result<Vec<Outcome>, BatchError> {
+            if let Some(p) = w.iter().find(|p| !self.1.holds(&p.weights)) {
+                return Err(BatchError::Failed(format!("untied {:?}", p.weights)));
+            }
+            self.0.extend_from_slice(w);
+            Sphere.evaluate_batch(g, w)
+        }
+        fn describe(&self) -> String {
+            "tie check".into()
+        }
+    }
+
+    /// With the tie, every point the GA evaluates (initial population, an asymmetric seed,
+    /// crossover, mutation, the pattern search's clamped polls) keeps w_left == w_right bit
+    /// for bit, in plain and Gray coding, with an extra gene; the run resumes bit for bit.
+    #[test]
+    fn a_tied_run_evaluates_only_tied_weights_and_resumes_bit_for_bit() {
+        for gray in [false, true] {
+            let mut ga = settings().ga;
+            ga.gray = gray;
+            ga.tie_left_right = true;
+            let s = GaSettings::with_extra(&ga, 1.0, 1e15, vec![GeneBox::of_values(1e-3, 1e3)])
+                .with_tie(left_right());
+            assert_eq!(s.n_genes(), 10);
+            assert_eq!(s.mutation_rate, 1.0 / (16.0 * 10.0));
+            // An asymmetric seed (e1 1e3, e2 1e5) enters at the middle of its pair, 1e4.
+            let mut seed = Point::weights([1e3; 15]);
+            seed.weights[2] = 1e5;
+            let mut a = GaState::new(s.clone(), &[seed]);
+            a.check().unwrap();
+            let p0 = s.decode(&a.population[0]).weights;
+            assert_eq!(p0[1].to_bits(), p0[2].to_bits());
+            assert!((p0[1].log10() - 4.0).abs() < 1e-3, "{}", p0[1]);
+            assert_eq!(s.encode(&s.decode(&a.population[0])), a.population[0]);
+            let mut rec = TieCheck(Vec::new(), left_right());
+            let mut mid = None;
+            while !a.finished() {
+                a.step(&mut rec, 0.0).unwrap();
+                if a.generation == 13 {
+                    mid = Some(
+                        bincode::serde::encode_to_vec(&a, bincode::config::standard()).unwrap(),
+                    );
+                }
+            }
+            a.check().unwrap();
+            assert_eq!(rec.0.len() as u64, a.evaluations);
+            assert!(a.evaluations > 500, "{}", a.evaluations);
+            let best = a.best_point().unwrap();
+            assert!(left_right().holds(&best.weights), "{best:?}");
+            // Resumed from generation 13: the same run.
+            let (mut c, _): (GaState<Outcome>, usize) =
+                bincode::serde::decode_from_slice(&mid.unwrap(), bincode::config::standard())
+                    .unwrap();
+            c.check().unwrap();
+            while !c.finished() {
+                c.step(&mut rec, 0.0).unwrap();
+            }
+            assert_eq!(a.best.as_ref().unwrap().0, c.best.as_ref().unwrap().0);
+            assert_eq!(a.history, c.history);
+            // A state whose settings claim the tie without pairs (or the reverse) is refused.
+            let mut odd = a.clone();
+            odd.settings.ga.tie_left_right = false;
+            assert!(odd.check().unwrap_err().contains("tie_left_right"));
+        }
     }
 
     #[test]

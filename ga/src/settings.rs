@@ -3,6 +3,7 @@
 
 use crate::batch::{GeneBox, Point, WeightSet, MAX_EXTRA, N_WEIGHTS};
 use crate::search::Genome;
+use crate::tie::WeightTie;
 use serde::{Deserialize, Serialize};
 
 /// The commented default `[ga]` section, appended to the model's defaults by `hmas config`.
@@ -36,6 +37,9 @@ pub struct GaConfig {
     pub ls_budget: usize,
     pub ls_step: f64,
     pub ls_first: f64,
+    /// Search each left corner's weights and their right mirrors as one variable, in the GA
+    /// and the Pareto search alike (the pairs: the caller's [`WeightTie`]).
+    pub tie_left_right: bool,
 }
 
 /// A `[ga]` value out of range: one line naming the field, the value and what is allowed.
@@ -183,6 +187,9 @@ pub struct GaSettings {
     /// The boxes of the design variables after the 15 weights (at most [`MAX_EXTRA`]), always
     /// log10-coded; empty for a search of the weights alone.
     pub extra: Vec<GeneBox>,
+    /// The weights searched as one gene ([`GaSettings::with_tie`]); a genome holds one gene
+    /// per free weight, then the extra ones.
+    pub tie: WeightTie,
 }
 
 impl GaSettings {
@@ -196,24 +203,44 @@ impl GaSettings {
     pub fn with_extra(ga: &GaConfig, w_min: f64, w_max: f64, extra: Vec<GeneBox>) -> Self {
         assert!(extra.len() <= MAX_EXTRA, "at most {MAX_EXTRA} extra genes");
         let g = ga;
-        let len = g.bits as f64 * (N_WEIGHTS + extra.len()) as f64;
-        GaSettings {
+        let mut s = GaSettings {
             ga: g.clone(),
-            mutation_rate: if g.mutation > 0.0 {
-                g.mutation
-            } else {
-                1.0 / len
-            },
+            mutation_rate: 0.0,
             w_min,
             w_max,
             budget: (g.population as u64).saturating_mul(g.generations as u64),
             extra,
+            tie: WeightTie::none(),
+        };
+        s.mutation_rate = s.default_mutation_rate();
+        s
+    }
+
+    /// The same with the weights of `tie` searched as one gene each (the default mutation
+    /// rate 1/L counts the genes of the shorter chromosome).
+    pub fn with_tie(mut self, tie: WeightTie) -> Self {
+        self.tie = tie;
+        self.mutation_rate = self.default_mutation_rate();
+        self
+    }
+
+    /// `ga.mutation`, or 1/L for 0 (L: the chromosome's bits).
+    fn default_mutation_rate(&self) -> f64 {
+        if self.ga.mutation > 0.0 {
+            self.ga.mutation
+        } else {
+            1.0 / (self.ga.bits as f64 * self.n_genes() as f64)
         }
     }
 
-    /// Genes per genome: the weights and the extra design variables.
+    /// Genes per genome: the free weights and the extra design variables.
     pub fn n_genes(&self) -> usize {
-        N_WEIGHTS + self.extra.len()
+        self.n_weight_genes() + self.extra.len()
+    }
+
+    /// Genes of the weights: 15, less one per tied pair.
+    pub fn n_weight_genes(&self) -> usize {
+        self.tie.n_free()
     }
 
     /// More (or fewer) generations, with the budget that goes with them; refused with the
@@ -258,10 +285,14 @@ impl GaSettings {
             .clamp(10f64.powf(b.lo), 10f64.powf(b.hi))
     }
 
+    /// The point of a genome: each weight decoded from its gene (a tied weight is a copy of
+    /// its free mirror's value), then the extra variables.
     pub fn decode(&self, g: &Genome) -> Point {
-        let mut p = Point::weights(std::array::from_fn(|i| self.decode_gene(g[i])));
+        let n = self.n_weight_genes();
+        let free: Vec<f64> = g[..n].iter().map(|&x| self.decode_gene(x)).collect();
+        let mut p = Point::weights(self.tie.expand(&free));
         for j in 0..self.extra.len() {
-            p.extra[j] = self.decode_extra(j, g[N_WEIGHTS + j]);
+            p.extra[j] = self.decode_extra(j, g[n + j]);
         }
         p
     }
@@ -282,19 +313,24 @@ impl GaSettings {
         g
     }
 
-    /// The genes of a weight set (weights clamped to the box).
+    /// The genes of a weight set (weights clamped to the box). A tied pair's gene is the
+    /// midpoint of the two weights' lattice values (rounded up), so a symmetric seed keeps its
+    /// value and an asymmetric one meets in the middle.
     fn encode_weights(&self, w: &WeightSet) -> Genome {
-        w.iter()
-            .map(|&x| {
-                let x = x.clamp(self.w_min, self.w_max);
-                let t = match self.ga.encoding {
-                    Encoding::Log10 => {
-                        (x.log10() - self.w_min.log10()) / (self.w_max.log10() - self.w_min.log10())
-                    }
-                    Encoding::Linear => (x - self.w_min) / (self.w_max - self.w_min),
-                };
-                self.gene((t * self.max_gene() as f64).round() as u64)
-            })
+        let values: [u64; N_WEIGHTS] = std::array::from_fn(|i| {
+            let x = w[i].clamp(self.w_min, self.w_max);
+            let t = match self.ga.encoding {
+                Encoding::Log10 => {
+                    (x.log10() - self.w_min.log10()) / (self.w_max.log10() - self.w_min.log10())
+                }
+                Encoding::Linear => (x - self.w_min) / (self.w_max - self.w_min),
+            };
+            (t * self.max_gene() as f64).round() as u64
+        });
+        self.tie
+            .reduce(&values, |a, b| a / 2 + b / 2 + (a % 2 + b % 2).div_ceil(2))
+            .into_iter()
+            .map(|v| self.gene(v))
             .collect()
     }
 

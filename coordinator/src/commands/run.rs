@@ -312,6 +312,9 @@ fn finish_ga(
         ck.state.evaluations,
         ck.state.elapsed_s
     );
+    if let Some(line) = crate::report::tie_line(&ck.state.settings.tie) {
+        eprintln!("  {line}");
+    }
     let knobs = run::tuned_of(evaluator, &point);
     if !knobs.is_empty() {
         let list: Vec<String> = knobs

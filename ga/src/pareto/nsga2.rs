@@ -16,8 +16,8 @@ use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-/// The searched variables of a design: the log10 of its 15 weights, then the log10 of its
-/// extra design variables.
+/// The searched variables of a design: the log10 of its free weights (15, or one per tied
+/// pair fewer, see [`crate::tie`]), then the log10 of its extra design variables.
 pub type Genes = Vec<f64>;
 
 /// What NSGA-II needs of an outcome.
@@ -92,12 +92,20 @@ impl<O: MultiScored> ParetoState<O> {
                     .collect()
             })
             .collect();
+        let nw = settings.n_weight_genes();
         for (slot, p) in initial.iter_mut().zip(seeds) {
+            // A tied pair of a seed that is not symmetric starts at the mean of its two log10
+            // weights (a symmetric one keeps its value).
+            let log_w: [f64; N_WEIGHTS] =
+                std::array::from_fn(|i| p.weights[i].log10().clamp(settings.lo, settings.hi));
+            let weights = settings
+                .tie
+                .reduce(&log_w, |a, b| if a == b { a } else { 0.5 * (a + b) });
             *slot = (0..n)
                 .map(|i| {
                     let (lo, hi) = settings.bounds(i);
-                    match i.checked_sub(N_WEIGHTS) {
-                        None => p.weights[i].log10().clamp(lo, hi),
+                    match i.checked_sub(nw) {
+                        None => weights[i],
                         // An extra variable the seed does not give starts at its box's middle.
                         Some(j) if p.extra[j] > 0.0 && p.extra[j].is_finite() => {
                             p.extra[j].log10().clamp(lo, hi)
@@ -125,15 +133,18 @@ impl<O: MultiScored> ParetoState<O> {
         }
     }
 
-    /// The design of genes `g`: 10^genes, each inside its box.
+    /// The design of genes `g`: 10^genes, each inside its box; a tied weight is a copy of
+    /// its free mirror's value.
     pub fn point(&self, g: &Genes) -> Design {
         let value = |i: usize| {
             let (lo, hi) = self.settings.bounds(i);
             libm::pow(10.0, g[i]).clamp(libm::pow(10.0, lo), libm::pow(10.0, hi))
         };
-        let mut p = Design::weights(std::array::from_fn(value));
+        let nw = self.settings.n_weight_genes();
+        let free: Vec<f64> = (0..nw).map(value).collect();
+        let mut p = Design::weights(self.settings.tie.expand(&free));
         for j in 0..self.settings.extra.len() {
-            p.extra[j] = value(N_WEIGHTS + j);
+            p.extra[j] = value(nw + j);
         }
         p
     }
@@ -176,6 +187,9 @@ impl<O: MultiScored> ParetoState<O> {
         }
         if s.extra.len() > crate::batch::MAX_EXTRA || !s.extra.iter().all(|b| b.is_valid()) {
             return bad(format!("{} extra variable boxes", s.extra.len()));
+        }
+        if let Err(e) = s.tie.validate() {
+            return bad(e);
         }
         if self.reference.len() != m || self.reference.iter().any(|r| !r.is_finite()) {
             return bad(format!(
@@ -656,5 +670,57 @@ mod tests {
             polynomial_mutation(&s, &mut a, &mut rng);
             assert!(a.iter().chain(&b).all(|x| (0.0..=15.0).contains(x)));
         }
+    }
+
+    /// With the tie every design NSGA-II evaluates (random, seeded asymmetric, SBX, polynomial
+    /// mutation, clamped to the box) keeps w_left == w_right bit for bit, and a tied run resumes
+    /// bit for bit.
+    #[test]
+    fn a_tied_search_evaluates_only_tied_weights_and_resumes_bit_for_bit() {
+        let tie = crate::tie::WeightTie::new(&[(1, 2), (3, 4), (5, 6), (7, 8), (11, 12), (13, 14)])
+            .unwrap();
+        struct Check(crate::tie::WeightTie, u64);
+        impl BatchEvaluator<Two> for Check {
+            fn evaluate_batch(&mut self, g: u32, w: &[Design]) -> Result<Vec<Two>, BatchError> {
+                assert!(w.iter().all(|p| self.0.holds(&p.weights)), "untied design");
+                self.1 += w.len() as u64;
+                Zdt.evaluate_batch(g, w)
+            }
+            fn describe(&self) -> String {
+                "check".into()
+            }
+        }
+        let s = settings(30).with_tie(tie.clone());
+        assert_eq!((s.n_genes(), s.mutation_rate), (9, 1.0 / 9.0));
+        let mut seed = Design::weights([1e3; 15]);
+        seed.weights[4] = 1e7;
+        let mut a = ParetoState::new(s.clone(), vec![1.1, 1.1], &[seed]);
+        a.check().unwrap();
+        assert_eq!(a.initial[0].len(), 9);
+        // Variable 2 is e3/e4 (weights 3 and 4): the mean of log10 1e3 and 1e7.
+        assert!((a.initial[0][2] - 5.0).abs() < 1e-12, "{:?}", a.initial[0]);
+        let mut rec = Check(tie.clone(), 0);
+        let mut mid = None;
+        while !a.finished() {
+            a.step(&mut rec, 0.0).unwrap();
+            if a.generation == 11 {
+                mid = Some(bincode::serde::encode_to_vec(&a, bincode::config::standard()).unwrap());
+            }
+        }
+        a.check().unwrap();
+        assert_eq!(rec.1, a.evaluations);
+        assert!(a
+            .archive
+            .iter()
+            .all(|m| tie.holds(&a.point(&m.genes).weights)));
+        let (mut c, _): (ParetoState<Two>, usize) =
+            bincode::serde::decode_from_slice(&mid.unwrap(), bincode::config::standard()).unwrap();
+        while !c.finished() {
+            c.step(&mut rec, 0.0).unwrap();
+        }
+        let bytes = |s: &ParetoState<Two>| {
+            bincode::serde::encode_to_vec(s, bincode::config::standard()).unwrap()
+        };
+        assert_eq!(bytes(&a), bytes(&c));
     }
 }

@@ -2,8 +2,9 @@
 //! and the settings derived from it and the weight box. The objective groups stay names here:
 //! which index a name means is the model's business, resolved by the caller.
 
-use crate::batch::{GeneBox, MAX_EXTRA, N_WEIGHTS};
+use crate::batch::{GeneBox, MAX_EXTRA};
 use crate::settings::{GaConfigError, MAX_POPULATION};
+use crate::tie::WeightTie;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 
@@ -188,6 +189,9 @@ pub struct ParetoSettings {
     /// The boxes (log10) of the design variables after the 15 weights; empty for a search of
     /// the weights alone.
     pub extra: Vec<GeneBox>,
+    /// The weights searched as one variable (`[ga] tie_left_right`, shared with the GA): a
+    /// design holds one variable per free weight, then the extra ones.
+    pub tie: WeightTie,
 }
 
 impl ParetoSettings {
@@ -201,27 +205,48 @@ impl ParetoSettings {
             extra.len() <= MAX_EXTRA,
             "at most {MAX_EXTRA} extra variables"
         );
-        ParetoSettings {
+        let mut s = ParetoSettings {
             pareto: p.clone(),
             lo: w_min.log10(),
             hi: w_max.log10(),
-            mutation_rate: if p.mutation > 0.0 {
-                p.mutation
-            } else {
-                1.0 / (N_WEIGHTS + extra.len()) as f64
-            },
+            mutation_rate: 0.0,
             extra,
+            tie: WeightTie::none(),
+        };
+        s.mutation_rate = s.default_mutation_rate();
+        s
+    }
+
+    /// The same with the weights of `tie` searched as one variable each (the default
+    /// mutation probability 1/n counts the free variables).
+    pub fn with_tie(mut self, tie: WeightTie) -> Self {
+        self.tie = tie;
+        self.mutation_rate = self.default_mutation_rate();
+        self
+    }
+
+    fn default_mutation_rate(&self) -> f64 {
+        if self.pareto.mutation > 0.0 {
+            self.pareto.mutation
+        } else {
+            1.0 / self.n_genes() as f64
         }
     }
 
-    /// Variables per design: the 15 log-weights and the extra ones.
+    /// Variables per design: the free log-weights (15, less one per tied pair) and the extra
+    /// ones.
     pub fn n_genes(&self) -> usize {
-        N_WEIGHTS + self.extra.len()
+        self.n_weight_genes() + self.extra.len()
+    }
+
+    /// Variables of the weights.
+    pub fn n_weight_genes(&self) -> usize {
+        self.tie.n_free()
     }
 
     /// The box (log10) of variable `i`.
     pub fn bounds(&self, i: usize) -> (f64, f64) {
-        match i.checked_sub(N_WEIGHTS) {
+        match i.checked_sub(self.n_weight_genes()) {
             None => (self.lo, self.hi),
             Some(j) => (self.extra[j].lo, self.extra[j].hi),
         }
