@@ -443,9 +443,30 @@ fn status_names() -> Vec<&'static str> {
         .collect()
 }
 
+/// A test hook: a panic inside the guard, on the calling thread or on a pool thread, which must
+/// reach Python as a `RuntimeError` (python/tests/test_model.py).
+#[pyfunction]
+fn _panic_inside(py: Python<'_>, in_pool: bool) -> PyResult<()> {
+    let p = pool(2)?;
+    py.detach(|| {
+        guarded("a test hook", || {
+            if in_pool {
+                p.install(|| {
+                    (0..4_u32)
+                        .into_par_iter()
+                        .for_each(|i| assert!(i != 3, "a test panic on a pool thread"))
+                });
+            } else {
+                panic!("a test panic on the calling thread");
+            }
+        })
+    })
+}
+
 #[pymodule]
 fn _hmas(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<Core>()?;
+    m.add_function(wrap_pyfunction!(_panic_inside, m)?)?;
     m.add("STATUS_NAMES", status_names())?;
     m.add("N_WEIGHTS", N_W)?;
     Ok(())

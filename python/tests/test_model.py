@@ -194,6 +194,14 @@ def test_bad_threads_and_gain_lengths_raise_value_error(model):
         model.gain(np.ones(10), np.ones(4))
 
 
+@pytest.mark.parametrize("in_pool", [False, True])
+def test_a_rust_panic_is_a_runtime_error_not_a_crash(in_pool):
+    with pytest.raises(RuntimeError, match="internal error in a test hook.*a test panic"):
+        hmas._hmas._panic_inside(in_pool)
+    # The module still works after it.
+    assert hmas.Model().evaluate(np.ones((2, 15)))["h"].shape == (2,)
+
+
 def test_two_python_threads_evaluate_at_the_same_time(model):
     """The GIL is released: a short batch started while a long one runs in another thread
     finishes first, and the main thread keeps running Python meanwhile."""
