@@ -80,6 +80,9 @@ pub struct Design {
     /// The filter's tuned knobs and their values (`[sensing] tune`; empty when none is tuned):
     /// part of the design, and what a controller export builds its filter from.
     pub filter: Vec<(Knob, f64)>,
+    /// The road-preview feedforward at the first condition (`[control] preview`), as taps over
+    /// road samples 1 ms apart; `None` without preview.
+    pub preview: Option<(hmas_model::preview::PreviewRoad, hmas_model::preview::Taps)>,
 }
 
 impl Design {
@@ -105,7 +108,20 @@ impl Design {
         } else {
             None
         };
+        let preview = match ev.nominal().preview_road {
+            Some(road) => {
+                let ff = hmas_model::preview::PreviewBase::new(&ev.plant, weights, &sol)
+                    .and_then(|b| b.feedforward(&road))
+                    .and_then(|f| f.taps(PREVIEW_TAP_DT));
+                match ff {
+                    Ok(t) => Some((road, t)),
+                    Err(e) => return Err(hmas_model::riccati::CareError::Preview(e.to_string())),
+                }
+            }
+            None => None,
+        };
         Ok(Design {
+            preview,
             weights: *weights,
             plant: ev.plant.clone(),
             q_c,
@@ -214,6 +230,25 @@ fn sensor_matrices(d: &Design) -> Sensors {
     }
 }
 
+/// The spacing of an exported preview kernel's taps, s.
+pub const PREVIEW_TAP_DT: f64 = 1e-3;
+
+/// The preview feedforward of a design: what it previews and its kernel.
+fn preview_json(road: &hmas_model::preview::PreviewRoad, t: &hmas_model::preview::Taps) -> Value {
+    json!({
+        "mode": road.mode.name(),
+        "control_law": "u = -K x + u_ff,  u_ff[k] = sum_i front[i] (q1, q2)(t_k + i dt) + sum_i rear[i] (q3, q4)(t_k + i dt)",
+        "taps": "front[i][force][left, right] multiplies the road height i*dt ahead of the front wheels (left, right track); rear[i] the height i*dt ahead of the rear wheels, which the front wheels met tau earlier: a delay line of the measured road ahead",
+        "tau_s": road.tau,
+        "ahead_s": road.ahead,
+        "road_model_alpha": road.alpha,
+        "dt": t.dt,
+        "front": t.front,
+        "rear": t.rear,
+        "margins": "those of K: the feedforward does not change the loop",
+    })
+}
+
 pub fn json_doc(d: &Design) -> Value {
     let mut v = json!({
         "weights": weights_json(&d.weights),
@@ -257,6 +292,10 @@ pub fn json_doc(d: &Design) -> Value {
     merge_margins(&mut v, d);
     if !d.filter.is_empty() {
         v["filter"] = crate::report::filter_json(&d.filter);
+    }
+    if let Some((road, taps)) = &d.preview {
+        v["preview"] = preview_json(road, taps);
+        v["control_law"] = json!("u = -K x + u_ff (preview: see `preview`)");
     }
     if let Some((rms, ratios, force)) = &d.rms {
         v["indices"] = json!(OUTPUT_NAMES.to_vec());
@@ -388,6 +427,16 @@ pub fn npz(d: &Design) -> Vec<u8> {
         ("disturbances", npy_names(&DISTURBANCE_NAMES)),
         ("outputs", npy_names(&OUTPUT_NAMES)),
     ];
+    if let Some((road, taps)) = &d.preview {
+        let (f, r) = (preview_matrix(&taps.front), preview_matrix(&taps.rear));
+        entries.push(("preview_front", npy(&f)));
+        entries.push(("preview_rear", npy(&r)));
+        let scalars = [road.tau, road.ahead, taps.dt];
+        entries.push((
+            "preview_tau_ahead_dt",
+            npy_array("<f8", &[3], &f64_bytes(&scalars)),
+        ));
+    }
     // The margins at the plant input on the design plant: one row [α, gain margin dB (inf for
     // α ≥ 2), phase margin deg, frequency Hz] for all four actuators at once, one per actuator
     // alone, and the loop's stability (largest pole real part).
@@ -456,6 +505,12 @@ pub(crate) fn m_names<S: AsRef<str>>(name: &str, names: &[S]) -> String {
 }
 
 /// A MATLAB/Octave script of the whole design: `K2 = lqr(A, B_u, Q_c, R_c, N_c)` in it returns K.
+/// A preview kernel as an (N × 8) matrix: row i the tap at i dt ahead, columns F_u1 left,
+/// F_u1 right, F_u2 left, … (the track whose road height it multiplies).
+fn preview_matrix(taps: &[[[f64; 2]; 4]]) -> Mat<f64> {
+    Mat::from_fn(taps.len(), 8, |i, j| taps[i][j / 2][j % 2])
+}
+
 pub fn matlab(d: &Design) -> String {
     let mut s = String::from(
         "% hmas LQR design, u = -K*x, for the plant\n\
@@ -494,6 +549,22 @@ pub fn matlab(d: &Design) -> String {
             "{} = {v:.17e};  % tuned filter knob ([sensing] tune)\n",
             k.name()
         ));
+    }
+    if let Some((road, taps)) = &d.preview {
+        s.push_str(&format!(
+            "% Road preview ({}): u = -K*x + u_ff, u_ff(t_k) = sum_i preview_front(i+1,:) * (road heights i*dt\n\
+             % ahead of the front wheels) + sum_i preview_rear(i+1,:) * (heights i*dt ahead of the rear wheels);\n\
+             % columns F_u1 left, F_u1 right, F_u2 left, ... The margins are those of K.\n\
+             preview_tau = {:.17e};  % s, the rear wheels meet the front wheels' road this much later\n\
+             preview_ahead = {:.17e};  % s, look-ahead before the front axle\n\
+             preview_dt = {:.17e};  % s, tap spacing\n",
+            road.mode.name(),
+            road.tau,
+            road.ahead,
+            taps.dt
+        ));
+        s.push_str(&m_matrix("preview_front", &preview_matrix(&taps.front)));
+        s.push_str(&m_matrix("preview_rear", &preview_matrix(&taps.rear)));
     }
     s.push_str(&m_matrix("Q_c", &d.q_c));
     s.push_str(&m_matrix("R_c", &d.r_c));

@@ -49,6 +49,7 @@ pub fn column_title(k: hmas_model::control::ControllerKind, weights_title: &str)
         K::LqrWeights => weights_title.to_string(),
         K::LqgWeights if weights_title.contains("LQR") => weights_title.replace("LQR", "LQG"),
         K::LqgWeights => format!("LQG: {weights_title}"),
+        K::PreviewWeights => format!("{weights_title}+preview"),
         _ => k.title().to_string(),
     }
 }
@@ -847,7 +848,9 @@ pub fn design_summary(
         ));
     }
     out.extend(explain(&cfg.fitness.indexed(&o.ratios, &o.comfort_ratios)));
-    let design_kind = if cfg.control.controller.is_lqr() {
+    let design_kind = if !cfg.control.preview.is_none() {
+        ControllerKind::PreviewWeights
+    } else if cfg.control.controller.is_lqr() {
         ControllerKind::LqrWeights
     } else {
         ControllerKind::LqgWeights

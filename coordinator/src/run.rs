@@ -314,6 +314,15 @@ fn best_json(state: &RunState, ev: &Evaluator, d: Result<Design>) -> serde_json:
     if state.settings.tie.is_tied() {
         v["tied_weights"] = json!(report::tied_names(&state.settings.tie));
     }
+    if let Some(road) = ev.nominal().preview_road {
+        // H and every value above include the design's road-preview feedforward.
+        v["preview"] = json!({
+            "mode": road.mode.name(),
+            "ahead_s": road.ahead,
+            "tau_s": road.tau,
+            "values": "with the preview feedforward (u = -K x + u_ff); the margins are those of K",
+        });
+    }
     match d {
         Ok(d) => {
             v["k"] = report::mat_json(&d.k);
@@ -321,7 +330,7 @@ fn best_json(state: &RunState, ev: &Evaluator, d: Result<Design>) -> serde_json:
             crate::export::merge_margins(&mut v, &d);
             if ev.conditions.len() > 1 {
                 if let Ok(evp) = evaluator_of(ev, &p) {
-                    let (_, each) = evp.score_gain(&d.k);
+                    let (_, each) = evp.score_weights(&d.weights);
                     if each.len() == ev.conditions.len() {
                         label_conditions(&mut v, ev, &each);
                     }

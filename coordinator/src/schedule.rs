@@ -112,6 +112,14 @@ pub fn run(
     robust: Option<&Path>,
     exec: &ExecOptions,
 ) -> Result<()> {
+    if !cfg.model.control.preview.is_none() {
+        bail!(
+            "config field `control.preview`: a gain schedule with road preview is not available: \
+             the checks between breakpoints interpolate K, and an interpolated gain has no \
+             preview design of its own; run `hmas run` with preview at each speed, or set \
+             preview = \"none\" for the schedule"
+        );
+    }
     std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
     let _lock = RunLock::acquire(dir)?;
     // What `hmas resume DIR` needs to continue, and what a second start must agree with.

@@ -50,13 +50,25 @@ impl ActuatorSheet {
 /// Whether the force rate has a white-noise part (an LQG loop with an ideal actuator:
 /// dF/dt = −K̄ dx̂/dt contains K̄ L v), so that its RMS is infinite: it is reported as not
 /// available (NaN). With an actuator bandwidth F_u is a plant state and its rate is finite.
+///
+/// With road preview and an ideal actuator the command follows the road height ahead
+/// directly (the feedforward's feedthrough), so its rate follows the road's own rate, whose
+/// spectrum does not fall with frequency: not available either.
 pub fn white_rate(cl: &ClosedLoop) -> bool {
+    if cl.preview.is_some() && ideal_forces(cl) {
+        return true;
+    }
     let Some(noise) = cl.noise.as_ref() else {
         return false;
     };
     let cf = cl.c.subrows(N_Y, N_U);
     let fb = product(cf, noise.b_v.as_ref());
     (0..fb.nrows()).any(|i| (0..fb.ncols()).any(|j| fb[(i, j)] != 0.0))
+}
+
+/// Whether the applied forces feed through the command (an ideal actuator: D_F = I).
+fn ideal_forces(cl: &ClosedLoop) -> bool {
+    (0..N_U).any(|i| cl.d_s[(N_Y + i, i)] != 0.0)
 }
 
 /// Stroke velocity rows: ḟ_d,i = ż_s,i − ż_ms,i.

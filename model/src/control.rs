@@ -68,8 +68,8 @@ impl ControllerKind {
             ControllerKind::LqgBryson => "LQG without GA",
             ControllerKind::LqrWeights => "LQR (weights)",
             ControllerKind::LqgWeights => "LQG (weights)",
-            ControllerKind::PreviewBryson => "LQR + preview without GA",
-            ControllerKind::PreviewWeights => "LQR + preview (weights)",
+            ControllerKind::PreviewBryson => "LQR+preview without GA",
+            ControllerKind::PreviewWeights => "LQR+preview (weights)",
         }
     }
 

@@ -934,6 +934,18 @@ impl Evaluator {
         }
     }
 
+    /// The outcome of weights `w` (aggregated) and each condition's, as the search scores
+    /// them: their LQR gain with its preview feedforward when the config previews the road.
+    pub fn score_weights(&self, w: &Weights) -> (Outcome, Vec<Outcome>) {
+        let Ok(sol) = self.design.solve(w) else {
+            return (Outcome::failed(Status::CareFailed), Vec::new());
+        };
+        match self.with_design_preview(w, &sol) {
+            Ok(ev) => ev.score_gain(&sol.k),
+            Err(_) => (Outcome::failed(Status::ResponseFailed), Vec::new()),
+        }
+    }
+
     /// The outcome of gain `k` (aggregated over the conditions) and, with several conditions,
     /// each condition's own outcome. A loop unstable in any condition is a failed evaluation,
     /// as a non-stabilising K is the Riccati solve's failure.
@@ -1133,7 +1145,8 @@ impl Evaluator {
         }
         let sheet = o.force_rate_rms.iter().chain(&o.power_pos);
         // An LQG loop with an ideal actuator has no finite force rate (white noise in it).
-        let white_rate = self.law == ControlLaw::Lqg && self.plant.bandwidth_hz == 0.0;
+        let white_rate =
+            (self.law == ControlLaw::Lqg || self.previews()) && self.plant.bandwidth_hz == 0.0;
         if self.actuator.needs_sheet() {
             let rate_ok = |v: &f64| {
                 if white_rate {
@@ -1144,7 +1157,7 @@ impl Evaluator {
             };
             if let Some(v) = o.force_rate_rms.iter().find(|v| !rate_ok(v)) {
                 return Err(format!(
-                    "a force-rate RMS {v} (finite and >= 0; not available, NaN, for an LQG loop with an ideal actuator)"
+                    "a force-rate RMS {v} (finite and >= 0; not available, NaN, for an LQG or preview loop with an ideal actuator)"
                 ));
             }
             if let Some(v) = o.power_pos.iter().find(|v| !(v.is_finite() && **v >= 0.0)) {

@@ -129,6 +129,15 @@ pub fn controller_export(
     l: &Loaded,
     what: &What,
 ) -> Result<crate::export_controller::ControllerExport> {
+    if !l.cfg.control.preview.is_none() {
+        bail!(
+            "this design previews the road ([control] preview = \"{}\"): the controller \
+             exports (sampled, C, FMU) do not carry the preview's delay line yet, and K alone is \
+             not the design that was evaluated. The design's own export (`--format json`) holds \
+             K and the preview kernel (`preview`); its margins are those of K",
+            l.cfg.control.preview.name()
+        );
+    }
     let ev = Evaluator::from_config(&l.cfg).map_err(|e| anyhow!("{e}"))?;
     let x = crate::export_controller::ControllerExport::new(
         &ev,

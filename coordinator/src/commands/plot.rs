@@ -29,13 +29,22 @@ pub fn make_plots(
     for (kind, k) in
         gains(cfg, &ev.plant, &bryson, weights.as_ref(), &ev).map_err(|e| anyhow!("{e}"))?
     {
-        // The figures simulate full-state loops: the LQG columns are in the tables.
-        if kind.law() != hmas_model::config::ControlLaw::Lqr {
+        // The figures simulate full-state feedback loops: the LQG and preview columns are in
+        // the tables, and with preview the LQR lines say that they are feedback only.
+        if kind.law() != hmas_model::config::ControlLaw::Lqr || kind.previews() {
             continue;
         }
         let name = match (kind, extra) {
             (ControllerKind::LqrWeights, Some((n, _))) => n.clone(),
             _ => kind.title().to_string(),
+        };
+        let name = if ev.previews()
+            && kind != ControllerKind::Skyhook
+            && kind != ControllerKind::Passive
+        {
+            format!("{name} (feedback only)")
+        } else {
+            name
         };
         controllers.push((name, k));
     }

@@ -252,6 +252,11 @@ impl Config {
                 "config field `actuator.rate_rms_max`: with controller = \"lqg\" and an ideal actuator the force rate has a white-noise part (infinite RMS); set actuator.bandwidth_hz > 0 or drop the rate limit".into(),
             ));
         }
+        if !self.control.preview.is_none() && a.rate_rms_max > 0.0 && a.bandwidth_hz == 0.0 {
+            return Err(ConfigError(
+                "config field `actuator.rate_rms_max`: with road preview and an ideal actuator the command follows the road height ahead directly, so its rate has no finite RMS; set actuator.bandwidth_hz > 0 or drop the rate limit".into(),
+            ));
+        }
         if a.bandwidth_hz > 0.0 && a.bandwidth_hz < 0.01 {
             return Err(ConfigError(format!(
                 "config field `actuator.bandwidth_hz` = {}: must be 0 (ideal) or >= 0.01 Hz",

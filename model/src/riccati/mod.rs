@@ -112,6 +112,9 @@ pub enum CareError {
     Unstable(f64),
     #[error("the solution is not accurate: relative residual {0:.3e} above the tolerance {1:.1e}")]
     Residual(f64, f64),
+    /// The design solved, but its road-preview feedforward could not be formed.
+    #[error("the road-preview feedforward of the design failed: {0}")]
+    Preview(String),
 }
 
 impl From<crate::linalg::schur::SchurError> for CareError {
@@ -134,6 +137,7 @@ impl CareError {
             CareError::Schur(_) => "schur_failed",
             CareError::Unstable(_) => "unstable",
             CareError::Residual(..) => "residual",
+            CareError::Preview(_) => "preview_failed",
         }
     }
 }

@@ -1,0 +1,115 @@
+//! Road preview through the CLI: the comparison's preview columns, a GA run that tunes with
+//! preview, what its exports carry, and the commands that refuse it.
+
+use hmas_tests::{finished, hmas, small_run, stderr, stdout, temp_dir};
+use std::path::Path;
+
+fn example() -> std::path::PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../examples/preview.toml")
+}
+
+#[test]
+fn compare_shows_the_preview_columns_beside_the_lqr() {
+    let cfg = example();
+    let o = hmas(&["compare", "--config", cfg.to_str().unwrap(), "--json"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: serde_json::Value = serde_json::from_str(&stdout(&o)).unwrap();
+    let random = &v[0]["controllers"];
+    let get = |c: &str, k: &str| random[c][k].as_f64().unwrap_or(f64::NAN);
+    let rms = |c: &str, k: &str| random[c]["rms"][k].as_f64().unwrap_or(f64::NAN);
+    // The rear motors' eccentricity gains most from knowing the rear road; H falls.
+    assert!(
+        rms("preview_bryson", "e3") < 0.8 * rms("lqr_bryson", "e3"),
+        "{} vs {}",
+        rms("preview_bryson", "e3"),
+        rms("lqr_bryson", "e3")
+    );
+    assert!(get("preview_bryson", "h") < get("lqr_bryson", "h"));
+    let text = stdout(&hmas(&["compare", "--config", cfg.to_str().unwrap()]));
+    assert!(text.contains("LQR+preview without GA"), "{text}");
+}
+
+#[test]
+fn a_preview_run_labels_its_values_and_exports_its_kernel() {
+    let dir = temp_dir("preview-run");
+    let o = small_run(Some(&example()), &dir, 12, 3);
+    assert!(finished(&o), "{}", stderr(&o));
+    let best: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("best.json")).unwrap()).unwrap();
+    assert_eq!(best["preview"]["mode"], "wheelbase");
+    let report = std::fs::read_to_string(dir.join("report.md")).unwrap();
+    assert!(
+        report.contains("LQR (GA)+preview"),
+        "report.md lacks the preview column"
+    );
+    let out = dir.join("design.json");
+    let o = hmas(&[
+        "export",
+        dir.to_str().unwrap(),
+        "--format",
+        "json",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let d: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
+    let p = &d["preview"];
+    let tau = p["tau_s"].as_f64().unwrap();
+    let dt = p["dt"].as_f64().unwrap();
+    // The rear kernel spans the wheelbase delay: floor(τ/dt) + 2 taps.
+    assert_eq!(
+        p["rear"].as_array().unwrap().len(),
+        (tau / dt).floor() as usize + 2
+    );
+    assert!(p["rear"][0][0][0].as_f64().unwrap().is_finite());
+    let m = dir.join("design.m");
+    let o = hmas(&[
+        "export",
+        dir.to_str().unwrap(),
+        "--format",
+        "m",
+        "--out",
+        m.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(std::fs::read_to_string(&m)
+        .unwrap()
+        .contains("preview_rear = ["));
+    // The car's code does not carry the delay line yet: refused, not K alone.
+    let o = hmas(&[
+        "export",
+        dir.to_str().unwrap(),
+        "--controller",
+        "--sample-rate",
+        "2000",
+        "--format",
+        "c",
+        "--out",
+        dir.join("c").to_str().unwrap(),
+    ]);
+    assert!(!o.status.success());
+    assert!(stderr(&o).contains("previews the road"), "{}", stderr(&o));
+    assert!(!dir.join("c").exists());
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_schedule_with_preview_is_refused() {
+    let dir = temp_dir("preview-schedule");
+    let cfg = example();
+    let o = hmas(&[
+        "schedule",
+        "--config",
+        cfg.to_str().unwrap(),
+        "--speeds",
+        "40,80",
+        "--out",
+        dir.to_str().unwrap(),
+        "--workers",
+        "0",
+    ]);
+    assert!(!o.status.success());
+    assert!(stderr(&o).contains("control.preview"), "{}", stderr(&o));
+    let _ = std::fs::remove_dir_all(&dir);
+}
