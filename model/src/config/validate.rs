@@ -112,14 +112,13 @@ impl Config {
         non_negative("control.c_sky", c.c_sky, "N·s/m")?;
         positive("control.u_ref", c.u_ref, "N")?;
         match c.preview {
-            super::PreviewMode::Ahead => {
-                if !(c.preview_ahead_s > 0.0 && c.preview_ahead_s <= 1.0) {
-                    return Err(ConfigError(format!(
-                        "config field `control.preview_ahead_s` = {}: with preview = \"ahead\" the look-ahead must be in (0, 1] s (0 is preview = \"wheelbase\")",
-                        c.preview_ahead_s
-                    )));
-                }
+            super::PreviewMode::Ahead if !(c.preview_ahead_s > 0.0 && c.preview_ahead_s <= 1.0) => {
+                return Err(ConfigError(format!(
+                    "config field `control.preview_ahead_s` = {}: with preview = \"ahead\" the look-ahead must be in (0, 1] s (0 is preview = \"wheelbase\")",
+                    c.preview_ahead_s
+                )));
             }
+            super::PreviewMode::Ahead => {}
             _ if c.preview_ahead_s != 0.0 => {
                 return Err(ConfigError(format!(
                     "config field `control.preview_ahead_s` = {}: a look-ahead needs preview = \"ahead\" (preview is \"{}\"); set both or drop preview_ahead_s",

@@ -61,7 +61,7 @@ impl Section {
             a: am,
             b,
             c: cv,
-            d: if p % 2 == 0 { 1.0 } else { -1.0 },
+            d: if p.is_multiple_of(2) { 1.0 } else { -1.0 },
         }
     }
 
