@@ -252,7 +252,7 @@ pub fn condition_label(c: &hmas_model::config::Condition) -> String {
 /// whether it meets every cap everywhere.
 pub fn conditions_summary(c: &Comparison, weights_title: &str) -> String {
     let title = |k| column_title(k, weights_title);
-    let (w0, wc) = (44, 18);
+    let (w0, wc) = (44, 24);
     let mut out = format!("== {}: H in each condition ==\n", scenario_title(c));
     out.push_str(&format!("{:<w0$}", "condition"));
     for col in &c.columns {
