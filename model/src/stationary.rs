@@ -293,8 +293,12 @@ pub fn moments_on_roads(
     roads: &[&Stationary],
     cl: &ClosedLoop,
 ) -> Result<Vec<Moments>, LinalgError> {
-    if cl.preview.is_some() {
-        // The feedforward follows each road's speed: no responses to share.
+    if let Some(ff) = &cl.preview {
+        // A feedforward is designed for one road's speed (the evaluator gives each condition
+        // its own loop): nothing to share, and only roads of that speed.
+        debug_assert!(roads
+            .iter()
+            .all(|r| (r.spectrum.delay() - ff.road.tau).abs() <= 1e-12 * ff.road.tau));
         return roads.iter().map(|r| r.moments(cl)).collect();
     }
     let weight = weights_squared;

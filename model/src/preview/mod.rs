@@ -449,7 +449,6 @@ impl Exact {
     /// domain's first-order hold), so each interval's integral against e^{Mσ} is exact.
     fn taps(&self, road: &PreviewRoad, dt: f64) -> Result<Taps, LinalgError> {
         let k = &self.kernel;
-        let n = self.base.n_x();
         let nf = (road.ahead / dt).floor() as usize + 2;
         let nr = ((road.ahead + road.tau) / dt).floor() as usize + 2;
         let mut front = vec![Mat::<f64>::zeros(N_U, 2); nf];
@@ -497,7 +496,6 @@ impl Exact {
             front: fin(front),
             rear: fin(rear),
         };
-        let _ = n;
         if !taps
             .front
             .iter()
