@@ -223,6 +223,26 @@ impl Stationary {
         if let Some(ff) = &cl.preview {
             return crate::preview::stationary::integrate(self, cl, ff, sch, poles, weight);
         }
+        #[cfg(target_arch = "x86_64")]
+        if crate::linalg::dense::simd::wide() {
+            // SAFETY: `wide()` checked that the CPU has AVX-512F.
+            return unsafe { wide::integrate(self, cl, sch, poles, weight) };
+        }
+        self.integrate_body(cl, sch, poles, weight)
+    }
+
+    /// The body of [`Self::integrate`], inlined into a portable and an AVX-512 copy: the same
+    /// operations lane by lane, so both give the same bits (the wider registers hold two
+    /// nodes' right-hand sides, or one Filon node's four wheels).
+    #[inline(always)]
+    #[allow(clippy::type_complexity)]
+    fn integrate_body(
+        &self,
+        cl: &ClosedLoop,
+        sch: &RealSchur,
+        poles: &[(f64, f64)],
+        weight: Option<&dyn Fn(f64) -> [f64; N_OUT_CL]>,
+    ) -> Result<([f64; N_OUT_CL], Option<[f64; N_OUT_CL]>), LinalgError> {
         let quad = self.quadrature(poles);
         let resp = Response::new(cl, sch, self.spectrum.delay());
         let mut x = Vec::with_capacity(cl.n_x());
@@ -238,14 +258,17 @@ impl Stationary {
                 mw[j] += head[j] * wt[j] * quad.start;
             }
         }
-        for &(f, w) in &quad.plain {
-            let p = resp.output_psd(f, &self.spectrum, &mut x);
-            for j in 0..N_OUT_CL {
-                ms[j] += w * p[j];
-            }
-            if let Some(wt) = wt_at(f) {
+        for pair in quad.plain.chunks(2) {
+            let fb = pair.get(1).unwrap_or(&pair[0]).0;
+            let psds = resp.output_psds([pair[0].0, fb], &self.spectrum, &mut x);
+            for (&(f, w), p) in pair.iter().zip(&psds) {
                 for j in 0..N_OUT_CL {
-                    mw[j] += w * (p[j] * wt[j]);
+                    ms[j] += w * p[j];
+                }
+                if let Some(wt) = wt_at(f) {
+                    for j in 0..N_OUT_CL {
+                        mw[j] += w * (p[j] * wt[j]);
+                    }
                 }
             }
         }
@@ -301,31 +324,30 @@ pub fn moments_on_roads(
             .all(|r| (r.spectrum.delay() - ff.road.tau).abs() <= 1e-12 * ff.road.tau));
         return roads.iter().map(|r| r.moments(cl)).collect();
     }
-    let weight = weights_squared;
     let (sch, poles) = stable_schur(cl)?;
+    #[cfg(target_arch = "x86_64")]
+    if crate::linalg::dense::simd::wide() {
+        // SAFETY: `wide()` checked that the CPU has AVX-512F.
+        return unsafe { wide::moments_on_roads(roads, cl, &sch, &poles) };
+    }
+    moments_on_roads_body(roads, cl, &sch, &poles)
+}
+
+/// The body of [`moments_on_roads`] (portable and AVX-512 copies, as for the single road).
+#[inline(always)]
+fn moments_on_roads_body(
+    roads: &[&Stationary],
+    cl: &ClosedLoop,
+    sch: &RealSchur,
+    poles: &[(f64, f64)],
+) -> Result<Vec<Moments>, LinalgError> {
+    let weight = weights_squared;
     let first = roads[0];
-    let bp = first.breakpoints(&poles);
-    let resp = Response::new(cl, &sch, 0.0);
-    let n = cl.n_x();
-    let mut x = Vec::with_capacity(n);
+    let bp = first.breakpoints(poles);
+    let resp = Response::new(cl, sch, 0.0);
+    let mut x = Vec::with_capacity(cl.n_x());
     // The wheel responses at f: (front: H1, H2 in lanes; rear: H3, H4), feedthrough included.
-    let mut wheels = |f: f64| {
-        let w = 2.0 * PI * f;
-        x.clear();
-        x.extend((0..n).map(|r| [resp.zb[0][r], 0.0, resp.zb[1][r], 0.0]));
-        let mut yf = resp.respond(w, &mut x);
-        x.clear();
-        x.extend((0..n).map(|r| [resp.zb[2][r], 0.0, resp.zb[3][r], 0.0]));
-        let mut yr = resp.respond(w, &mut x);
-        for j in 0..N_OUT_CL {
-            let d = &resp.d[j];
-            yf[j][0] += d[0];
-            yf[j][2] += d[1];
-            yr[j][0] += d[2];
-            yr[j][2] += d[3];
-        }
-        (yf, yr)
-    };
+    let mut wheels = |f: f64| resp.wheels(f, &mut x);
     // One road's PSD at f from the wheel responses, with its delay folded in.
     let psd = |st: &Stationary, f: f64, yf: &[[f64; 4]; N_OUT_CL], yr: &[[f64; 4]; N_OUT_CL]| {
         let spec = &st.spectrum;
@@ -433,8 +455,36 @@ pub fn moments_on_roads(
             return Err(LinalgError::NotFinite);
         }
     }
-    add_noise(cl, &sch, &mut acc)?;
+    add_noise(cl, sch, &mut acc)?;
     Ok(acc)
+}
+
+/// The integrals compiled for AVX-512F: the same bodies, the same operations lane by lane.
+#[cfg(target_arch = "x86_64")]
+mod wide {
+    use super::*;
+
+    #[target_feature(enable = "avx2")]
+    #[allow(clippy::type_complexity)]
+    pub(super) unsafe fn integrate(
+        st: &Stationary,
+        cl: &ClosedLoop,
+        sch: &RealSchur,
+        poles: &[(f64, f64)],
+        weight: Option<&dyn Fn(f64) -> [f64; N_OUT_CL]>,
+    ) -> Result<([f64; N_OUT_CL], Option<[f64; N_OUT_CL]>), LinalgError> {
+        st.integrate_body(cl, sch, poles, weight)
+    }
+
+    #[target_feature(enable = "avx2")]
+    pub(super) unsafe fn moments_on_roads(
+        roads: &[&Stationary],
+        cl: &ClosedLoop,
+        sch: &RealSchur,
+        poles: &[(f64, f64)],
+    ) -> Result<Vec<Moments>, LinalgError> {
+        moments_on_roads_body(roads, cl, sch, poles)
+    }
 }
 
 /// Adds the sensor noise's part of an LQG loop (the same on every road) to each moment pair.
@@ -540,6 +590,20 @@ impl Response {
     /// C Z (jωI − T)⁻¹ r for the two complex right-hand sides packed in the lanes of `x`,
     /// solved in place (the direct feedthrough is the caller's).
     pub(crate) fn respond(&self, w: f64, x: &mut [[f64; 4]]) -> [[f64; 4]; N_OUT_CL] {
+        self.respond_lanes::<4, 1>(&[w], x)
+    }
+
+    /// [`Self::respond`] for `G` groups of four lanes at once, group g at ω = `w[g]`: every
+    /// coefficient of T and of C Z is loaded once for all `L = 4G` lanes, which fill a wider
+    /// vector (eight lanes: one AVX-512 register). Each lane does exactly the operations of
+    /// the four-lane solve, so the results are bitwise those of [`Self::respond`] per group.
+    #[inline(always)]
+    pub(crate) fn respond_lanes<const L: usize, const G: usize>(
+        &self,
+        w: &[f64; G],
+        x: &mut [[f64; L]],
+    ) -> [[f64; L]; N_OUT_CL] {
+        debug_assert_eq!(L, 4 * G);
         let n = self.zb[0].len();
         // (jωI − T) x = r, bottom block first; a solved block moves T[0..k, block] x_block
         // to the right-hand sides above it.
@@ -548,116 +612,170 @@ impl Response {
             if size == 1 {
                 // x_k = r_k / (jω − t) = r_k (−t − jω) / (t² + ω²).
                 let tk = t[k + k * n];
-                let den = 1.0 / (tk * tk + w * w);
-                let (pr, pi) = (-tk * den, -w * den);
                 let r = x[k];
-                x[k] = [
-                    r[0] * pr - r[1] * pi,
-                    r[0] * pi + r[1] * pr,
-                    r[2] * pr - r[3] * pi,
-                    r[2] * pi + r[3] * pr,
-                ];
+                for (g, &w) in w.iter().enumerate() {
+                    let den = 1.0 / (tk * tk + w * w);
+                    let (pr, pi) = (-tk * den, -w * den);
+                    for lane in [4 * g, 4 * g + 2] {
+                        x[k][lane] = r[lane] * pr - r[lane + 1] * pi;
+                        x[k][lane + 1] = r[lane] * pi + r[lane + 1] * pr;
+                    }
+                }
             } else {
                 // [[s − a, −b], [−c, s − d]] [x_k; x_k1] = [r_k; r_k1] by Cramer's rule.
                 let (a, c) = (t[k + k * n], t[k + 1 + k * n]);
                 let (b, d) = (t[k + (k + 1) * n], t[k + 1 + (k + 1) * n]);
-                // det = (s − a)(s − d) − bc = (ad − bc − ω²) − jω(a + d); 1/det = (p, q).
-                let (dr, di) = (a * d - b * c - w * w, -w * (a + d));
-                let m = 1.0 / (dr * dr + di * di);
-                let (p, q) = (dr * m, -di * m);
                 let (r0, r1) = (x[k], x[k + 1]);
-                for lane in [0, 2] {
-                    let (u0, v0, u1, v1) = (r0[lane], r0[lane + 1], r1[lane], r1[lane + 1]);
-                    // n0 = (s − d) r0 + b r1, n1 = c r0 + (s − a) r1, with s = jω.
-                    let (n0r, n0i) = (-d * u0 - w * v0 + b * u1, w * u0 - d * v0 + b * v1);
-                    let (n1r, n1i) = (c * u0 - a * u1 - w * v1, c * v0 + w * u1 - a * v1);
-                    x[k][lane] = n0r * p - n0i * q;
-                    x[k][lane + 1] = n0r * q + n0i * p;
-                    x[k + 1][lane] = n1r * p - n1i * q;
-                    x[k + 1][lane + 1] = n1r * q + n1i * p;
+                for (g, &w) in w.iter().enumerate() {
+                    // det = (s − a)(s − d) − bc = (ad − bc − ω²) − jω(a + d); 1/det = (p, q).
+                    let (dr, di) = (a * d - b * c - w * w, -w * (a + d));
+                    let m = 1.0 / (dr * dr + di * di);
+                    let (p, q) = (dr * m, -di * m);
+                    for lane in [4 * g, 4 * g + 2] {
+                        let (u0, v0, u1, v1) = (r0[lane], r0[lane + 1], r1[lane], r1[lane + 1]);
+                        // n0 = (s − d) r0 + b r1, n1 = c r0 + (s − a) r1, with s = jω.
+                        let (n0r, n0i) = (-d * u0 - w * v0 + b * u1, w * u0 - d * v0 + b * v1);
+                        let (n1r, n1i) = (c * u0 - a * u1 - w * v1, c * v0 + w * u1 - a * v1);
+                        x[k][lane] = n0r * p - n0i * q;
+                        x[k][lane + 1] = n0r * q + n0i * p;
+                        x[k + 1][lane] = n1r * p - n1i * q;
+                        x[k + 1][lane + 1] = n1r * q + n1i * p;
+                    }
                 }
             }
             for col in k..k + size {
                 let xc = x[col];
                 let tc = &t[col * n..col * n + k];
                 for (xi, &tik) in x[..k].iter_mut().zip(tc) {
-                    for l in 0..4 {
-                        xi[l] += tik * xc[l];
-                    }
+                    *xi = axpy_lanes(*xi, tik, &xc);
                 }
             }
         }
-        let mut y = [[0.0f64; 4]; N_OUT_CL];
+        let mut y = [[0.0f64; L]; N_OUT_CL];
         for (cr, xr) in self.cz.iter().zip(x.iter()) {
             for (yj, &c) in y.iter_mut().zip(cr) {
-                for l in 0..4 {
-                    yj[l] += c * xr[l];
-                }
+                *yj = axpy_lanes(*yj, c, xr);
             }
         }
         y
     }
 
     /// One-sided PSD of every output at frequency f.
-    fn output_psd(&self, f: f64, spec: &RoadSpectrum, x: &mut Vec<[f64; 4]>) -> [f64; N_OUT_CL] {
-        let w = 2.0 * PI * f;
+    fn output_psd(&self, f: f64, spec: &RoadSpectrum, x: &mut Vec<[f64; 8]>) -> [f64; N_OUT_CL] {
+        self.output_psds([f, f], spec, x)[0]
+    }
+
+    /// One-sided PSD of every output at the two frequencies `f`, solved in the two halves of
+    /// eight lanes (see [`Self::respond_lanes`]).
+    #[inline(always)]
+    fn output_psds(
+        &self,
+        f: [f64; 2],
+        spec: &RoadSpectrum,
+        x: &mut Vec<[f64; 8]>,
+    ) -> [[f64; N_OUT_CL]; 2] {
+        let w = f.map(|f| 2.0 * PI * f);
         // e^{−jωτ} = dc + j ds.
-        let (sin, dc) = m::sin_cos(w * self.tau);
-        let ds = -sin;
+        let e = w.map(|w| {
+            let (sin, dc) = m::sin_cos(w * self.tau);
+            (dc, -sin)
+        });
         // Right-hand sides: left track (q1 + q3 delayed), right track (q2 + q4 delayed).
         x.clear();
         x.extend((0..self.zb[0].len()).map(|r| {
             let (b1, b2, b3, b4) = (self.zb[0][r], self.zb[1][r], self.zb[2][r], self.zb[3][r]);
-            [b1 + dc * b3, ds * b3, b2 + dc * b4, ds * b4]
+            let mut v = [0.0; 8];
+            for (g, &(dc, ds)) in e.iter().enumerate() {
+                v[4 * g..4 * g + 4].copy_from_slice(&[
+                    b1 + dc * b3,
+                    ds * b3,
+                    b2 + dc * b4,
+                    ds * b4,
+                ]);
+            }
+            v
         }));
-        let mut y = self.respond(w, x);
-        // y_j += D_j (q1 + q3 delayed, q2 + q4 delayed).
-        for (yj, d) in y.iter_mut().zip(&self.d) {
-            yj[0] += d[0] + dc * d[2];
-            yj[1] += ds * d[2];
-            yj[2] += d[1] + dc * d[3];
-            yj[3] += ds * d[3];
+        let mut y = self.respond_lanes::<8, 2>(&w, x);
+        // (Loops, not `array::from_fn`: its closure would not be inlined into the AVX copy.)
+        let mut out = [[0.0; N_OUT_CL]; 2];
+        for (g, psd) in out.iter_mut().enumerate() {
+            let (dc, ds) = e[g];
+            let o = 4 * g;
+            let gq = spec.g_q(f[g]);
+            let coh = spec.coherence(f[g] / spec.v);
+            for ((yj, d), p) in y.iter_mut().zip(&self.d).zip(psd.iter_mut()) {
+                // y_j += D_j (q1 + q3 delayed, q2 + q4 delayed).
+                yj[o] += d[0] + dc * d[2];
+                yj[o + 1] += ds * d[2];
+                yj[o + 2] += d[1] + dc * d[3];
+                yj[o + 3] += ds * d[3];
+                let (lr, li, rr, ri) = (yj[o], yj[o + 1], yj[o + 2], yj[o + 3]);
+                *p = gq * (lr * lr + li * li + rr * rr + ri * ri + 2.0 * coh * (lr * rr + li * ri));
+            }
         }
-        let g = spec.g_q(f);
-        let coh = spec.coherence(f / spec.v);
-        std::array::from_fn(|j| {
-            let [lr, li, rr, ri] = y[j];
-            g * (lr * lr + li * li + rr * rr + ri * ri + 2.0 * coh * (lr * rr + li * ri))
-        })
+        out
     }
 
-    /// The PSD at f split as g·S + 2 Re(e^{jωτ} g·C): S and C from the four wheels' responses
-    /// H_1..H_4, S = Σ|H_i|² + 2γ Re(H_1 H_2* + H_3 H_4*), C = H_1 H_3* + H_2 H_4* +
-    /// γ (H_1 H_4* + H_2 H_3*). Returns g·S and g·C (re, im).
-    fn split_psd(
+    /// The four wheels' responses at f, feedthrough included: the front pair (H_1, H_2) and
+    /// the rear pair (H_3, H_4), each as (re, im, re, im), from one eight-lane solve.
+    #[inline(always)]
+    #[allow(clippy::type_complexity)]
+    pub(crate) fn wheels(
         &self,
         f: f64,
-        spec: &RoadSpectrum,
-        x: &mut Vec<[f64; 4]>,
-    ) -> ([f64; N_OUT_CL], [(f64, f64); N_OUT_CL]) {
+        x: &mut Vec<[f64; 8]>,
+    ) -> ([[f64; 4]; N_OUT_CL], [[f64; 4]; N_OUT_CL]) {
         let w = 2.0 * PI * f;
-        let n = self.zb[0].len();
+        let zb = &self.zb;
         x.clear();
-        x.extend((0..n).map(|r| [self.zb[0][r], 0.0, self.zb[1][r], 0.0]));
-        let yf = self.respond(w, x);
-        x.clear();
-        x.extend((0..n).map(|r| [self.zb[2][r], 0.0, self.zb[3][r], 0.0]));
-        let mut yr = self.respond(w, x);
-        let mut yf = yf;
+        x.extend(
+            (0..zb[0].len()).map(|r| [zb[0][r], 0.0, zb[1][r], 0.0, zb[2][r], 0.0, zb[3][r], 0.0]),
+        );
+        let y = self.respond_lanes::<8, 2>(&[w, w], x);
+        let mut yf = [[0.0; 4]; N_OUT_CL];
+        let mut yr = [[0.0; 4]; N_OUT_CL];
         for j in 0..N_OUT_CL {
             let d = &self.d[j];
+            yf[j].copy_from_slice(&y[j][..4]);
+            yr[j].copy_from_slice(&y[j][4..]);
             yf[j][0] += d[0];
             yf[j][2] += d[1];
             yr[j][0] += d[2];
             yr[j][2] += d[3];
         }
+        (yf, yr)
+    }
+
+    /// The PSD at f split as g·S + 2 Re(e^{jωτ} g·C): S and C from the four wheels' responses
+    /// H_1..H_4, S = Σ|H_i|² + 2γ Re(H_1 H_2* + H_3 H_4*), C = H_1 H_3* + H_2 H_4* +
+    /// γ (H_1 H_4* + H_2 H_3*). Returns g·S and g·C (re, im).
+    #[inline(always)]
+    fn split_psd(
+        &self,
+        f: f64,
+        spec: &RoadSpectrum,
+        x: &mut Vec<[f64; 8]>,
+    ) -> ([f64; N_OUT_CL], [(f64, f64); N_OUT_CL]) {
+        let (yf, yr) = self.wheels(f, x);
         split_from_wheels(spec, f, &yf, &yr)
     }
+}
+
+/// `a + t b` lane by lane, on values (not through references into a slice of rows, which the
+/// AVX-512 loop vectoriser would turn into gathers and scatters across the rows).
+#[inline(always)]
+fn axpy_lanes<const L: usize>(a: [f64; L], t: f64, b: &[f64; L]) -> [f64; L] {
+    let mut out = a;
+    for l in 0..L {
+        out[l] = a[l] + t * b[l];
+    }
+    out
 }
 
 /// The PSD at f split as g·S + 2 Re(e^{jωτ} g·C): S and C from the four wheels' responses
 /// H_1..H_4 (feedthrough included; front pair in `yf`, rear pair in `yr`), S = Σ|H_i|² +
 /// 2γ Re(H_1 H_2* + H_3 H_4*), C = H_1 H_3* + H_2 H_4* + γ (H_1 H_4* + H_2 H_3*).
+#[inline(always)]
 fn split_from_wheels(
     spec: &RoadSpectrum,
     f: f64,

@@ -99,14 +99,9 @@ pub(super) fn doubling_solution(a: &Cm, g: &Cm, q: &Cm, steps: &mut usize) -> Op
         if !h_new.all_finite() {
             return None;
         }
-        let diff: f64 = h_new
-            .v
-            .iter()
-            .zip(&hk.v)
-            .map(|(x, y)| (x - y) * (x - y))
-            .sum();
-        let norm: f64 = h_new.v.iter().map(|x| x * x).sum();
-        let e_norm: f64 = e.v.iter().map(|x| x * x).sum::<f64>().sqrt();
+        let diff = sum_sq_diff(&h_new.v, &hk.v);
+        let norm = sum_sq(&h_new.v);
+        let e_norm = sum_sq(&e.v).sqrt();
         std::mem::swap(&mut hk, &mut h_new);
         // (Squared: a zero H, for Q̂ = 0, converges at once instead of giving 0/0.)
         if diff <= DOUBLING_TOL * DOUBLING_TOL * norm && e_norm < DOUBLING_E {
@@ -123,6 +118,40 @@ pub(super) fn doubling_solution(a: &Cm, g: &Cm, q: &Cm, steps: &mut usize) -> Op
         std::mem::swap(&mut e, &mut e_new);
     }
     None
+}
+
+/// Σ (x_i − y_i)² in eight interleaved partial sums, added up at the end: one running sum is a
+/// chain of dependent additions, several times slower than the products around it. These sums
+/// feed only the convergence test, where the order of the additions does not matter.
+fn sum_sq_diff(x: &[f64], y: &[f64]) -> f64 {
+    let mut acc = [0.0f64; 8];
+    let (xc, yc) = (x.chunks_exact(8), y.chunks_exact(8));
+    let (xr, yr) = (xc.remainder(), yc.remainder());
+    for (a, b) in xc.zip(yc) {
+        for l in 0..8 {
+            acc[l] += (a[l] - b[l]) * (a[l] - b[l]);
+        }
+    }
+    for (l, (a, b)) in xr.iter().zip(yr).enumerate() {
+        acc[l] += (a - b) * (a - b);
+    }
+    acc.iter().sum()
+}
+
+/// Σ x_i², as [`sum_sq_diff`].
+fn sum_sq(x: &[f64]) -> f64 {
+    let mut acc = [0.0f64; 8];
+    let xc = x.chunks_exact(8);
+    let xr = xc.remainder();
+    for a in xc {
+        for l in 0..8 {
+            acc[l] += a[l] * a[l];
+        }
+    }
+    for (l, a) in xr.iter().enumerate() {
+        acc[l] += a * a;
+    }
+    acc.iter().sum()
 }
 
 /// A⁻¹ by Gauss–Jordan elimination, or `None` for a zero or non-finite pivot or result. No

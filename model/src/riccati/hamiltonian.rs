@@ -8,7 +8,61 @@ use super::*;
 /// Symplectic diagonal balancing (powers of two) of H = [[Â, −G], [−Q̂, −Âᵀ]]: scaling d_i
 /// by f multiplies Â's column i and Q̂'s row/column i by f and divides Â's row i and G's
 /// row/column i by f; iterate until the two sides balance (Parlett–Reinsch, Benner 2001).
+///
+/// Every d_i is a power of two, so d_i/d_j and 1/(d_i d_j) are exact, and the divisions of
+/// [`symplectic_balance_reference`] become products with exact reciprocals of the absolute
+/// entries, taken once: the same bits, without a division per entry and sweep. Should a d_i
+/// leave the range where its reciprocal is exact, the reference does the whole balancing.
 pub(super) fn symplectic_balance(a: &Cm, g: &Cm, q: &Cm) -> Vec<f64> {
+    const LIMIT: f64 = 1e150;
+    let n = a.r;
+    let abs = |m: &Cm| m.v.iter().map(|v| v.abs()).collect::<Vec<f64>>();
+    let (aa, ga, qa) = (abs(a), abs(g), abs(q));
+    let mut d = vec![1.0f64; n];
+    let mut inv = vec![1.0f64; n];
+    for _sweep in 0..60 {
+        let mut changed = false;
+        for i in 0..n {
+            let mut c = 0.0; // scales with f
+            let mut r = 0.0; // scales with 1/f
+            let (di, ii) = (d[i], inv[i]);
+            for j in 0..n {
+                let (dj, ij) = (d[j], inv[j]);
+                if j != i {
+                    c += aa[j + i * n] * di * ij;
+                    r += aa[i + j * n] * dj * ii;
+                }
+                c += qa[j + i * n] * di * dj;
+                r += ga[i + j * n] * (ii * ij);
+            }
+            if c == 0.0 || r == 0.0 || !c.is_finite() || !r.is_finite() {
+                continue;
+            }
+            let f = (r / c).sqrt();
+            let e = crate::math::log2(f).round();
+            if e == 0.0 {
+                continue;
+            }
+            let f = crate::math::pow(2.0, e);
+            if c * f + r / f < 0.95 * (c + r) {
+                d[i] *= f;
+                if !(d[i] < LIMIT && d[i] > 1.0 / LIMIT) {
+                    return symplectic_balance_reference(a, g, q);
+                }
+                inv[i] = 1.0 / d[i];
+                changed = true;
+            }
+        }
+        if !changed {
+            break;
+        }
+    }
+    d
+}
+
+/// [`symplectic_balance`] as written first: the definition its fast form must equal bit for bit
+/// (tested), and its fallback for extreme scalings.
+pub(super) fn symplectic_balance_reference(a: &Cm, g: &Cm, q: &Cm) -> Vec<f64> {
     let n = a.r;
     let mut d = vec![1.0f64; n];
     for _sweep in 0..60 {

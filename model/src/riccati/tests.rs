@@ -120,3 +120,59 @@ fn scalar_case_by_doubling() {
     assert_eq!(s.route, CareRoute::Doubling);
     assert!((s.x[(0, 0)] - (1.0 + 2f64.sqrt())).abs() < 1e-14);
 }
+
+#[test]
+fn fast_balancing_equals_its_definition_bit_for_bit() {
+    // Entries spread over 30 decades, with zeros, like the Hamiltonians of the weight box; and
+    // one case scaled so hard that d leaves the fast path's range (the reference takes over).
+    let mut s: u64 = 0x2545_F491_4F6C_DD1D;
+    let mut draw = |spread: f64| {
+        s = s
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        let u = (s >> 11) as f64 / (1u64 << 53) as f64;
+        let v = ((s >> 3) & 0xff) as f64 / 255.0;
+        if v < 0.15 {
+            0.0
+        } else {
+            (if v < 0.55 { -1.0 } else { 1.0 }) * 10f64.powf(spread * (u - 0.5))
+        }
+    };
+    let mut fallbacks = 0;
+    for (case, spread, grade) in [
+        (0, 30.0, 0.0),
+        (1, 30.0, 0.0),
+        (2, 60.0, 0.0),
+        (3, 10.0, 0.0),
+        (4, 2.0, 20.0),
+    ] {
+        let n = 22;
+        // A graded tridiagonal Â (a_i,i±1 ~ 10^(±grade)) wants d_i ~ 10^(grade i).
+        let a = Cm::from_fn(n, n, |i, j| {
+            let x = draw(spread);
+            match (grade > 0.0, j as i64 - i as i64) {
+                (false, _) => x,
+                (true, k @ -1..=1) => (x.abs() + 1.0) * 10f64.powf(grade * k as f64),
+                _ => 0.0,
+            }
+        });
+        let g0 = Cm::from_fn(n, n, |_, _| draw(spread));
+        let q0 = Cm::from_fn(n, n, |_, _| draw(spread));
+        // (No G and Q̂ in the graded case: they would hold the scaling back.)
+        let keep = if grade > 0.0 { 0.0 } else { 1.0 };
+        let g = Cm::from_fn(n, n, |i, j| keep * (g0[(i, j)] + g0[(j, i)]));
+        let q = Cm::from_fn(n, n, |i, j| keep * (q0[(i, j)] + q0[(j, i)]));
+        let fast = hamiltonian::symplectic_balance(&a, &g, &q);
+        let reference = hamiltonian::symplectic_balance_reference(&a, &g, &q);
+        let bits = |d: &[f64]| d.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&fast), bits(&reference), "case {case}");
+        assert!(
+            fast.iter().any(|&d| d != 1.0),
+            "case {case} balanced nothing"
+        );
+        if fast.iter().any(|&d| !(d < 1e150 && d > 1e-150)) {
+            fallbacks += 1;
+        }
+    }
+    assert!(fallbacks >= 1, "no case exercised the fallback");
+}
