@@ -224,14 +224,14 @@ impl Stationary {
             return crate::preview::stationary::integrate(self, cl, ff, sch, poles, weight);
         }
         #[cfg(target_arch = "x86_64")]
-        if crate::linalg::dense::simd::wide() {
-            // SAFETY: `wide()` checked that the CPU has AVX-512F.
+        if crate::linalg::dense::simd::avx2() {
+            // SAFETY: `avx2()` checked that the CPU has AVX2.
             return unsafe { wide::integrate(self, cl, sch, poles, weight) };
         }
         self.integrate_body(cl, sch, poles, weight)
     }
 
-    /// The body of [`Self::integrate`], inlined into a portable and an AVX-512 copy: the same
+    /// The body of [`Self::integrate`], inlined into a portable and an AVX2 copy: the same
     /// operations lane by lane, so both give the same bits (the wider registers hold two
     /// nodes' right-hand sides, or one Filon node's four wheels).
     #[inline(always)]
@@ -326,14 +326,14 @@ pub fn moments_on_roads(
     }
     let (sch, poles) = stable_schur(cl)?;
     #[cfg(target_arch = "x86_64")]
-    if crate::linalg::dense::simd::wide() {
-        // SAFETY: `wide()` checked that the CPU has AVX-512F.
+    if crate::linalg::dense::simd::avx2() {
+        // SAFETY: `avx2()` checked that the CPU has AVX2.
         return unsafe { wide::moments_on_roads(roads, cl, &sch, &poles) };
     }
     moments_on_roads_body(roads, cl, &sch, &poles)
 }
 
-/// The body of [`moments_on_roads`] (portable and AVX-512 copies, as for the single road).
+/// The body of [`moments_on_roads`] (portable and AVX2 copies, as for the single road).
 #[inline(always)]
 fn moments_on_roads_body(
     roads: &[&Stationary],
@@ -459,7 +459,9 @@ fn moments_on_roads_body(
     Ok(acc)
 }
 
-/// The integrals compiled for AVX-512F: the same bodies, the same operations lane by lane.
+/// The integrals compiled for AVX2: the same bodies, the same operations lane by lane. (Not
+/// AVX-512: there the loop vectoriser turns the row updates into gathers and scatters, which
+/// are slower than the portable build.)
 #[cfg(target_arch = "x86_64")]
 mod wide {
     use super::*;
@@ -595,7 +597,7 @@ impl Response {
 
     /// [`Self::respond`] for `G` groups of four lanes at once, group g at ω = `w[g]`: every
     /// coefficient of T and of C Z is loaded once for all `L = 4G` lanes, which fill a wider
-    /// vector (eight lanes: one AVX-512 register). Each lane does exactly the operations of
+    /// vector (eight lanes: two AVX2 registers). Each lane does exactly the operations of
     /// the four-lane solve, so the results are bitwise those of [`Self::respond`] per group.
     #[inline(always)]
     pub(crate) fn respond_lanes<const L: usize, const G: usize>(

@@ -1,4 +1,4 @@
-//! The AVX-512 builds of the hand-written kernels round exactly like the portable ones: the
+//! The AVX-512 and AVX2 builds of the hand-written kernels round exactly like the portable ones: the
 //! whole fitness of a fixed set of weight sets is bit-identical with them forced off and on.
 //! (A test binary of its own: the switch is process-wide.)
 
@@ -34,7 +34,8 @@ fn fitness_is_bit_identical_with_wide_kernels_off_and_on() {
         );
     }
     eprintln!(
-        "wide kernels available: {}",
-        std::arch::is_x86_feature_detected!("avx512f")
+        "wide kernels available: AVX-512F {}, AVX2 {}",
+        std::arch::is_x86_feature_detected!("avx512f"),
+        std::arch::is_x86_feature_detected!("avx2")
     );
 }

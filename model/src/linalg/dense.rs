@@ -259,12 +259,99 @@ pub fn gemm_acc_ld(
 /// test; it is order- and scale-dependent, a cheap guard only).
 pub fn gauss_jordan_inverse(a: &mut [f64], n: usize, rel_pivot: f64) -> bool {
     assert_eq!(a.len(), n * n, "gauss_jordan_inverse: a.len() must be n*n");
-    #[cfg(target_arch = "x86_64")]
-    if simd::wide() {
-        // SAFETY: the CPU supports the features `gauss_jordan_wide` is compiled for.
-        return unsafe { simd::gauss_jordan_wide(a, n, rel_pivot) };
+    match n {
+        1..=8 => padded::<8>(a, n, rel_pivot),
+        9..=16 => padded::<16>(a, n, rel_pivot),
+        17..=24 => padded::<24>(a, n, rel_pivot),
+        25..=32 => padded::<32>(a, n, rel_pivot),
+        _ => {
+            #[cfg(target_arch = "x86_64")]
+            if simd::wide() {
+                // SAFETY: the CPU supports the features `gauss_jordan_wide` is compiled for.
+                return unsafe { simd::gauss_jordan_wide(a, n, rel_pivot) };
+            }
+            gauss_jordan_body(a, n, rel_pivot)
+        }
     }
-    gauss_jordan_body(a, n, rel_pivot)
+}
+
+/// [`gauss_jordan_inverse`] of a small matrix in a copy whose columns are padded with zero rows
+/// to `LD`, a multiple of the vector width: every column update is then whole vectors, with
+/// no scalar remainder (for n = 22, 6 of every 22 entries were scalar). The padding rows never
+/// mix into the real ones, and each real entry sees the same operations in the same order,
+/// so the inverse is bitwise that of the unpadded elimination (tested).
+fn padded<const LD: usize>(a: &mut [f64], n: usize, rel_pivot: f64) -> bool {
+    let mut buf = [0.0f64; 32 * 32];
+    let buf = &mut buf[..LD * n];
+    for j in 0..n {
+        buf[j * LD..j * LD + n].copy_from_slice(&a[j * n..(j + 1) * n]);
+    }
+    #[cfg(target_arch = "x86_64")]
+    let ok = if simd::wide() {
+        // SAFETY: the CPU supports the features `gauss_jordan_padded_wide` is compiled for.
+        unsafe { simd::gauss_jordan_padded_wide::<LD>(buf, n, rel_pivot) }
+    } else {
+        gauss_jordan_ld::<LD>(buf, n, rel_pivot)
+    };
+    #[cfg(not(target_arch = "x86_64"))]
+    let ok = gauss_jordan_ld::<LD>(buf, n, rel_pivot);
+    for j in 0..n {
+        a[j * n..(j + 1) * n].copy_from_slice(&buf[j * LD..j * LD + n]);
+    }
+    ok && a.iter().all(|v| v.is_finite())
+}
+
+/// [`gauss_jordan_body`] on n columns of `LD` rows, the rows from n on zero (see [`padded`]).
+#[inline(always)]
+fn gauss_jordan_ld<const LD: usize>(a: &mut [f64], n: usize, rel_pivot: f64) -> bool {
+    if a.iter().any(|v| !v.is_finite()) {
+        return false;
+    }
+    let mut rows = [0usize; LD];
+    let mut mk = [0.0f64; LD];
+    let mut scale = 0.0f64;
+    for k in 0..n {
+        let col = &a[k * LD + k..k * LD + n];
+        let best = col.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        let p = k + col.iter().position(|v| v.abs() == best).unwrap_or(0);
+        scale = scale.max(best);
+        if !(best.is_finite() && best > rel_pivot * scale) {
+            return false;
+        }
+        rows[k] = p;
+        if p != k {
+            for j in 0..n {
+                a.swap(k + j * LD, p + j * LD);
+            }
+        }
+        mk.copy_from_slice(&a[k * LD..(k + 1) * LD]);
+        let inv = 1.0 / mk[k];
+        for j in 0..n {
+            if j == k {
+                continue;
+            }
+            let col: &mut [f64; LD] = (&mut a[j * LD..(j + 1) * LD]).try_into().expect("LD");
+            let akj = col[k] * inv;
+            for i in 0..LD {
+                col[i] -= mk[i] * akj;
+            }
+            col[k] = akj;
+        }
+        let col = &mut a[k * LD..(k + 1) * LD];
+        for i in 0..LD {
+            col[i] = -mk[i] * inv;
+        }
+        col[k] = inv;
+    }
+    for k in (0..n).rev() {
+        let p = rows[k];
+        if p != k {
+            for i in 0..n {
+                a.swap(i + k * LD, i + p * LD);
+            }
+        }
+    }
+    true
 }
 
 /// The portable body of [`gauss_jordan_inverse`].
@@ -354,6 +441,13 @@ pub(crate) mod simd {
         ALLOWED.load(Ordering::Relaxed) && std::arch::is_x86_feature_detected!("avx512f")
     }
 
+    /// Whether the AVX2 copies (the stationary integrals) are used: the CPU has AVX2 and
+    /// the wide kernels were not switched off.
+    #[inline]
+    pub fn avx2() -> bool {
+        ALLOWED.load(Ordering::Relaxed) && std::arch::is_x86_feature_detected!("avx2")
+    }
+
     /// [`super::gauss_jordan_inverse`] compiled for AVX-512.
     ///
     /// # Safety
@@ -361,6 +455,19 @@ pub(crate) mod simd {
     #[target_feature(enable = "avx512f")]
     pub unsafe fn gauss_jordan_wide(a: &mut [f64], n: usize, rel_pivot: f64) -> bool {
         super::gauss_jordan_body(a, n, rel_pivot)
+    }
+
+    /// [`super::gauss_jordan_ld`] compiled for AVX-512.
+    ///
+    /// # Safety
+    /// The CPU must support AVX-512F ([`wide`]).
+    #[target_feature(enable = "avx512f")]
+    pub unsafe fn gauss_jordan_padded_wide<const LD: usize>(
+        a: &mut [f64],
+        n: usize,
+        rel_pivot: f64,
+    ) -> bool {
+        super::gauss_jordan_ld::<LD>(a, n, rel_pivot)
     }
 
     /// [`super::gemm_acc_ld`]'s tiles compiled for AVX-512.
@@ -615,7 +722,8 @@ mod tests {
     #[test]
     fn gauss_jordan_inverts_and_refuses_singular_matrices() {
         let mut s = 4u64;
-        for n in [1usize, 2, 5, 22] {
+        // Every padded width (8, 16, 24, 32) at and between its edges, and the unpadded path.
+        for n in [1usize, 2, 5, 8, 9, 16, 17, 22, 24, 25, 26, 32, 33] {
             // Random with a permutation-heavy structure so that pivoting matters.
             let a = Cm::from_fn(n, n, |i, j| {
                 lcg(&mut s) + if (i + 1) % n == j { 3.0 } else { 0.0 }
@@ -633,16 +741,17 @@ mod tests {
                     );
                 }
             }
-            #[cfg(target_arch = "x86_64")]
-            {
-                let mut portable = a.clone();
-                assert!(gauss_jordan_body(&mut portable.v, n, 1e-14));
-                assert!(portable
+            // The padded (and, on x86-64, wide) path against the plain portable elimination.
+            let mut portable = a.clone();
+            assert!(gauss_jordan_body(&mut portable.v, n, 1e-14));
+            assert!(
+                portable
                     .v
                     .iter()
                     .zip(&inv.v)
-                    .all(|(p, q)| p.to_bits() == q.to_bits()));
-            }
+                    .all(|(p, q)| p.to_bits() == q.to_bits()),
+                "n = {n}: not bitwise the unpadded elimination"
+            );
         }
         // Rank 1 and a NaN: refused.
         let mut r1 = Cm::from_fn(4, 4, |i, j| (i + 1) as f64 * (j + 2) as f64);

@@ -16,8 +16,14 @@ use super::*;
 pub(super) fn symplectic_balance(a: &Cm, g: &Cm, q: &Cm) -> Vec<f64> {
     const LIMIT: f64 = 1e150;
     let n = a.r;
+    // Column i of |Â| and |Q̂| and row i of |Â| and |G|, each contiguous.
     let abs = |m: &Cm| m.v.iter().map(|v| v.abs()).collect::<Vec<f64>>();
-    let (aa, ga, qa) = (abs(a), abs(g), abs(q));
+    let abs_t = |m: &Cm| {
+        (0..n * n)
+            .map(|k| m.v[(k / n) + (k % n) * n].abs())
+            .collect::<Vec<f64>>()
+    };
+    let (a_col, q_col, a_row, g_row) = (abs(a), abs(q), abs_t(a), abs_t(g));
     let mut d = vec![1.0f64; n];
     let mut inv = vec![1.0f64; n];
     for _sweep in 0..60 {
@@ -26,14 +32,16 @@ pub(super) fn symplectic_balance(a: &Cm, g: &Cm, q: &Cm) -> Vec<f64> {
             let mut c = 0.0; // scales with f
             let mut r = 0.0; // scales with 1/f
             let (di, ii) = (d[i], inv[i]);
+            let (ac, qc) = (&a_col[i * n..(i + 1) * n], &q_col[i * n..(i + 1) * n]);
+            let (ar, gr) = (&a_row[i * n..(i + 1) * n], &g_row[i * n..(i + 1) * n]);
             for j in 0..n {
                 let (dj, ij) = (d[j], inv[j]);
                 if j != i {
-                    c += aa[j + i * n] * di * ij;
-                    r += aa[i + j * n] * dj * ii;
+                    c += ac[j] * di * ij;
+                    r += ar[j] * dj * ii;
                 }
-                c += qa[j + i * n] * di * dj;
-                r += ga[i + j * n] * (ii * ij);
+                c += qc[j] * di * dj;
+                r += gr[j] * (ii * ij);
             }
             if c == 0.0 || r == 0.0 || !c.is_finite() || !r.is_finite() {
                 continue;
