@@ -21,24 +21,29 @@ timed against each other per evaluation.
   default, so that the peer is plain SciPy).
 - The stationary RMS of the 11 indices and the 4 actuator forces (docs/model.md §9), by a
   frequency quadrature vectorised over the nodes: the eigendecomposition A_cl = V Λ V⁻¹ once,
-  then H(f) = C_cl V (j2πf − Λ)⁻¹ V⁻¹ b(f) + D(f) for all nodes in two (n_f × 22) @ (22 × 15)
-  products, with the left and right tracks' input maps b_L = b₁ + b₃ e^{−j2πfτ},
+  then H(f) = C_cl V (j2πf − Λ)⁻¹ V⁻¹ b(f) + D(f) for all nodes in one (2 n_f × 22) @ (22 × 15)
+  product, with the left and right tracks' input maps b_L = b₁ + b₃ e^{−j2πfτ},
   b_R = b₂ + b₄ e^{−j2πfτ} (the exact rear delay) and the PSD G_q (|H_L|² + |H_R|² +
-  2γ Re H_L H_R*) (the exact coherence). When V is ill-conditioned (cond > 1e8) the nodes are
+  2γ Re H_L H_R*) (the exact coherence). When V is ill-conditioned (cond₁ V > 1e8) the nodes are
   solved directly instead: one batched `np.linalg.solve` over the (n_f, 22, 22) complex stack
   (`--method solve` always does that).
-- The nodes: a logarithmic grid (`--ppd` points per decade, 40 by default) from f_lo =
-  min(0.01 Hz, a decade below the slowest pole) to 1000 Hz, plus for every lightly damped pole
-  (ζ < 0.5) `--pole-nodes` (24) nodes f_d + σ tan θ clustered around its peak (gen_fixtures'
-  freq_grid, thinned); the trapezoidal rule in ln f (on f·PSD), a rectangle below f_lo (the
-  PSD is flat there) and the closed-form tail of the tyre load's −k_t q feedthrough beyond
-  1000 Hz. About 1e-4 of hmas's RMS on box draws (`--check` measures it).
+- The nodes: 8-point Gauss–Legendre panels in ln f between breakpoints: logarithmic ones
+  (`--ppd` nodes per decade, 24 by default) from f_lo = min(0.01 Hz, a decade below the slowest
+  pole) to 1000 Hz; above 10 Hz uniform ones every `--lin-periods` (2) periods 1/τ of the
+  front/rear factor e^{−j2πfτ}, which a logarithmic grid does not resolve there; and
+  f_d ± {1, 3, 8, 20, 50, …} σ around every lightly damped pole (σ = |Re λ|/2π ≤ 0.3 f_d, the
+  geometric ones while below f_d/4), poles at the same place sharing one set. A rectangle
+  below f_lo (the PSD is flat there) and the closed-form tail of the tyre load's −k_t q
+  feedthrough beyond 1000 Hz (gen_fixtures' Gd_tail_integral). About 720 nodes per evaluation
+  on box draws (hmas: 384, with Filon's rule on the oscillating panels instead). Against
+  gen_fixtures.stationary_rms on 66 000 nodes: within 6e-6 on the hardest designs measured.
 - Ratios to the passive RMS (computed once, by the same quadrature), H = Σ w_j ratio_j,
   violation = Σ max(0, ratio_j / c_j − 1), fitness = H if feasible, else 13.2 + H +
   100 × violation, capped at 5e5 (docs/model.md §10: w = 1, c = 1.2).
 
-hmas also computes the four ISO 2631-1 comfort indices in every evaluation (one more weighting
-per node, a few % of its time); the peer does not, since the default fitness does not need them.
+hmas also computes the four ISO 2631-1 comfort indices in every evaluation (from the same pass
+over its nodes, at no measurable cost: docs/performance.md); the peer does not, since the
+default fitness does not need them.
 
 Modes:
   python3 tests/peers/scipy_evaluator.py --input W.jsonl [--output F]
@@ -47,10 +52,12 @@ Modes:
       care_residual. `-` reads stdin. `--profile` prints where the time went on stderr.
   python3 tests/peers/scipy_evaluator.py --check [--sets 200] [--seed 29] [--tol 1e-3]
       draw log-uniform sets in hmas's box (w_min = 1, w_max = 1e15), evaluate them here and with
-      `hmas evaluate --threads 1`, print the largest relative difference per quantity (JSON) and
-      exit 1 if any quantity of a set both call ok differs by more than --tol, or if the two
-      disagree on the status or feasibility of a set whose constraints are not within --tol
-      of their caps.
+      `hmas evaluate --threads 1`, print the largest relative difference per quantity and its
+      distribution over the sets (JSON); exit 1 unless every quantity (RMS, ratios, force RMS,
+      H, fitness, violation) of every set hmas finds feasible is within --tol, at most
+      --outlier-share (1 %) of the sets both solve have a quantity beyond --tol, every
+      feasibility disagreement has a ratio within --tol of its cap, and at most 5 % of the sets
+      fail in one evaluator only (SciPy's CARE fails on about 2 % of the box).
   python3 tests/peers/scipy_evaluator.py --bench [--n1 1000] [--n2 3000] [--rounds 5] [--pin CPU]
       differential timing, whole processes: t(N2 sets) − t(N1 sets) over N2 − N1 for
       `hmas evaluate --threads 1 --input F` and for `python3 scipy_evaluator.py --input F`, the
@@ -122,6 +129,10 @@ class Evaluator:
         self.gl_n = 8
         self.gl_x, self.gl_w = np.polynomial.legendre.leggauss(self.gl_n)
         self.lin_periods = lin_periods
+        # above F_LIN the front/rear cross terms oscillate with period 1/τ in f: breakpoints
+        # every lin_periods / τ
+        nl = int(math.ceil((F_MAX - F_LIN) * self.tau / lin_periods)) + 1
+        self.lin_breaks = np.log(np.linspace(F_LIN, F_MAX, nl))
         self.stats = {"care": 0.0, "check": 0.0, "quadrature": 0.0, "n": 0, "nodes": 0,
                       "solve_fallback": 0, "rescaled": 0,
                       "care_failed": 0}
@@ -142,12 +153,7 @@ class Evaluator:
         l_lo, l_hi = math.log(f_lo), math.log(F_MAX)
         nb = int(math.ceil((l_hi - l_lo) / math.log(10) * self.ppd / self.gl_n)) + 1
         parts = [np.linspace(l_lo, l_hi, nb)]
-        # above F_LIN the front/rear cross terms oscillate with period 1/τ in f: panels of
-        # lin_periods / τ
-        width = self.lin_periods / self.tau
-        if F_LIN < F_MAX:
-            nl = int(math.ceil((F_MAX - F_LIN) / width)) + 1
-            parts.append(np.log(np.linspace(F_LIN, F_MAX, nl)))
+        parts.append(self.lin_breaks)
         # breakpoints f_d ± {1, 3, 8, 20, 50, …} σ around every lightly damped pole (σ ≤ 0.3 f_d),
         # the geometric ones while below f_d / 4; poles at the same place share one set
         up = lam[lam.imag > 0]
@@ -185,16 +191,18 @@ class Evaluator:
         self.stats["nodes"] += f.size
         ph = np.exp(-2j * math.pi * self.tau * f)             # rear delay e^{−j2πfτ}
         s = 2j * math.pi * f
-        HL = HR = None
-        if self.method == "eig" and np.linalg.cond(V) < 1e8:
+        n = Acl.shape[0]
+        Vi = np.linalg.inv(V) if self.method == "eig" else None
+        if Vi is not None and np.linalg.norm(V, 1) * np.linalg.norm(Vi, 1) < 1e8:
             CV = Ccl @ V                                        # 15 × 22
-            VB = np.linalg.solve(V, self.Bq)                    # 22 × 4
-            R = 1.0 / (s[:, None] - lam[None, :])               # n_f × 22
-            HL = (R * (VB[:, 0] + ph[:, None] * VB[:, 2])) @ CV.T
-            HR = (R * (VB[:, 1] + ph[:, None] * VB[:, 3])) @ CV.T
+            VB = Vi @ self.Bq                                   # 22 × 4, modal coordinates
+            R = np.reciprocal(s[:, None] - lam[None, :])        # n_f × 22
+            # the left and right tracks' input maps b₁ + b₃ e^{−j2πfτ}, b₂ + b₄ e^{−j2πfτ}
+            B2 = VB[None, :, 0:2] + ph[:, None, None] * VB[None, :, 2:4]     # n_f × 22 × 2
+            H = ((R[:, :, None] * B2).transpose(0, 2, 1).reshape(-1, n) @ CV.T).reshape(-1, 2, 15)
+            HL, HR = H[:, 0], H[:, 1]
         else:
             self.stats["solve_fallback"] += 1
-            n = Acl.shape[0]
             M = s[:, None, None] * np.eye(n)[None] - Acl[None]
             X = np.linalg.solve(M, np.broadcast_to(self.Bq, (f.size, n, 4)))   # n_f × 22 × 4
             H = Ccl @ X                                                          # n_f × 15 × 4
@@ -356,7 +364,7 @@ def compare(mine, theirs, tol, outlier_share=0.01):
               "hmas_failed_scipy_ok": []}
     feas_mismatch, feas_explained = [], []
     per_index = np.zeros(11)
-    per_set = []
+    per_set, above = [], []
     n_feasible = 0
     for i, (a, b) in enumerate(zip(mine, theirs)):
         ok_a, ok_b = a["status"] == "ok", b["status"] == "ok"
@@ -391,6 +399,8 @@ def compare(mine, theirs, tol, outlier_share=0.01):
                 worst[k], where[k] = v, i
         m = max(d.values())
         per_set.append(m)
+        if m > tol:
+            above.append(i)
         if b["feasible"]:
             n_feasible += 1
             worst_feasible = max(worst_feasible, m)
@@ -408,7 +418,7 @@ def compare(mine, theirs, tol, outlier_share=0.01):
                 "median": float(np.median(per_set)), "p90": float(np.quantile(per_set, 0.9)),
                 "p99": float(np.quantile(per_set, 0.99)), "max": float(per_set.max()),
                 "sets_above_1e-4": int(np.sum(per_set > 1e-4)),
-                "sets_above_tol": beyond},
+                "sets_above_tol": beyond, "sets_above_tol_list": above},
             "max_rel_diff_rms_per_index": dict(zip(OUTPUT_NAMES, per_index.tolist())),
             "status": status,
             "feasibility_disagreements_within_tol_of_a_cap": feas_explained,

@@ -69,9 +69,9 @@ pub fn temp_dir(tag: &str) -> PathBuf {
     base
 }
 
-/// The Python of the tests that need NumPy, FMPy or python-control: `$HMAS_PYTHON`, else the venv
-/// that `.ci/run` makes (`target/pyenv`), else `python3`; it must import `modules`, or the test
-/// fails saying how to get them.
+/// The Python of the tests that need NumPy, SciPy, FMPy or python-control: `$HMAS_PYTHON`, else
+/// the venv that `.ci/run` makes (`target/pyenv`), else `python3`; it must import `modules`, or
+/// the test fails saying how to get them.
 pub fn python(modules: &str) -> PathBuf {
     let py: PathBuf = if let Some(p) = std::env::var_os("HMAS_PYTHON") {
         p.into()
@@ -90,7 +90,7 @@ pub fn python(modules: &str) -> PathBuf {
     assert!(
         probe.as_ref().is_ok_and(|o| o.status.success()),
         "{} cannot import {modules}: make a venv with them (`python3 -m venv target/pyenv && \
-         target/pyenv/bin/pip install fmpy numpy control`, as .ci/run does) or set HMAS_PYTHON",
+         target/pyenv/bin/pip install fmpy numpy scipy control`, as .ci/run does) or set HMAS_PYTHON",
         py.display()
     );
     py

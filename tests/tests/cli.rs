@@ -1057,3 +1057,37 @@ fn results_outside_the_model_are_flagged() {
         "{flags:?}"
     );
 }
+
+/// `hmas evaluate` does the work of an independent SciPy evaluator of the same model
+/// (tests/peers/scipy_evaluator.py: `scipy.linalg.solve_continuous_are` and a NumPy frequency
+/// quadrature; the peer of issue #29's 10× target): on 20 log-uniform box draws every RMS,
+/// ratio, force RMS, H and fitness within 1e-3 and the same statuses, and the check's gate
+/// refuses when the tolerance is below the agreement.
+#[test]
+fn evaluate_agrees_with_the_scipy_peer() {
+    let py = hmas_tests::python("numpy, scipy");
+    let script = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("peers/scipy_evaluator.py");
+    let run = |tol: &str| {
+        Command::new(&py)
+            .arg(&script)
+            .args([
+                "--check", "--sets", "20", "--seed", "29", "--tol", tol, "--hmas",
+            ])
+            .arg(bin("hmas"))
+            .output()
+            .unwrap()
+    };
+    let o = run("1e-3");
+    assert!(o.status.success(), "{}{}", stdout(&o), stderr(&o));
+    let v: Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["status"]["both_ok"], 20, "{v}");
+    for k in ["rms", "ratios", "force_rms", "h", "fitness"] {
+        let d = v["max_rel_diff"][k].as_f64().unwrap();
+        assert!(d < 1e-3, "{k}: {d}");
+    }
+    let worst = v["per_set_max_rel_diff"]["max"].as_f64().unwrap();
+    assert!(worst > 0.0, "{v}");
+    // below the measured agreement the same check must fail
+    let o = run(&format!("{:e}", worst / 2.0));
+    assert_eq!(o.status.code(), Some(1), "{}{}", stdout(&o), stderr(&o));
+}
