@@ -34,9 +34,10 @@ timed against each other per evaluation.
   f_d ± {1, 3, 8, 20, 50, …} σ around every lightly damped pole (σ = |Re λ|/2π ≤ 0.3 f_d, the
   geometric ones while below f_d/4), poles at the same place sharing one set. A rectangle
   below f_lo (the PSD is flat there) and the closed-form tail of the tyre load's −k_t q
-  feedthrough beyond 1000 Hz (gen_fixtures' Gd_tail_integral). About 720 nodes per evaluation
+  feedthrough beyond 1000 Hz (gen_fixtures' Gd_tail_integral). About 700 nodes per evaluation
   on box draws (hmas: 384, with Filon's rule on the oscillating panels instead). Against
-  gen_fixtures.stationary_rms on 66 000 nodes: within 6e-6 on the hardest designs measured.
+  gen_fixtures.stationary_rms on about 65 000 nodes: within 8e-5 on the hardest designs
+  measured (docs/performance.md).
 - Ratios to the passive RMS (computed once, by the same quadrature), H = Σ w_j ratio_j,
   violation = Σ max(0, ratio_j / c_j − 1), fitness = H if feasible, else 13.2 + H +
   100 × violation, capped at 5e5 (docs/model.md §10: w = 1, c = 1.2).
@@ -57,7 +58,7 @@ Modes:
       H, fitness, violation) of every set hmas finds feasible is within --tol, at most
       --outlier-share (1 %) of the sets both solve have a quantity beyond --tol, every
       feasibility disagreement has a ratio within --tol of its cap, and at most 5 % of the sets
-      fail in one evaluator only (SciPy's CARE fails on about 2 % of the box).
+      fail in one evaluator only (SciPy's CARE fails on about 3 % of the box).
   python3 tests/peers/scipy_evaluator.py --bench [--n1 1000] [--n2 3000] [--rounds 5] [--pin CPU]
       differential timing, whole processes: t(N2 sets) − t(N1 sets) over N2 − N1 for
       `hmas evaluate --threads 1 --input F` and for `python3 scipy_evaluator.py --input F`, the
@@ -133,9 +134,8 @@ class Evaluator:
         # every lin_periods / τ
         nl = int(math.ceil((F_MAX - F_LIN) * self.tau / lin_periods)) + 1
         self.lin_breaks = np.log(np.linspace(F_LIN, F_MAX, nl))
-        self.stats = {"care": 0.0, "check": 0.0, "quadrature": 0.0, "n": 0, "nodes": 0,
-                      "solve_fallback": 0, "rescaled": 0,
-                      "care_failed": 0}
+        self.stats = {"care": 0.0, "quadrature": 0.0, "n": 0, "nodes": 0, "solve_fallback": 0,
+                      "rescaled": 0, "care_failed": 0}
         rms, frms = self.rms(np.zeros((4, 22)))
         if rms is None:
             raise RuntimeError("the passive car has no stationary RMS")
@@ -154,8 +154,9 @@ class Evaluator:
         nb = int(math.ceil((l_hi - l_lo) / math.log(10) * self.ppd / self.gl_n)) + 1
         parts = [np.linspace(l_lo, l_hi, nb)]
         parts.append(self.lin_breaks)
-        # breakpoints f_d ± {1, 3, 8, 20, 50, …} σ around every lightly damped pole (σ ≤ 0.3 f_d),
-        # the geometric ones while below f_d / 4; poles at the same place share one set
+        # breakpoints f_d ± {1, 3, 8, 20, 50, …} σ around every lightly damped pole
+        # (σ ≤ 0.3 f_d), the geometric ones while below f_d / 4; poles at the same place share
+        # one set
         up = lam[lam.imag > 0]
         fd = up.imag / (2 * math.pi)
         sg = -up.real / (2 * math.pi)
@@ -199,7 +200,8 @@ class Evaluator:
             R = np.reciprocal(s[:, None] - lam[None, :])        # n_f × 22
             # the left and right tracks' input maps b₁ + b₃ e^{−j2πfτ}, b₂ + b₄ e^{−j2πfτ}
             B2 = VB[None, :, 0:2] + ph[:, None, None] * VB[None, :, 2:4]     # n_f × 22 × 2
-            H = ((R[:, :, None] * B2).transpose(0, 2, 1).reshape(-1, n) @ CV.T).reshape(-1, 2, 15)
+            T = (R[:, :, None] * B2).transpose(0, 2, 1).reshape(-1, n)         # 2 n_f × 22
+            H = (T @ CV.T).reshape(-1, 2, 15)
             HL, HR = H[:, 0], H[:, 1]
         else:
             self.stats["solve_fallback"] += 1
@@ -215,7 +217,7 @@ class Evaluator:
         gam = self.ref.coherence(n_sp, self.p["d"], self.road)
         psd = G[:, None] * (HL.real ** 2 + HL.imag ** 2 + HR.real ** 2 + HR.imag ** 2
                             + 2.0 * gam[:, None] * (HL.real * HR.real + HL.imag * HR.imag))
-        # trapezoid in ln f on f·PSD, a flat head below f_lo, the feedthrough tail above F_MAX
+        # Gauss–Legendre in ln f, a flat head below f_lo, the feedthrough tail above F_MAX
         var = wq @ psd + psd[0] * f_lo + self.tail
         if not np.all(np.isfinite(var)):
             return None, None
@@ -274,8 +276,8 @@ class Evaluator:
         violation = float(np.sum(np.maximum(ratios / FIT_C - 1.0, 0.0)))
         feasible = violation == 0.0
         fitness = h if feasible else float(FIT_W @ FIT_C) + h + 100.0 * violation
-        return {"status": "ok", "feasible": feasible, "fitness": min(fitness, 0.5 * FAILED_FITNESS),
-                "h": h, "violation": violation,
+        return {"status": "ok", "feasible": feasible,
+                "fitness": min(fitness, 0.5 * FAILED_FITNESS), "h": h, "violation": violation,
                 "rms": dict(zip(OUTPUT_NAMES, rms.tolist())),
                 "ratios": dict(zip(OUTPUT_NAMES, ratios.tolist())),
                 "force_rms": frms.tolist(), "care_residual": res}
