@@ -5,10 +5,10 @@
 //! Pure formatting of what the model computes.
 
 use anyhow::{bail, Result};
-use hmas_model::ecu::{EcuController, Vehicle, VEHICLE_INPUTS};
+use hmas_model::ecu::{EcuController, EcuPreview, Vehicle, ROAD_AHEAD_NAMES, VEHICLE_INPUTS};
 use hmas_model::model::{CONTROL_NAMES, DISTURBANCE_NAMES, N_U};
 
-use crate::export_controller::{check_lines, knobs_line, ControllerExport};
+use crate::export_controller::{check_lines, knobs_line, preview_lines, ControllerExport};
 
 /// The compiler flags the generated C is written for (docs/export.md): `-ffp-contract=off`
 /// keeps a product and a sum two roundings, as hmas computes them.
@@ -183,9 +183,23 @@ pub fn controller(x: &ControllerExport) -> Result<CFiles> {
             describe(name)
         ));
     }
+    if ecu.preview.is_some() {
+        lines.push("Road inputs r[i], measured at each tick with y:".into());
+        for (i, name) in ROAD_AHEAD_NAMES.iter().enumerate() {
+            lines.push(format!(
+                "  r[{i}]  {name:<9} m       road height of the {} track ahead of the front axle",
+                ["left", "right"][i]
+            ));
+        }
+    }
     lines.push("Outputs u[i], the commanded actuator forces (N); positive pushes the body corner up and the stator down:".into());
     for (i, name) in CONTROL_NAMES.iter().enumerate() {
         lines.push(format!("  u[{i}]  {name:<9} N       corner {}", i + 1));
+    }
+    if let Some(pv) = &ecu.preview {
+        lines.push(String::new());
+        lines.extend(preview_lines(x));
+        return Ok(preview_controller(ecu, pv, &lines));
     }
     let header = format!(
         "{}#ifndef HMAS_CONTROLLER_H\n#define HMAS_CONTROLLER_H\n\n\
@@ -240,6 +254,93 @@ pub fn controller(x: &ControllerExport) -> Result<CFiles> {
         header,
         source,
     })
+}
+
+/// The C of a controller with road preview: the step of [`controller`] with the road heights
+/// ahead as a second input, their ring buffer in the state and the feedforward added before the
+/// saturation, in the operation order of `hmas_model::ecu::EcuController::step_road`.
+fn preview_controller(ecu: &EcuController, pv: &EcuPreview, lines: &[String]) -> CFiles {
+    let (n, p, nr, ring) = (ecu.n, ecu.p, ROAD_AHEAD_NAMES.len(), pv.len());
+    let mut lines = lines.to_vec();
+    lines.push(String::new());
+    lines.push(
+        "Timing with preview: sample y_k and r_k at kT, then call step(), which puts r_k".into(),
+    );
+    lines.push("into the ring buffer and writes u_{k+1} = sat(-K xi_{k+1} + feedforward).".into());
+    let header = format!(
+        "{}#ifndef HMAS_CONTROLLER_H\n#define HMAS_CONTROLLER_H\n\n\
+         /* Estimator states, measurements, commands. */\n\
+         #define HMAS_CONTROLLER_N_XI {n}\n#define HMAS_CONTROLLER_N_Y {p}\n\
+         #define HMAS_CONTROLLER_N_U {N_U}\n\
+         /* Road heights ahead read per tick, and how many ticks of them the ring buffer holds. */\n\
+         #define HMAS_CONTROLLER_N_R {nr}\n#define HMAS_CONTROLLER_N_RING {ring}\n\
+         /* The tick T in s: the controller is designed for this rate only. */\n\
+         #define HMAS_CONTROLLER_DT {}\n\n\
+         typedef struct {{\n    double xi[HMAS_CONTROLLER_N_XI]; /* the estimate */\n    \
+         double u[HMAS_CONTROLLER_N_U];   /* the command being applied, N */\n    \
+         double ring[HMAS_CONTROLLER_N_RING][HMAS_CONTROLLER_N_R]; /* road ahead, m; ring[head] the newest */\n    \
+         int head;\n}} hmas_controller_state;\n\n\
+         /* Starts with the estimate 0, the command 0 and the ring of road heights 0. */\n\
+         void hmas_controller_init(hmas_controller_state *s);\n\n\
+         /* One tick, right after sampling y and the road heights ahead r (m): writes the command\n\
+         \x20  of the next tick to u (N). */\n\
+         void hmas_controller_step(hmas_controller_state *s, const double y[HMAS_CONTROLLER_N_Y],\n\
+         \x20                         const double r[HMAS_CONTROLLER_N_R], double u[HMAS_CONTROLLER_N_U]);\n\n#endif\n",
+        comment_block(&lines),
+        lit(ecu.dt),
+    );
+    let w = n + N_U + p;
+    let sat = match ecu.saturation {
+        Some(f) => format!(
+            "        if (acc > {0}) {{\n            acc = {0};\n        }} else if (acc < -{0}) {{\n            acc = -{0};\n        }}\n",
+            lit(f)
+        ),
+        None => String::new(),
+    };
+    let source = format!(
+        "/* hmas sampled controller with road preview: see hmas_controller.h for the design, its\n\
+         \x20  checks and timing. */\n\
+         #include \"hmas_controller.h\"\n\n\
+         /* [Phi | Gamma_u | Gamma_y]: the estimator held over one tick. */\n{}\n\
+         /* C_d = -K: the LQR gain on the estimate. */\n{}\n\
+         /* The feedforward by age of the road measurement (row a: a ticks old), N/m:\n\
+         \x20  F_u1 left, F_u1 right, F_u2 left, ... */\n{}\n\
+         void hmas_controller_init(hmas_controller_state *s)\n{{\n    int i;\n    \
+         for (i = 0; i < HMAS_CONTROLLER_N_XI; i++) {{\n        s->xi[i] = 0.0;\n    }}\n    \
+         for (i = 0; i < HMAS_CONTROLLER_N_U; i++) {{\n        s->u[i] = 0.0;\n    }}\n    \
+         for (i = 0; i < HMAS_CONTROLLER_N_RING; i++) {{\n        s->ring[i][0] = 0.0;\n        s->ring[i][1] = 0.0;\n    }}\n    \
+         s->head = 0;\n}}\n\n\
+         void hmas_controller_step(hmas_controller_state *s, const double y[HMAS_CONTROLLER_N_Y],\n\
+         \x20                         const double r[HMAS_CONTROLLER_N_R], double u[HMAS_CONTROLLER_N_U])\n{{\n    \
+         double v[{w}];\n    double ff[HMAS_CONTROLLER_N_U];\n    int i, j;\n    \
+         for (i = 0; i < HMAS_CONTROLLER_N_XI; i++) {{\n        v[i] = s->xi[i];\n    }}\n    \
+         for (i = 0; i < HMAS_CONTROLLER_N_U; i++) {{\n        v[HMAS_CONTROLLER_N_XI + i] = s->u[i];\n    }}\n    \
+         for (i = 0; i < HMAS_CONTROLLER_N_Y; i++) {{\n        v[HMAS_CONTROLLER_N_XI + HMAS_CONTROLLER_N_U + i] = y[i];\n    }}\n    \
+         for (i = 0; i < HMAS_CONTROLLER_N_XI; i++) {{\n        double acc = 0.0;\n        \
+         for (j = 0; j < {w}; j++) {{\n            acc += HOLD[i][j] * v[j];\n        }}\n        \
+         s->xi[i] = acc;\n    }}\n    \
+         s->head = (s->head == 0) ? HMAS_CONTROLLER_N_RING - 1 : s->head - 1;\n    \
+         s->ring[s->head][0] = r[0];\n    s->ring[s->head][1] = r[1];\n    \
+         for (i = 0; i < HMAS_CONTROLLER_N_U; i++) {{\n        double acc = 0.0;\n        \
+         int m = s->head;\n        \
+         for (j = 0; j < HMAS_CONTROLLER_N_RING; j++) {{\n            \
+         acc += PREVIEW[j][2 * i] * s->ring[m][0];\n            \
+         acc += PREVIEW[j][2 * i + 1] * s->ring[m][1];\n            \
+         m = (m + 1 == HMAS_CONTROLLER_N_RING) ? 0 : m + 1;\n        }}\n        \
+         ff[i] = acc;\n    }}\n    \
+         for (i = 0; i < HMAS_CONTROLLER_N_U; i++) {{\n        double acc = 0.0;\n        \
+         for (j = 0; j < HMAS_CONTROLLER_N_XI; j++) {{\n            acc += GAIN[i][j] * s->xi[j];\n        }}\n        \
+         acc += ff[i];\n\
+         {sat}        s->u[i] = acc;\n        u[i] = acc;\n    }}\n}}\n",
+        c_matrix("HOLD", &ecu.hold, n, w),
+        c_matrix("GAIN", &ecu.gain, N_U, n),
+        c_matrix("PREVIEW", &pv.by_age(), ring, 2 * N_U),
+    );
+    CFiles {
+        stem: "hmas_controller",
+        header,
+        source,
+    }
 }
 
 /// The vehicle's inputs: the commands, then the road heights under the tyres.

@@ -3,7 +3,7 @@
 //! catalogue sensors out at any step; with the design's matrices as resources.
 
 use anyhow::{anyhow, Result};
-use hmas_model::ecu::{Vehicle, VEHICLE_INPUTS};
+use hmas_model::ecu::{Vehicle, ROAD_AHEAD_NAMES, VEHICLE_INPUTS};
 use hmas_model::evaluator::Evaluator;
 use hmas_model::lqg::catalogue;
 use hmas_model::model::{CONTROL_NAMES, N_U};
@@ -12,7 +12,7 @@ use serde_json::json;
 use crate::commands::export::Loaded;
 use crate::ecu_c::{describe, vehicle_inputs};
 use crate::export_controller::ControllerExport;
-use crate::fmu::{FmuSpec, Var, CONTROLLER_GLUE, VEHICLE_GLUE};
+use crate::fmu::{FmuSpec, Var, CONTROLLER_GLUE, CONTROLLER_PREVIEW_GLUE, VEHICLE_GLUE};
 
 /// The controller FMU of a sampled controller export.
 pub fn controller_spec(x: &ControllerExport) -> Result<FmuSpec> {
@@ -39,7 +39,12 @@ pub fn controller_spec(x: &ControllerExport) -> Result<FmuSpec> {
                 .map(|(_, c)| c.margins.alpha())
                 .fold(f64::INFINITY, f64::min),
             x.sampled.len()
-        ),
+        ) + if ecu.preview.is_some() {
+            "; with road preview: the inputs road_ahead_1, road_ahead_2 (m) are the left and right \
+             track's heights ahead of the front axle, set with the sensors at each tick"
+        } else {
+            ""
+        },
         inputs: x
             .inputs()
             .into_iter()
@@ -49,6 +54,19 @@ pub fn controller_spec(x: &ControllerExport) -> Result<FmuSpec> {
                 name,
                 unit: unit.to_string(),
             })
+            .chain(
+                ROAD_AHEAD_NAMES
+                    .iter()
+                    .take(ecu.n_road())
+                    .zip(["left", "right"])
+                    .map(|(name, side)| Var {
+                        name: name.to_string(),
+                        unit: "m".into(),
+                        description: format!(
+                            "road height of the {side} track ahead of the front axle"
+                        ),
+                    }),
+            )
             .collect(),
         outputs: CONTROL_NAMES
             .iter()
@@ -63,7 +81,12 @@ pub fn controller_spec(x: &ControllerExport) -> Result<FmuSpec> {
         dependencies: vec![Vec::new(); N_U],
         step: ecu.dt,
         fixed_step: true,
-        glue: CONTROLLER_GLUE.to_string(),
+        glue: if ecu.preview.is_some() {
+            CONTROLLER_PREVIEW_GLUE
+        } else {
+            CONTROLLER_GLUE
+        }
+        .to_string(),
         resources: vec![("controller.json".into(), doc.into_bytes())],
     })
 }

@@ -108,17 +108,12 @@ impl Design {
         } else {
             None
         };
-        let preview = match ev.nominal().preview_road {
-            Some(road) => {
-                let ff = hmas_model::preview::PreviewBase::new(&ev.plant, weights, &sol)
-                    .and_then(|b| b.feedforward(&road))
-                    .and_then(|f| f.taps(PREVIEW_TAP_DT));
-                match ff {
-                    Ok(t) => Some((road, t)),
-                    Err(e) => return Err(hmas_model::riccati::CareError::Preview(e.to_string())),
-                }
-            }
-            None => None,
+        let preview = match design_feedforward(ev, weights, &sol).and_then(|f| {
+            f.map(|f| f.taps(PREVIEW_TAP_DT).map(|t| (f.road, t)))
+                .transpose()
+        }) {
+            Ok(p) => p,
+            Err(e) => return Err(hmas_model::riccati::CareError::Preview(e.to_string())),
         };
         Ok(Design {
             preview,
@@ -232,6 +227,22 @@ fn sensor_matrices(d: &Design) -> Sensors {
 
 /// The spacing of an exported preview kernel's taps, s.
 pub const PREVIEW_TAP_DT: f64 = 1e-3;
+
+/// The road-preview feedforward of the design `weights` (their LQR solution `sol`) at the
+/// first condition, the one the design's exports carry (`None` without `[control] preview`):
+/// the design export's kernel and the sampled controller's delay line both come from it.
+pub fn design_feedforward(
+    ev: &hmas_model::evaluator::Evaluator,
+    weights: &Weights,
+    sol: &hmas_model::riccati::CareSolution,
+) -> Result<Option<hmas_model::preview::Feedforward>, hmas_model::linalg::LinalgError> {
+    match ev.nominal().preview_road {
+        Some(road) => hmas_model::preview::PreviewBase::new(&ev.plant, weights, sol)
+            .and_then(|b| b.feedforward(&road))
+            .map(Some),
+        None => Ok(None),
+    }
+}
 
 /// The preview feedforward of a design: what it previews and its kernel.
 fn preview_json(road: &hmas_model::preview::PreviewRoad, t: &hmas_model::preview::Taps) -> Value {
@@ -507,7 +518,7 @@ pub(crate) fn m_names<S: AsRef<str>>(name: &str, names: &[S]) -> String {
 /// A MATLAB/Octave script of the whole design: `K2 = lqr(A, B_u, Q_c, R_c, N_c)` in it returns K.
 /// A preview kernel as an (N × 8) matrix: row i the tap at i dt ahead, columns F_u1 left,
 /// F_u1 right, F_u2 left, … (the track whose road height it multiplies).
-fn preview_matrix(taps: &[[[f64; 2]; 4]]) -> Mat<f64> {
+pub fn preview_matrix(taps: &[[[f64; 2]; 4]]) -> Mat<f64> {
     Mat::from_fn(taps.len(), 8, |i, j| taps[i][j / 2][j % 2])
 }
 

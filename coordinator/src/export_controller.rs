@@ -4,6 +4,7 @@
 //! design data. Pure formatting of what the model computes.
 
 use anyhow::{anyhow, bail, Result};
+use hmas_model::ecu::ROAD_AHEAD_NAMES;
 use hmas_model::evaluator::Evaluator;
 use hmas_model::lqg::{Controller, Filter};
 use hmas_model::model::{state_names_of, CONTROL_NAMES};
@@ -44,6 +45,9 @@ pub struct ControllerExport {
     pub rate_search: Vec<String>,
     /// Warnings that the export states (a margin below the requirement).
     pub warnings: Vec<String>,
+    /// What the design previews of the road (`[control] preview`), whose feedforward the ECU
+    /// runs (`ecu.preview`); `None` without preview.
+    pub preview: Option<hmas_model::preview::PreviewRoad>,
 }
 
 /// `--sample-rate`: a rate in Hz, or `auto` (SPEC §17).
@@ -222,16 +226,39 @@ impl ControllerExport {
             }
         }
         let saturation = ev.actuator.saturate.then_some(ev.actuator.f_sat);
+        // The road-preview feedforward of a full-state design with `[control] preview`: the
+        // same kernel as the design's export, at the ECU's tick. It is outside the loop (the
+        // estimator is fed the applied command), so every check above holds with it.
+        let feedforward = match ev.nominal().preview_road {
+            Some(_) => {
+                let sol = ev
+                    .lqr(&design.weights)
+                    .map_err(|e| anyhow!("the preview design: {e}"))?;
+                crate::export::design_feedforward(ev, &design.weights, &sol)
+                    .map_err(|e| anyhow!("the preview feedforward: {e}"))?
+            }
+            None => None,
+        };
+        let preview = feedforward.as_ref().map(|f| f.road);
         let ecu = match discrete {
-            Some(r) => Some(
-                filter
-                    .ecu(&design.k, 1.0 / r, saturation)
-                    .map_err(|e| anyhow!("discretising at {r} Hz: {e}"))?,
-            ),
+            Some(r) => {
+                let pv = feedforward
+                    .as_ref()
+                    .map(|f| hmas_model::ecu::EcuPreview::new(f, 1.0 / r))
+                    .transpose()
+                    .map_err(|e| anyhow!("the preview's delay line at {r} Hz: {e}"))?;
+                Some(
+                    filter
+                        .ecu(&design.k, 1.0 / r, saturation)
+                        .map_err(|e| anyhow!("discretising at {r} Hz: {e}"))?
+                        .with_preview(pv),
+                )
+            }
             None => None,
         };
         let discrete = ecu.as_ref().map(|e| e.discrete());
         Ok(ControllerExport {
+            preview,
             design,
             filter,
             continuous,
@@ -362,8 +389,66 @@ pub fn json_doc(x: &ControllerExport) -> Value {
     if !x.rate_search.is_empty() {
         v["sample_rate_search"] = json!(x.rate_search);
     }
+    if let (Some(road), Some(pv)) = (&x.preview, x.ecu.as_ref().and_then(|e| e.preview.as_ref())) {
+        v["law"] = json!(
+            "u = C x_hat + u_ff: the LQR gain acting on a steady-state Kalman filter's estimate, \
+             plus the road-preview feedforward (see `preview`)"
+        );
+        v["preview"] = json!({
+            "mode": road.mode.name(),
+            "tau_s": road.tau,
+            "ahead_s": road.ahead,
+            "road_model_alpha": road.alpha,
+            "inputs": ROAD_AHEAD_NAMES,
+            "input_units": ["m", "m"],
+            "inputs_are": PREVIEW_INPUTS_ARE,
+            "dt": pv_dt(x),
+            "ring_length": pv.len(),
+            "taps": pv.taps,
+            "taps_layout": "taps[a][force][track]: the weight (N/m) of the measurement a ticks old (a = 0: the one of this tick) of road_ahead_1 (track 0) and road_ahead_2 (track 1)",
+            "law": PREVIEW_LAW,
+            "margins": PREVIEW_MARGINS,
+        });
+    }
     v["warnings"] = json!(x.warnings);
     v
+}
+
+/// What the road-preview inputs are.
+pub const PREVIEW_INPUTS_ARE: &str = "the road height of the left (road_ahead_1: wheels 1, 3) and the right (road_ahead_2: wheels 2, 4) track ahead_s before the front axle, measured at each tick kT; the rear wheels' road is the front wheels' tau_s earlier, which the ring buffer holds";
+
+/// The sampled controller's law with preview.
+pub const PREVIEW_LAW: &str = "at tick k, after sampling y_k and r_k = (road_ahead_1, road_ahead_2): r_k enters a ring buffer of the last ring_length measurements, x_{k+1} = A x_k + B y_k (the estimator fed the applied command), u_{k+1} = sat(C x_{k+1} + sum_a taps[a] r_{k-a}), applied on [(k+1)T, (k+2)T); the taps are the design's kernel at (k+1)T with the road samples between measurements interpolated linearly and those beyond the newest the road model's expectation exp(-alpha s) r_k";
+
+/// Why the checks hold with preview.
+pub const PREVIEW_MARGINS: &str = "the feedforward is outside the loop (the estimator is fed the applied command, feedforward included): the loop's spectral radius and margins are those of the feedback alone";
+
+fn pv_dt(x: &ControllerExport) -> f64 {
+    x.ecu.as_ref().map_or(f64::NAN, |e| e.dt)
+}
+
+/// The road preview of a sampled controller, as comment lines (none without preview).
+pub fn preview_lines(x: &ControllerExport) -> Vec<String> {
+    let (Some(road), Some(pv)) = (&x.preview, x.ecu.as_ref().and_then(|e| e.preview.as_ref()))
+    else {
+        return Vec::new();
+    };
+    vec![
+        format!(
+            "road preview ({}): tau = {:e} s (the rear axle meets the front axle's road this much \
+             later), look-ahead t_p = {:e} s before the front axle",
+            road.mode.name(),
+            road.tau,
+            road.ahead
+        ),
+        format!("inputs road_ahead_1, road_ahead_2 (m): {PREVIEW_INPUTS_ARE}"),
+        format!(
+            "feedforward: a ring buffer of the last {} measurements (fixed at export from tau, \
+             t_p and the tick); {PREVIEW_LAW}",
+            pv.len()
+        ),
+        PREVIEW_MARGINS.to_string(),
+    ]
 }
 
 /// The checks of the loops, one line each (comment lines of a script or of C).
@@ -431,6 +516,21 @@ pub fn matlab(x: &ControllerExport) -> String {
         for (name, m) in [("Akd", &d.a), ("Bkd", &d.b), ("Ckd", &d.c), ("Dkd", &d.d)] {
             s.push_str(&m_matrix(name, m));
         }
+    }
+    if let Some(pv) = x.ecu.as_ref().and_then(|e| e.preview.as_ref()) {
+        for l in preview_lines(x) {
+            s.push_str(&format!("% {l}\n"));
+        }
+        s.push_str(
+            "% preview_taps(a+1, :): the weights of the measurement a ticks old, columns F_u1 \
+             left, F_u1 right, F_u2 left, ... (road_ahead_1 is the left track, road_ahead_2 the right)\n",
+        );
+        s.push_str(&m_names("preview_inputs", &ROAD_AHEAD_NAMES));
+        s.push_str(&format!("preview_ring_length = {};\n", pv.len()));
+        s.push_str(&m_matrix(
+            "preview_taps",
+            &crate::export::preview_matrix(&pv.taps),
+        ));
     }
     s
 }

@@ -308,6 +308,33 @@ static int fmu_step(fmu_model *m, const double *in, double h)
 }
 "#;
 
+/// The glue of a controller FMU with road preview: the sensors, then the road heights ahead
+/// in (`road_ahead_1`, `road_ahead_2`, set with the sensors before each doStep), the commands
+/// out; the outputs still depend on no input.
+pub const CONTROLLER_PREVIEW_GLUE: &str = r#"#include "hmas_controller.h"
+#define FMU_N_IN (HMAS_CONTROLLER_N_Y + HMAS_CONTROLLER_N_R)
+#define FMU_N_OUT HMAS_CONTROLLER_N_U
+#define FMU_DT HMAS_CONTROLLER_DT
+#define FMU_FIXED_STEP 1
+typedef hmas_controller_state fmu_model;
+static void fmu_reset(fmu_model *m) { hmas_controller_init(m); }
+static void fmu_outputs(const fmu_model *m, const double *in, double *out)
+{
+    int i;
+    (void)in;
+    for (i = 0; i < FMU_N_OUT; i++) {
+        out[i] = m->u[i];
+    }
+}
+static int fmu_step(fmu_model *m, const double *in, double h)
+{
+    double u[HMAS_CONTROLLER_N_U];
+    (void)h;
+    hmas_controller_step(m, in, in + HMAS_CONTROLLER_N_Y, u);
+    return 0;
+}
+"#;
+
 /// The glue of the vehicle FMU: commands and road heights in, indices and sensors out.
 pub const VEHICLE_GLUE: &str = r#"#include "hmas_vehicle.h"
 #define FMU_N_IN HMAS_VEHICLE_N_W

@@ -8,12 +8,18 @@
 //! Timing, with T the tick: the command u_k is held on [kT, (k+1)T); the measurement taken at
 //! kT sees it, y_k = C_m x(kT) + D_m u_k + D_q q_k; the step after the sample advances the
 //! estimate and writes u_{k+1}, the command of the next tick. The road is held over each tick.
+//!
+//! With road preview ([`EcuPreview`]) the step also reads the road heights ahead of the front
+//! axle measured at kT and adds a feedforward over a ring buffer of them; the estimator is fed
+//! the applied command, so the feedforward leaves the feedback loop (its stability and margins)
+//! as it is.
 
 use faer::Mat;
 
 use crate::linalg::LinalgError;
 use crate::lqg::{sensor_rows, Controller, Sensor};
 use crate::model::{Plant, N_U, N_Y, OUTPUT_NAMES, OUTPUT_UNITS};
+use crate::preview::Feedforward;
 
 /// Row-major copy of a matrix.
 fn rows_of(m: &Mat<f64>) -> Vec<f64> {
@@ -51,6 +57,107 @@ pub struct EcuController {
     /// With `[actuator] saturate`: the command is clipped to ±f_sat (N) and the estimator is fed
     /// the clipped command.
     pub saturation: Option<f64>,
+    /// The road-preview feedforward (`[control] preview`); `None` without preview.
+    pub preview: Option<EcuPreview>,
+}
+
+/// The names of the road-preview inputs: the heights of the left and the right track
+/// `ahead` s before the front axle (wheels 1 and 3 run on the left track, 2 and 4 on the
+/// right). The rear wheels' road is the front wheels' τ earlier, which the ring buffer holds:
+/// a measurement of it would be redundant, or would disagree with the one the design assumes.
+pub const ROAD_AHEAD_NAMES: [&str; 2] = ["road_ahead_1", "road_ahead_2"];
+
+/// The road-preview feedforward as an ECU runs it: an FIR over the last `taps.len()`
+/// measurements r_j = (q_left, q_right)(jT + t_p) of the road ahead of the front axle,
+///
+///   u_ff[k+1] = Σ_a taps[a] r_{k−a},
+///
+/// the command of the next tick. It is the design's kernel ([`crate::preview::Taps`] at the
+/// tick T) evaluated at (k+1)T, when the command is applied, with each road sample the kernel
+/// reads taken from the measurements: the front samples and the rear ones (the front delayed
+/// by τ) interpolated linearly between the two measurements around them (τ/T and t_p/T are
+/// rarely whole), and the few samples beyond the newest measurement (the kernel at (k+1)T
+/// reaches up to 2T past kT + t_p) the controller's road model's expectation
+/// e^{−α s} r_k, as the design itself treats the road beyond its preview. All of that is
+/// linear in the measurements, so it folds into one kernel at export: the ECU does 8 products
+/// per measurement held and nothing else.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EcuPreview {
+    /// taps[a][force][track]: the weight of the measurement a ticks old (a = 0 the newest),
+    /// track 0 `road_ahead_1` (left), 1 `road_ahead_2` (right), N/m.
+    pub taps: Vec<[[f64; 2]; N_U]>,
+    /// The rear-axle delay τ and the look-ahead t_p the kernel was designed for, s.
+    pub tau: f64,
+    pub ahead: f64,
+}
+
+impl EcuPreview {
+    /// The feedforward `ff` at the tick `dt`.
+    pub fn new(ff: &Feedforward, dt: f64) -> Result<Self, LinalgError> {
+        if !(dt.is_finite() && dt > 0.0 && dt <= 10.0) {
+            return Err(LinalgError::NotFinite);
+        }
+        let taps = ff.taps(dt)?;
+        let road = ff.road;
+        // Ticks from the newest measurement (at kT + t_p) to the kernel's sample i of the
+        // command applied at (k+1)T, for the front (at (k+1+i)T) and the rear (τ earlier).
+        let ahead = road.ahead / dt;
+        let front = |i: usize| (1 + i) as f64 - ahead;
+        let rear = |i: usize| (1 + i) as f64 - ahead - road.tau / dt;
+        let mut g: Vec<[[f64; 2]; N_U]> = Vec::new();
+        let mut add = |x: f64, t: &[[f64; 2]; N_U]| {
+            // (age, weight) of the measurements that make the sample x ticks after the newest.
+            let parts: [(usize, f64); 2] = if x > 0.0 {
+                [(0, (-road.alpha * x * dt).exp()), (0, 0.0)]
+            } else {
+                let a = (-x).floor();
+                let phi = -x - a;
+                [(a as usize, 1.0 - phi), (a as usize + 1, phi)]
+            };
+            for (age, w) in parts {
+                if w == 0.0 {
+                    continue;
+                }
+                if g.len() <= age {
+                    g.resize(age + 1, [[0.0; 2]; N_U]);
+                }
+                for f in 0..N_U {
+                    for l in 0..2 {
+                        g[age][f][l] += w * t[f][l];
+                    }
+                }
+            }
+        };
+        for (i, t) in taps.front.iter().enumerate() {
+            add(front(i), t);
+        }
+        for (i, t) in taps.rear.iter().enumerate() {
+            add(rear(i), t);
+        }
+        if g.is_empty() || !g.iter().flatten().flatten().all(|v| v.is_finite()) {
+            return Err(LinalgError::NotFinite);
+        }
+        Ok(EcuPreview {
+            taps: g,
+            tau: road.tau,
+            ahead: road.ahead,
+        })
+    }
+
+    /// The ring buffer's length: the measurements the feedforward reads.
+    pub fn len(&self) -> usize {
+        self.taps.len()
+    }
+
+    /// Never: a feedforward reads at least the newest measurement.
+    pub fn is_empty(&self) -> bool {
+        self.taps.is_empty()
+    }
+
+    /// The kernel by age, 8 values per measurement: F_u1 left, F_u1 right, F_u2 left, ….
+    pub fn by_age(&self) -> Vec<f64> {
+        self.taps.iter().flatten().flatten().copied().collect()
+    }
 }
 
 /// The controller's memory between ticks: the estimate and the command being applied.
@@ -60,6 +167,10 @@ pub struct EcuState {
     pub u: [f64; N_U],
     /// [x̂; u; y] of the step, kept so that a step allocates nothing.
     scratch: Vec<f64>,
+    /// With preview: the road-ahead measurements, `ring[head]` the newest, the one a ticks
+    /// old at `(head + a) % len` (a fixed-size ring, as the C has it).
+    pub ring: Vec<[f64; 2]>,
+    pub head: usize,
 }
 
 impl EcuController {
@@ -91,22 +202,54 @@ impl EcuController {
             p,
             dt,
             saturation,
+            preview: None,
         })
     }
 
-    /// ξ_0 = 0, so u_0 = 0: the controller starts with the loop closed and no command.
+    /// The same controller with the road-preview feedforward `p` (of the same tick).
+    pub fn with_preview(mut self, p: Option<EcuPreview>) -> Self {
+        self.preview = p;
+        self
+    }
+
+    /// The road inputs a step reads: 2 with preview, none without.
+    pub fn n_road(&self) -> usize {
+        if self.preview.is_some() {
+            ROAD_AHEAD_NAMES.len()
+        } else {
+            0
+        }
+    }
+
+    /// ξ_0 = 0, so u_0 = 0: the controller starts with the loop closed and no command; with
+    /// preview the ring holds zeros (the rear feedforward of the first τ acts as if the road
+    /// before the start had been flat).
     pub fn init(&self) -> EcuState {
         EcuState {
             xi: vec![0.0; self.n],
             u: [0.0; N_U],
             scratch: vec![0.0; self.n + N_U + self.p],
+            ring: vec![[0.0; 2]; self.preview.as_ref().map_or(0, |p| p.len())],
+            head: 0,
         }
     }
 
     /// One tick, right after sampling `y` (length p): advances the estimate and sets the
-    /// command of the next tick in `s.u`.
+    /// command of the next tick in `s.u`. A controller with preview needs [`Self::step_road`].
     pub fn step(&self, s: &mut EcuState, y: &[f64]) {
+        self.step_road(s, y, &[]);
+    }
+
+    /// One tick, right after sampling `y` and the road heights ahead `r` (`road_ahead_1`,
+    /// `road_ahead_2` at kT, m; empty without preview): the command of the next tick is
+    /// sat(−K̄ ξ_{k+1} + u_ff[k+1]), and the estimator is fed it at the next tick.
+    pub fn step_road(&self, s: &mut EcuState, y: &[f64], r: &[f64]) {
         assert_eq!(y.len(), self.p, "one value per sensor");
+        assert_eq!(
+            r.len(),
+            self.n_road(),
+            "the road heights ahead, with preview only"
+        );
         let (n, p) = (self.n, self.p);
         s.scratch[..n].copy_from_slice(&s.xi);
         s.scratch[n..n + N_U].copy_from_slice(&s.u);
@@ -114,6 +257,22 @@ impl EcuController {
         mat_vec(&self.hold, &s.scratch, &mut s.xi);
         let mut u = [0.0; N_U];
         mat_vec(&self.gain, &s.xi, &mut u);
+        if let Some(pv) = &self.preview {
+            let len = pv.len();
+            s.head = if s.head == 0 { len - 1 } else { s.head - 1 };
+            s.ring[s.head] = [r[0], r[1]];
+            for (f, uf) in u.iter_mut().enumerate() {
+                // By age from the newest, left then right (the C does the same).
+                let mut acc = 0.0;
+                let mut m = s.head;
+                for t in &pv.taps {
+                    acc += t[f][0] * s.ring[m][0];
+                    acc += t[f][1] * s.ring[m][1];
+                    m = if m + 1 == len { 0 } else { m + 1 };
+                }
+                *uf += acc;
+            }
+        }
         if let Some(f) = self.saturation {
             for v in &mut u {
                 *v = clip(*v, f);
@@ -303,6 +462,8 @@ pub enum EcuError {
     Sensors { ctrl: usize, given: usize },
     #[error("the sampled loop diverged at tick {0} (a non-finite value): is the loop stable at this rate?")]
     Diverged(usize),
+    #[error("the controller previews the road: it needs the road heights ahead at each of the {ticks} ticks ({given} given)")]
+    RoadAhead { ticks: usize, given: usize },
 }
 
 /// Runs the loop on `road` (one sample per tick, held) from rest (x = 0, ξ = 0, u = 0), with
@@ -313,6 +474,29 @@ pub fn run(
     sensors: &[String],
     road: &[[f64; 4]],
 ) -> Result<EcuRun, EcuError> {
+    run_road(ctrl, vehicle, sensors, road, &[])
+}
+
+/// [`run`] with the road heights ahead that a preview controller reads at each tick
+/// (`ahead[k]`: `road_ahead_1`, `road_ahead_2` at kT; empty without preview).
+pub fn run_road(
+    ctrl: &EcuController,
+    vehicle: &Vehicle,
+    sensors: &[String],
+    road: &[[f64; 4]],
+    ahead: &[[f64; 2]],
+) -> Result<EcuRun, EcuError> {
+    let want = if ctrl.preview.is_some() {
+        road.len()
+    } else {
+        0
+    };
+    if ahead.len() != want {
+        return Err(EcuError::RoadAhead {
+            ticks: road.len(),
+            given: ahead.len(),
+        });
+    }
     if ctrl.dt != vehicle.dt {
         return Err(EcuError::Tick {
             ctrl: ctrl.dt,
@@ -358,7 +542,35 @@ pub fn run(
         run.u.push(u);
         run.out.push(o.clone());
         vehicle.step(&xw, &mut x);
-        ctrl.step(&mut s, &y);
+        ctrl.step_road(&mut s, &y, ahead.get(k).map_or(&[], |r| &r[..]));
     }
     Ok(run)
+}
+
+/// The road heights `ahead` s before the front axle at each of `ticks` ticks `dt` apart, from
+/// a record `q` of the wheels' road that continues beyond the run (the same realisation):
+/// the front heights t_p/T ticks later, interpolated linearly when t_p/T is not whole (the
+/// road of the time domain is piecewise linear between its samples). `None` when the record
+/// ends too early.
+pub fn road_ahead(q: &[[f64; 4]], ticks: usize, ahead: f64, dt: f64) -> Option<Vec<[f64; 2]>> {
+    let x = ahead / dt;
+    let whole = x.floor() as usize;
+    let s = x - whole as f64;
+    let need = ticks + whole + usize::from(s > 0.0);
+    if q.len() < need {
+        return None;
+    }
+    Some(
+        (0..ticks)
+            .map(|k| {
+                let a = q[k + whole];
+                if s > 0.0 {
+                    let b = q[k + whole + 1];
+                    [(1.0 - s) * a[0] + s * b[0], (1.0 - s) * a[1] + s * b[1]]
+                } else {
+                    [a[0], a[1]]
+                }
+            })
+            .collect(),
+    )
 }

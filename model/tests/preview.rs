@@ -192,3 +192,141 @@ fn meaningless_previews_are_refused() {
     let e = Evaluator::from_config(&cfg).unwrap_err().to_string();
     assert!(e.contains("control.preview"), "{e}");
 }
+
+/// The sampled controller with preview (SPEC §17, §19) as an ECU runs it at 5 kHz — the
+/// default sensors' estimator, K of the default GA design, the feedforward as a ring buffer
+/// of the road heights ahead of the front axle — against the continuous loop of the same
+/// estimator and K with the exact-delay feedforward, on the same road (time domain, no
+/// sensor noise). A look-ahead of a fractional number of ticks exercises the interpolation of
+/// the front samples too; the rear's τ/T is fractional at 72 km/h.
+#[test]
+fn the_ecu_loop_with_preview_reproduces_the_continuous_loop() {
+    use hmas_model::config::ControlLaw;
+    use hmas_model::ecu::{road_ahead, run, run_road, EcuPreview, Vehicle};
+    for (mode, ahead) in [(PreviewMode::Wheelbase, 0.0), (PreviewMode::Ahead, 0.05007)] {
+        let mut cfg = with_preview(mode, ahead);
+        cfg.evaluator.dt = 2e-4;
+        let td = Evaluator::new(&cfg, EvaluatorKind::Time, ScenarioKind::Random)
+            .unwrap()
+            .with_law(ControlLaw::Lqg)
+            .unwrap();
+        let Response::Time(t) = &td.nominal().response else {
+            unreachable!()
+        };
+        let w: Weights = REFERENCE_DESIGN;
+        let sol = td.lqr(&w).unwrap();
+        let road = td.nominal().preview_road.unwrap();
+        let ff = PreviewBase::new(&td.plant, &w, &sol)
+            .unwrap()
+            .feedforward(&road)
+            .unwrap();
+        let f = td.filter.clone().unwrap();
+        let mut cl = f.closed_loop(&td.plant, &sol.k);
+        cl.noise = None;
+        let plain = t.rms(&cl).unwrap();
+        let cl = cl;
+        let want = t
+            .rms(&cl.clone().with_preview(Some(Arc::new(ff.clone()))))
+            .unwrap();
+        let dt = t.road.dt;
+        let sensors: Vec<String> = f.sensors.iter().map(|s| s.name()).collect();
+        let vehicle = Vehicle::new(&td.plant, &hmas_model::lqg::catalogue(), dt).unwrap();
+        let pv = EcuPreview::new(&ff, dt).unwrap();
+        // The ring spans the wheelbase delay and the look-ahead, and a tick of interpolation.
+        let span = (road.tau + road.ahead) / dt;
+        assert!(
+            pv.len() as f64 >= span && (pv.len() as f64) < span + 2.0,
+            "{mode:?}: ring of {} for {span} ticks",
+            pv.len()
+        );
+        let plain_ecu = f.ecu(&sol.k, dt, None).unwrap();
+        let ecu = plain_ecu.clone().with_preview(Some(pv));
+        let q = &t.road.q;
+        let all: Vec<[f64; 4]> = q.iter().chain(&t.beyond).copied().collect();
+        let r = road_ahead(&all, q.len(), road.ahead, dt).unwrap();
+        // A preview controller without its road inputs is refused.
+        assert!(run(&ecu, &vehicle, &sensors, q).is_err());
+        let got_run = run_road(&ecu, &vehicle, &sensors, q, &r).unwrap();
+        // The preview's own contribution to every signal (the loop is linear: with preview
+        // minus without, tick by tick), sampled and continuous: the feedforward's path alone.
+        let free_run = run(&plain_ecu, &vehicle, &sensors, q).unwrap();
+        let with = t
+            .trajectory(&cl.clone().with_preview(Some(Arc::new(ff.clone()))))
+            .unwrap();
+        let without = t.trajectory(&cl).unwrap();
+        let mut worst_part: f64 = 0.0;
+        for j in 0..15 {
+            let (mut a, mut b) = (0.0, 0.0);
+            for k in 0..q.len() {
+                let sampled = |r: &hmas_model::ecu::EcuRun| {
+                    if j < 11 {
+                        r.out[k][j]
+                    } else {
+                        r.u[k][j - 11]
+                    }
+                };
+                let x = sampled(&got_run) - sampled(&free_run);
+                let y = with.y[k][j] - without.y[k][j];
+                a += x * x;
+                b += y * y;
+            }
+            let e = rel(a.sqrt(), b.sqrt());
+            worst_part = worst_part.max(e);
+            assert!(
+                e < 0.02,
+                "{mode:?} signal {j}: the preview's part differs by {:.3} %",
+                100.0 * e
+            );
+            eprintln!(
+                "{mode:?} signal {j}: the preview's part, ECU {:.4e} continuous {:.4e} ({:.3} %)",
+                (a / q.len() as f64).sqrt(),
+                (b / q.len() as f64).sqrt(),
+                100.0 * e
+            );
+        }
+        let got = got_run.rms();
+        let free = run(&plain_ecu, &vehicle, &sensors, q).unwrap().rms();
+        let mut worst: f64 = 0.0;
+        for j in 0..11 {
+            let e = rel(got[4 + j], want.y[j]);
+            worst = worst.max(e);
+            eprintln!(
+                "{mode:?} index {j}: ECU {:.5e} continuous {:.5e} ({:.3} %); without preview ECU {:.5e} continuous {:.5e}",
+                got[4 + j],
+                want.y[j],
+                100.0 * e,
+                free[4 + j],
+                plain.y[j]
+            );
+            assert!(e < 0.02, "{mode:?} index {j}: {:.3} %", 100.0 * e);
+        }
+        for i in 0..4 {
+            let e = rel(got[i], want.u[i]);
+            worst = worst.max(e);
+            eprintln!(
+                "{mode:?} force {i}: ECU {:.2} continuous {:.2} ({:.3} %); without preview ECU {:.2} continuous {:.2}",
+                got[i],
+                want.u[i],
+                100.0 * e,
+                free[i],
+                plain.u[i]
+            );
+            // Without preview the sampled forces already differ from the continuous ones by up
+            // to 2 % (the estimator's fast poles); the feedforward cancels much of the feedback
+            // force, so the same difference is a larger share of what is left.
+            assert!(e < 0.04, "{mode:?} force {i}: {:.3} %", 100.0 * e);
+        }
+        eprintln!(
+            "{mode:?}: largest ECU/continuous difference {:.3} %, of the preview's part {:.3} %",
+            100.0 * worst,
+            100.0 * worst_part
+        );
+        // Preview matters here: the rear eccentricity falls well beyond the tolerance.
+        assert!(
+            got[4 + 3] < 0.9 * free[4 + 3],
+            "{mode:?}: e3 {} vs {}",
+            got[7],
+            free[7]
+        );
+    }
+}

@@ -3,6 +3,9 @@
    hmas simulate. Prints, per tick, the command and every vehicle output (%.17e, exact), which
    the test compares bit for bit with hmas's own run of the same loop (sampled.csv).
 
+   A controller with road preview (HMAS_CONTROLLER_N_R defined) reads the road heights ahead
+   from the record's columns road_ahead_1, road_ahead_2 at each tick, sampled with y.
+
    usage: closed_loop ROAD.csv I_1 .. I_p   (I_j: the vehicle output that is sensor j) */
 #include <stdio.h>
 #include <stdlib.h>
@@ -18,6 +21,9 @@ int main(int argc, char **argv)
     int map[HMAS_CONTROLLER_N_Y];
     double u[HMAS_CONTROLLER_N_U], w[HMAS_VEHICLE_N_W], o[HMAS_VEHICLE_N_OUT];
     double y[HMAS_CONTROLLER_N_Y], t, q[4];
+#ifdef HMAS_CONTROLLER_N_R
+    double r[HMAS_CONTROLLER_N_R];
+#endif
     int i, ticks = 0;
     FILE *f;
     if (argc != 2 + HMAS_CONTROLLER_N_Y) {
@@ -40,7 +46,12 @@ int main(int argc, char **argv)
     hmas_controller_init(&ctrl);
     hmas_vehicle_init(&car);
     while (fgets(line, sizeof line, f) != NULL) {
+#ifdef HMAS_CONTROLLER_N_R
+        if (sscanf(line, "%lf,%lf,%lf,%lf,%lf,%lf,%lf", &t, &q[0], &q[1], &q[2], &q[3], &r[0],
+                   &r[1]) != 7) {
+#else
         if (sscanf(line, "%lf,%lf,%lf,%lf,%lf", &t, &q[0], &q[1], &q[2], &q[3]) != 5) {
+#endif
             fprintf(stderr, "bad road line %d\n", ticks + 2);
             return 2;
         }
@@ -64,7 +75,11 @@ int main(int argc, char **argv)
             fprintf(stderr, "the vehicle refused the tick\n");
             return 2;
         }
+#ifdef HMAS_CONTROLLER_N_R
+        hmas_controller_step(&ctrl, y, r, u);
+#else
         hmas_controller_step(&ctrl, y, u);
+#endif
         ticks++;
     }
     fclose(f);

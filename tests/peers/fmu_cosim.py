@@ -3,7 +3,9 @@ road record that `hmas simulate` wrote; the run must reproduce hmas's own run of
 sampled loop (sampled.csv) to 1e-9 of each signal's RMS (SPEC section 18).
 
 Per tick k (SPEC section 18): controller get u -> vehicle set u and q -> vehicle get the
-outputs -> controller set its sensors -> doStep both. Also checks:
+outputs -> controller set its sensors -> doStep both. A controller with road preview also has
+the inputs road_ahead_1, road_ahead_2, set with its sensors from the record's columns of the
+same names (the road ahead of the front axle at that tick). Also checks:
 - fmpy.validation.validate_fmu finds no problem in either FMU;
 - the controller refuses a communication step other than its tick;
 - the vehicle steps exactly at any step: two half steps per tick give the same outputs.
@@ -56,17 +58,23 @@ def main():
     if cmd.coSimulation.canHandleVariableCommunicationStepSize:
         failures.append("the controller FMU claims a variable step")
 
+    with open(road_path) as f:
+        road_cols = f.readline().strip().split(",")
     road = np.loadtxt(road_path, delimiter=",", skiprows=1, ndmin=2)
     with open(sampled_path) as f:
         header = f.readline().strip().split(",")[1:]
     ref = np.loadtxt(sampled_path, delimiter=",", skiprows=1, ndmin=2)[:, 1:]
 
     u_refs = [cref[n] for n in c_out]
-    y_refs = [cref[n] for n in c_in]
+    sensors = [n for n in c_in if not n.startswith("road_ahead_")]
+    ahead = [n for n in c_in if n.startswith("road_ahead_")]
+    y_refs = [cref[n] for n in sensors]
+    a_refs = [cref[n] for n in ahead]
+    a_cols = [road_cols.index(n) for n in ahead]
     vu = [vref[n] for n in c_out]
     vq = [vref[f"road_q{i}"] for i in range(1, 5)]
     vo = [vref[n] for n in v_out]
-    sensor_of = [v_out.index(n) for n in c_in]
+    sensor_of = [v_out.index(n) for n in sensors]
     got = np.empty((len(road), len(c_out) + len(v_out)))
     half_out = np.empty((len(road), len(v_out)))
     for k, row in enumerate(road):
@@ -76,6 +84,8 @@ def main():
         veh.setReal(vu + vq, list(u) + q)
         o = veh.getReal(vo)
         ctrl.setReal(y_refs, [o[i] for i in sensor_of])
+        if ahead:
+            ctrl.setReal(a_refs, [float(row[j]) for j in a_cols])
         got[k, : len(u)] = u
         got[k, len(u):] = o
         half.setReal(vu + vq, list(u) + q)
@@ -123,6 +133,7 @@ def main():
 
     print(json.dumps({
         "ticks": len(road),
+        "road_inputs": ahead,
         "dt": dt,
         "worst_relative_to_rms": worst,
         "half_steps_worst_relative_to_rms": worst_half,

@@ -64,8 +64,91 @@ fn the_cars_code_of_a_lagged_actuator_runs_the_loop_as_hmas_does() {
     check_car_code(&base, &run, None);
 }
 
-/// The C bench and the FMUs against `hmas simulate` on one run at [`RATE`].
-fn check_car_code(base: &Path, run: &Path, f_sat: Option<f64>) {
+/// A small GA of the preview example (full-state weights, the default sensors' filter in the
+/// exported controller) with its `preview = "wheelbase"` line replaced by `control` (when not
+/// empty) and `actuator` as its `[actuator]` section.
+fn preview_run(base: &Path, control: &str, actuator: &str) -> PathBuf {
+    let example = Path::new(env!("CARGO_MANIFEST_DIR")).join("../examples/preview.toml");
+    let mut cfg = std::fs::read_to_string(example).unwrap();
+    if !control.is_empty() {
+        let line = "\npreview = \"wheelbase\"\n";
+        assert!(cfg.contains(line), "the preview example changed");
+        cfg = cfg.replace(line, &format!("\n{control}\n"));
+    }
+    cfg.push_str(&format!("\n[actuator]\n{actuator}\n"));
+    let cfg_path = base.join("preview.toml");
+    std::fs::write(&cfg_path, cfg).unwrap();
+    let dir = base.join("run");
+    let o = hmas_tests::small_run(Some(&cfg_path), &dir, 12, 4);
+    assert!(finished(&o), "{}", stderr(&o));
+    dir
+}
+
+/// With road preview (SPEC §19): the road heights ahead are inputs of the C step and of the
+/// FMU, read from the road record, and the C and the FMUs still give hmas's run bit for bit;
+/// wheelbase preview with an actuator limit that clips.
+#[test]
+fn the_cars_code_with_wheelbase_preview_runs_the_loop_as_hmas_does() {
+    let base = temp_dir("car-code-preview");
+    let run = preview_run(&base, "", &format!("saturate = true\nf_sat = {F_SAT}"));
+    let v = check_car_code(&base, &run, Some(F_SAT));
+    check_preview(&base, &v, 0.0);
+}
+
+/// A look-ahead of a fractional number of ticks (251.5 at 5 kHz): the front samples too are
+/// interpolated between measurements.
+#[test]
+fn the_cars_code_with_look_ahead_runs_the_loop_as_hmas_does() {
+    let base = temp_dir("car-code-ahead");
+    let run = preview_run(
+        &base,
+        "preview = \"ahead\"\npreview_ahead_s = 0.0503",
+        "bandwidth_hz = 20",
+    );
+    let v = check_car_code(&base, &run, None);
+    check_preview(&base, &v, 0.0503);
+}
+
+/// What a preview export says of its road inputs (after [`check_car_code`] in `base`).
+fn check_preview(base: &Path, cosim: &serde_json::Value, ahead: f64) {
+    assert_eq!(
+        cosim["road_inputs"],
+        serde_json::json!(["road_ahead_1", "road_ahead_2"])
+    );
+    let header = std::fs::read_to_string(base.join("c/hmas_controller.h")).unwrap();
+    for must in [
+        "r[0]  road_ahead_1",
+        "r[1]  road_ahead_2",
+        "#define HMAS_CONTROLLER_N_RING",
+        "const double r[HMAS_CONTROLLER_N_R]",
+        "those of the feedback alone",
+    ] {
+        assert!(header.contains(must), "the header lacks `{must}`");
+    }
+    let c: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(base.join("controller.json")).unwrap())
+            .unwrap();
+    let p = &c["preview"];
+    assert_eq!(
+        p["inputs"],
+        serde_json::json!(["road_ahead_1", "road_ahead_2"])
+    );
+    assert_eq!(p["ahead_s"].as_f64().unwrap(), ahead);
+    let (tau, dt) = (p["tau_s"].as_f64().unwrap(), p["dt"].as_f64().unwrap());
+    let ring = p["ring_length"].as_u64().unwrap() as f64;
+    // The ring spans the wheelbase delay and the look-ahead, to a tick of interpolation.
+    assert!(
+        ring >= (tau + ahead) / dt && ring < (tau + ahead) / dt + 2.0,
+        "ring {ring} for tau {tau}, ahead {ahead}, dt {dt}"
+    );
+    assert_eq!(p["taps"].as_array().unwrap().len() as f64, ring);
+    let road = std::fs::read_to_string(base.join("sim/road.csv")).unwrap();
+    assert!(road.starts_with("t,road_q1,road_q2,road_q3,road_q4,road_ahead_1,road_ahead_2\n"));
+}
+
+/// The C bench and the FMUs against `hmas simulate` on one run at [`RATE`]; the co-simulation's
+/// report.
+fn check_car_code(base: &Path, run: &Path, f_sat: Option<f64>) -> serde_json::Value {
     let run = run.to_path_buf();
     let sim = base.join("sim");
     let o = hmas(&[
@@ -279,6 +362,7 @@ fn check_car_code(base: &Path, run: &Path, f_sat: Option<f64>) {
         "{out}"
     );
     assert_eq!(v["other_step_refused"], true);
+    v
 }
 
 #[test]

@@ -1,5 +1,6 @@
 //! Road preview through the CLI: the comparison's preview columns, a GA run that tunes with
-//! preview, what its exports carry, and the commands that refuse it.
+//! preview, what its exports carry (the sampled controller's delay line too), and the commands
+//! that refuse it.
 
 use hmas_tests::{finished, hmas, small_run, stderr, stdout, temp_dir};
 use std::path::Path;
@@ -76,21 +77,55 @@ fn a_preview_run_labels_its_values_and_exports_its_kernel() {
     assert!(std::fs::read_to_string(&m)
         .unwrap()
         .contains("preview_rear = ["));
-    // The car's code does not carry the delay line yet: refused, not K alone.
+    // The sampled controller carries the delay line: the .m names the road inputs and the
+    // ring's taps, and the C reads the road ahead in its step.
+    let m = dir.join("controller.m");
     let o = hmas(&[
         "export",
         dir.to_str().unwrap(),
         "--controller",
         "--sample-rate",
-        "2000",
+        "5000",
+        "--format",
+        "m",
+        "--out",
+        m.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let text = std::fs::read_to_string(&m).unwrap();
+    for must in [
+        "preview_inputs = {'road_ahead_1', 'road_ahead_2'};",
+        "preview_ring_length = ",
+        "preview_taps = [",
+        "those of the feedback alone",
+    ] {
+        assert!(text.contains(must), "controller.m lacks `{must}`");
+    }
+    let o = hmas(&[
+        "export",
+        dir.to_str().unwrap(),
+        "--controller",
+        "--sample-rate",
+        "5000",
         "--format",
         "c",
         "--out",
         dir.join("c").to_str().unwrap(),
     ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let c = std::fs::read_to_string(dir.join("c/hmas_controller.h")).unwrap();
+    assert!(c.contains("const double r[HMAS_CONTROLLER_N_R]"), "{c}");
+    // The continuous controller has no tick for the delay line: refused, not K alone.
+    let o = hmas(&[
+        "export",
+        dir.to_str().unwrap(),
+        "--controller",
+        "--out",
+        dir.join("continuous.json").to_str().unwrap(),
+    ]);
     assert!(!o.status.success());
-    assert!(stderr(&o).contains("previews the road"), "{}", stderr(&o));
-    assert!(!dir.join("c").exists());
+    assert!(stderr(&o).contains("--sample-rate"), "{}", stderr(&o));
+    assert!(!dir.join("continuous.json").exists());
     let _ = std::fs::remove_dir_all(&dir);
 }
 

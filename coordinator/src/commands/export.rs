@@ -129,12 +129,11 @@ pub fn controller_export(
     l: &Loaded,
     what: &What,
 ) -> Result<crate::export_controller::ControllerExport> {
-    if !l.cfg.control.preview.is_none() {
+    if !l.cfg.control.preview.is_none() && what.sample_rate.is_none() {
         bail!(
-            "this design previews the road ([control] preview = \"{}\"): the controller \
-             exports (sampled, C, FMU) do not carry the preview's delay line yet, and K alone is \
-             not the design that was evaluated. The design's own export (`--format json`) holds \
-             K and the preview kernel (`preview`); its margins are those of K",
+            "this design previews the road ([control] preview = \"{}\"): its controller runs the \
+             preview's delay line at a sample rate, so give --sample-rate HZ (or auto). The \
+             design's own export (`--format json`) holds K and the continuous preview kernel",
             l.cfg.control.preview.name()
         );
     }

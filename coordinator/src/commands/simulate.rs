@@ -26,6 +26,10 @@ const MAX_TICKS: usize = 10_000_000;
 /// The header of a road record.
 const ROAD_HEADER: &str = "t,road_q1,road_q2,road_q3,road_q4";
 
+/// The header of a road record for a controller with road preview: the heights ahead of the
+/// front axle that it reads at each tick follow the wheels' four.
+const ROAD_AHEAD_HEADER: &str = "t,road_q1,road_q2,road_q3,road_q4,road_ahead_1,road_ahead_2";
+
 pub fn run(
     run_dir: &Path,
     design: Option<crate::pareto::FrontPick>,
@@ -50,8 +54,11 @@ pub fn run(
         .as_ref()
         .map(|p| format!("the record {}", p.display()))
         .unwrap_or_default();
-    let q = match &road.file {
-        Some(p) => read_road(p, dt)?,
+    // With preview the controller reads the road t_p ahead of the front axle at each tick.
+    let previews = ecu.preview.is_some();
+    let ahead_s = ecu.preview.as_ref().map_or(0.0, |p| p.ahead);
+    let (q, ahead) = match &road.file {
+        Some(p) => read_road(p, dt, previews)?,
         None => {
             if !(road.seconds.is_finite() && road.seconds > 0.0) {
                 bail!("--seconds {}: a positive duration in s", road.seconds);
@@ -75,18 +82,31 @@ pub fn run(
                 conds.len()
             );
             let spectrum = RoadSpectrum::from_config(&cfg.for_condition(&c0), c0.v_kmh / 3.6);
-            let mut q = RandomRoad::generate(spectrum, dt, steps, road.seed)
-                .samples(steps)
-                .q;
+            let realisation = RandomRoad::generate(spectrum, dt, steps, road.seed);
+            // The road ahead: the same realisation t_p further on (periodic over n_fft > 2 steps,
+            // and the first steps samples are those of a record without preview).
+            let more = if previews {
+                ((ahead_s / dt).ceil() as usize + 1).min(realisation.n_fft - steps - 1)
+            } else {
+                0
+            };
+            let mut q = realisation.samples(steps + more).q;
+            let ahead = if previews {
+                hmas_model::ecu::road_ahead(&q, steps, ahead_s, dt)
+                    .ok_or_else(|| anyhow!("the road record is too short for the look-ahead"))?
+            } else {
+                Vec::new()
+            };
             q.truncate(steps);
-            q
+            (q, ahead)
         }
     };
-    let run = hmas_model::ecu::run(ecu, &vehicle, &x.inputs(), &q).map_err(|e| anyhow!("{e}"))?;
+    let run = hmas_model::ecu::run_road(ecu, &vehicle, &x.inputs(), &q, &ahead)
+        .map_err(|e| anyhow!("{e}"))?;
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
     let road_path = out.join("road.csv");
     if road.file.is_none() {
-        write(&road_path, &road_csv(&q, dt))?;
+        write(&road_path, &road_csv(&q, &ahead, dt))?;
     }
     let names: Vec<String> = CONTROL_NAMES
         .iter()
@@ -107,6 +127,17 @@ pub fn run(
     // What the numbers are of: the road, the plant (the design plant, whatever the road's
     // condition), and how stable the loop is.
     println!("road: {road_from}");
+    if let (Some(p), Some(r)) = (&ecu.preview, &x.preview) {
+        println!(
+            "road preview ({}): the controller reads road_ahead_1, road_ahead_2 (the road {} s \
+             ahead of the front axle) at each tick, the rear wheels' road from a ring of {} ticks \
+             (tau = {} s); the feedforward leaves the loop and its margins as they are",
+            r.mode.name(),
+            p.ahead,
+            p.len(),
+            p.tau
+        );
+    }
     println!(
         "vehicle: the design plant ({} kg on board), {} states",
         loaded.cfg.fitness.design_payload, vehicle.n
@@ -133,11 +164,17 @@ fn write(p: &Path, text: &str) -> Result<()> {
     Ok(())
 }
 
-/// A road record: t and the four heights per tick, each value in its shortest exact form.
-fn road_csv(q: &[[f64; 4]], dt: f64) -> String {
-    let mut s = format!("{ROAD_HEADER}\n");
+/// A road record: t and the four heights per tick, each value in its shortest exact form;
+/// with preview (`ahead` not empty) the two heights ahead of the front axle too.
+fn road_csv(q: &[[f64; 4]], ahead: &[[f64; 2]], dt: f64) -> String {
+    let header = if ahead.is_empty() {
+        ROAD_HEADER
+    } else {
+        ROAD_AHEAD_HEADER
+    };
+    let mut s = format!("{header}\n");
     for (k, r) in q.iter().enumerate() {
-        let _ = writeln!(
+        let _ = write!(
             s,
             "{:e},{:e},{:e},{:e},{:e}",
             k as f64 * dt,
@@ -146,6 +183,10 @@ fn road_csv(q: &[[f64; 4]], dt: f64) -> String {
             r[2],
             r[3]
         );
+        if let Some(a) = ahead.get(k) {
+            let _ = write!(s, ",{:e},{:e}", a[0], a[1]);
+        }
+        s.push('\n');
     }
     s
 }
@@ -162,29 +203,48 @@ fn run_csv(run: &EcuRun, names: &[String]) -> String {
     s
 }
 
-/// Reads a road record, checking its header, its values and its tick.
-fn read_road(p: &Path, dt: f64) -> Result<Vec<[f64; 4]>> {
+/// A road record: the four heights under the wheels per tick, and the two ahead of the front
+/// axle (empty without preview).
+type Record = (Vec<[f64; 4]>, Vec<[f64; 2]>);
+
+/// Reads a road record, checking its header, its values and its tick; with `previews` it must
+/// carry the road heights ahead too (the columns `hmas simulate` writes for such a design).
+fn read_road(p: &Path, dt: f64, previews: bool) -> Result<Record> {
     let text =
         std::fs::read_to_string(p).with_context(|| format!("cannot read {}", p.display()))?;
     let mut lines = text.lines();
-    if lines.next().map(str::trim) != Some(ROAD_HEADER) {
+    let header = if previews {
+        ROAD_AHEAD_HEADER
+    } else {
+        ROAD_HEADER
+    };
+    let cols = header.split(',').count();
+    if lines.next().map(str::trim) != Some(header) {
         bail!(
-            "{}: not a road record (its first line must be `{ROAD_HEADER}`, as hmas simulate writes)",
-            p.display()
+            "{}: not a road record {}(its first line must be `{header}`, as hmas simulate writes)",
+            p.display(),
+            if previews {
+                "of a design with road preview "
+            } else {
+                ""
+            }
         );
     }
     let mut q = Vec::new();
+    let mut ahead = Vec::new();
     for (i, line) in lines.enumerate().filter(|(_, l)| !l.trim().is_empty()) {
         let v: Vec<f64> = line
             .split(',')
             .map(|x| x.trim().parse::<f64>())
             .collect::<Result<_, _>>()
             .map_err(|e| anyhow!("{} line {}: {e}", p.display(), i + 2))?;
-        if v.len() != 5 || !v.iter().all(|x| x.is_finite()) {
+        if v.len() != cols || !v.iter().all(|x| x.is_finite()) {
             bail!(
-                "{} line {}: five finite numbers (t and four heights in m) expected",
+                "{} line {}: {} finite numbers (t and {} heights in m) expected",
                 p.display(),
-                i + 2
+                i + 2,
+                ["five", "seven"][usize::from(previews)],
+                ["four", "six"][usize::from(previews)]
             );
         }
         let t = q.len() as f64 * dt;
@@ -206,6 +266,9 @@ fn read_road(p: &Path, dt: f64) -> Result<Vec<[f64; 4]>> {
             );
         }
         q.push([v[1], v[2], v[3], v[4]]);
+        if previews {
+            ahead.push([v[5], v[6]]);
+        }
         if q.len() > MAX_TICKS {
             bail!("{}: more than {MAX_TICKS} ticks", p.display());
         }
@@ -213,5 +276,5 @@ fn read_road(p: &Path, dt: f64) -> Result<Vec<[f64; 4]>> {
     if q.is_empty() {
         bail!("{}: no samples", p.display());
     }
-    Ok(q)
+    Ok((q, ahead))
 }
