@@ -154,6 +154,34 @@ impl EcuPreview {
         self.taps.is_empty()
     }
 
+    /// Puts the measurement `r` into the ring buffer `ring`, whose newest entry is then
+    /// `ring[*head]` (the oldest is overwritten).
+    pub fn push(ring: &mut [[f64; 2]], head: &mut usize, r: [f64; 2]) {
+        *head = if *head == 0 {
+            ring.len() - 1
+        } else {
+            *head - 1
+        };
+        ring[*head] = r;
+    }
+
+    /// u_ff from the ring buffer (`ring[head]` the newest): by force, the sum by age from the
+    /// newest, left then right, from 0 (the C does the same).
+    pub fn feedforward(&self, ring: &[[f64; 2]], head: usize) -> [f64; N_U] {
+        let len = ring.len();
+        assert_eq!(len, self.len(), "the ring of this feedforward");
+        std::array::from_fn(|f| {
+            let mut acc = 0.0;
+            let mut m = head;
+            for t in &self.taps {
+                acc += t[f][0] * ring[m][0];
+                acc += t[f][1] * ring[m][1];
+                m = if m + 1 == len { 0 } else { m + 1 };
+            }
+            acc
+        })
+    }
+
     /// The kernel by age, 8 values per measurement: F_u1 left, F_u1 right, F_u2 left, ….
     pub fn by_age(&self) -> Vec<f64> {
         self.taps.iter().flatten().flatten().copied().collect()
@@ -258,19 +286,9 @@ impl EcuController {
         let mut u = [0.0; N_U];
         mat_vec(&self.gain, &s.xi, &mut u);
         if let Some(pv) = &self.preview {
-            let len = pv.len();
-            s.head = if s.head == 0 { len - 1 } else { s.head - 1 };
-            s.ring[s.head] = [r[0], r[1]];
-            for (f, uf) in u.iter_mut().enumerate() {
-                // By age from the newest, left then right (the C does the same).
-                let mut acc = 0.0;
-                let mut m = s.head;
-                for t in &pv.taps {
-                    acc += t[f][0] * s.ring[m][0];
-                    acc += t[f][1] * s.ring[m][1];
-                    m = if m + 1 == len { 0 } else { m + 1 };
-                }
-                *uf += acc;
+            EcuPreview::push(&mut s.ring, &mut s.head, [r[0], r[1]]);
+            for (uf, ff) in u.iter_mut().zip(pv.feedforward(&s.ring, s.head)) {
+                *uf += ff;
             }
         }
         if let Some(f) = self.saturation {

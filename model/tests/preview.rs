@@ -239,11 +239,72 @@ fn the_ecu_loop_with_preview_reproduces_the_continuous_loop() {
             "{mode:?}: ring of {} for {span} ticks",
             pv.len()
         );
-        let plain_ecu = f.ecu(&sol.k, dt, None).unwrap();
-        let ecu = plain_ecu.clone().with_preview(Some(pv));
+        // The ring's feedforward, tick by tick, against the design's kernel at the instant the
+        // command is applied, (k+1)T, on the road the controller knows at kT: the measurements
+        // r_j = q_f(jT + t_p), j ≤ k, interpolated linearly at the kernel's instants (the rear
+        // ones τ earlier), and the road model's expectation e^{−αs} r_k beyond the newest.
         let q = &t.road.q;
         let all: Vec<[f64; 4]> = q.iter().chain(&t.beyond).copied().collect();
         let r = road_ahead(&all, q.len(), road.ahead, dt).unwrap();
+        let taps = ff.taps(dt).unwrap();
+        let known = |k: usize, s: f64| -> [f64; 2] {
+            // The road at the instant s (s) from what the controller has measured by kT.
+            let x = (s - road.ahead) / dt; // in measurement indices
+            if x > k as f64 {
+                let w = (-road.alpha * (s - road.ahead - k as f64 * dt)).exp();
+                return [w * r[k][0], w * r[k][1]];
+            }
+            let j = x.floor();
+            let phi = x - j;
+            let (a, b) = (r[j as usize], r[(j as usize + 1).min(k)]);
+            [
+                (1.0 - phi) * a[0] + phi * b[0],
+                (1.0 - phi) * a[1] + phi * b[1],
+            ]
+        };
+        let mut ring = vec![[0.0; 2]; pv.len()];
+        let mut head = 0;
+        let (mut num, mut den, mut late) = ([0.0; 4], [0.0; 4], [0.0; 4]);
+        for (k, rk) in r.iter().enumerate() {
+            EcuPreview::push(&mut ring, &mut head, *rk);
+            if k < pv.len() + 2 {
+                continue;
+            }
+            let got = pv.feedforward(&ring, head);
+            let mut want = [0.0; 4];
+            let t1 = (k + 1) as f64 * dt;
+            for (i, tap) in taps.front.iter().enumerate() {
+                let v = known(k, t1 + i as f64 * dt);
+                for (f, w) in want.iter_mut().enumerate() {
+                    *w += tap[f][0] * v[0] + tap[f][1] * v[1];
+                }
+            }
+            for (i, tap) in taps.rear.iter().enumerate() {
+                let v = known(k, t1 + i as f64 * dt - road.tau);
+                for (f, w) in want.iter_mut().enumerate() {
+                    *w += tap[f][0] * v[0] + tap[f][1] * v[1];
+                }
+            }
+            // The same kernel one tick earlier: what an off-by-one would give.
+            let before = taps.at(&all, k);
+            for i in 0..4 {
+                num[i] += (got[i] - want[i]).powi(2);
+                den[i] += want[i].powi(2);
+                late[i] += (before[i] - want[i]).powi(2);
+            }
+        }
+        for i in 0..4 {
+            let (e, tick) = ((num[i] / den[i]).sqrt(), (late[i] / den[i]).sqrt());
+            eprintln!(
+                "{mode:?} feedforward {i}: the ring against the kernel on the known road {e:.1e} of its RMS (a tick earlier: {tick:.1e})"
+            );
+            assert!(
+                e < 1e-12 && tick > 1e-3,
+                "{mode:?} feedforward {i}: {e:e}, {tick:e}"
+            );
+        }
+        let plain_ecu = f.ecu(&sol.k, dt, None).unwrap();
+        let ecu = plain_ecu.clone().with_preview(Some(pv));
         // A preview controller without its road inputs is refused.
         assert!(run(&ecu, &vehicle, &sensors, q).is_err());
         let got_run = run_road(&ecu, &vehicle, &sensors, q, &r).unwrap();
