@@ -1,7 +1,8 @@
 //! `hmas export DIR --controller`: the design as the controller a car runs, from the
 //! measurements of `[sensing]` to the four commanded forces (SPEC §11): continuous, and for an
 //! ECU sampling at `--sample-rate` discretised by zero-order hold; with K, L and the filter's
-//! design data. Pure formatting of what the model computes.
+//! design data; with `[control] preview`, the sampled controller's road-preview feedforward
+//! (`hmas_model::ecu::EcuPreview`). Pure formatting of what the model computes.
 
 use anyhow::{anyhow, bail, Result};
 use hmas_model::ecu::ROAD_AHEAD_NAMES;
@@ -234,6 +235,11 @@ impl ControllerExport {
                 let sol = ev
                     .lqr(&design.weights)
                     .map_err(|e| anyhow!("the preview design: {e}"))?;
+                // The feedforward is of the design's own K (it solves a Sylvester equation in
+                // A − B K): the same weights must give the same gain.
+                if (&sol.k - &design.k).norm_max() > 1e-9 * design.k.norm_max() {
+                    bail!("the preview design: the weights' LQR gain is not the design's K");
+                }
                 crate::export::design_feedforward(ev, &design.weights, &sol)
                     .map_err(|e| anyhow!("the preview feedforward: {e}"))?
             }
@@ -406,6 +412,8 @@ pub fn json_doc(x: &ControllerExport) -> Value {
             "ring_length": pv.len(),
             "taps": pv.taps,
             "taps_layout": "taps[a][force][track]: the weight (N/m) of the measurement a ticks old (a = 0: the one of this tick) of road_ahead_1 (track 0) and road_ahead_2 (track 1)",
+            "gamma_u": mat_json(&gamma_u(x)),
+            "gamma_u_is": "how the applied command enters the estimate over a tick (the discrete A folds u = C x; with the feedforward the estimator is fed the whole applied command)",
             "law": PREVIEW_LAW,
             "margins": PREVIEW_MARGINS,
         });
@@ -418,7 +426,18 @@ pub fn json_doc(x: &ControllerExport) -> Value {
 pub const PREVIEW_INPUTS_ARE: &str = "the road height of the left (road_ahead_1: wheels 1, 3) and the right (road_ahead_2: wheels 2, 4) track ahead_s before the front axle, measured at each tick kT; the rear wheels' road is the front wheels' tau_s earlier, which the ring buffer holds";
 
 /// The sampled controller's law with preview.
-pub const PREVIEW_LAW: &str = "at tick k, after sampling y_k and r_k = (road_ahead_1, road_ahead_2): r_k enters a ring buffer of the last ring_length measurements, x_{k+1} = A x_k + B y_k (the estimator fed the applied command), u_{k+1} = sat(C x_{k+1} + sum_a taps[a] r_{k-a}), applied on [(k+1)T, (k+2)T); the taps are the design's kernel at (k+1)T with the road samples between measurements interpolated linearly and those beyond the newest the road model's expectation exp(-alpha s) r_k";
+pub const PREVIEW_LAW: &str = "at tick k, after sampling y_k and r_k = (road_ahead_1, road_ahead_2): r_k enters a ring buffer of the last ring_length measurements, x_{k+1} = A x_k + B y_k + Gamma_u (u_k - C x_k) (the estimator fed the applied command u_k, feedforward included), u_{k+1} = sat(C x_{k+1} + sum_a taps[a] r_{k-a}), applied on [(k+1)T, (k+2)T); the taps are the design's kernel at (k+1)T with the road samples between measurements interpolated linearly and those beyond the newest the road model's expectation exp(-alpha s) r_k";
+
+/// Γ_u of the sampled estimator (n × 4): what the law with preview needs beside A_d, B_d.
+fn gamma_u(x: &ControllerExport) -> faer::Mat<f64> {
+    match &x.ecu {
+        Some(e) => {
+            let h = e.hold_matrix();
+            h.submatrix(0, e.n, e.n, CONTROL_NAMES.len()).to_owned()
+        }
+        None => faer::Mat::zeros(0, 0),
+    }
+}
 
 /// Why the checks hold with preview.
 pub const PREVIEW_MARGINS: &str = "the feedforward is outside the loop (the estimator is fed the applied command, feedforward included): the loop's spectral radius and margins are those of the feedback alone";
@@ -527,6 +546,8 @@ pub fn matlab(x: &ControllerExport) -> String {
         );
         s.push_str(&m_names("preview_inputs", &ROAD_AHEAD_NAMES));
         s.push_str(&format!("preview_ring_length = {};\n", pv.len()));
+        s.push_str("% Gammau: how the applied command enters the estimate over a tick\n");
+        s.push_str(&m_matrix("Gammau", &gamma_u(x)));
         s.push_str(&m_matrix(
             "preview_taps",
             &crate::export::preview_matrix(&pv.taps),

@@ -299,8 +299,9 @@ impl EcuController {
         s.u = u;
     }
 
-    /// The unsaturated law as one discrete system from y to u:
-    /// A_d = Φ + Γ_u C_d, B_d = Γ_y, C_d, D_d = 0.
+    /// The unsaturated feedback law as one discrete system from y to u:
+    /// A_d = Φ + Γ_u C_d, B_d = Γ_y, C_d, D_d = 0. The preview's feedforward is not part of
+    /// it: it adds to the command from inputs of its own, outside the loop.
     pub fn discrete(&self) -> Controller {
         let (n, p, w) = (self.n, self.p, self.n + N_U + self.p);
         let phi = Mat::from_fn(n, n, |i, j| self.hold[i * w + j]);

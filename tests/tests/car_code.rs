@@ -92,7 +92,7 @@ fn the_cars_code_with_wheelbase_preview_runs_the_loop_as_hmas_does() {
     let base = temp_dir("car-code-preview");
     let run = preview_run(&base, "", &format!("saturate = true\nf_sat = {F_SAT}"));
     let v = check_car_code(&base, &run, Some(F_SAT));
-    check_preview(&base, &v, 0.0);
+    check_preview(&base, &run, &v, 0.0, Some(F_SAT));
 }
 
 /// A look-ahead of a fractional number of ticks (251.5 at 5 kHz): the front samples too are
@@ -106,11 +106,18 @@ fn the_cars_code_with_look_ahead_runs_the_loop_as_hmas_does() {
         "bandwidth_hz = 20",
     );
     let v = check_car_code(&base, &run, None);
-    check_preview(&base, &v, 0.0503);
+    check_preview(&base, &run, &v, 0.0503, None);
 }
 
-/// What a preview export says of its road inputs (after [`check_car_code`] in `base`).
-fn check_preview(base: &Path, cosim: &serde_json::Value, ahead: f64) {
+/// What a preview export says of its road inputs, and `hmas simulate` on its own record (after
+/// [`check_car_code`] in `base`).
+fn check_preview(
+    base: &Path,
+    run: &Path,
+    cosim: &serde_json::Value,
+    ahead: f64,
+    f_sat: Option<f64>,
+) {
     assert_eq!(
         cosim["road_inputs"],
         serde_json::json!(["road_ahead_1", "road_ahead_2"])
@@ -144,6 +151,112 @@ fn check_preview(base: &Path, cosim: &serde_json::Value, ahead: f64) {
     assert_eq!(p["taps"].as_array().unwrap().len() as f64, ring);
     let road = std::fs::read_to_string(base.join("sim/road.csv")).unwrap();
     assert!(road.starts_with("t,road_q1,road_q2,road_q3,road_q4,road_ahead_1,road_ahead_2\n"));
+    replay_the_json_law(&c, &road, base, f_sat);
+    // The record read back gives the same run; one without the road ahead is refused.
+    let simulate = |record: &Path, out: &Path| {
+        hmas(&[
+            "simulate",
+            run.to_str().unwrap(),
+            "--sample-rate",
+            RATE,
+            "--road",
+            record.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ])
+    };
+    let again = base.join("sim-again");
+    let o = simulate(&base.join("sim/road.csv"), &again);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(
+        std::fs::read(again.join("sampled.csv")).unwrap(),
+        std::fs::read(base.join("sim/sampled.csv")).unwrap()
+    );
+    let short: String = road
+        .lines()
+        .map(|l| l.splitn(6, ',').take(5).collect::<Vec<_>>().join(",") + "\n")
+        .collect();
+    let short_path = base.join("short.csv");
+    std::fs::write(&short_path, short).unwrap();
+    let o = simulate(&short_path, &base.join("sim-short"));
+    assert!(!o.status.success());
+    assert!(stderr(&o).contains("road_ahead_1"), "{}", stderr(&o));
+}
+
+/// The JSON export is the whole law: its A, B, C, `preview.gamma_u` and taps, stepped as
+/// `preview.law` says on the measurements and the applied commands of `hmas simulate`'s run,
+/// give that run's next command at every tick. (Fed the applied command, the estimator is the
+/// stable Φ = A − Γ_u C: a replay does not diverge as the controller alone would.)
+fn replay_the_json_law(c: &serde_json::Value, road: &str, base: &Path, f_sat: Option<f64>) {
+    let mat = |v: &serde_json::Value| -> Vec<Vec<f64>> {
+        v.as_array()
+            .unwrap()
+            .iter()
+            .map(|r| {
+                r.as_array()
+                    .unwrap()
+                    .iter()
+                    .map(|x| x.as_f64().unwrap())
+                    .collect()
+            })
+            .collect()
+    };
+    let d = &c["discrete"];
+    let (a, b, cc) = (mat(&d["a"]), mat(&d["b"]), mat(&d["c"]));
+    let g = mat(&c["preview"]["gamma_u"]);
+    let taps: Vec<Vec<Vec<f64>>> = c["preview"]["taps"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(mat)
+        .collect();
+    let n = a.len();
+    let (names, sampled) =
+        csv_rows(&std::fs::read_to_string(base.join("sim/sampled.csv")).unwrap());
+    let (_, road) = csv_rows(road);
+    let sensors: Vec<usize> = c["inputs"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|s| names.iter().position(|h| h == s.as_str().unwrap()).unwrap())
+        .collect();
+    let mut x = vec![0.0; n];
+    let mut ring: Vec<[f64; 2]> = Vec::new();
+    let mut worst: f64 = 0.0;
+    let scale = sampled
+        .iter()
+        .flat_map(|r| r[1..5].iter())
+        .fold(0.0f64, |m, v| m.max(v.abs()));
+    for k in 0..sampled.len() - 1 {
+        let u: Vec<f64> = sampled[k][1..5].to_vec();
+        let y: Vec<f64> = sensors.iter().map(|&i| sampled[k][i]).collect();
+        let cx: Vec<f64> = (0..4)
+            .map(|i| (0..n).map(|j| cc[i][j] * x[j]).sum())
+            .collect();
+        x = (0..n)
+            .map(|i| {
+                (0..n).map(|j| a[i][j] * x[j]).sum::<f64>()
+                    + (0..y.len()).map(|j| b[i][j] * y[j]).sum::<f64>()
+                    + (0..4).map(|j| g[i][j] * (u[j] - cx[j])).sum::<f64>()
+            })
+            .collect();
+        ring.insert(0, [road[k][5], road[k][6]]);
+        ring.truncate(taps.len());
+        for f in 0..4 {
+            let mut v: f64 = (0..n).map(|j| cc[f][j] * x[j]).sum();
+            for (t, r) in taps.iter().zip(&ring) {
+                v += t[f][0] * r[0] + t[f][1] * r[1];
+            }
+            if let Some(s) = f_sat {
+                v = v.clamp(-s, s);
+            }
+            worst = worst.max((v - sampled[k + 1][1 + f]).abs() / scale);
+        }
+    }
+    assert!(
+        worst < 1e-9,
+        "the JSON's law gives the commands to {worst:e}"
+    );
 }
 
 /// The C bench and the FMUs against `hmas simulate` on one run at [`RATE`]; the co-simulation's

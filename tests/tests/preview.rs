@@ -97,6 +97,7 @@ fn a_preview_run_labels_its_values_and_exports_its_kernel() {
         "preview_inputs = {'road_ahead_1', 'road_ahead_2'};",
         "preview_ring_length = ",
         "preview_taps = [",
+        "Gammau = [",
         "those of the feedback alone",
     ] {
         assert!(text.contains(must), "controller.m lacks `{must}`");
