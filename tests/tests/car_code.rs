@@ -64,8 +64,204 @@ fn the_cars_code_of_a_lagged_actuator_runs_the_loop_as_hmas_does() {
     check_car_code(&base, &run, None);
 }
 
-/// The C bench and the FMUs against `hmas simulate` on one run at [`RATE`].
-fn check_car_code(base: &Path, run: &Path, f_sat: Option<f64>) {
+/// A small GA of the preview example (full-state weights, the default sensors' filter in the
+/// exported controller) with its `preview = "wheelbase"` line replaced by `control` (when not
+/// empty) and `actuator` as its `[actuator]` section.
+fn preview_run(base: &Path, control: &str, actuator: &str) -> PathBuf {
+    let example = Path::new(env!("CARGO_MANIFEST_DIR")).join("../examples/preview.toml");
+    let mut cfg = std::fs::read_to_string(example).unwrap();
+    if !control.is_empty() {
+        let line = "\npreview = \"wheelbase\"\n";
+        assert!(cfg.contains(line), "the preview example changed");
+        cfg = cfg.replace(line, &format!("\n{control}\n"));
+    }
+    cfg.push_str(&format!("\n[actuator]\n{actuator}\n"));
+    let cfg_path = base.join("preview.toml");
+    std::fs::write(&cfg_path, cfg).unwrap();
+    let dir = base.join("run");
+    let o = hmas_tests::small_run(Some(&cfg_path), &dir, 12, 4);
+    assert!(finished(&o), "{}", stderr(&o));
+    dir
+}
+
+/// With road preview (SPEC §19): the road heights ahead are inputs of the C step and of the
+/// FMU, read from the road record, and the C and the FMUs still give hmas's run bit for bit;
+/// wheelbase preview with an actuator limit that clips.
+#[test]
+fn the_cars_code_with_wheelbase_preview_runs_the_loop_as_hmas_does() {
+    let base = temp_dir("car-code-preview");
+    let run = preview_run(&base, "", &format!("saturate = true\nf_sat = {F_SAT}"));
+    let v = check_car_code(&base, &run, Some(F_SAT));
+    check_preview(&base, &run, &v, 0.0, Some(F_SAT));
+}
+
+/// A look-ahead of a fractional number of ticks (251.5 at 5 kHz): the front samples too are
+/// interpolated between measurements.
+#[test]
+fn the_cars_code_with_look_ahead_runs_the_loop_as_hmas_does() {
+    let base = temp_dir("car-code-ahead");
+    let run = preview_run(
+        &base,
+        "preview = \"ahead\"\npreview_ahead_s = 0.0503",
+        "bandwidth_hz = 20",
+    );
+    let v = check_car_code(&base, &run, None);
+    check_preview(&base, &run, &v, 0.0503, None);
+}
+
+/// What a preview export says of its road inputs, and `hmas simulate` on its own record (after
+/// [`check_car_code`] in `base`).
+fn check_preview(
+    base: &Path,
+    run: &Path,
+    cosim: &serde_json::Value,
+    ahead: f64,
+    f_sat: Option<f64>,
+) {
+    assert_eq!(
+        cosim["road_inputs"],
+        serde_json::json!(["road_ahead_1", "road_ahead_2"])
+    );
+    let header = std::fs::read_to_string(base.join("c/hmas_controller.h")).unwrap();
+    for must in [
+        "r[0]  road_ahead_1",
+        "r[1]  road_ahead_2",
+        "#define HMAS_CONTROLLER_N_RING",
+        "const double r[HMAS_CONTROLLER_N_R]",
+        "those of the feedback alone",
+    ] {
+        assert!(header.contains(must), "the header lacks `{must}`");
+    }
+    let c: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(base.join("controller.json")).unwrap())
+            .unwrap();
+    let p = &c["preview"];
+    assert_eq!(
+        p["inputs"],
+        serde_json::json!(["road_ahead_1", "road_ahead_2"])
+    );
+    assert_eq!(p["ahead_s"].as_f64().unwrap(), ahead);
+    let (tau, dt) = (p["tau_s"].as_f64().unwrap(), p["dt"].as_f64().unwrap());
+    let ring = p["ring_length"].as_u64().unwrap() as f64;
+    // The ring spans the wheelbase delay and the look-ahead, to a tick of interpolation.
+    assert!(
+        ring >= (tau + ahead) / dt && ring < (tau + ahead) / dt + 2.0,
+        "ring {ring} for tau {tau}, ahead {ahead}, dt {dt}"
+    );
+    assert_eq!(p["taps"].as_array().unwrap().len() as f64, ring);
+    let road = std::fs::read_to_string(base.join("sim/road.csv")).unwrap();
+    assert!(road.starts_with("t,road_q1,road_q2,road_q3,road_q4,road_ahead_1,road_ahead_2\n"));
+    replay_the_json_law(&c, &road, base, f_sat);
+    // The record read back gives the same run; one without the road ahead is refused.
+    let simulate = |record: &Path, out: &Path| {
+        hmas(&[
+            "simulate",
+            run.to_str().unwrap(),
+            "--sample-rate",
+            RATE,
+            "--road",
+            record.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ])
+    };
+    let again = base.join("sim-again");
+    let o = simulate(&base.join("sim/road.csv"), &again);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(
+        std::fs::read(again.join("sampled.csv")).unwrap(),
+        std::fs::read(base.join("sim/sampled.csv")).unwrap()
+    );
+    let short: String = road
+        .lines()
+        .map(|l| l.splitn(6, ',').take(5).collect::<Vec<_>>().join(",") + "\n")
+        .collect();
+    let short_path = base.join("short.csv");
+    std::fs::write(&short_path, short).unwrap();
+    let o = simulate(&short_path, &base.join("sim-short"));
+    assert!(!o.status.success());
+    assert!(stderr(&o).contains("road_ahead_1"), "{}", stderr(&o));
+}
+
+/// The JSON export is the whole law: its A, B, C, `preview.gamma_u` and taps, stepped as
+/// `preview.law` says on the measurements and the applied commands of `hmas simulate`'s run,
+/// give that run's next command at every tick. (Fed the applied command, the estimator is the
+/// stable Φ = A − Γ_u C: a replay does not diverge as the controller alone would.)
+fn replay_the_json_law(c: &serde_json::Value, road: &str, base: &Path, f_sat: Option<f64>) {
+    let mat = |v: &serde_json::Value| -> Vec<Vec<f64>> {
+        v.as_array()
+            .unwrap()
+            .iter()
+            .map(|r| {
+                r.as_array()
+                    .unwrap()
+                    .iter()
+                    .map(|x| x.as_f64().unwrap())
+                    .collect()
+            })
+            .collect()
+    };
+    let d = &c["discrete"];
+    let (a, b, cc) = (mat(&d["a"]), mat(&d["b"]), mat(&d["c"]));
+    let g = mat(&c["preview"]["gamma_u"]);
+    let taps: Vec<Vec<Vec<f64>>> = c["preview"]["taps"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(mat)
+        .collect();
+    let n = a.len();
+    let (names, sampled) =
+        csv_rows(&std::fs::read_to_string(base.join("sim/sampled.csv")).unwrap());
+    let (_, road) = csv_rows(road);
+    let sensors: Vec<usize> = c["inputs"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|s| names.iter().position(|h| h == s.as_str().unwrap()).unwrap())
+        .collect();
+    let mut x = vec![0.0; n];
+    let mut ring: Vec<[f64; 2]> = Vec::new();
+    let mut worst: f64 = 0.0;
+    let scale = sampled
+        .iter()
+        .flat_map(|r| r[1..5].iter())
+        .fold(0.0f64, |m, v| m.max(v.abs()));
+    for k in 0..sampled.len() - 1 {
+        let u: Vec<f64> = sampled[k][1..5].to_vec();
+        let y: Vec<f64> = sensors.iter().map(|&i| sampled[k][i]).collect();
+        let cx: Vec<f64> = (0..4)
+            .map(|i| (0..n).map(|j| cc[i][j] * x[j]).sum())
+            .collect();
+        x = (0..n)
+            .map(|i| {
+                (0..n).map(|j| a[i][j] * x[j]).sum::<f64>()
+                    + (0..y.len()).map(|j| b[i][j] * y[j]).sum::<f64>()
+                    + (0..4).map(|j| g[i][j] * (u[j] - cx[j])).sum::<f64>()
+            })
+            .collect();
+        ring.insert(0, [road[k][5], road[k][6]]);
+        ring.truncate(taps.len());
+        for f in 0..4 {
+            let mut v: f64 = (0..n).map(|j| cc[f][j] * x[j]).sum();
+            for (t, r) in taps.iter().zip(&ring) {
+                v += t[f][0] * r[0] + t[f][1] * r[1];
+            }
+            if let Some(s) = f_sat {
+                v = v.clamp(-s, s);
+            }
+            worst = worst.max((v - sampled[k + 1][1 + f]).abs() / scale);
+        }
+    }
+    assert!(
+        worst < 1e-9,
+        "the JSON's law gives the commands to {worst:e}"
+    );
+}
+
+/// The C bench and the FMUs against `hmas simulate` on one run at [`RATE`]; the co-simulation's
+/// report.
+fn check_car_code(base: &Path, run: &Path, f_sat: Option<f64>) -> serde_json::Value {
     let run = run.to_path_buf();
     let sim = base.join("sim");
     let o = hmas(&[
@@ -279,6 +475,7 @@ fn check_car_code(base: &Path, run: &Path, f_sat: Option<f64>) {
         "{out}"
     );
     assert_eq!(v["other_step_refused"], true);
+    v
 }
 
 #[test]
