@@ -653,11 +653,15 @@ impl Response {
                 }
             }
         }
+        // One output at a time, over the states in order (the same sums as state by state
+        // over all outputs): fifteen outputs of eight lanes would not fit in the registers.
         let mut y = [[0.0f64; L]; N_OUT_CL];
-        for (cr, xr) in self.cz.iter().zip(x.iter()) {
-            for (yj, &c) in y.iter_mut().zip(cr) {
-                *yj = axpy_lanes(*yj, c, xr);
+        for (j, yj) in y.iter_mut().enumerate() {
+            let mut acc = [0.0f64; L];
+            for (cr, xr) in self.cz.iter().zip(x.iter()) {
+                acc = axpy_lanes(acc, cr[j], xr);
             }
+            *yj = acc;
         }
         y
     }
