@@ -304,69 +304,29 @@ fn padded<const LD: usize>(a: &mut [f64], n: usize, rel_pivot: f64) -> bool {
 /// [`gauss_jordan_body`] on n columns of `LD` rows, the rows from n on zero (see [`padded`]).
 #[inline(always)]
 fn gauss_jordan_ld<const LD: usize>(a: &mut [f64], n: usize, rel_pivot: f64) -> bool {
-    if a.iter().any(|v| !v.is_finite()) {
-        return false;
-    }
-    let mut rows = [0usize; LD];
-    let mut mk = [0.0f64; LD];
-    let mut scale = 0.0f64;
-    for k in 0..n {
-        let col = &a[k * LD + k..k * LD + n];
-        let best = col.iter().fold(0.0f64, |m, v| m.max(v.abs()));
-        let p = k + col.iter().position(|v| v.abs() == best).unwrap_or(0);
-        scale = scale.max(best);
-        if !(best.is_finite() && best > rel_pivot * scale) {
-            return false;
-        }
-        rows[k] = p;
-        if p != k {
-            for j in 0..n {
-                a.swap(k + j * LD, p + j * LD);
-            }
-        }
-        mk.copy_from_slice(&a[k * LD..(k + 1) * LD]);
-        let inv = 1.0 / mk[k];
-        for j in 0..n {
-            if j == k {
-                continue;
-            }
-            let col: &mut [f64; LD] = (&mut a[j * LD..(j + 1) * LD]).try_into().expect("LD");
-            let akj = col[k] * inv;
-            for i in 0..LD {
-                col[i] -= mk[i] * akj;
-            }
-            col[k] = akj;
-        }
-        let col = &mut a[k * LD..(k + 1) * LD];
-        for i in 0..LD {
-            col[i] = -mk[i] * inv;
-        }
-        col[k] = inv;
-    }
-    for k in (0..n).rev() {
-        let p = rows[k];
-        if p != k {
-            for i in 0..n {
-                a.swap(i + k * LD, i + p * LD);
-            }
-        }
-    }
-    true
+    gauss_jordan_strided(a, n, LD, rel_pivot)
 }
 
 /// The portable body of [`gauss_jordan_inverse`].
 #[inline(always)]
 fn gauss_jordan_body(a: &mut [f64], n: usize, rel_pivot: f64) -> bool {
+    gauss_jordan_strided(a, n, n, rel_pivot) && a.iter().all(|v| v.is_finite())
+}
+
+/// The elimination on n columns of `ld` ≥ n rows (the rows from n on are padding, updated like
+/// the others but never read into them). Whether the result is finite is the caller's check.
+#[inline(always)]
+fn gauss_jordan_strided(a: &mut [f64], n: usize, ld: usize, rel_pivot: f64) -> bool {
     if a.iter().any(|v| !v.is_finite()) {
         return false;
     }
     let mut rows = vec![0usize; n];
-    let mut mk = vec![0.0f64; n];
+    let mut mk = vec![0.0f64; ld];
     let mut scale = 0.0f64;
     for k in 0..n {
         // The largest |a_ik| first (a branch-free max), then its first position: a running
         // arg-max mispredicts about every other comparison.
-        let col = &a[k * n + k..(k + 1) * n];
+        let col = &a[k * ld + k..k * ld + n];
         let best = col.iter().fold(0.0f64, |m, v| m.max(v.abs()));
         let p = k + col.iter().position(|v| v.abs() == best).unwrap_or(0);
         scale = scale.max(best);
@@ -376,24 +336,24 @@ fn gauss_jordan_body(a: &mut [f64], n: usize, rel_pivot: f64) -> bool {
         rows[k] = p;
         if p != k {
             for j in 0..n {
-                a.swap(k + j * n, p + j * n);
+                a.swap(k + j * ld, p + j * ld);
             }
         }
-        mk.copy_from_slice(&a[k * n..(k + 1) * n]);
+        mk.copy_from_slice(&a[k * ld..(k + 1) * ld]);
         let inv = 1.0 / mk[k];
         for j in 0..n {
             if j == k {
                 continue;
             }
-            let col = &mut a[j * n..(j + 1) * n];
+            let col = &mut a[j * ld..(j + 1) * ld];
             let akj = col[k] * inv;
-            for i in 0..n {
+            for i in 0..ld {
                 col[i] -= mk[i] * akj;
             }
             col[k] = akj;
         }
-        let col = &mut a[k * n..(k + 1) * n];
-        for i in 0..n {
+        let col = &mut a[k * ld..(k + 1) * ld];
+        for i in 0..ld {
             col[i] = -mk[i] * inv;
         }
         col[k] = inv;
@@ -403,11 +363,11 @@ fn gauss_jordan_body(a: &mut [f64], n: usize, rel_pivot: f64) -> bool {
         let p = rows[k];
         if p != k {
             for i in 0..n {
-                a.swap(i + k * n, i + p * n);
+                a.swap(i + k * ld, i + p * ld);
             }
         }
     }
-    a.iter().all(|v| v.is_finite())
+    true
 }
 
 /// Allows (the default) or forbids the AVX-512 builds of the kernels for the whole process.
