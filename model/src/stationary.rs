@@ -180,10 +180,14 @@ impl Stationary {
         }
         let resp = Response::new(cl, &sch, self.spectrum.delay());
         let mut x = Vec::new();
-        Ok(freqs
-            .iter()
-            .map(|&f| resp.output_psd(f, &self.spectrum, &mut x))
-            .collect())
+        // Two frequencies per solve, as in the integral.
+        let mut out = Vec::with_capacity(freqs.len());
+        for pair in freqs.chunks(2) {
+            let fb = *pair.get(1).unwrap_or(&pair[0]);
+            let psds = resp.output_psds([pair[0], fb], &self.spectrum, &mut x);
+            out.extend_from_slice(&psds[..pair.len()]);
+        }
+        Ok(out)
     }
 
     /// Mean squares of every output: the road's part and, in an LQG loop, the noise's (the
