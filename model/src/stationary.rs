@@ -612,62 +612,131 @@ impl Response {
         debug_assert_eq!(L, 4 * G);
         let n = self.zb[0].len();
         // (jωI − T) x = r, bottom block first; a solved block moves T[0..k, block] x_block
-        // to the right-hand sides above it.
+        // to the right-hand sides above it. The blocks go in panels of up to PANEL columns:
+        // inside a panel block by block, then the rows above the panel take all the panel's
+        // columns in one pass (each row loaded and stored once, not once per column). Every
+        // row still receives the columns in the same order, so the sums are the same.
+        const PANEL: usize = 4;
         let t = &self.t;
-        for &(k, size) in &self.blocks {
-            if size == 1 {
-                // x_k = r_k / (jω − t) = r_k (−t − jω) / (t² + ω²).
-                let tk = t[k + k * n];
-                let r = x[k];
-                for (g, &w) in w.iter().enumerate() {
-                    let den = 1.0 / (tk * tk + w * w);
-                    let (pr, pi) = (-tk * den, -w * den);
-                    for lane in [4 * g, 4 * g + 2] {
-                        x[k][lane] = r[lane] * pr - r[lane + 1] * pi;
-                        x[k][lane + 1] = r[lane] * pi + r[lane + 1] * pr;
+        let blocks = &self.blocks;
+        let mut b = 0;
+        while b < blocks.len() {
+            let (mut e, mut width) = (b, 0);
+            while e < blocks.len() && width + blocks[e].1 <= PANEL {
+                width += blocks[e].1;
+                e += 1;
+            }
+            let lo = blocks[e - 1].0;
+            let mut cols = [0usize; PANEL];
+            let mut count = 0;
+            for &(k, size) in &blocks[b..e] {
+                self.solve_block::<L, G>(w, x, k, size);
+                for col in k..k + size {
+                    let xc = x[col];
+                    let tc = &t[col * n..col * n + k];
+                    for (xi, &tik) in x[lo..k].iter_mut().zip(&tc[lo..]) {
+                        *xi = axpy_lanes(*xi, tik, &xc);
                     }
-                }
-            } else {
-                // [[s − a, −b], [−c, s − d]] [x_k; x_k1] = [r_k; r_k1] by Cramer's rule.
-                let (a, c) = (t[k + k * n], t[k + 1 + k * n]);
-                let (b, d) = (t[k + (k + 1) * n], t[k + 1 + (k + 1) * n]);
-                let (r0, r1) = (x[k], x[k + 1]);
-                for (g, &w) in w.iter().enumerate() {
-                    // det = (s − a)(s − d) − bc = (ad − bc − ω²) − jω(a + d); 1/det = (p, q).
-                    let (dr, di) = (a * d - b * c - w * w, -w * (a + d));
-                    let m = 1.0 / (dr * dr + di * di);
-                    let (p, q) = (dr * m, -di * m);
-                    for lane in [4 * g, 4 * g + 2] {
-                        let (u0, v0, u1, v1) = (r0[lane], r0[lane + 1], r1[lane], r1[lane + 1]);
-                        // n0 = (s − d) r0 + b r1, n1 = c r0 + (s − a) r1, with s = jω.
-                        let (n0r, n0i) = (-d * u0 - w * v0 + b * u1, w * u0 - d * v0 + b * v1);
-                        let (n1r, n1i) = (c * u0 - a * u1 - w * v1, c * v0 + w * u1 - a * v1);
-                        x[k][lane] = n0r * p - n0i * q;
-                        x[k][lane + 1] = n0r * q + n0i * p;
-                        x[k + 1][lane] = n1r * p - n1i * q;
-                        x[k + 1][lane + 1] = n1r * q + n1i * p;
-                    }
+                    cols[count] = col;
+                    count += 1;
                 }
             }
-            for col in k..k + size {
-                let xc = x[col];
-                let tc = &t[col * n..col * n + k];
-                for (xi, &tik) in x[..k].iter_mut().zip(tc) {
-                    *xi = axpy_lanes(*xi, tik, &xc);
-                }
+            match count {
+                1 => update_above::<L, 1>(x, t, n, lo, [cols[0]]),
+                2 => update_above::<L, 2>(x, t, n, lo, [cols[0], cols[1]]),
+                3 => update_above::<L, 3>(x, t, n, lo, [cols[0], cols[1], cols[2]]),
+                _ => update_above::<L, 4>(x, t, n, lo, cols),
             }
+            b = e;
         }
-        // One output at a time, over the states in order (the same sums as state by state
-        // over all outputs): fifteen outputs of eight lanes would not fit in the registers.
+        // A few outputs at a time, each over the states in order (the same sums as state by
+        // state over all outputs): fifteen outputs of eight lanes would not fit in the
+        // registers, and one output alone is a chain of dependent additions.
+        const GROUP: usize = 5;
+        const _: () = assert!(N_OUT_CL.is_multiple_of(GROUP));
         let mut y = [[0.0f64; L]; N_OUT_CL];
-        for (j, yj) in y.iter_mut().enumerate() {
-            let mut acc = [0.0f64; L];
+        for (g, yg) in y.chunks_exact_mut(GROUP).enumerate() {
+            let mut acc = [[0.0f64; L]; GROUP];
             for (cr, xr) in self.cz.iter().zip(x.iter()) {
-                acc = axpy_lanes(acc, cr[j], xr);
+                for (o, a) in acc.iter_mut().enumerate() {
+                    *a = axpy_lanes(*a, cr[GROUP * g + o], xr);
+                }
             }
-            *yj = acc;
+            yg.copy_from_slice(&acc);
         }
         y
+    }
+
+    /// Solves the diagonal block at row `k` (of size 1 or 2) of (jωI − T) x = r in place, for
+    /// each group of four lanes at its ω.
+    #[inline(always)]
+    fn solve_block<const L: usize, const G: usize>(
+        &self,
+        w: &[f64; G],
+        x: &mut [[f64; L]],
+        k: usize,
+        size: usize,
+    ) {
+        // Complex arithmetic on the (re, im) lane pairs as whole vectors: each lane times its
+        // coefficient plus its pair partner (`swap_pairs`) times a signed one. Every lane
+        // does the scalar formula's operations (a − b is a + (−b), products and sums commute
+        // in IEEE arithmetic), so the values are those of the scalar solve bit for bit.
+        let (t, n) = (&self.t, self.zb[0].len());
+        let mut pl = [0.0f64; L];
+        let mut ql = [0.0f64; L];
+        if size == 1 {
+            // x_k = r_k / (jω − t) = r_k (−t − jω) / (t² + ω²) = r_k (p + jq).
+            let tk = t[k + k * n];
+            for (g, &w) in w.iter().enumerate() {
+                let den = 1.0 / (tk * tk + w * w);
+                let (p, q) = (-tk * den, -w * den);
+                for l in 4 * g..4 * g + 4 {
+                    pl[l] = p;
+                    ql[l] = if l & 1 == 0 { -q } else { q };
+                }
+            }
+            let r = x[k];
+            let sw = swap_pairs(&r);
+            for l in 0..L {
+                x[k][l] = r[l] * pl[l] + sw[l] * ql[l];
+            }
+        } else {
+            // [[s − a, −b], [−c, s − d]] [x_k; x_k1] = [r_k; r_k1] by Cramer's rule, s = jω:
+            // x_k = n0 / det, x_k1 = n1 / det, n0 = (s − d) r0 + b r1, n1 = c r0 + (s − a) r1.
+            let (a, c) = (t[k + k * n], t[k + 1 + k * n]);
+            let (b, d) = (t[k + (k + 1) * n], t[k + 1 + (k + 1) * n]);
+            let mut wl = [0.0f64; L];
+            for (g, &w) in w.iter().enumerate() {
+                // det = (s − a)(s − d) − bc = (ad − bc − ω²) − jω(a + d); 1/det = (p, q).
+                let (dr, di) = (a * d - b * c - w * w, -w * (a + d));
+                let m = 1.0 / (dr * dr + di * di);
+                let (p, q) = (dr * m, -di * m);
+                for l in 4 * g..4 * g + 4 {
+                    let re = l & 1 == 0;
+                    pl[l] = p;
+                    ql[l] = if re { -q } else { q };
+                    wl[l] = if re { -w } else { w };
+                }
+            }
+            let (r0, r1) = (x[k], x[k + 1]);
+            let (s0, s1) = (swap_pairs(&r0), swap_pairs(&r1));
+            let mut n0 = [0.0f64; L];
+            let mut n1 = [0.0f64; L];
+            for l in 0..L {
+                // n0: re −d u0 − ω v0 + b u1, im ω u0 − d v0 + b v1.
+                n0[l] = (-d * r0[l] + s0[l] * wl[l]) + b * r1[l];
+                // n1: re c u0 − a u1 − ω v1, im c v0 + ω u1 − a v1 (the order of the scalar
+                // formula, whose second and third terms trade places between re and im).
+                let (t1, t2) = (-a * r1[l], s1[l] * wl[l]);
+                let (second, third) = if l & 1 == 0 { (t1, t2) } else { (t2, t1) };
+                n1[l] = (c * r0[l] + second) + third;
+            }
+            let (m0, m1) = (swap_pairs(&n0), swap_pairs(&n1));
+            for l in 0..L {
+                x[k][l] = n0[l] * pl[l] + m0[l] * ql[l];
+                x[k + 1][l] = n1[l] * pl[l] + m1[l] * ql[l];
+            }
+        }
     }
 
     /// One-sided PSD of every output at frequency f.
@@ -691,10 +760,10 @@ impl Response {
             (dc, -sin)
         });
         // Right-hand sides: left track (q1 + q3 delayed), right track (q2 + q4 delayed).
-        x.clear();
-        x.extend((0..self.zb[0].len()).map(|r| {
+        // (Written in place: `extend` would be a call outside the AVX copy.)
+        x.resize(self.zb[0].len(), [0.0; 8]);
+        for (r, v) in x.iter_mut().enumerate() {
             let (b1, b2, b3, b4) = (self.zb[0][r], self.zb[1][r], self.zb[2][r], self.zb[3][r]);
-            let mut v = [0.0; 8];
             for (g, &(dc, ds)) in e.iter().enumerate() {
                 v[4 * g..4 * g + 4].copy_from_slice(&[
                     b1 + dc * b3,
@@ -703,8 +772,7 @@ impl Response {
                     ds * b4,
                 ]);
             }
-            v
-        }));
+        }
         let mut y = self.respond_lanes::<8, 2>(&w, x);
         // (Loops, not `array::from_fn`: its closure would not be inlined into the AVX copy.)
         let mut out = [[0.0; N_OUT_CL]; 2];
@@ -737,10 +805,10 @@ impl Response {
     ) -> ([[f64; 4]; N_OUT_CL], [[f64; 4]; N_OUT_CL]) {
         let w = 2.0 * PI * f;
         let zb = &self.zb;
-        x.clear();
-        x.extend(
-            (0..zb[0].len()).map(|r| [zb[0][r], 0.0, zb[1][r], 0.0, zb[2][r], 0.0, zb[3][r], 0.0]),
-        );
+        x.resize(zb[0].len(), [0.0; 8]);
+        for (r, v) in x.iter_mut().enumerate() {
+            *v = [zb[0][r], 0.0, zb[1][r], 0.0, zb[2][r], 0.0, zb[3][r], 0.0];
+        }
         let y = self.respond_lanes::<8, 2>(&[w, w], x);
         let mut yf = [[0.0; 4]; N_OUT_CL];
         let mut yr = [[0.0; 4]; N_OUT_CL];
@@ -769,6 +837,39 @@ impl Response {
         let (yf, yr) = self.wheels(f, x);
         split_from_wheels(spec, f, &yf, &yr)
     }
+}
+
+/// x_i += Σ_c T[i, cols[c]] x_{cols[c]} for the rows i < `lo`, the columns in the order given
+/// (T column-major, n × n): one load and one store of each row for all C columns.
+#[inline(always)]
+fn update_above<const L: usize, const C: usize>(
+    x: &mut [[f64; L]],
+    t: &[f64],
+    n: usize,
+    lo: usize,
+    cols: [usize; C],
+) {
+    let mut xc = [[0.0f64; L]; C];
+    for (v, &col) in xc.iter_mut().zip(&cols) {
+        *v = x[col];
+    }
+    for i in 0..lo {
+        let mut xi = x[i];
+        for (v, &col) in xc.iter().zip(&cols) {
+            xi = axpy_lanes(xi, t[i + col * n], v);
+        }
+        x[i] = xi;
+    }
+}
+
+/// Each (re, im) lane pair swapped: the partner that a complex product needs.
+#[inline(always)]
+fn swap_pairs<const L: usize>(v: &[f64; L]) -> [f64; L] {
+    let mut s = [0.0f64; L];
+    for l in 0..L {
+        s[l] = v[l ^ 1];
+    }
+    s
 }
 
 /// `a + t b` lane by lane, on values (not through references into a slice of rows, which the

@@ -281,8 +281,9 @@ pub fn gauss_jordan_inverse(a: &mut [f64], n: usize, rel_pivot: f64) -> bool {
 /// mix into the real ones, and each real entry sees the same operations in the same order,
 /// so the inverse is bitwise that of the unpadded elimination (tested).
 fn padded<const LD: usize>(a: &mut [f64], n: usize, rel_pivot: f64) -> bool {
-    let mut buf = [0.0f64; 32 * 32];
-    let buf = &mut buf[..LD * n];
+    // LD × LD, not 32 × 32: zeroing the whole largest buffer was 1 % of an evaluation.
+    let mut store = [[0.0f64; LD]; LD];
+    let buf = &mut store.as_flattened_mut()[..LD * n];
     for j in 0..n {
         buf[j * LD..j * LD + n].copy_from_slice(&a[j * n..(j + 1) * n]);
     }
@@ -473,7 +474,7 @@ fn gemm_tiles<const NRMAX: usize>(
         return;
     }
     let mut jpos = 0;
-    while let Some((j, nr, jskip)) = next_tile(&mut jpos, n, NRMAX) {
+    while let Some((j, nr, jskip)) = next_col_tile(&mut jpos, n, NRMAX) {
         let bp = &b[j * ldb..];
         let mut ipos = 0;
         while let Some((i, mr, iskip)) = next_tile(&mut ipos, m, 8) {
@@ -482,24 +483,41 @@ fn gemm_tiles<const NRMAX: usize>(
             let sk = (iskip, jskip);
             match (mr, nr) {
                 (8, 8) => tile::<8, 8>(cc, ldc, aa, lda, bp, ldb, k, sk),
+                (8, 6) => tile::<8, 6>(cc, ldc, aa, lda, bp, ldb, k, sk),
                 (8, 4) => tile::<8, 4>(cc, ldc, aa, lda, bp, ldb, k, sk),
                 (8, 2) => tile::<8, 2>(cc, ldc, aa, lda, bp, ldb, k, sk),
                 (8, _) => tile::<8, 1>(cc, ldc, aa, lda, bp, ldb, k, sk),
                 (4, 8) => tile::<4, 8>(cc, ldc, aa, lda, bp, ldb, k, sk),
+                (4, 6) => tile::<4, 6>(cc, ldc, aa, lda, bp, ldb, k, sk),
                 (4, 4) => tile::<4, 4>(cc, ldc, aa, lda, bp, ldb, k, sk),
                 (4, 2) => tile::<4, 2>(cc, ldc, aa, lda, bp, ldb, k, sk),
                 (4, _) => tile::<4, 1>(cc, ldc, aa, lda, bp, ldb, k, sk),
                 (2, 8) => tile::<2, 8>(cc, ldc, aa, lda, bp, ldb, k, sk),
+                (2, 6) => tile::<2, 6>(cc, ldc, aa, lda, bp, ldb, k, sk),
                 (2, 4) => tile::<2, 4>(cc, ldc, aa, lda, bp, ldb, k, sk),
                 (2, 2) => tile::<2, 2>(cc, ldc, aa, lda, bp, ldb, k, sk),
                 (2, _) => tile::<2, 1>(cc, ldc, aa, lda, bp, ldb, k, sk),
                 (_, 8) => tile::<1, 8>(cc, ldc, aa, lda, bp, ldb, k, sk),
+                (_, 6) => tile::<1, 6>(cc, ldc, aa, lda, bp, ldb, k, sk),
                 (_, 4) => tile::<1, 4>(cc, ldc, aa, lda, bp, ldb, k, sk),
                 (_, 2) => tile::<1, 2>(cc, ldc, aa, lda, bp, ldb, k, sk),
                 _ => tile::<1, 1>(cc, ldc, aa, lda, bp, ldb, k, sk),
             }
         }
     }
+}
+
+/// The next column tile: as [`next_tile`], except that six columns left after full tiles of
+/// eight are one exact tile of six (for n = 22 the overlapping tile of eight recomputed two
+/// columns of every product, 8 % of its work). Tile shapes do not change any entry's sum.
+#[inline(always)]
+fn next_col_tile(pos: &mut usize, len: usize, full: usize) -> Option<(usize, usize, usize)> {
+    let s = *pos;
+    if full == 8 && len > 8 && len.checked_sub(s) == Some(6) {
+        *pos = len;
+        return Some((s, 6, 0));
+    }
+    next_tile(pos, len, full)
 }
 
 /// The next tile along a dimension of length `len` from `*pos`: `(start, size, skip)`.
@@ -593,6 +611,8 @@ mod tests {
             (1, 1, 1),
             (3, 5, 2),
             (22, 22, 22),
+            (5, 7, 14),
+            (3, 4, 30),
             (22, 4, 22),
             (7, 22, 4),
             (44, 9, 13),

@@ -46,12 +46,10 @@ pub(super) fn symplectic_balance(a: &Cm, g: &Cm, q: &Cm) -> Vec<f64> {
             if c == 0.0 || r == 0.0 || !c.is_finite() || !r.is_finite() {
                 continue;
             }
-            let f = (r / c).sqrt();
-            let e = crate::math::log2(f).round();
+            let (e, f) = nearest_power_of_two((r / c).sqrt());
             if e == 0.0 {
                 continue;
             }
-            let f = crate::math::pow(2.0, e);
             if c * f + r / f < 0.95 * (c + r) {
                 d[i] *= f;
                 if !(d[i] < LIMIT && d[i] > 1.0 / LIMIT) {
@@ -66,6 +64,30 @@ pub(super) fn symplectic_balance(a: &Cm, g: &Cm, q: &Cm) -> Vec<f64> {
         }
     }
     d
+}
+
+/// (round(log₂ f), 2^that) exactly as libm's log2, round and pow give them for f > 0 (the
+/// balancing's scaling step), from the exponent bits: log₂ f rounds up when the mantissa is
+/// above √2. Within a few ulps of that midpoint libm's own rounding of E + log₂ m decides, so
+/// there (and for zero, subnormal or non-finite f) this asks libm.
+pub(super) fn nearest_power_of_two(f: f64) -> (f64, f64) {
+    let bits = f.to_bits();
+    let biased = ((bits >> 52) & 0x7ff) as i64;
+    if f > 0.0 && biased > 0 && biased < 0x7ff {
+        let m = f64::from_bits((bits & ((1u64 << 52) - 1)) | (1023u64 << 52));
+        let e0 = biased - 1023;
+        // log₂ m − ½ ≈ (m − √2)/(√2 ln 2); the sum E + log₂ m is rounded at ulp(|E|).
+        if (m - std::f64::consts::SQRT_2).abs() > (e0.abs() as f64 + 1.0) * 1e-15 {
+            let e = e0 + i64::from(m > std::f64::consts::SQRT_2);
+            if (-1022..=1023).contains(&e) {
+                // round(−0.4) is −0: a value below 1 that rounds to the exponent 0.
+                let ef = if e == 0 && f < 1.0 { -0.0 } else { e as f64 };
+                return (ef, f64::from_bits(((e + 1023) as u64) << 52));
+            }
+        }
+    }
+    let e = crate::math::log2(f).round();
+    (e, crate::math::pow(2.0, e))
 }
 
 /// [`symplectic_balance`] as written first: the definition its fast form must equal bit for bit

@@ -176,3 +176,42 @@ fn fast_balancing_equals_its_definition_bit_for_bit() {
     }
     assert!(fallbacks >= 1, "no case exercised the fallback");
 }
+
+#[test]
+fn nearest_power_of_two_is_libms_rounded_log2() {
+    use super::hamiltonian::nearest_power_of_two;
+    let libm = |f: f64| {
+        let e = crate::math::log2(f).round();
+        (e, crate::math::pow(2.0, e))
+    };
+    let mut checked = 0;
+    let mut s: u64 = 0x9E37_79B9_7F4A_7C15;
+    // Random values over the whole normal range, and the mantissas next to the midpoint √2
+    // (where round(E + log₂ m) is decided by libm's rounding) at many exponents.
+    let mut values: Vec<f64> = (0..200_000)
+        .map(|_| {
+            s = s
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            f64::from_bits((s >> 2) & 0x7fef_ffff_ffff_ffff)
+        })
+        .collect();
+    let mid = std::f64::consts::SQRT_2.to_bits();
+    for e in -1021..=1022i32 {
+        for k in -40i64..=40 {
+            let m = f64::from_bits((mid as i64 + k) as u64);
+            values.push(m * 2f64.powi(e));
+        }
+    }
+    values.extend([1.0, 2.0, 0.5, f64::MIN_POSITIVE, f64::MAX, 1e-310, 3e-320]);
+    for f in values {
+        if !(f > 0.0 && f.is_finite()) {
+            continue;
+        }
+        let (got, want) = (nearest_power_of_two(f), libm(f));
+        assert_eq!(got.0.to_bits(), want.0.to_bits(), "exponent of {f:e}");
+        assert_eq!(got.1.to_bits(), want.1.to_bits(), "power of {f:e}");
+        checked += 1;
+    }
+    assert!(checked > 300_000, "{checked}");
+}
