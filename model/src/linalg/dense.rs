@@ -703,10 +703,19 @@ mod tests {
     fn gauss_jordan_inverts_and_refuses_singular_matrices() {
         let mut s = 4u64;
         // Every padded width (8, 16, 24, 32) at and between its edges, and the unpadded path.
-        for n in [1usize, 2, 5, 8, 9, 16, 17, 22, 24, 25, 26, 32, 33] {
-            // Random with a permutation-heavy structure so that pivoting matters.
+        let sizes = [1usize, 2, 5, 8, 9, 16, 17, 22, 24, 25, 26, 32, 33];
+        for (trial, n) in sizes.iter().chain(&sizes).chain(&sizes).copied().enumerate() {
+            // Random with a permutation-heavy structure so that pivoting matters; every other
+            // draw also with exact zeros and negative zeros (signs of zero must survive).
+            let sparse = trial % 2 == 1;
             let a = Cm::from_fn(n, n, |i, j| {
-                lcg(&mut s) + if (i + 1) % n == j { 3.0 } else { 0.0 }
+                let x = lcg(&mut s);
+                let shift = if (i + 1) % n == j { 3.0 } else { 0.0 };
+                match (sparse, (x * 10.0) as u32) {
+                    (true, 0..=2) if shift == 0.0 => 0.0,
+                    (true, 3) if shift == 0.0 => -0.0,
+                    _ => x - 0.5 + shift,
+                }
             });
             let mut inv = a.clone();
             assert!(gauss_jordan_inverse(&mut inv.v, n, 1e-14), "n = {n}");
