@@ -50,8 +50,92 @@ pub fn column_title(k: hmas_model::control::ControllerKind, weights_title: &str)
         K::LqgWeights if weights_title.contains("LQR") => weights_title.replace("LQR", "LQG"),
         K::LqgWeights => format!("LQG: {weights_title}"),
         K::PreviewWeights => format!("{weights_title}+preview"),
+        K::LqgPreviewWeights => format!("{}+preview", column_title(K::LqgWeights, weights_title)),
+        K::IdealPreviewWeights => format!(
+            "{}+ideal preview",
+            column_title(K::LqgWeights, weights_title)
+        ),
         _ => k.title().to_string(),
     }
+}
+
+/// H of column `k` as the fitness scores it (`None` for a failed evaluation or the bump).
+fn column_h(c: &Comparison, k: usize) -> Option<f64> {
+    c.scores
+        .get(k)
+        .filter(|s| s.0.status == hmas_model::evaluator::Status::Ok)
+        .map(|s| s.0.h)
+}
+
+/// Column `b` against column `a`: H, and each excited index's RMS ratio − 1 (and with
+/// `forces`, each actuator force's).
+fn price_lines(c: &Comparison, (i, j): (usize, usize), head: &str, forces: bool) -> String {
+    let (a, b) = (&c.columns[i], &c.columns[j]);
+    let mut out = match (column_h(c, i), column_h(c, j)) {
+        (Some(x), Some(y)) => format!(
+            "{head}: H {x:.4} → {y:.4} ({:+.2} %)\n",
+            100.0 * (y / x - 1.0)
+        ),
+        _ => format!("{head}:\n"),
+    };
+    let cells: Vec<String> = (0..N_OUT)
+        .filter(|&k| a.rms.y[k] > 0.0)
+        .map(|k| {
+            format!(
+                "{} {:+.1}%",
+                OUTPUT_NAMES[k],
+                100.0 * (b.rms.y[k] / a.rms.y[k] - 1.0)
+            )
+        })
+        .collect();
+    out.push_str(&format!("  RMS: {}\n", cells.join(", ")));
+    if forces {
+        let cells: Vec<String> = (0..a.rms.u.len())
+            .map(|k| format!("F_u{} {:.1} → {:.1} N", k + 1, a.rms.u[k], b.rms.u[k]))
+            .collect();
+        out.push_str(&format!("  force RMS: {}\n", cells.join(", ")));
+    }
+    out
+}
+
+/// What estimating the road costs an LQG design with wheelbase preview (docs/model.md §11g):
+/// its feedforward driven by the filter's road estimate against the same design's ideal
+/// preview (the true road), and what the estimated preview still gains over none.
+pub fn estimation_price(c: &Comparison, weights_title: &str) -> String {
+    use hmas_model::control::ControllerKind as K;
+    let mut out = String::new();
+    let pos = |k| c.columns.iter().position(|col| col.kind == k);
+    for (none, est, ideal) in [
+        (K::LqgBryson, K::LqgPreviewBryson, K::IdealPreviewBryson),
+        (K::LqgWeights, K::LqgPreviewWeights, K::IdealPreviewWeights),
+    ] {
+        let (Some(e), Some(i)) = (pos(est), pos(ideal)) else {
+            continue;
+        };
+        if out.is_empty() {
+            out.push_str(&format!(
+                "== the price of estimation ({}): the feedforward from the filter's road estimate \
+                 against ideal preview (the true road), same design ==\n",
+                scenario_title(c)
+            ));
+        }
+        let title = |k| column_title(k, weights_title);
+        out.push_str(&price_lines(
+            c,
+            (i, e),
+            &format!("{} → {}", title(ideal), title(est)),
+            true,
+        ));
+        if let Some(n) = pos(none) {
+            out.push_str(&price_lines(
+                c,
+                (n, e),
+                &format!("{} → {}", title(none), title(est)),
+                true,
+            ));
+        }
+    }
+    out
 }
 
 /// What the sensors cost: each LQG column against the full-state LQR with the same gain, per
@@ -67,42 +151,18 @@ pub fn sensors_price(c: &Comparison, weights_title: &str) -> String {
         let (Some(i), Some(j)) = (pos(lqr), pos(lqg)) else {
             continue;
         };
-        let (a, b) = (&c.columns[i], &c.columns[j]);
         if out.is_empty() {
             out.push_str(&format!(
                 "== the price of the sensors ({}): LQG against full-state LQR, same gain ==\n",
                 scenario_title(c)
             ));
         }
-        let h = |k: usize| {
-            c.scores
-                .get(k)
-                .filter(|s| s.0.status == hmas_model::evaluator::Status::Ok)
-                .map(|s| s.0.h)
-        };
         let head = format!(
             "{} → {}",
             column_title(lqr, weights_title),
             column_title(lqg, weights_title)
         );
-        match (h(i), h(j)) {
-            (Some(x), Some(y)) => out.push_str(&format!(
-                "{head}: H {x:.4} → {y:.4} ({:+.2} %)\n",
-                100.0 * (y / x - 1.0)
-            )),
-            _ => out.push_str(&format!("{head}:\n")),
-        }
-        let cells: Vec<String> = (0..N_OUT)
-            .filter(|&k| a.rms.y[k] > 0.0)
-            .map(|k| {
-                format!(
-                    "{} {:+.1}%",
-                    OUTPUT_NAMES[k],
-                    100.0 * (b.rms.y[k] / a.rms.y[k] - 1.0)
-                )
-            })
-            .collect();
-        out.push_str(&format!("  RMS: {}\n", cells.join(", ")));
+        out.push_str(&price_lines(c, (i, j), &head, false));
     }
     out
 }
@@ -118,6 +178,7 @@ pub fn comparison_table_titled(c: &Comparison, weights_title: &str) -> String {
     if c.conditions.is_empty() {
         let mut out = columns_table(&scenario_title(c), &c.columns, weights_title);
         out.push_str(&sensors_price(c, weights_title));
+        out.push_str(&estimation_price(c, weights_title));
         out.push_str(&margins_section(c, weights_title));
         out.push_str(&uncertainty_section(c, weights_title));
         out.push_str(&validity_section(c));
@@ -138,6 +199,7 @@ pub fn comparison_table_titled(c: &Comparison, weights_title: &str) -> String {
         out.push_str(&conditions_summary(c, weights_title));
     }
     out.push_str(&sensors_price(c, weights_title));
+    out.push_str(&estimation_price(c, weights_title));
     out.push_str(&margins_section(c, weights_title));
     out.push_str(&uncertainty_section(c, weights_title));
     out.push_str(&validity_section(c));
@@ -296,7 +358,9 @@ fn columns_table(
     out.push_str(&format!("{:<w0$}", "index (unit)"));
     for col in columns {
         let t = column_title(col.kind, weights_title);
-        out.push_str(&format!("{t:>wc$}"));
+        // A title as wide as the column keeps a space before it.
+        let sep = if t.chars().count() >= wc { " " } else { "" };
+        out.push_str(&format!("{sep}{t:>wc$}"));
     }
     out.push('\n');
     for j in 0..N_OUT {
@@ -848,7 +912,9 @@ pub fn design_summary(
         ));
     }
     out.extend(explain(&cfg.fitness.indexed(&o.ratios, &o.comfort_ratios)));
-    let design_kind = if !cfg.control.preview.is_none() {
+    let design_kind = if !cfg.control.preview.is_none() && !cfg.control.controller.is_lqr() {
+        ControllerKind::LqgPreviewWeights
+    } else if !cfg.control.preview.is_none() {
         ControllerKind::PreviewWeights
     } else if cfg.control.controller.is_lqr() {
         ControllerKind::LqrWeights

@@ -110,6 +110,7 @@ fn with_outputs(cl: &ClosedLoop, rows: &[Row]) -> ClosedLoop {
         d_s,
         noise: cl.noise.clone(),
         preview: cl.preview.clone(),
+        preview_estimate: cl.preview_estimate.clone(),
     }
 }
 

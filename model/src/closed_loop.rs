@@ -50,6 +50,11 @@ pub struct ClosedLoop {
     /// The road-preview feedforward u_ff (docs/model.md §13), added to −K x and entering like
     /// the saturation excess (through `b_s`, `d_s`); `None` without preview.
     pub preview: Option<Arc<Feedforward>>,
+    /// With output feedback and wheelbase preview: the rows (2 × n) of the loop state that are
+    /// the filter's estimates of the left and right front road heights. The feedforward is then
+    /// driven by these estimates (the front road now, and their delay line for the rear)
+    /// instead of the true road; `None`: driven by the true road (a measured preview).
+    pub preview_estimate: Option<Arc<Mat<f64>>>,
 }
 
 /// How white sensor noise enters a loop, and the loop's structure when it has one.
@@ -99,12 +104,20 @@ impl ClosedLoop {
             d_s,
             noise: None,
             preview: None,
+            preview_estimate: None,
         }
     }
 
     /// The same loop with the preview feedforward `ff`.
     pub fn with_preview(mut self, ff: Option<Arc<Feedforward>>) -> Self {
         self.preview = ff;
+        self
+    }
+
+    /// The same loop with its preview feedforward driven by the state rows `rows` (the
+    /// filter's front road estimates, see [`Self::preview_estimate`]) instead of the true road.
+    pub fn with_preview_estimate(mut self, rows: Option<Arc<Mat<f64>>>) -> Self {
+        self.preview_estimate = rows;
         self
     }
 

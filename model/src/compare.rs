@@ -106,8 +106,19 @@ pub fn gains(
         (ControllerKind::LqrBryson, k_bryson.clone()),
         (ControllerKind::LqgBryson, k_bryson.clone()),
     ];
+    // An LQG config with preview: the same gains on the estimate with their feedforward, and
+    // (wheelbase: the feedforward from the filter's road estimate) beside them the ideal
+    // preview of the same design, so that the price of estimation is visible.
+    let lqg_preview = ev.previews() && cfg.control.controller == ControlLaw::Lqg;
+    let estimated = lqg_preview && ev.estimated_preview;
     if ev.previews() {
-        out.push((ControllerKind::PreviewBryson, k_bryson));
+        out.push((ControllerKind::PreviewBryson, k_bryson.clone()));
+    }
+    if lqg_preview {
+        out.push((ControllerKind::LqgPreviewBryson, k_bryson.clone()));
+    }
+    if estimated {
+        out.push((ControllerKind::IdealPreviewBryson, k_bryson));
     }
     if let Some(w) = weights {
         let k = ev
@@ -117,7 +128,13 @@ pub fn gains(
         out.push((ControllerKind::LqrWeights, k.clone()));
         out.push((ControllerKind::LqgWeights, k.clone()));
         if ev.previews() {
-            out.push((ControllerKind::PreviewWeights, k));
+            out.push((ControllerKind::PreviewWeights, k.clone()));
+        }
+        if lqg_preview {
+            out.push((ControllerKind::LqgPreviewWeights, k.clone()));
+        }
+        if estimated {
+            out.push((ControllerKind::IdealPreviewWeights, k));
         }
     }
     Ok(out)
@@ -138,21 +155,60 @@ pub fn compare(
         Err(e) if cfg.control.controller.is_lqr() => (ev.clone(), Some(e.to_string())),
         Err(e) => return Err(e),
     };
-    // The preview columns: the same LQR gains with their designs' feedforward.
-    let bound = |k: ControllerKind, w: Option<&Weights>| -> Result<Option<Evaluator>, EvalError> {
+    // The preview columns: the same LQR gains with their designs' feedforward, on the full
+    // state and (an LQG config) on the estimate, with the estimated and the ideal preview.
+    let bind = |on: &Evaluator,
+                k: ControllerKind,
+                w: Option<&Weights>|
+     -> Result<Option<Evaluator>, EvalError> {
         match w {
             Some(w) if ev.previews() => {
                 let sol = ev.lqr(w).map_err(EvalError::of(k.title()))?;
                 Ok(Some(
-                    ev.with_design_preview(w, &sol).map_err(named_again_fn(k))?,
+                    on.with_design_preview(w, &sol).map_err(named_again_fn(k))?,
                 ))
             }
             _ => Ok(None),
         }
     };
+    let bound = |k: ControllerKind, w: Option<&Weights>| bind(&ev, k, w);
+    let lqg_preview = cfg.control.controller == ControlLaw::Lqg;
+    let on_lqg = |k: ControllerKind, w: Option<&Weights>, ideal: bool| {
+        if !lqg_preview {
+            return Ok(None);
+        }
+        let on = if ideal {
+            lqg.with_ideal_preview()
+        } else {
+            lqg.clone()
+        };
+        bind(&on, k, w)
+    };
+    use ControllerKind as K;
     let evs = Evaluators {
-        preview_bryson: bound(ControllerKind::PreviewBryson, Some(&bryson))?,
-        preview_weights: bound(ControllerKind::PreviewWeights, weights)?,
+        preview_bryson: bound(K::PreviewBryson, Some(&bryson))?,
+        preview_weights: bound(K::PreviewWeights, weights)?,
+        lqg_preview: [
+            (
+                K::LqgPreviewBryson,
+                on_lqg(K::LqgPreviewBryson, Some(&bryson), false)?,
+            ),
+            (
+                K::LqgPreviewWeights,
+                on_lqg(K::LqgPreviewWeights, weights, false)?,
+            ),
+            (
+                K::IdealPreviewBryson,
+                on_lqg(K::IdealPreviewBryson, Some(&bryson), true)?,
+            ),
+            (
+                K::IdealPreviewWeights,
+                on_lqg(K::IdealPreviewWeights, weights, true)?,
+            ),
+        ]
+        .into_iter()
+        .filter_map(|(k, e)| e.map(|e| (k, e)))
+        .collect(),
         lqr: ev.clone(),
         lqg: lqg.clone(),
     };
@@ -272,6 +328,8 @@ struct Evaluators {
     lqg: Evaluator,
     preview_bryson: Option<Evaluator>,
     preview_weights: Option<Evaluator>,
+    /// The LQG preview columns' (an LQG config with preview), by kind.
+    lqg_preview: Vec<(ControllerKind, Evaluator)>,
 }
 
 impl Evaluators {
@@ -279,6 +337,11 @@ impl Evaluators {
         match k {
             ControllerKind::PreviewBryson => self.preview_bryson.as_ref().unwrap_or(&self.lqr),
             ControllerKind::PreviewWeights => self.preview_weights.as_ref().unwrap_or(&self.lqr),
+            k if k.previews() && k.law() == ControlLaw::Lqg => self
+                .lqg_preview
+                .iter()
+                .find(|(c, _)| *c == k)
+                .map_or(&self.lqg, |(_, e)| e),
             k if k.law() == ControlLaw::Lqg => &self.lqg,
             _ => &self.lqr,
         }
@@ -290,6 +353,11 @@ impl Evaluators {
             lqg: self.lqg.for_condition(i),
             preview_bryson: self.preview_bryson.as_ref().map(|e| e.for_condition(i)),
             preview_weights: self.preview_weights.as_ref().map(|e| e.for_condition(i)),
+            lqg_preview: self
+                .lqg_preview
+                .iter()
+                .map(|(k, e)| (*k, e.for_condition(i)))
+                .collect(),
         }
     }
 }

@@ -45,6 +45,16 @@ pub enum ControllerKind {
     PreviewBryson,
     /// The given weights' LQR with its road-preview feedforward.
     PreviewWeights,
+    /// The Bryson gain on the filter's estimate with its preview feedforward (an LQG config:
+    /// with wheelbase preview driven by the filter's road estimate, docs/model.md §11g).
+    LqgPreviewBryson,
+    /// The given weights' gain on the estimate with its preview feedforward.
+    LqgPreviewWeights,
+    /// [`Self::LqgPreviewBryson`] with its feedforward fed the true road: the ideal preview of
+    /// the same design, against which the estimate's cost is measured.
+    IdealPreviewBryson,
+    /// [`Self::LqgPreviewWeights`] with its feedforward fed the true road.
+    IdealPreviewWeights,
 }
 
 impl ControllerKind {
@@ -58,6 +68,10 @@ impl ControllerKind {
             ControllerKind::LqgWeights => "lqg_weights",
             ControllerKind::PreviewBryson => "preview_bryson",
             ControllerKind::PreviewWeights => "preview_weights",
+            ControllerKind::LqgPreviewBryson => "lqg_preview_bryson",
+            ControllerKind::LqgPreviewWeights => "lqg_preview_weights",
+            ControllerKind::IdealPreviewBryson => "lqg_ideal_preview_bryson",
+            ControllerKind::IdealPreviewWeights => "lqg_ideal_preview_weights",
         }
     }
     pub fn title(self) -> &'static str {
@@ -70,6 +84,10 @@ impl ControllerKind {
             ControllerKind::LqgWeights => "LQG (weights)",
             ControllerKind::PreviewBryson => "LQR+preview without GA",
             ControllerKind::PreviewWeights => "LQR+preview (weights)",
+            ControllerKind::LqgPreviewBryson => "LQG+preview without GA",
+            ControllerKind::LqgPreviewWeights => "LQG+preview (weights)",
+            ControllerKind::IdealPreviewBryson => "LQG+ideal preview without GA",
+            ControllerKind::IdealPreviewWeights => "LQG+ideal preview (weights)",
         }
     }
 
@@ -77,16 +95,24 @@ impl ControllerKind {
     pub fn previews(self) -> bool {
         matches!(
             self,
-            ControllerKind::PreviewBryson | ControllerKind::PreviewWeights
+            ControllerKind::PreviewBryson
+                | ControllerKind::PreviewWeights
+                | ControllerKind::LqgPreviewBryson
+                | ControllerKind::LqgPreviewWeights
+                | ControllerKind::IdealPreviewBryson
+                | ControllerKind::IdealPreviewWeights
         )
     }
 
     /// What the gain acts on.
     pub fn law(self) -> crate::config::ControlLaw {
         match self {
-            ControllerKind::LqgBryson | ControllerKind::LqgWeights => {
-                crate::config::ControlLaw::Lqg
-            }
+            ControllerKind::LqgBryson
+            | ControllerKind::LqgWeights
+            | ControllerKind::LqgPreviewBryson
+            | ControllerKind::LqgPreviewWeights
+            | ControllerKind::IdealPreviewBryson
+            | ControllerKind::IdealPreviewWeights => crate::config::ControlLaw::Lqg,
             _ => crate::config::ControlLaw::Lqr,
         }
     }
@@ -98,6 +124,8 @@ impl ControllerKind {
             ControllerKind::LqrWeights
                 | ControllerKind::LqgWeights
                 | ControllerKind::PreviewWeights
+                | ControllerKind::LqgPreviewWeights
+                | ControllerKind::IdealPreviewWeights
         )
     }
 }

@@ -11,7 +11,7 @@ use crate::config::{
     Actuator, Aggregate, Condition, Config, ConfigError, EvaluatorKind, Fitness, Penalty,
     ScenarioKind, N_COMFORT, N_OUT,
 };
-use crate::config::{ControlLaw, Knob};
+use crate::config::{ControlLaw, Knob, PreviewMode};
 use crate::control::{LqrDesign, Weights};
 use crate::linalg::LinalgError;
 use crate::lqg::{Filter, Sensing};
@@ -394,6 +394,34 @@ fn conditions_for(cfg: &Config, scenario: ScenarioKind) -> Vec<Condition> {
     out
 }
 
+/// What an LQG loop's wheelbase preview from the filter's road estimate needs (docs/model.md
+/// §11g): the estimate is an input of the feedforward, not a loop through the delay, only
+/// where the filter runs on the plant it was designed for (then its error does not see the
+/// command). Another payload, a perturbed plant of `[uncertainty]` or the UMF harmonics of
+/// the high-fidelity time domain (a force the filter does not model, which depends on the
+/// state) would close a loop through the delay line; they are refused with the way out.
+fn estimated_preview_supported(cfg: &Config) -> Result<(), ConfigError> {
+    let way_out = "use preview = \"ahead\" (a measured road; the filter is not needed for it), controller = \"lqr\", or preview = \"none\"";
+    let design = cfg.fitness.design_payload;
+    if let Some(c) = cfg.conditions().iter().find(|c| c.payload != design) {
+        return Err(ConfigError(format!(
+            "config field `control.preview`: preview = \"wheelbase\" with controller = \"lqg\" drives the feedforward from the filter's road estimate, which needs every condition on the filter's design plant (payload {design} kg); a condition has {} kg. {way_out}",
+            c.payload
+        )));
+    }
+    if !cfg.uncertainty.is_empty() {
+        return Err(ConfigError(format!(
+            "config field `uncertainty`: preview = \"wheelbase\" with controller = \"lqg\" drives the feedforward from the filter's road estimate, which on a perturbed plant closes a loop through the delay line that is not evaluated; remove `[uncertainty]`, or {way_out}"
+        )));
+    }
+    if cfg.evaluator.umf_harmonics {
+        return Err(ConfigError(format!(
+            "config field `evaluator.umf_harmonics`: preview = \"wheelbase\" with controller = \"lqg\" drives the feedforward from the filter's road estimate, and the UMF harmonics (a force the filter does not model) would make the estimate depend on the feedforward; set umf_harmonics = false, or {way_out}"
+        )));
+    }
+    Ok(())
+}
+
 /// One operating condition inside an evaluator: its plant, its road, its passive references.
 #[derive(Debug, Clone)]
 pub struct ConditionEval {
@@ -441,6 +469,11 @@ pub struct Evaluator {
     /// The preview feedforward of one design in each condition (see
     /// [`Self::with_design_preview`]); empty: the loops have none.
     feedforward: Arc<Vec<Arc<Feedforward>>>,
+    /// Whether an LQG loop's wheelbase preview is driven by the filter's front road estimate
+    /// (what the car can run: it has no measurement of the road); `false` is the ideal
+    /// preview of the same design, the reference of the price of estimation. A full-state
+    /// loop and a look-ahead preview (`ahead`: a camera measures the road) use the true road.
+    pub estimated_preview: bool,
 }
 
 /// A design over the uncertain plants (docs/model.md §11f).
@@ -534,12 +567,12 @@ impl Evaluator {
             uncertain: Arc::new(crate::uncertainty::plants(cfg)?),
             uncertainty_use: cfg.uncertainty.usage,
             feedforward: Arc::new(Vec::new()),
+            estimated_preview: cfg.control.preview == PreviewMode::Wheelbase,
         };
-        if !cfg.control.preview.is_none() && cfg.control.controller == ControlLaw::Lqg {
-            return Err(ConfigError(
-                "config field `control.preview`: preview with controller = \"lqg\" (the front road from the filter's estimate) is not available yet; use controller = \"lqr\" with preview, or preview = \"none\"".into(),
-            )
-            .into());
+        if cfg.control.preview == PreviewMode::Wheelbase
+            && cfg.control.controller == ControlLaw::Lqg
+        {
+            estimated_preview_supported(cfg)?;
         }
         ev.with_law(cfg.control.controller)
     }
@@ -568,8 +601,30 @@ impl Evaluator {
     /// The closed loop of condition `i` under gain `k`, with this evaluator's preview
     /// feedforward of that condition if it has one.
     pub fn closed_loop_at(&self, i: usize, k: &Mat<f64>) -> ClosedLoop {
-        let cl = self.closed_loop(&self.conditions[i].plant, k);
-        cl.with_preview(self.feedforward.get(i).cloned())
+        let plant = &self.conditions[i].plant;
+        let cl = self.closed_loop(plant, k);
+        let ff = self.feedforward.get(i).cloned();
+        let estimate = match (&self.law, &self.filter, &ff) {
+            (ControlLaw::Lqg, Some(f), Some(_)) if self.estimated_preview => {
+                Some(Arc::new(f.front_road_rows(plant)))
+            }
+            _ => None,
+        };
+        cl.with_preview(ff).with_preview_estimate(estimate)
+    }
+
+    /// The same evaluation with an LQG loop's preview driven by the true road: the ideal
+    /// preview of the same design, against which the estimated one's cost is measured.
+    pub fn with_ideal_preview(&self) -> Evaluator {
+        Evaluator {
+            estimated_preview: false,
+            ..self.clone()
+        }
+    }
+
+    /// Whether the loops' preview is driven by the filter's road estimate.
+    pub fn estimates_preview(&self) -> bool {
+        self.estimated_preview && self.law == ControlLaw::Lqg && self.has_feedforward()
     }
 
     /// Whether the configuration previews the road.

@@ -515,7 +515,17 @@ impl Filter {
                 fixed_block: matched.then(|| (n, Arc::clone(&self.f_schur))),
             })),
             preview: None,
+            preview_estimate: None,
         }
+    }
+
+    /// The rows (2 × (n + n_f)) of the state of [`Self::closed_loop`] on `plant` that are the
+    /// filter's estimates of the left and right front road heights, q̂₁ and q̂₂: the state is
+    /// (x, ε) with ε = x̂_f − [x; 0], so the road part of ε is the road estimate itself.
+    pub fn front_road_rows(&self, plant: &Plant) -> Mat<f64> {
+        let n = plant.n_x();
+        let nz = n + self.n_f();
+        Mat::from_fn(2, nz, |i, j| if j == 2 * n + i { 1.0 } else { 0.0 })
     }
 
     /// The controller for an ECU sampling every `dt`: the estimator

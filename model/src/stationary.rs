@@ -176,7 +176,7 @@ impl Stationary {
     pub fn psd(&self, cl: &ClosedLoop, freqs: &[f64]) -> Result<Vec<[f64; N_OUT_CL]>, LinalgError> {
         let (sch, _) = stable_schur(cl)?;
         if let Some(ff) = &cl.preview {
-            return Ok(crate::preview::stationary::psd(self, cl, ff, &sch, freqs));
+            return crate::preview::stationary::psd(self, cl, ff, &sch, freqs);
         }
         let resp = Response::new(cl, &sch, self.spectrum.delay());
         let mut x = Vec::new();

@@ -216,12 +216,17 @@ impl TimeDomain {
         }
     }
 
-    /// The preview feedforward at every sample (empty without preview), from the road ahead.
+    /// The preview feedforward at every sample (empty without preview), from the road ahead,
+    /// or from the filter's estimate of the front road (`cl.preview_estimate`).
     fn feedforward(&self, cl: &ClosedLoop, steps: usize) -> Result<Vec<[f64; 4]>, LinalgError> {
         let Some(ff) = &cl.preview else {
             return Ok(Vec::new());
         };
         let taps = ff.taps(self.road.dt)?;
+        if let Some(rows) = &cl.preview_estimate {
+            let q = self.estimated_road(cl, rows, steps, taps.horizon())?;
+            return Ok((0..steps).map(|k| taps.at(&q, k)).collect());
+        }
         let need = steps + taps.horizon();
         let mut q = self.road.q.clone();
         q.extend_from_slice(&self.beyond);
@@ -229,6 +234,65 @@ impl TimeDomain {
             return Err(LinalgError::RoadTooShort(need - q.len()));
         }
         Ok((0..steps).map(|k| taps.at(&q, k)).collect())
+    }
+
+    /// The road as an estimated preview knows it, in the layout of the road samples: the
+    /// filter's front estimates (q̂₁, q̂₂) at every sample, and for the rear their delay line,
+    /// q̂(t − τ) interpolated linearly between samples (before the start, the first estimate).
+    /// The estimate does not depend on the feedforward (the filter runs on its design plant
+    /// and is fed the applied command: docs/model.md §11g), so a run of the same loop, noise
+    /// and road without it gives exactly the estimate of the run with it.
+    fn estimated_road(
+        &self,
+        cl: &ClosedLoop,
+        rows: &Mat<f64>,
+        steps: usize,
+        horizon: usize,
+    ) -> Result<Vec<[f64; 4]>, LinalgError> {
+        if self.umf.is_some() || cl.noise.as_ref().is_none_or(|v| v.fixed_block.is_none()) {
+            // The UMF residual and a plant other than the filter's would make the estimate
+            // depend on the feedforward (the evaluator refuses both).
+            return Err(LinalgError::NotFinite);
+        }
+        let n = cl.n_x();
+        // The loop with the estimates as its first two outputs, without the feedforward.
+        let probe = ClosedLoop {
+            c: Mat::from_fn(N_OUT_CL, n, |i, j| if i < 2 { rows[(i, j)] } else { 0.0 }),
+            d: Mat::zeros(N_OUT_CL, cl.d.ncols()),
+            d_s: Mat::zeros(N_OUT_CL, cl.d_s.ncols()),
+            preview: None,
+            preview_estimate: None,
+            ..cl.clone()
+        };
+        let mut front: Vec<[f64; 2]> = Vec::with_capacity(steps + 1);
+        // The saturation excess enters the estimate not at all on the design plant: the run
+        // without it gives the same estimate.
+        let plain = TimeDomain {
+            saturation: None,
+            ..self.clone()
+        };
+        plain.run(&probe, |y| front.push([y[0], y[1]]))?;
+        let last = *front.last().unwrap_or(&[0.0; 2]);
+        front.push(last);
+        let lag = cl.preview.as_ref().map_or(0.0, |f| f.road.tau) / self.road.dt;
+        let at = |t: f64| -> [f64; 2] {
+            if t <= 0.0 {
+                return front[0];
+            }
+            let i = t.floor() as usize;
+            let s = t - i as f64;
+            let (a, b) = (front[i.min(steps)], front[(i + 1).min(steps)]);
+            [a[0] + s * (b[0] - a[0]), a[1] + s * (b[1] - a[1])]
+        };
+        // The kernel reads the rear columns up to its horizon beyond k; those samples lie at
+        // most one step after k on the estimate (the hold between two samples of it).
+        Ok((0..steps + horizon)
+            .map(|k| {
+                let f = front[k.min(steps)];
+                let r = at(k as f64 - lag);
+                [f[0], f[1], r[0], r[1]]
+            })
+            .collect())
     }
 
     /// RMS over the whole run of the 11 indices and the 4 forces.

@@ -161,8 +161,8 @@ fn preview_improves_the_default_design() {
     }
 }
 
-/// A speed of 0 has no preview; a look-ahead without "ahead", and preview with output
-/// feedback, are refused with the field named.
+/// A speed of 0 has no preview; a look-ahead without "ahead" is refused with the field named
+/// (preview with output feedback: tests/lqg_preview.rs).
 #[test]
 fn meaningless_previews_are_refused() {
     let e = PreviewRoad::new(PreviewMode::Wheelbase, 0.0, 0.0, 2.6, 0.011).unwrap_err();
@@ -187,10 +187,6 @@ fn meaningless_previews_are_refused() {
         let e = Config::from_toml_str(text).unwrap_err().to_string();
         assert!(e.contains(field), "{text}: {e}");
     }
-    let cfg = Config::from_toml_str("[control]\npreview = \"wheelbase\"\ncontroller = \"lqg\"\n")
-        .unwrap();
-    let e = Evaluator::from_config(&cfg).unwrap_err().to_string();
-    assert!(e.contains("control.preview"), "{e}");
 }
 
 /// The sampled controller with preview (SPEC §17, §19) as an ECU runs it at 5 kHz — the

@@ -149,3 +149,56 @@ fn a_schedule_with_preview_is_refused() {
     assert!(stderr(&o).contains("control.preview"), "{}", stderr(&o));
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// An LQG design with wheelbase preview: the GA scores it with the feedforward from the
+/// filter's road estimate, the comparison shows it beside the ideal preview of the same design
+/// and LQG without preview (the price of estimation), and its exports are refused.
+#[test]
+fn an_lqg_preview_run_shows_the_price_of_estimation() {
+    let dir = temp_dir("lqg-preview-run");
+    std::fs::create_dir_all(&dir).unwrap();
+    let cfg = dir.join("lqg-preview.toml");
+    std::fs::write(
+        &cfg,
+        "[control]\ncontroller = \"lqg\"\npreview = \"wheelbase\"\n",
+    )
+    .unwrap();
+    let run = dir.join("run");
+    let o = small_run(Some(&cfg), &run, 12, 3);
+    assert!(finished(&o), "{}", stderr(&o));
+    let best: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(run.join("best.json")).unwrap()).unwrap();
+    assert_eq!(best["preview"]["mode"], "wheelbase");
+    assert!(
+        best["preview"]["road"].as_str().unwrap_or("").contains("estimate"),
+        "{}",
+        best["preview"]
+    );
+    let report = std::fs::read_to_string(run.join("report.md")).unwrap();
+    assert!(report.contains("the price of estimation"), "{report}");
+    let o = hmas(&["compare", "--config", cfg.to_str().unwrap(), "--json"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: serde_json::Value = serde_json::from_str(&stdout(&o)).unwrap();
+    let h = |c: &str| v[0]["controllers"][c]["h"].as_f64().unwrap_or(f64::NAN);
+    let (none, est, ideal) = (
+        h("lqg_bryson"),
+        h("lqg_preview_bryson"),
+        h("lqg_ideal_preview_bryson"),
+    );
+    assert!(ideal < est && est < none, "H: ideal {ideal}, estimated {est}, none {none}");
+    for args in [
+        vec!["export", run.to_str().unwrap(), "--format", "json"],
+        vec![
+            "export",
+            run.to_str().unwrap(),
+            "--controller",
+            "--sample-rate",
+            "5000",
+        ],
+    ] {
+        let o = hmas(&args);
+        assert!(!o.status.success(), "{args:?} exported");
+        assert!(stderr(&o).contains("road estimate"), "{}", stderr(&o));
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}

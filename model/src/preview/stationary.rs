@@ -18,11 +18,25 @@ use crate::model::N_U;
 use crate::stationary::{filon_weights, Response, Stationary, GAUSS_ORDER, GAUSS_W, GAUSS_X};
 use std::f64::consts::PI;
 
-/// The terms of one delay: the wheels it drives (0 front, 1 rear) and the feedforward's.
+/// The terms of one delay: the wheels it drives (0 front, 1 rear) and the feedforward's, each
+/// feedforward term k with its source: the true front road (`None`) or the filter's estimate
+/// of it as driven by wheel pair p (`Some(p)`, an estimated preview).
 struct Group {
     delay: f64,
     wheels: Option<usize>,
-    ff: Vec<usize>,
+    ff: Vec<(usize, Option<usize>)>,
+}
+
+/// The filter's front road estimate as the feedforward's source (docs/model.md §11g).
+struct Estimate {
+    /// (C_r Z) by Schur coordinate: q̂₁'s and q̂₂'s coefficients.
+    rows: Vec<[f64; 2]>,
+    /// Zᵀ b_v ρ of the sensors, two to a right-hand side (left lanes sensor 2m, right lanes
+    /// sensor 2m + 1), so that each pair's one-sided PSD is |·|² with unit density.
+    noise: Vec<Vec<[f64; 2]>>,
+    /// The noise's groups: each delay of the feedforward's terms and the terms of it; the
+    /// group of delay 0 also carries the loop's own response to the noise.
+    groups: Vec<(f64, Vec<usize>)>,
 }
 
 struct Setup<'a> {
@@ -33,10 +47,24 @@ struct Setup<'a> {
     ds: Vec<[f64; N_U]>,
     groups: Vec<Group>,
     tau: f64,
+    estimate: Option<Estimate>,
+}
+
+/// Every output's response, in lanes.
+type Outputs = [[f64; 4]; N_OUT_CL];
+
+/// Whether delays `d` and `e` are one group's.
+fn near(d: f64, e: f64, tau: f64) -> bool {
+    (e - d).abs() <= 1e-12 * tau.max(1e-3)
 }
 
 impl<'a> Setup<'a> {
-    fn new(st: &Stationary, cl: &ClosedLoop, ff: &'a Feedforward, sch: &RealSchur) -> Self {
+    fn new(
+        st: &Stationary,
+        cl: &ClosedLoop,
+        ff: &'a Feedforward,
+        sch: &RealSchur,
+    ) -> Result<Self, LinalgError> {
         let tau = st.spectrum.delay();
         let resp = Response::new(cl, sch, tau);
         let n = cl.n_x();
@@ -60,32 +88,46 @@ impl<'a> Setup<'a> {
                 ff: Vec::new(),
             },
         ];
+        // A measured preview's terms act on the true front road at their own delay; an
+        // estimated one's on the estimate, whose response to the rear wheels is itself
+        // delayed by τ, so each term joins the groups d_k and d_k + τ.
+        let sources: &[Option<usize>] = if cl.preview_estimate.is_some() {
+            &[Some(0), Some(1)]
+        } else {
+            &[None]
+        };
         for (k, d) in ff.delays().into_iter().enumerate() {
-            match groups
-                .iter_mut()
-                .find(|g| (g.delay - d).abs() <= 1e-12 * tau.max(1e-3))
-            {
-                Some(g) => g.ff.push(k),
-                None => groups.push(Group {
-                    delay: d,
-                    wheels: None,
-                    ff: vec![k],
-                }),
+            for &src in sources {
+                let d = d + if src == Some(1) { tau } else { 0.0 };
+                match groups.iter_mut().find(|g| near(g.delay, d, tau)) {
+                    Some(g) => g.ff.push((k, src)),
+                    None => groups.push(Group {
+                        delay: d,
+                        wheels: None,
+                        ff: vec![(k, src)],
+                    }),
+                }
             }
         }
         groups.sort_by(|a, b| a.delay.total_cmp(&b.delay));
-        Setup {
+        let estimate = match &cl.preview_estimate {
+            None => None,
+            Some(rows) => Some(Estimate::new(cl, ff, &z, rows, tau)?),
+        };
+        Ok(Setup {
             resp,
             ff,
             zs,
             ds,
             groups,
             tau,
-        }
+            estimate,
+        })
     }
 
     /// The outputs' response (lanes) to the input Σ (wheel part) + B_s F, with the wheel
     /// part's lanes given by `wheel` (re, im) for the front or rear pair, and F in lanes.
+    /// `x` is left holding the solution in Schur coordinates.
     fn respond(
         &self,
         w: f64,
@@ -129,42 +171,89 @@ impl<'a> Setup<'a> {
         y
     }
 
+    /// The wheels' response and, with an estimated preview, the estimate's (of q̂₁, q̂₂, in
+    /// the same lanes).
+    fn respond_wheels(
+        &self,
+        w: f64,
+        wheels: &[(usize, f64, f64)],
+        x: &mut Vec<[f64; 4]>,
+    ) -> ([[f64; 4]; N_OUT_CL], [[f64; 4]; 2]) {
+        let y = self.respond(w, wheels, &[[0.0; 4]; N_U], x);
+        let q = self.estimate.as_ref().map_or([[0.0; 4]; 2], |e| e.of(x));
+        (y, q)
+    }
+
     /// The whole response of each output at ω (both tracks, in lanes).
     fn total(&self, w: f64, x: &mut Vec<[f64; 4]>) -> [[f64; 4]; N_OUT_CL] {
-        let f = self.ff.combined_at(w, x);
         // Front wheels undelayed, rear wheels e^{−jωτ}.
         let (s, c) = m::sin_cos(-w * self.tau);
-        self.respond(w, &[(0, 1.0, 0.0), (1, c, s)], &f, x)
+        let wheels = [(0, 1.0, 0.0), (1, c, s)];
+        if self.estimate.is_none() {
+            let f = self.ff.combined_at(w, x);
+            return self.respond(w, &wheels, &f, x);
+        }
+        // u_ff = F(ω) q̂_f(ω): the estimate does not depend on u_ff (docs/model.md §11g), so
+        // the wheels' solve gives it, and the feedforward is a second input.
+        let (mut y, q) = self.respond_wheels(w, &wheels, x);
+        let f = compose(&self.ff.combined_at(w, x), &q);
+        add_to(&mut y, &self.respond(w, &[], &f, x));
+        y
     }
 
     /// A_g(ω) of every group.
     fn groups_at(&self, w: f64, x: &mut Vec<[f64; 4]>) -> Vec<[[f64; 4]; N_OUT_CL]> {
+        // Each wheel pair's own response, and (estimated preview) the estimate it drives.
+        let pairs: Vec<(Outputs, [[f64; 4]; 2])> = match self.estimate {
+            Some(_) => (0..2)
+                .map(|p| self.respond_wheels(w, &[(p, 1.0, 0.0)], x))
+                .collect(),
+            None => Vec::new(),
+        };
         let terms = self.ff.terms_at(w, x);
         self.groups
             .iter()
             .map(|g| {
                 let mut f = [[0.0; 4]; N_U];
-                for &k in &g.ff {
+                for &(k, src) in &g.ff {
+                    let t = match src {
+                        Some(p) => compose(&terms[k], &pairs[p].1),
+                        None => terms[k],
+                    };
                     for i in 0..N_U {
                         for l in 0..4 {
-                            f[i][l] += terms[k][i][l];
+                            f[i][l] += t[i][l];
                         }
                     }
                 }
-                let wheels: Vec<(usize, f64, f64)> =
-                    g.wheels.iter().map(|&p| (p, 1.0, 0.0)).collect();
-                self.respond(w, &wheels, &f, x)
+                if self.estimate.is_none() {
+                    let wheels: Vec<(usize, f64, f64)> =
+                        g.wheels.iter().map(|&p| (p, 1.0, 0.0)).collect();
+                    return self.respond(w, &wheels, &f, x);
+                }
+                let mut y = match g.wheels {
+                    Some(p) => pairs[p].0,
+                    None => [[0.0; 4]; N_OUT_CL],
+                };
+                if !g.ff.is_empty() {
+                    add_to(&mut y, &self.respond(w, &[], &f, x));
+                }
+                y
             })
             .collect()
     }
 
-    /// Σ over groups of the squared feedthrough at ω → ∞, per output.
+    /// Σ over groups of the squared feedthrough at ω → ∞, per output. An estimate is a
+    /// strictly proper function of the road, so an estimated preview adds none.
     fn feedthrough_at_infinity(&self) -> [f64; N_OUT_CL] {
         let inf = self.ff.at_infinity();
         let mut out = [0.0; N_OUT_CL];
         for g in &self.groups {
             let mut f = [[0.0; 2]; N_U];
-            for &k in &g.ff {
+            for &(k, src) in &g.ff {
+                if src.is_some() {
+                    continue;
+                }
                 for i in 0..N_U {
                     f[i][0] += inf[k][i][0];
                     f[i][1] += inf[k][i][1];
@@ -185,6 +274,158 @@ impl<'a> Setup<'a> {
         }
         out
     }
+
+    /// The sensor noise's response through the estimated preview at ω, per sensor pair: the
+    /// loop's own response (what the Lyapunov equation of `crate::lqg::noise_moments`
+    /// already counts) and, by the noise groups of [`Estimate::groups`], the responses
+    /// whose PSD is the whole noise part with the feedforward.
+    #[allow(clippy::type_complexity)]
+    fn noise_at(
+        &self,
+        e: &Estimate,
+        w: f64,
+        x: &mut Vec<[f64; 4]>,
+    ) -> Vec<([[f64; 4]; N_OUT_CL], Vec<[[f64; 4]; N_OUT_CL]>)> {
+        let terms = self.ff.terms_at(w, x);
+        e.noise
+            .iter()
+            .map(|zv| {
+                x.clear();
+                x.extend(zv.iter().map(|&[a, b]| [a, 0.0, b, 0.0]));
+                let own = self.resp.respond(w, x);
+                let q = e.of(x);
+                let groups = e
+                    .groups
+                    .iter()
+                    .map(|(d, ks)| {
+                        let mut f = [[0.0; 4]; N_U];
+                        for &k in ks {
+                            let t = compose(&terms[k], &q);
+                            for i in 0..N_U {
+                                for l in 0..4 {
+                                    f[i][l] += t[i][l];
+                                }
+                            }
+                        }
+                        let mut y = self.respond(w, &[], &f, x);
+                        if *d == 0.0 {
+                            add_to(&mut y, &own);
+                        }
+                        y
+                    })
+                    .collect();
+                (own, groups)
+            })
+            .collect()
+    }
+
+    /// What the estimated preview adds to the noise's PSD at ω (panel narrow against the
+    /// delays: the responses summed with their phases).
+    fn noise_extra_psd(&self, w: f64, x: &mut Vec<[f64; 4]>) -> [f64; N_OUT_CL] {
+        let mut out = [0.0; N_OUT_CL];
+        let Some(e) = &self.estimate else {
+            return out;
+        };
+        for (own, groups) in self.noise_at(e, w, x) {
+            let mut total = [[0.0; 4]; N_OUT_CL];
+            for ((d, _), y) in e.groups.iter().zip(&groups) {
+                let (s, c) = m::sin_cos(-w * d);
+                for j in 0..N_OUT_CL {
+                    let l = rotate4(y[j], c, s);
+                    for k in 0..4 {
+                        total[j][k] += l[k];
+                    }
+                }
+            }
+            let (p1, p0) = (psd_of(&total, 1.0, 0.0), psd_of(&own, 1.0, 0.0));
+            for j in 0..N_OUT_CL {
+                out[j] += p1[j] - p0[j];
+            }
+        }
+        out
+    }
+}
+
+impl Estimate {
+    fn new(
+        cl: &ClosedLoop,
+        ff: &Feedforward,
+        z: &faer::Mat<f64>,
+        rows: &faer::Mat<f64>,
+        tau: f64,
+    ) -> Result<Self, LinalgError> {
+        // The separation that makes the estimate an input of the feedforward and not a loop
+        // through the delay: the filter runs on the plant it was designed for (the loop is
+        // block triangular and the estimation error does not see the command).
+        let Some(noise) = cl.noise.as_ref().filter(|v| v.fixed_block.is_some()) else {
+            return Err(LinalgError::NotFinite);
+        };
+        let n = cl.n_x();
+        let cz = crate::linalg::fma::product(rows.as_ref(), z.as_ref());
+        let zv = crate::linalg::fma::product_tn(z.as_ref(), noise.b_v.as_ref());
+        let p = noise.v.len();
+        let rho: Vec<f64> = noise.v.iter().map(|v| (2.0 * v).sqrt()).collect();
+        let col = |k: usize, r: usize| if k < p { zv[(r, k)] * rho[k] } else { 0.0 };
+        let noise_rhs = (0..p.div_ceil(2))
+            .map(|m| (0..n).map(|r| [col(2 * m, r), col(2 * m + 1, r)]).collect())
+            .collect();
+        let mut groups: Vec<(f64, Vec<usize>)> = vec![(0.0, Vec::new())];
+        for (k, d) in ff.delays().into_iter().enumerate() {
+            match groups.iter_mut().find(|g| near(g.0, d, tau)) {
+                Some(g) => g.1.push(k),
+                None => groups.push((d, vec![k])),
+            }
+        }
+        Ok(Estimate {
+            rows: (0..n).map(|r| [cz[(0, r)], cz[(1, r)]]).collect(),
+            noise: noise_rhs,
+            groups,
+        })
+    }
+
+    /// q̂₁, q̂₂ (lanes) of the solution `x` in Schur coordinates.
+    fn of(&self, x: &[[f64; 4]]) -> [[f64; 4]; 2] {
+        let mut q = [[0.0; 4]; 2];
+        for (r, xr) in self.rows.iter().zip(x) {
+            for a in 0..2 {
+                for l in 0..4 {
+                    q[a][l] += r[a] * xr[l];
+                }
+            }
+        }
+        q
+    }
+}
+
+/// The feedforward F (by force: its response to the left and right front road, in lanes)
+/// acting on the estimates q̂₁, q̂₂ whose lanes are their responses to two sources: the
+/// forces' responses to those sources.
+fn compose(f: &Lanes, q: &[[f64; 4]; 2]) -> Lanes {
+    std::array::from_fn(|i| {
+        let mut o = [0.0; 4];
+        for (a, qa) in q.iter().enumerate() {
+            let (fr, fi) = (f[i][2 * a], f[i][2 * a + 1]);
+            for s in 0..2 {
+                let (qr, qi) = (qa[2 * s], qa[2 * s + 1]);
+                o[2 * s] += fr * qr - fi * qi;
+                o[2 * s + 1] += fr * qi + fi * qr;
+            }
+        }
+        o
+    })
+}
+
+fn add_to(y: &mut [[f64; 4]; N_OUT_CL], z: &[[f64; 4]; N_OUT_CL]) {
+    for (a, b) in y.iter_mut().zip(z) {
+        for l in 0..4 {
+            a[l] += b[l];
+        }
+    }
+}
+
+/// Both lanes of `l` times (co + j s).
+fn rotate4(l: [f64; 4], co: f64, s: f64) -> [f64; 4] {
+    super::rotate(l, co, s)
 }
 
 /// g (|L|² + |R|² + 2γ Re L R*) of every output.
@@ -245,16 +486,26 @@ pub(crate) fn integrate(
     poles: &[(f64, f64)],
     weight: Option<&dyn Fn(f64) -> [f64; N_OUT_CL]>,
 ) -> Result<([f64; N_OUT_CL], Option<[f64; N_OUT_CL]>), LinalgError> {
-    let setup = Setup::new(st, cl, ff, sch);
+    let setup = Setup::new(st, cl, ff, sch)?;
     let spec = &st.spectrum;
     let bp = st.breakpoints(poles);
+    let est = setup.estimate.as_ref();
     let mut x = Vec::with_capacity(cl.n_x());
     let mut ms = [0.0f64; N_OUT_CL];
     let mut mw = [0.0f64; N_OUT_CL];
     let wt_at = |f: f64| weight.map(|g| g(f));
+    // The road's PSD and, with an estimated preview, what the feedforward adds to the noise's
+    // (the rest of the noise part is the Lyapunov equation's, outside).
     let plain_psd = |f: f64, x: &mut Vec<[f64; 4]>| {
         let y = setup.total(2.0 * PI * f, x);
-        psd_of(&y, spec.g_q(f), spec.coherence(f / spec.v))
+        let mut p = psd_of(&y, spec.g_q(f), spec.coherence(f / spec.v));
+        if est.is_some() {
+            let e = setup.noise_extra_psd(2.0 * PI * f, x);
+            for j in 0..N_OUT_CL {
+                p[j] += e[j];
+            }
+        }
+        p
     };
     let add = |ms: &mut [f64; N_OUT_CL],
                mw: &mut [f64; N_OUT_CL],
@@ -283,6 +534,13 @@ pub(crate) fn integrate(
         })
         .collect();
     let kappa_max = pairs.iter().map(|p| p.2).fold(0.0, f64::max);
+    // Likewise the noise groups' (estimated preview).
+    let noise_pairs: Vec<(usize, usize, f64)> = est.map_or(Vec::new(), |e| {
+        (0..e.groups.len())
+            .flat_map(|a| (a + 1..e.groups.len()).map(move |b| (a, b)))
+            .map(|(a, b)| (a, b, 2.0 * PI * (e.groups[b].0 - e.groups[a].0)))
+            .collect()
+    });
     for wdw in bp.windows(2) {
         let (a, b) = (wdw[0], wdw[1]);
         let (c, h) = (0.5 * (a + b), 0.5 * (b - a));
@@ -291,6 +549,12 @@ pub(crate) fn integrate(
                 .iter()
                 .map(|p| oscillatory_weights(p.2, c, h))
                 .collect();
+            let noise_osc: Option<Vec<[(f64, f64); GAUSS_ORDER]>> = est.map(|_| {
+                noise_pairs
+                    .iter()
+                    .map(|p| oscillatory_weights(p.2, c, h))
+                    .collect()
+            });
             for k in 0..GAUSS_ORDER {
                 let f = c + h * GAUSS_X[k];
                 let g = spec.g_q(f);
@@ -321,6 +585,39 @@ pub(crate) fn integrate(
                         }
                     }
                 }
+                if let (Some(e), Some(nosc)) = (est, &noise_osc) {
+                    // The noise through the estimated preview: its groups' smooth part less
+                    // the loop's own (the Lyapunov equation's), and their cross terms.
+                    for (own, ng) in setup.noise_at(e, 2.0 * PI * f, &mut x) {
+                        let mut p = psd_of(&own, -1.0, 0.0);
+                        for a in &ng {
+                            let pa = psd_of(a, 1.0, 0.0);
+                            for j in 0..N_OUT_CL {
+                                p[j] += pa[j];
+                            }
+                        }
+                        for j in 0..N_OUT_CL {
+                            ms[j] += wq * p[j];
+                        }
+                        if let Some(wt) = &wt {
+                            for j in 0..N_OUT_CL {
+                                mw[j] += wq * (p[j] * wt[j]);
+                            }
+                        }
+                        for (pi, &(ga, gb, _)) in noise_pairs.iter().enumerate() {
+                            let (wr, wi) = nosc[pi][k];
+                            let cr = cross_of(&ng[ga], &ng[gb], 1.0, 0.0);
+                            for j in 0..N_OUT_CL {
+                                ms[j] += 2.0 * (wr * cr[j].0 - wi * cr[j].1);
+                            }
+                            if let Some(wt) = &wt {
+                                for j in 0..N_OUT_CL {
+                                    mw[j] += 2.0 * (wr * cr[j].0 * wt[j] - wi * cr[j].1 * wt[j]);
+                                }
+                            }
+                        }
+                    }
+                }
             }
         } else {
             let (ua, ub) = (m::ln(a), m::ln(b));
@@ -342,6 +639,31 @@ pub(crate) fn integrate(
             mw[j] += d2[j] * tail * wt[j];
         }
     }
+    if let Some(e) = est {
+        // The noise through an estimated preview beyond f_max: the estimate falls as 1/ω and
+        // the feedforward tends to a constant, so its PSD falls as 1/f² (the cross terms
+        // oscillate away): P(f_max) f_max.
+        let wm = 2.0 * PI * st.f_max;
+        let mut p = [0.0; N_OUT_CL];
+        for (own, ng) in setup.noise_at(e, wm, &mut x) {
+            let p0 = psd_of(&own, 1.0, 0.0);
+            for j in 0..N_OUT_CL {
+                p[j] -= p0[j];
+            }
+            for a in &ng {
+                let pa = psd_of(a, 1.0, 0.0);
+                for j in 0..N_OUT_CL {
+                    p[j] += pa[j];
+                }
+            }
+        }
+        for j in 0..N_OUT_CL {
+            ms[j] += p[j] * st.f_max;
+            if let Some(wt) = &wt {
+                mw[j] += p[j] * st.f_max * wt[j];
+            }
+        }
+    }
     if !ms.iter().chain(&mw).all(|v| v.is_finite()) {
         return Err(LinalgError::NotFinite);
     }
@@ -355,15 +677,15 @@ pub(crate) fn psd(
     ff: &Feedforward,
     sch: &RealSchur,
     freqs: &[f64],
-) -> Vec<[f64; N_OUT_CL]> {
-    let setup = Setup::new(st, cl, ff, sch);
+) -> Result<Vec<[f64; N_OUT_CL]>, LinalgError> {
+    let setup = Setup::new(st, cl, ff, sch)?;
     let spec = &st.spectrum;
     let mut x = Vec::new();
-    freqs
+    Ok(freqs
         .iter()
         .map(|&f| {
             let y = setup.total(2.0 * PI * f, &mut x);
             psd_of(&y, spec.g_q(f), spec.coherence(f / spec.v))
         })
-        .collect()
+        .collect())
 }

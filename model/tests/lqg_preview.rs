@@ -1,0 +1,291 @@
+//! Road preview with output feedback (docs/model.md §11g): the feedforward driven by the
+//! Kalman filter's front road estimate and its delay line, against the same design's ideal
+//! preview (the true road) and against LQG without preview.
+
+use hmas_model::closed_loop::Rms;
+use hmas_model::config::{Config, ControlLaw, EvaluatorKind, PreviewMode, ScenarioKind};
+use hmas_model::control::{Weights, REFERENCE_DESIGN};
+use hmas_model::evaluator::Evaluator;
+use hmas_model::model::N_U;
+
+fn lqg(mode: PreviewMode) -> Config {
+    let mut cfg = Config::default();
+    cfg.control.controller = ControlLaw::Lqg;
+    cfg.control.preview = mode;
+    cfg
+}
+
+fn rel(a: f64, b: f64) -> f64 {
+    (a / b - 1.0).abs()
+}
+
+/// H and the RMS of weights `w` on `ev` with the design's preview (or none).
+fn score(ev: &Evaluator, w: &Weights) -> (f64, Rms) {
+    let sol = ev.lqr(w).unwrap();
+    let ev = ev.with_design_preview(w, &sol).unwrap();
+    (ev.score_gain(&sol.k).0.h, ev.rms_for_gain(&sol.k).unwrap())
+}
+
+/// The separation that makes the estimated preview a feedforward: on the design plant a
+/// command added to the loop (as u_ff is) does not reach the filter's road estimate at all.
+/// Measured on the loop's matrices by a dense solve of (jωI − A) x = b at several ω: the
+/// transfer from each command to q̂₁, q̂₂ against the road's.
+#[test]
+fn the_road_estimate_does_not_see_the_command() {
+    use faer::linalg::solvers::Solve;
+    use faer::Mat;
+    let ev = Evaluator::from_config(&lqg(PreviewMode::Wheelbase)).unwrap();
+    let sol = ev.lqr(&REFERENCE_DESIGN).unwrap();
+    let f = ev.filter.as_ref().unwrap();
+    let cl = ev.closed_loop(&ev.plant, &sol.k);
+    let rows = f.front_road_rows(&ev.plant);
+    let n = cl.n_x();
+    // Response of rows·x to input column b at ω, via the real form [[−A, −ωI], [ωI, −A]].
+    let gain = |rows: &Mat<f64>, b: &Mat<f64>, w: f64| -> f64 {
+        let big = Mat::from_fn(2 * n, 2 * n, |i, j| {
+            let (bi, bj) = (i / n, j / n);
+            let (ii, jj) = (i % n, j % n);
+            let a = -cl.a[(ii, jj)];
+            let eye = if ii == jj { w } else { 0.0 };
+            match (bi, bj) {
+                (0, 0) | (1, 1) => a,
+                (0, 1) => -eye,
+                _ => eye,
+            }
+        });
+        let rhs = Mat::from_fn(2 * n, b.ncols(), |i, j| if i < n { b[(i, j)] } else { 0.0 });
+        let x = big.partial_piv_lu().solve(&rhs);
+        let mut worst = 0.0f64;
+        for j in 0..b.ncols() {
+            for r in 0..2 {
+                let (mut re, mut im) = (0.0, 0.0);
+                for i in 0..n {
+                    re += rows[(r, i)] * x[(i, j)];
+                    im += rows[(r, i)] * x[(n + i, j)];
+                }
+                worst = worst.max(re.hypot(im));
+            }
+        }
+        worst
+    };
+    let road = cl.b.subcols(0, 4).to_owned();
+    // The car's displacements (the first 11 states): what the command does move, in metres.
+    let moved = |hz: f64| {
+        (0..11)
+            .map(|d| {
+                let one = Mat::from_fn(2, n, |r, j| if r == 0 && j == d { 1.0 } else { 0.0 });
+                gain(&one, &cl.b_s, 2.0 * std::f64::consts::PI * hz)
+            })
+            .fold(0.0, f64::max)
+    };
+    for hz in [0.3, 1.5, 10.0, 80.0] {
+        let w = 2.0 * std::f64::consts::PI * hz;
+        let g_rv = gain(&rows, &cl.b_s, w);
+        let g_rw = gain(&rows, &road, w);
+        let g_zv = moved(hz);
+        let rel = g_rv / g_zv;
+        eprintln!(
+            "{hz} Hz: |q̂/u| {g_rv:.3e} m/N against the car's largest |x/u| {g_zv:.3e} m/N (relative {rel:.2e}); |q̂/q| {g_rw:.3e}"
+        );
+        assert!(
+            g_rw > 1e-3,
+            "{hz} Hz: the estimate hardly sees the road ({g_rw:e})"
+        );
+        assert!(
+            rel < 1e-12,
+            "{hz} Hz: the command reaches the estimate ({rel:e})"
+        );
+    }
+}
+
+/// LQG with the estimated wheelbase preview against LQG without preview and the ideal
+/// preview of the same design (K, filter and feedforward; the feedforward fed the true road),
+/// on the default config with the default GA design: the estimate keeps most of what the
+/// ideal preview gains, and costs more force than none.
+#[test]
+fn estimated_preview_keeps_most_of_the_ideal_gain() {
+    let w: Weights = REFERENCE_DESIGN;
+    let none = Evaluator::from_config(&lqg(PreviewMode::None)).unwrap();
+    let est = Evaluator::from_config(&lqg(PreviewMode::Wheelbase)).unwrap();
+    let ideal = est.with_ideal_preview();
+    let (h0, r0) = score(&none, &w);
+    let (he, re) = score(&est, &w);
+    let (hi, ri) = score(&ideal, &w);
+    let force = |r: &Rms| r.u.iter().map(|f| f * f).sum::<f64>().sqrt() / 2.0;
+    eprintln!(
+        "LQG: H without preview {h0:.4}, estimated preview {he:.4}, ideal preview {hi:.4}; \
+         force RMS (quadratic mean) {:.1} / {:.1} / {:.1} N",
+        force(&r0),
+        force(&re),
+        force(&ri)
+    );
+    let kept = (h0 - he) / (h0 - hi);
+    eprintln!(
+        "the estimate keeps {:.1} % of the ideal preview's gain in H",
+        100.0 * kept
+    );
+    assert!(hi < h0 - 0.05, "ideal preview: H {hi} vs {h0}");
+    assert!(he < h0 - 0.02, "estimated preview: H {he} vs {h0}");
+    assert!(
+        he > hi,
+        "the estimate cannot beat the true road: {he} vs {hi}"
+    );
+    assert!(kept > 0.3, "the estimate keeps only {kept}");
+}
+
+/// With more and more accurate sensors (the default set plus wheel accelerometers, then all
+/// at a tenth of the default noise) the filter's road estimate approaches the true road, so the price of estimation
+/// falls: the estimated preview's H moves towards the ideal preview's.
+#[test]
+fn accurate_sensors_approach_the_ideal_preview() {
+    let w: Weights = REFERENCE_DESIGN;
+    let price = |scale: f64| {
+        let mut cfg = lqg(PreviewMode::Wheelbase);
+        cfg.sensing.sensors = [
+            "zs_acc_1", "zs_acc_2", "zs_acc_3", "zs_acc_4", "stroke_1", "stroke_2", "stroke_3",
+            "stroke_4", "zt_acc_1", "zt_acc_2", "zt_acc_3", "zt_acc_4",
+        ]
+        .map(String::from)
+        .to_vec();
+        let n = &mut cfg.sensing.noise;
+        n.zs_acc *= scale;
+        n.stroke *= scale;
+        n.zt_acc *= scale;
+        let est = Evaluator::from_config(&cfg).unwrap();
+        let (he, _) = score(&est, &w);
+        let (hi, _) = score(&est.with_ideal_preview(), &w);
+        eprintln!(
+            "noise x {scale:e}: H estimated {he:.4}, ideal {hi:.4}, price {:.4}",
+            he - hi
+        );
+        (he, hi)
+    };
+    let (e1, i1) = price(1.0);
+    // Below ≈ 0.05 of the defaults the filter Riccati equation is too ill-conditioned.
+    let (e2, i2) = price(0.1);
+    assert!(e1 - i1 > 0.0 && e2 - i2 > 0.0, "{e1} {i1} {e2} {i2}");
+    assert!(
+        (e2 - i2) < 0.5 * (e1 - i1),
+        "price {} with accurate sensors vs {} with the defaults",
+        e2 - i2,
+        e1 - i1
+    );
+}
+
+/// The stationary RMS with the estimated preview (road and noise through the feedforward by
+/// the frequency integral, the loop's own noise by Lyapunov) against a 600 s time-domain run
+/// (the filter's estimate on its samples, its delay line interpolated), every index and
+/// force within 3 %, with the noise raised 30× so that the noise path matters.
+#[test]
+fn stationary_estimated_preview_agrees_with_a_long_run() {
+    let mut cfg = lqg(PreviewMode::Wheelbase);
+    cfg.scenario.random.duration = 600.0;
+    cfg.scenario.random.seed = 11;
+    let n = &mut cfg.sensing.noise;
+    n.zs_acc *= 30.0;
+    n.stroke *= 30.0;
+    let st = Evaluator::new(&cfg, EvaluatorKind::Stationary, ScenarioKind::Random).unwrap();
+    let td = Evaluator::new(&cfg, EvaluatorKind::Time, ScenarioKind::Random).unwrap();
+    let w: Weights = REFERENCE_DESIGN;
+    let sol = st.lqr(&w).unwrap();
+    let a = st
+        .with_design_preview(&w, &sol)
+        .unwrap()
+        .rms_for_gain(&sol.k)
+        .unwrap();
+    let b = td
+        .with_design_preview(&w, &sol)
+        .unwrap()
+        .rms_for_gain(&sol.k)
+        .unwrap();
+    let ideal = st
+        .with_ideal_preview()
+        .with_design_preview(&w, &sol)
+        .unwrap()
+        .rms_for_gain(&sol.k)
+        .unwrap();
+    let mut worst = 0.0f64;
+    for j in 0..11 + N_U {
+        let (x, y, z) = if j < 11 {
+            (a.y[j], b.y[j], ideal.y[j])
+        } else {
+            (a.u[j - 11], b.u[j - 11], ideal.u[j - 11])
+        };
+        let e = rel(y, x);
+        worst = worst.max(e);
+        eprintln!(
+            "output {j}: stationary {x:.4e} time {y:.4e} ({:.2} %), ideal preview {z:.4e}",
+            100.0 * e
+        );
+        assert!(e < 0.03, "output {j}: time {y} vs stationary {x}");
+    }
+    eprintln!("largest difference {:.2} %", 100.0 * worst);
+}
+
+/// The cases an estimated preview cannot evaluate are refused, naming the field and the way
+/// out; a look-ahead preview with output feedback uses the measured road and is accepted.
+#[test]
+fn what_an_estimated_preview_cannot_do_is_refused() {
+    let base = "[control]\npreview = \"wheelbase\"\ncontroller = \"lqg\"\n";
+    for (extra, field) in [
+        (
+            "[[conditions]]\nv_kmh = 72.0\nclass = \"C\"\n[[conditions]]\nv_kmh = 72.0\nclass = \"C\"\npayload = 200.0\n",
+            "control.preview",
+        ),
+        ("[uncertainty]\nm_s = 0.1\n", "uncertainty"),
+        ("[evaluator]\numf_harmonics = true\n", "evaluator.umf_harmonics"),
+    ] {
+        let cfg = Config::from_toml_str(&format!("{base}{extra}")).unwrap();
+        let e = Evaluator::from_config(&cfg).unwrap_err().to_string();
+        assert!(e.contains(field), "{extra}: {e}");
+        assert!(e.contains("preview = \"ahead\""), "{extra}: no way out in {e}");
+    }
+    let ahead = Config::from_toml_str(
+        "[control]\npreview = \"ahead\"\npreview_ahead_s = 0.1\ncontroller = \"lqg\"\n",
+    )
+    .unwrap();
+    let ev = Evaluator::from_config(&ahead).unwrap();
+    let o = ev.evaluate(&REFERENCE_DESIGN);
+    assert!(o.h.is_finite(), "{o:?}");
+    assert!(!ev.estimated_preview);
+}
+
+/// The evaluator's grid (Filon's rule per delay difference, for the road and for the noise
+/// through the feedforward, and the noise's 1/f² tail beyond f_max) against a dense plain grid
+/// that runs 4× further before its tail.
+#[test]
+fn the_estimated_preview_integral_matches_a_dense_grid() {
+    use hmas_model::evaluator::Response;
+    use hmas_model::stationary::Stationary;
+    let mut cfg = lqg(PreviewMode::Wheelbase);
+    // Noise 30× the defaults: its path through the feedforward is then a large part.
+    cfg.sensing.noise.zs_acc *= 30.0;
+    cfg.sensing.noise.stroke *= 30.0;
+    let ev = Evaluator::from_config(&cfg).unwrap();
+    let w: Weights = REFERENCE_DESIGN;
+    let sol = ev.lqr(&w).unwrap();
+    let ev = ev.with_design_preview(&w, &sol).unwrap();
+    let cl = ev.closed_loop_at(0, &sol.k);
+    assert!(cl.preview_estimate.is_some());
+    let Response::Stationary(st) = &ev.nominal().response else {
+        panic!("stationary")
+    };
+    let dense = Stationary {
+        filon_above: f64::INFINITY,
+        points_per_decade: 800,
+        f_max: 4.0 * st.f_max,
+        ..st.clone()
+    };
+    let (a, b) = (st.rms(&cl).unwrap(), dense.rms(&cl).unwrap());
+    let mut worst = 0.0f64;
+    for j in 0..11 + N_U {
+        let (x, y) = if j < 11 {
+            (a.y[j], b.y[j])
+        } else {
+            (a.u[j - 11], b.u[j - 11])
+        };
+        worst = worst.max(rel(x, y));
+    }
+    eprintln!("the evaluator's grid against a dense one to 4 f_max: {worst:.2e}");
+    assert!(worst < 1e-4, "{worst:e}");
+}
