@@ -322,10 +322,15 @@ fn best_json(state: &RunState, ev: &Evaluator, d: Result<Design>) -> serde_json:
             "tau_s": road.tau,
             "values": "with the preview feedforward (u = -K x + u_ff); the margins are those of K",
         });
+        if ev.law == hmas_model::config::ControlLaw::Lqg {
+            v["preview"]["values"] = json!(
+                "with the preview feedforward (u = -K x_hat + u_ff); the margins are those of the \
+                 LQG loop"
+            );
+        }
         if ev.estimated_preview && ev.law == hmas_model::config::ControlLaw::Lqg {
             v["preview"]["road"] = json!(
-                "the Kalman filter's estimate of the front road, and its delay line for the rear \
-                 (u = -K x_hat + u_ff); the margins are those of the LQG loop"
+                "the Kalman filter's estimate of the front road, and its delay line for the rear"
             );
         }
     }

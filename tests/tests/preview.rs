@@ -170,7 +170,10 @@ fn an_lqg_preview_run_shows_the_price_of_estimation() {
         serde_json::from_str(&std::fs::read_to_string(run.join("best.json")).unwrap()).unwrap();
     assert_eq!(best["preview"]["mode"], "wheelbase");
     assert!(
-        best["preview"]["road"].as_str().unwrap_or("").contains("estimate"),
+        best["preview"]["road"]
+            .as_str()
+            .unwrap_or("")
+            .contains("estimate"),
         "{}",
         best["preview"]
     );
@@ -185,7 +188,10 @@ fn an_lqg_preview_run_shows_the_price_of_estimation() {
         h("lqg_preview_bryson"),
         h("lqg_ideal_preview_bryson"),
     );
-    assert!(ideal < est && est < none, "H: ideal {ideal}, estimated {est}, none {none}");
+    assert!(
+        ideal < est && est < none,
+        "H: ideal {ideal}, estimated {est}, none {none}"
+    );
     for args in [
         vec!["export", run.to_str().unwrap(), "--format", "json"],
         vec![
