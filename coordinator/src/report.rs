@@ -354,13 +354,15 @@ fn columns_table(
     let mut out = String::new();
     out.push_str(&format!("== {head} ==\n"));
     let w0 = 22;
-    let wc = 24;
+    // 24 characters a column, wider when a title needs it (a space before the longest).
+    let wc = columns
+        .iter()
+        .map(|col| column_title(col.kind, weights_title).chars().count() + 1)
+        .fold(24, usize::max);
     out.push_str(&format!("{:<w0$}", "index (unit)"));
     for col in columns {
         let t = column_title(col.kind, weights_title);
-        // A title as wide as the column keeps a space before it.
-        let sep = if t.chars().count() >= wc { " " } else { "" };
-        out.push_str(&format!("{sep}{t:>wc$}"));
+        out.push_str(&format!("{t:>wc$}"));
     }
     out.push('\n');
     for j in 0..N_OUT {

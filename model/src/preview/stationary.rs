@@ -48,6 +48,9 @@ struct Setup<'a> {
     groups: Vec<Group>,
     tau: f64,
     estimate: Option<Estimate>,
+    /// With an estimated preview: the outputs' responses to the four forces at the last ω
+    /// asked for (see [`Self::forces_at`]).
+    forces: std::cell::RefCell<Option<(f64, [Outputs; 2])>>,
 }
 
 /// Every output's response, in lanes.
@@ -122,6 +125,7 @@ impl<'a> Setup<'a> {
             groups,
             tau,
             estimate,
+            forces: std::cell::RefCell::new(None),
         })
     }
 
@@ -171,6 +175,26 @@ impl<'a> Setup<'a> {
         y
     }
 
+    /// The outputs' responses to each force at ω, `[p]` in the lanes of forces 2p and 2p + 1:
+    /// an estimated preview's feedforward is an input of its own, applied to the road's and
+    /// to every sensor pair's estimate, so one solve per force pair serves them all.
+    fn forces_at(&self, w: f64, x: &mut Vec<[f64; 4]>) -> [Outputs; 2] {
+        if let Some((wc, h)) = *self.forces.borrow() {
+            if wc == w {
+                return h;
+            }
+        }
+        let unit = |p: usize| -> Lanes {
+            let mut f = [[0.0; 4]; N_U];
+            f[2 * p][0] = 1.0;
+            f[2 * p + 1][2] = 1.0;
+            f
+        };
+        let h = [0, 1].map(|p| self.respond(w, &[], &unit(p), x));
+        *self.forces.borrow_mut() = Some((w, h));
+        h
+    }
+
     /// The wheels' response and, with an estimated preview, the estimate's (of q̂₁, q̂₂, in
     /// the same lanes).
     fn respond_wheels(
@@ -197,7 +221,7 @@ impl<'a> Setup<'a> {
         // the wheels' solve gives it, and the feedforward is a second input.
         let (mut y, q) = self.respond_wheels(w, &wheels, x);
         let f = compose(&self.ff.combined_at(w, x), &q);
-        add_to(&mut y, &self.respond(w, &[], &f, x));
+        add_to(&mut y, &through(&self.forces_at(w, x), &f));
         y
     }
 
@@ -236,7 +260,7 @@ impl<'a> Setup<'a> {
                     None => [[0.0; 4]; N_OUT_CL],
                 };
                 if !g.ff.is_empty() {
-                    add_to(&mut y, &self.respond(w, &[], &f, x));
+                    add_to(&mut y, &through(&self.forces_at(w, x), &f));
                 }
                 y
             })
@@ -307,7 +331,7 @@ impl<'a> Setup<'a> {
                                 }
                             }
                         }
-                        let mut y = self.respond(w, &[], &f, x);
+                        let mut y = through(&self.forces_at(w, x), &f);
                         if *d == 0.0 {
                             add_to(&mut y, &own);
                         }
@@ -409,6 +433,23 @@ fn compose(f: &Lanes, q: &[[f64; 4]; 2]) -> Lanes {
                 let (qr, qi) = (qa[2 * s], qa[2 * s + 1]);
                 o[2 * s] += fr * qr - fi * qi;
                 o[2 * s + 1] += fr * qi + fi * qr;
+            }
+        }
+        o
+    })
+}
+
+/// The outputs' response to the forces `f` (lanes) from their responses to each force.
+fn through(h: &[Outputs; 2], f: &Lanes) -> Outputs {
+    std::array::from_fn(|j| {
+        let mut o = [0.0; 4];
+        for (i, fi) in f.iter().enumerate() {
+            let lane = 2 * (i % 2);
+            let (hr, hi) = (h[i / 2][j][lane], h[i / 2][j][lane + 1]);
+            for s in 0..2 {
+                let (fr, fim) = (fi[2 * s], fi[2 * s + 1]);
+                o[2 * s] += hr * fr - hi * fim;
+                o[2 * s + 1] += hr * fim + hi * fr;
             }
         }
         o
