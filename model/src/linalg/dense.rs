@@ -704,7 +704,13 @@ mod tests {
         let mut s = 4u64;
         // Every padded width (8, 16, 24, 32) at and between its edges, and the unpadded path.
         let sizes = [1usize, 2, 5, 8, 9, 16, 17, 22, 24, 25, 26, 32, 33];
-        for (trial, n) in sizes.iter().chain(&sizes).chain(&sizes).copied().enumerate() {
+        for (trial, n) in sizes
+            .iter()
+            .chain(&sizes)
+            .chain(&sizes)
+            .copied()
+            .enumerate()
+        {
             // Random with a permutation-heavy structure so that pivoting matters; every other
             // draw also with exact zeros and negative zeros (signs of zero must survive).
             let sparse = trial % 2 == 1;
