@@ -548,24 +548,40 @@ pub(crate) fn integrate(
         }
         p
     };
+    // One node's PSD `p` with weight `wq`, plain and ISO-weighted by `wt`.
     let add = |ms: &mut [f64; N_OUT_CL],
                mw: &mut [f64; N_OUT_CL],
-               f: f64,
+               wt: Option<&[f64; N_OUT_CL]>,
                wq: f64,
                p: &[f64; N_OUT_CL]| {
         for j in 0..N_OUT_CL {
             ms[j] += wq * p[j];
         }
-        if let Some(wt) = wt_at(f) {
+        if let Some(wt) = wt {
             for j in 0..N_OUT_CL {
                 mw[j] += wq * (p[j] * wt[j]);
+            }
+        }
+    };
+    // One Filon node's cross term 2 Re(e^{jκf} C) with complex weight (wr, wi), as `add`.
+    let add_cross = |ms: &mut [f64; N_OUT_CL],
+                     mw: &mut [f64; N_OUT_CL],
+                     wt: Option<&[f64; N_OUT_CL]>,
+                     (wr, wi): (f64, f64),
+                     cr: &[(f64, f64); N_OUT_CL]| {
+        for j in 0..N_OUT_CL {
+            ms[j] += 2.0 * (wr * cr[j].0 - wi * cr[j].1);
+        }
+        if let Some(wt) = wt {
+            for j in 0..N_OUT_CL {
+                mw[j] += 2.0 * (wr * cr[j].0 * wt[j] - wi * cr[j].1 * wt[j]);
             }
         }
     };
     // Head: the flat rectangle below the grid's start.
     let start = bp[0];
     let head = plain_psd(start, &mut x);
-    add(&mut ms, &mut mw, start, start, &head);
+    add(&mut ms, &mut mw, wt_at(start).as_ref(), start, &head);
     // The delay differences of every pair of groups.
     let pairs: Vec<(usize, usize, f64)> = (0..setup.groups.len())
         .flat_map(|a| (a + 1..setup.groups.len()).map(move |b| (a, b)))
@@ -604,27 +620,11 @@ pub(crate) fn integrate(
                 let wt = wt_at(f);
                 let wq = h * GAUSS_W[k];
                 for ag in &resp {
-                    let p = psd_of(ag, g, coh);
-                    for j in 0..N_OUT_CL {
-                        ms[j] += wq * p[j];
-                    }
-                    if let Some(wt) = &wt {
-                        for j in 0..N_OUT_CL {
-                            mw[j] += wq * (p[j] * wt[j]);
-                        }
-                    }
+                    add(&mut ms, &mut mw, wt.as_ref(), wq, &psd_of(ag, g, coh));
                 }
                 for (pi, &(ga, gb, _)) in pairs.iter().enumerate() {
-                    let (wr, wi) = osc[pi][k];
                     let cr = cross_of(&resp[ga], &resp[gb], g, coh);
-                    for j in 0..N_OUT_CL {
-                        ms[j] += 2.0 * (wr * cr[j].0 - wi * cr[j].1);
-                    }
-                    if let Some(wt) = &wt {
-                        for j in 0..N_OUT_CL {
-                            mw[j] += 2.0 * (wr * cr[j].0 * wt[j] - wi * cr[j].1 * wt[j]);
-                        }
-                    }
+                    add_cross(&mut ms, &mut mw, wt.as_ref(), osc[pi][k], &cr);
                 }
                 if let (Some(e), Some(nosc)) = (est, &noise_osc) {
                     // The noise through the estimated preview: its groups' smooth part less
@@ -637,25 +637,10 @@ pub(crate) fn integrate(
                                 p[j] += pa[j];
                             }
                         }
-                        for j in 0..N_OUT_CL {
-                            ms[j] += wq * p[j];
-                        }
-                        if let Some(wt) = &wt {
-                            for j in 0..N_OUT_CL {
-                                mw[j] += wq * (p[j] * wt[j]);
-                            }
-                        }
+                        add(&mut ms, &mut mw, wt.as_ref(), wq, &p);
                         for (pi, &(ga, gb, _)) in noise_pairs.iter().enumerate() {
-                            let (wr, wi) = nosc[pi][k];
                             let cr = cross_of(&ng[ga], &ng[gb], 1.0, 0.0);
-                            for j in 0..N_OUT_CL {
-                                ms[j] += 2.0 * (wr * cr[j].0 - wi * cr[j].1);
-                            }
-                            if let Some(wt) = &wt {
-                                for j in 0..N_OUT_CL {
-                                    mw[j] += 2.0 * (wr * cr[j].0 * wt[j] - wi * cr[j].1 * wt[j]);
-                                }
-                            }
+                            add_cross(&mut ms, &mut mw, wt.as_ref(), nosc[pi][k], &cr);
                         }
                     }
                 }
@@ -666,7 +651,7 @@ pub(crate) fn integrate(
             for (xg, wg) in GAUSS_X.iter().zip(GAUSS_W.iter()) {
                 let f = m::exp(mid + half * xg);
                 let p = plain_psd(f, &mut x);
-                add(&mut ms, &mut mw, f, wg * half * f, &p);
+                add(&mut ms, &mut mw, wt_at(f).as_ref(), wg * half * f, &p);
             }
         }
     }
