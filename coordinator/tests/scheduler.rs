@@ -217,7 +217,9 @@ fn kill_9_mid_batch_gives_identical_results_and_respawns() {
         assert!(st.success());
         at
     });
-    let w = weights(300, 7);
+    // Enough work that the victim still holds some when the kill lands: with 300 sets each
+    // worker's share finished in ~0.1 s and the kill could arrive after the batch.
+    let w = weights(3000, 7);
     let t0 = Instant::now();
     let got: Vec<Outcome> = pool
         .evaluate_batch(0, &w)
@@ -231,7 +233,7 @@ fn kill_9_mid_batch_gives_identical_results_and_respawns() {
         "kill batch took {:?}, killed after {killed_at} results, stats {stats:?}",
         t0.elapsed()
     );
-    assert!(killed_at < 300, "the kill happened mid-batch");
+    assert!(killed_at < w.len() as _, "the kill happened mid-batch");
     check_exact(&ev, &w, &got);
     assert_eq!(stats.links.deaths, 1);
     assert_eq!(stats.links.respawns, 1);
