@@ -5,7 +5,9 @@
 //! Pure formatting of what the model computes.
 
 use anyhow::{bail, Result};
-use hmas_model::ecu::{EcuController, EcuPreview, Vehicle, ROAD_AHEAD_NAMES, VEHICLE_INPUTS};
+use hmas_model::ecu::{
+    EcuController, EcuPreview, RoadSource, Vehicle, ROAD_AHEAD_NAMES, VEHICLE_INPUTS,
+};
 use hmas_model::model::{CONTROL_NAMES, DISTURBANCE_NAMES, N_U};
 
 use crate::export_controller::{check_lines, knobs_line, preview_lines, ControllerExport};
@@ -183,7 +185,7 @@ pub fn controller(x: &ControllerExport) -> Result<CFiles> {
             describe(name)
         ));
     }
-    if ecu.preview.is_some() {
+    if ecu.n_road() > 0 {
         lines.push("Road inputs r[i], measured at each tick with y:".into());
         for (i, name) in ROAD_AHEAD_NAMES.iter().enumerate() {
             lines.push(format!(
@@ -259,33 +261,84 @@ pub fn controller(x: &ControllerExport) -> Result<CFiles> {
 /// The C of a controller with road preview: the step of [`controller`] with the road heights
 /// ahead as a second input, their ring buffer in the state and the feedforward added before the
 /// saturation, in the operation order of `hmas_model::ecu::EcuController::step_road`.
+///
+/// With an estimated preview (`RoadSource::Estimated`) the step has no road input: it puts the
+/// estimator's front road states of xi_{k+1} into the ring instead, and keeps the signature of
+/// the controller without preview.
 fn preview_controller(ecu: &EcuController, pv: &EcuPreview, lines: &[String]) -> CFiles {
     let (n, p, nr, ring) = (ecu.n, ecu.p, ROAD_AHEAD_NAMES.len(), pv.len());
     let mut lines = lines.to_vec();
     lines.push(String::new());
-    lines.push(
-        "Timing with preview: sample y_k and r_k at kT, then call step(), which puts r_k".into(),
-    );
-    lines.push("into the ring buffer and writes u_{k+1} = sat(-K xi_{k+1} + feedforward).".into());
+    // What the ring takes, and the step's road parameter.
+    // HMAS_CONTROLLER_N_R, the road inputs of a step, is defined only when there are some.
+    let (take, road_param, road_doc, ring_defines, ring_cols, ring_what) = match pv.source {
+        RoadSource::Measured => {
+            lines.push(
+                "Timing with preview: sample y_k and r_k at kT, then call step(), which puts r_k"
+                    .into(),
+            );
+            lines.push(
+                "into the ring buffer and writes u_{k+1} = sat(-K xi_{k+1} + feedforward).".into(),
+            );
+            (
+                "    s->ring[s->head][0] = r[0];\n    s->ring[s->head][1] = r[1];\n".to_string(),
+                "const double r[HMAS_CONTROLLER_N_R], ",
+                "right after sampling y and the road heights ahead r (m)",
+                format!(
+                    "/* Road heights ahead read per tick, and how many ticks of them the ring \
+                     buffer holds. */\n#define HMAS_CONTROLLER_N_R {nr}\n\
+                     #define HMAS_CONTROLLER_N_RING {ring}\n"
+                ),
+                "HMAS_CONTROLLER_N_R",
+                "road ahead",
+            )
+        }
+        RoadSource::Estimated { states } => {
+            lines.push(
+                "Timing with preview: sample y_k at kT, then call step(), which advances the"
+                    .into(),
+            );
+            lines.push(format!(
+                "estimate, puts its front road states xi[{}], xi[{}] (q1_hat, q2_hat at (k+1)T)",
+                states[0], states[1]
+            ));
+            lines.push(
+                "into the ring buffer and writes u_{k+1} = sat(-K xi_{k+1} + feedforward).".into(),
+            );
+            (
+                format!(
+                    "    s->ring[s->head][0] = s->xi[{}];\n    s->ring[s->head][1] = s->xi[{}];\n",
+                    states[0], states[1]
+                ),
+                "",
+                "right after sampling y",
+                format!(
+                    "/* How many ticks of the front road estimates (left, right) the ring buffer \
+                     holds. */\n#define HMAS_CONTROLLER_N_RING {ring}\n"
+                ),
+                "2",
+                "front road estimates",
+            )
+        }
+    };
     let header = format!(
         "{}#ifndef HMAS_CONTROLLER_H\n#define HMAS_CONTROLLER_H\n\n\
          /* Estimator states, measurements, commands. */\n\
          #define HMAS_CONTROLLER_N_XI {n}\n#define HMAS_CONTROLLER_N_Y {p}\n\
          #define HMAS_CONTROLLER_N_U {N_U}\n\
-         /* Road heights ahead read per tick, and how many ticks of them the ring buffer holds. */\n\
-         #define HMAS_CONTROLLER_N_R {nr}\n#define HMAS_CONTROLLER_N_RING {ring}\n\
+         {ring_defines}\
          /* The tick T in s: the controller is designed for this rate only. */\n\
          #define HMAS_CONTROLLER_DT {}\n\n\
          typedef struct {{\n    double xi[HMAS_CONTROLLER_N_XI]; /* the estimate */\n    \
          double u[HMAS_CONTROLLER_N_U];   /* the command being applied, N */\n    \
-         double ring[HMAS_CONTROLLER_N_RING][HMAS_CONTROLLER_N_R]; /* road ahead, m; ring[head] the newest */\n    \
+         double ring[HMAS_CONTROLLER_N_RING][{ring_cols}]; /* {ring_what}, m; ring[head] the newest */\n    \
          int head;\n}} hmas_controller_state;\n\n\
          /* Starts with the estimate 0, the command 0 and the ring of road heights 0. */\n\
          void hmas_controller_init(hmas_controller_state *s);\n\n\
-         /* One tick, right after sampling y and the road heights ahead r (m): writes the command\n\
+         /* One tick, {road_doc}: writes the command\n\
          \x20  of the next tick to u (N). */\n\
          void hmas_controller_step(hmas_controller_state *s, const double y[HMAS_CONTROLLER_N_Y],\n\
-         \x20                         const double r[HMAS_CONTROLLER_N_R], double u[HMAS_CONTROLLER_N_U]);\n\n#endif\n",
+         \x20                         {road_param}double u[HMAS_CONTROLLER_N_U]);\n\n#endif\n",
         comment_block(&lines),
         lit(ecu.dt),
     );
@@ -311,7 +364,7 @@ fn preview_controller(ecu: &EcuController, pv: &EcuPreview, lines: &[String]) ->
          for (i = 0; i < HMAS_CONTROLLER_N_RING; i++) {{\n        s->ring[i][0] = 0.0;\n        s->ring[i][1] = 0.0;\n    }}\n    \
          s->head = 0;\n}}\n\n\
          void hmas_controller_step(hmas_controller_state *s, const double y[HMAS_CONTROLLER_N_Y],\n\
-         \x20                         const double r[HMAS_CONTROLLER_N_R], double u[HMAS_CONTROLLER_N_U])\n{{\n    \
+         \x20                         {road_param}double u[HMAS_CONTROLLER_N_U])\n{{\n    \
          double v[{w}];\n    double ff[HMAS_CONTROLLER_N_U];\n    int i, j;\n    \
          for (i = 0; i < HMAS_CONTROLLER_N_XI; i++) {{\n        v[i] = s->xi[i];\n    }}\n    \
          for (i = 0; i < HMAS_CONTROLLER_N_U; i++) {{\n        v[HMAS_CONTROLLER_N_XI + i] = s->u[i];\n    }}\n    \
@@ -319,8 +372,8 @@ fn preview_controller(ecu: &EcuController, pv: &EcuPreview, lines: &[String]) ->
          for (i = 0; i < HMAS_CONTROLLER_N_XI; i++) {{\n        double acc = 0.0;\n        \
          for (j = 0; j < {w}; j++) {{\n            acc += HOLD[i][j] * v[j];\n        }}\n        \
          s->xi[i] = acc;\n    }}\n    \
-         s->head = (s->head == 0) ? HMAS_CONTROLLER_N_RING - 1 : s->head - 1;\n    \
-         s->ring[s->head][0] = r[0];\n    s->ring[s->head][1] = r[1];\n    \
+         s->head = (s->head == 0) ? HMAS_CONTROLLER_N_RING - 1 : s->head - 1;\n\
+         {take}    \
          for (i = 0; i < HMAS_CONTROLLER_N_U; i++) {{\n        double acc = 0.0;\n        \
          int m = s->head;\n        \
          for (j = 0; j < HMAS_CONTROLLER_N_RING; j++) {{\n            \

@@ -3,7 +3,7 @@
 //! catalogue sensors out at any step; with the design's matrices as resources.
 
 use anyhow::{anyhow, Result};
-use hmas_model::ecu::{Vehicle, ROAD_AHEAD_NAMES, VEHICLE_INPUTS};
+use hmas_model::ecu::{RoadSource, Vehicle, ROAD_AHEAD_NAMES, VEHICLE_INPUTS};
 use hmas_model::evaluator::Evaluator;
 use hmas_model::lqg::catalogue;
 use hmas_model::model::{CONTROL_NAMES, N_U};
@@ -39,11 +39,15 @@ pub fn controller_spec(x: &ControllerExport) -> Result<FmuSpec> {
                 .map(|(_, c)| c.margins.alpha())
                 .fold(f64::INFINITY, f64::min),
             x.sampled.len()
-        ) + if ecu.preview.is_some() {
-            "; with road preview: the inputs road_ahead_1, road_ahead_2 (m) are the left and right \
-             track's heights ahead of the front axle, set with the sensors at each tick"
-        } else {
-            ""
+        ) + match ecu.preview.as_ref().map(|p| p.source) {
+            Some(RoadSource::Measured) => {
+                "; with road preview: the inputs road_ahead_1, road_ahead_2 (m) are the left and \
+                 right track's heights ahead of the front axle, set with the sensors at each tick"
+            }
+            Some(RoadSource::Estimated { .. }) => {
+                "; with wheelbase preview on the filter's own front road estimate (no road inputs)"
+            }
+            None => "",
         },
         inputs: x
             .inputs()
@@ -81,7 +85,7 @@ pub fn controller_spec(x: &ControllerExport) -> Result<FmuSpec> {
         dependencies: vec![Vec::new(); N_U],
         step: ecu.dt,
         fixed_step: true,
-        glue: if ecu.preview.is_some() {
+        glue: if ecu.n_road() > 0 {
             CONTROLLER_PREVIEW_GLUE
         } else {
             CONTROLLER_GLUE

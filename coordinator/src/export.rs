@@ -83,6 +83,9 @@ pub struct Design {
     /// The road-preview feedforward at the first condition (`[control] preview`), as taps over
     /// road samples 1 ms apart; `None` without preview.
     pub preview: Option<(hmas_model::preview::PreviewRoad, hmas_model::preview::Taps)>,
+    /// Whether the preview runs on the filter's front road estimate (an LQG design's wheelbase
+    /// preview, as the run evaluated it) rather than on measured road heights.
+    pub preview_estimated: bool,
 }
 
 impl Design {
@@ -116,6 +119,9 @@ impl Design {
             Err(e) => return Err(hmas_model::riccati::CareError::Preview(e.to_string())),
         };
         Ok(Design {
+            preview_estimated: preview.is_some()
+                && ev.estimated_preview
+                && ev.law == hmas_model::config::ControlLaw::Lqg,
             preview,
             weights: *weights,
             plant: ev.plant.clone(),
@@ -244,6 +250,9 @@ pub fn design_feedforward(
     }
 }
 
+/// What drives an estimated preview's kernel, in a design's export.
+pub const ESTIMATED_ROAD: &str = "estimated: the front road heights are the Kalman filter's estimates q1_hat, q2_hat (left, right) and the rear ones their delay line tau_s later, not measurements; the sampled controller (hmas export --controller --sample-rate HZ) runs this kernel on its own road states";
+
 /// The preview feedforward of a design: what it previews and its kernel.
 fn preview_json(road: &hmas_model::preview::PreviewRoad, t: &hmas_model::preview::Taps) -> Value {
     json!({
@@ -307,6 +316,10 @@ pub fn json_doc(d: &Design) -> Value {
     if let Some((road, taps)) = &d.preview {
         v["preview"] = preview_json(road, taps);
         v["control_law"] = json!("u = -K x + u_ff (preview: see `preview`)");
+        if d.preview_estimated {
+            v["preview"]["road_source"] = json!(ESTIMATED_ROAD);
+            v["control_law"] = json!("u = -K x_hat + u_ff (preview: see `preview`)");
+        }
     }
     if let Some((rms, ratios, force)) = &d.rms {
         v["indices"] = json!(OUTPUT_NAMES.to_vec());
@@ -447,6 +460,12 @@ pub fn npz(d: &Design) -> Vec<u8> {
             "preview_tau_ahead_dt",
             npy_array("<f8", &[3], &f64_bytes(&scalars)),
         ));
+        let source = if d.preview_estimated {
+            "estimated"
+        } else {
+            "measured"
+        };
+        entries.push(("preview_road_source", npy_names(&[source])));
     }
     // The margins at the plant input on the design plant: one row [α, gain margin dB (inf for
     // α ≥ 2), phase margin deg, frequency Hz] for all four actuators at once, one per actuator
@@ -574,6 +593,9 @@ pub fn matlab(d: &Design) -> String {
             road.ahead,
             taps.dt
         ));
+        if d.preview_estimated {
+            s.push_str(&format!("% road source: {ESTIMATED_ROAD}\n"));
+        }
         s.push_str(&m_matrix("preview_front", &preview_matrix(&taps.front)));
         s.push_str(&m_matrix("preview_rear", &preview_matrix(&taps.rear)));
     }

@@ -5,7 +5,7 @@
 //! (`hmas_model::ecu::EcuPreview`). Pure formatting of what the model computes.
 
 use anyhow::{anyhow, bail, Result};
-use hmas_model::ecu::ROAD_AHEAD_NAMES;
+use hmas_model::ecu::{RoadSource, ROAD_AHEAD_NAMES};
 use hmas_model::evaluator::Evaluator;
 use hmas_model::lqg::{Controller, Filter};
 use hmas_model::model::{state_names_of, CONTROL_NAMES};
@@ -246,11 +246,24 @@ impl ControllerExport {
             None => None,
         };
         let preview = feedforward.as_ref().map(|f| f.road);
+        // An LQG design's wheelbase preview runs on the filter's front road estimate (as the
+        // run evaluated it); a full-state design's, and any look-ahead, on measured heights.
+        let estimated = ev.estimated_preview && ev.law == hmas_model::config::ControlLaw::Lqg;
         let ecu = match discrete {
             Some(r) => {
                 let pv = feedforward
                     .as_ref()
-                    .map(|f| hmas_model::ecu::EcuPreview::new(f, 1.0 / r))
+                    .map(|f| {
+                        if estimated {
+                            hmas_model::ecu::EcuPreview::estimated(
+                                f,
+                                1.0 / r,
+                                filter.front_road_states(),
+                            )
+                        } else {
+                            hmas_model::ecu::EcuPreview::new(f, 1.0 / r)
+                        }
+                    })
                     .transpose()
                     .map_err(|e| anyhow!("the preview's delay line at {r} Hz: {e}"))?;
                 Some(
@@ -313,7 +326,7 @@ impl ControllerExport {
     pub fn input_units(&self) -> Vec<&'static str> {
         self.filter.sensors.iter().map(|s| s.unit()).collect()
     }
-    fn states(&self) -> Vec<String> {
+    pub fn states(&self) -> Vec<String> {
         let n = self.filter.n_f() - 4;
         state_names_of(n)
             .iter()
@@ -417,6 +430,16 @@ pub fn json_doc(x: &ControllerExport) -> Value {
             "law": PREVIEW_LAW,
             "margins": PREVIEW_MARGINS,
         });
+        if let RoadSource::Estimated { states } = pv.source {
+            let p = &mut v["preview"];
+            p["inputs"] = json!([]);
+            p["input_units"] = json!([]);
+            p["inputs_are"] = json!(ESTIMATED_INPUTS_ARE);
+            p["road_states"] = json!(states);
+            p["road_state_names"] = json!(road_state_names(x, states));
+            p["taps_layout"] = json!("taps[a][force][track]: the weight (N/m) of the estimate a ticks old (a = 0: the one of x_{k+1}) of the left front road (track 0, state road_states[0]) and the right (track 1, state road_states[1])");
+            p["law"] = json!(ESTIMATED_LAW);
+        }
     }
     v["warnings"] = json!(x.warnings);
     v
@@ -427,6 +450,18 @@ pub const PREVIEW_INPUTS_ARE: &str = "the road height of the left (road_ahead_1:
 
 /// The sampled controller's law with preview.
 pub const PREVIEW_LAW: &str = "at tick k, after sampling y_k and r_k = (road_ahead_1, road_ahead_2): r_k enters a ring buffer of the last ring_length measurements, x_{k+1} = A x_k + B y_k + Gamma_u (u_k - C x_k) (the estimator fed the applied command u_k, feedforward included), u_{k+1} = sat(C x_{k+1} + sum_a taps[a] r_{k-a}), applied on [(k+1)T, (k+2)T); the taps are the design's kernel at (k+1)T with the road samples between measurements interpolated linearly and those beyond the newest the road model's expectation exp(-alpha s) r_k";
+
+/// Where an estimated preview's road comes from.
+pub const ESTIMATED_INPUTS_ARE: &str = "none: the feedforward runs on the estimator's own front road states (q1_hat: the left track, wheels 1, 3; q2_hat: the right, wheels 2, 4), as the design was evaluated; the rear wheels' road is the front estimate tau_s earlier, which the ring buffer holds";
+
+/// The sampled controller's law with an estimated preview.
+pub const ESTIMATED_LAW: &str = "at tick k, after sampling y_k: x_{k+1} = A x_k + B y_k + Gamma_u (u_k - C x_k) (the estimator fed the applied command u_k, feedforward included); r_{k+1} = (x_{k+1}[road_states[0]], x_{k+1}[road_states[1]]), the estimate of the front road at (k+1)T, enters a ring buffer of the last ring_length estimates; u_{k+1} = sat(C x_{k+1} + sum_a taps[a] r_{k+1-a}), applied on [(k+1)T, (k+2)T); the taps are the design's kernel at (k+1)T with the road samples between estimates interpolated linearly and those beyond the newest the road model's expectation exp(-alpha s) r_{k+1}";
+
+/// The names of an estimated preview's road states.
+fn road_state_names(x: &ControllerExport, states: [usize; 2]) -> Vec<String> {
+    let names = x.states();
+    states.iter().map(|&i| names[i].clone()).collect()
+}
 
 /// Γ_u of the sampled estimator (n × 4): what the law with preview needs beside A_d, B_d.
 fn gamma_u(x: &ControllerExport) -> faer::Mat<f64> {
@@ -452,22 +487,40 @@ pub fn preview_lines(x: &ControllerExport) -> Vec<String> {
     else {
         return Vec::new();
     };
-    vec![
-        format!(
-            "road preview ({}): tau = {:e} s (the rear axle meets the front axle's road this much \
-             later), look-ahead t_p = {:e} s before the front axle",
-            road.mode.name(),
-            road.tau,
-            road.ahead
-        ),
-        format!("inputs road_ahead_1, road_ahead_2 (m): {PREVIEW_INPUTS_ARE}"),
-        format!(
-            "feedforward: a ring buffer of the last {} measurements (fixed at export from tau, \
-             t_p and the tick); {PREVIEW_LAW}",
-            pv.len()
-        ),
-        PREVIEW_MARGINS.to_string(),
-    ]
+    let head = format!(
+        "road preview ({}): tau = {:e} s (the rear axle meets the front axle's road this much \
+         later), look-ahead t_p = {:e} s before the front axle",
+        road.mode.name(),
+        road.tau,
+        road.ahead
+    );
+    match pv.source {
+        RoadSource::Measured => vec![
+            head,
+            format!("inputs road_ahead_1, road_ahead_2 (m): {PREVIEW_INPUTS_ARE}"),
+            format!(
+                "feedforward: a ring buffer of the last {} measurements (fixed at export from \
+                 tau, t_p and the tick); {PREVIEW_LAW}",
+                pv.len()
+            ),
+            PREVIEW_MARGINS.to_string(),
+        ],
+        RoadSource::Estimated { states } => vec![
+            head,
+            format!(
+                "road inputs: {ESTIMATED_INPUTS_ARE} (states {} and {}: {})",
+                states[0],
+                states[1],
+                road_state_names(x, states).join(", ")
+            ),
+            format!(
+                "feedforward: a ring buffer of the last {} estimates (fixed at export from tau \
+                 and the tick); {ESTIMATED_LAW}",
+                pv.len()
+            ),
+            PREVIEW_MARGINS.to_string(),
+        ],
+    }
 }
 
 /// The checks of the loops, one line each (comment lines of a script or of C).
@@ -540,11 +593,28 @@ pub fn matlab(x: &ControllerExport) -> String {
         for l in preview_lines(x) {
             s.push_str(&format!("% {l}\n"));
         }
-        s.push_str(
-            "% preview_taps(a+1, :): the weights of the measurement a ticks old, columns F_u1 \
-             left, F_u1 right, F_u2 left, ... (road_ahead_1 is the left track, road_ahead_2 the right)\n",
-        );
-        s.push_str(&m_names("preview_inputs", &ROAD_AHEAD_NAMES));
+        match pv.source {
+            RoadSource::Measured => {
+                s.push_str(
+                    "% preview_taps(a+1, :): the weights of the measurement a ticks old, columns \
+                     F_u1 left, F_u1 right, F_u2 left, ... (road_ahead_1 is the left track, \
+                     road_ahead_2 the right)\n",
+                );
+                s.push_str(&m_names("preview_inputs", &ROAD_AHEAD_NAMES));
+            }
+            RoadSource::Estimated { states } => {
+                s.push_str(
+                    "% preview_taps(a+1, :): the weights of the estimate a ticks old, columns \
+                     F_u1 left, F_u1 right, F_u2 left, ... (the left and right front road \
+                     estimates, states preview_road_states of x, 1-based)\n",
+                );
+                s.push_str(&format!(
+                    "preview_road_states = [{} {}];\n",
+                    states[0] + 1,
+                    states[1] + 1
+                ));
+            }
+        }
         s.push_str(&format!("preview_ring_length = {};\n", pv.len()));
         s.push_str("% Gammau: how the applied command enters the estimate over a tick\n");
         s.push_str(&m_matrix("Gammau", &gamma_u(x)));

@@ -89,19 +89,59 @@ pub struct EcuPreview {
     /// The rear-axle delay τ and the look-ahead t_p the kernel was designed for, s.
     pub tau: f64,
     pub ahead: f64,
+    /// Where the road heights come from: measured inputs, or the estimator's road states.
+    pub source: RoadSource,
+}
+
+/// Where the ring buffer's road heights come from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum RoadSource {
+    /// Measured at kT, `preview_ahead_s` before the front axle: the step's inputs
+    /// `road_ahead_1`, `road_ahead_2` (a camera, or the front axle's own road for wheelbase
+    /// preview with full-state feedback).
+    Measured,
+    /// The estimator's own front road states, ξ[`states[0]`] = q̂₁ (left) and ξ[`states[1]`] =
+    /// q̂₂ (right), read right after the step has advanced the estimate to (k+1)T: an LQG
+    /// design's wheelbase preview (docs/model.md §11g). The step reads no road input. The
+    /// estimator is fed the applied command, and on its design plant the command does not
+    /// reach its road estimate, so the feedforward still leaves the loop as it is.
+    Estimated { states: [usize; 2] },
 }
 
 impl EcuPreview {
-    /// The feedforward `ff` at the tick `dt`.
+    /// The feedforward `ff` at the tick `dt`, on the road heights ahead measured at each tick.
     pub fn new(ff: &Feedforward, dt: f64) -> Result<Self, LinalgError> {
+        Self::folded(ff, dt, ff.road.ahead, RoadSource::Measured)
+    }
+
+    /// The feedforward `ff` (wheelbase preview, t_p = 0) at the tick `dt`, on the estimator's
+    /// front road states `states` (q̂₁, q̂₂ in ξ). The step reads them from ξ_{k+1}, the
+    /// estimate at (k+1)T: the newest road sample is then one tick after kT, where a measured
+    /// one would be t_p after it, and the same folding holds with t_p replaced by T.
+    pub fn estimated(ff: &Feedforward, dt: f64, states: [usize; 2]) -> Result<Self, LinalgError> {
+        if ff.road.ahead != 0.0 {
+            // A filter estimates the road under the wheels, not ahead of them.
+            return Err(LinalgError::NotFinite);
+        }
+        Self::folded(ff, dt, dt, RoadSource::Estimated { states })
+    }
+
+    /// The kernel folded onto the ring, with the newest road sample `newest` s after kT.
+    fn folded(
+        ff: &Feedforward,
+        dt: f64,
+        newest: f64,
+        source: RoadSource,
+    ) -> Result<Self, LinalgError> {
         if !(dt.is_finite() && dt > 0.0 && dt <= 10.0) {
             return Err(LinalgError::NotFinite);
         }
         let taps = ff.taps(dt)?;
         let road = ff.road;
-        // Ticks from the newest measurement (at kT + t_p) to the kernel's sample i of the
-        // command applied at (k+1)T, for the front (at (k+1+i)T) and the rear (τ earlier).
-        let ahead = road.ahead / dt;
+        // Ticks from the newest sample (at kT + t_p measured, (k+1)T estimated) to the
+        // kernel's sample i of the command applied at (k+1)T, for the front (at (k+1+i)T) and
+        // the rear (τ earlier).
+        let ahead = newest / dt;
         let front = |i: usize| (1 + i) as f64 - ahead;
         let rear = |i: usize| (1 + i) as f64 - ahead - road.tau / dt;
         let mut g: Vec<[[f64; 2]; N_U]> = Vec::new();
@@ -141,6 +181,7 @@ impl EcuPreview {
             taps: g,
             tau: road.tau,
             ahead: road.ahead,
+            source,
         })
     }
 
@@ -240,12 +281,12 @@ impl EcuController {
         self
     }
 
-    /// The road inputs a step reads: 2 with preview, none without.
+    /// The road inputs a step reads: 2 with a preview of measured road heights, none without
+    /// preview or with one of the estimator's road states.
     pub fn n_road(&self) -> usize {
-        if self.preview.is_some() {
-            ROAD_AHEAD_NAMES.len()
-        } else {
-            0
+        match self.preview.as_ref().map(|p| p.source) {
+            Some(RoadSource::Measured) => ROAD_AHEAD_NAMES.len(),
+            _ => 0,
         }
     }
 
@@ -263,14 +304,16 @@ impl EcuController {
     }
 
     /// One tick, right after sampling `y` (length p): advances the estimate and sets the
-    /// command of the next tick in `s.u`. A controller with preview needs [`Self::step_road`].
+    /// command of the next tick in `s.u`. A controller with a preview of measured road heights
+    /// needs [`Self::step_road`].
     pub fn step(&self, s: &mut EcuState, y: &[f64]) {
         self.step_road(s, y, &[]);
     }
 
     /// One tick, right after sampling `y` and the road heights ahead `r` (`road_ahead_1`,
-    /// `road_ahead_2` at kT, m; empty without preview): the command of the next tick is
-    /// sat(−K̄ ξ_{k+1} + u_ff[k+1]), and the estimator is fed it at the next tick.
+    /// `road_ahead_2` at kT, m; empty without preview or with an estimated one, which takes
+    /// q̂₁, q̂₂ from ξ_{k+1}): the command of the next tick is sat(−K̄ ξ_{k+1} + u_ff[k+1]),
+    /// and the estimator is fed it at the next tick.
     pub fn step_road(&self, s: &mut EcuState, y: &[f64], r: &[f64]) {
         assert_eq!(y.len(), self.p, "one value per sensor");
         assert_eq!(
@@ -286,7 +329,11 @@ impl EcuController {
         let mut u = [0.0; N_U];
         mat_vec(&self.gain, &s.xi, &mut u);
         if let Some(pv) = &self.preview {
-            EcuPreview::push(&mut s.ring, &mut s.head, [r[0], r[1]]);
+            let r = match pv.source {
+                RoadSource::Measured => [r[0], r[1]],
+                RoadSource::Estimated { states } => [s.xi[states[0]], s.xi[states[1]]],
+            };
+            EcuPreview::push(&mut s.ring, &mut s.head, r);
             for (uf, ff) in u.iter_mut().zip(pv.feedforward(&s.ring, s.head)) {
                 *uf += ff;
             }
@@ -497,7 +544,8 @@ pub fn run(
 }
 
 /// [`run`] with the road heights ahead that a preview controller reads at each tick
-/// (`ahead[k]`: `road_ahead_1`, `road_ahead_2` at kT; empty without preview).
+/// (`ahead[k]`: `road_ahead_1`, `road_ahead_2` at kT; empty without preview or with a
+/// preview of the estimator's road states).
 pub fn run_road(
     ctrl: &EcuController,
     vehicle: &Vehicle,
@@ -505,11 +553,7 @@ pub fn run_road(
     road: &[[f64; 4]],
     ahead: &[[f64; 2]],
 ) -> Result<EcuRun, EcuError> {
-    let want = if ctrl.preview.is_some() {
-        road.len()
-    } else {
-        0
-    };
+    let want = if ctrl.n_road() > 0 { road.len() } else { 0 };
     if ahead.len() != want {
         return Err(EcuError::RoadAhead {
             ticks: road.len(),

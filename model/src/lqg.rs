@@ -519,6 +519,13 @@ impl Filter {
         }
     }
 
+    /// The filter's own states that estimate the left and right front road heights, q̂₁ and
+    /// q̂₂ (the road states follow the car's): what an ECU's estimated preview reads.
+    pub fn front_road_states(&self) -> [usize; 2] {
+        let n = self.n_f() - 4;
+        [n, n + 1]
+    }
+
     /// The rows (2 × (n + n_f)) of the state of [`Self::closed_loop`] on `plant` that are the
     /// filter's estimates of the left and right front road heights, q̂₁ and q̂₂: the state is
     /// (x, ε) with ε = x̂_f − [x; 0], so the road part of ε is the road estimate itself.

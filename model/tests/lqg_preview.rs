@@ -289,3 +289,213 @@ fn the_estimated_preview_integral_matches_a_dense_grid() {
     eprintln!("the evaluator's grid against a dense one to 4 f_max: {worst:.2e}");
     assert!(worst < 1e-4, "{worst:e}");
 }
+
+/// The sampled controller of an LQG design with wheelbase preview, as an ECU runs it: the
+/// estimator's hold, K on the estimate, and the feedforward over a ring of the estimator's own
+/// front road states (q̂₁, q̂₂ of ξ_{k+1}). Against the continuous loop with the same filter,
+/// K and exact-delay feedforward on its continuous estimate, on the same road (time domain,
+/// sensor noise off in both): every index, force and the preview's own part of each signal.
+/// The ring's feedforward is checked tick by tick against the kernel at (k+1)T on the
+/// estimates the ECU holds (an off-by-one tick fails it), and the step reads no road input.
+#[test]
+fn the_ecu_loop_with_estimated_preview_reproduces_the_continuous_loop() {
+    use hmas_model::ecu::{run, run_road, EcuPreview, RoadSource, Vehicle};
+    use hmas_model::evaluator::Response;
+    use hmas_model::preview::PreviewBase;
+    use std::sync::Arc;
+    let mut cfg = lqg(PreviewMode::Wheelbase);
+    cfg.evaluator.dt = 2e-4;
+    let td = Evaluator::new(&cfg, EvaluatorKind::Time, ScenarioKind::Random).unwrap();
+    let Response::Time(t) = &td.nominal().response else {
+        unreachable!()
+    };
+    let w: Weights = REFERENCE_DESIGN;
+    let sol = td.lqr(&w).unwrap();
+    let road = td.nominal().preview_road.unwrap();
+    let ff = PreviewBase::new(&td.plant, &w, &sol)
+        .unwrap()
+        .feedforward(&road)
+        .unwrap();
+    let f = td.filter.clone().unwrap();
+    // The continuous loop without sensor noise (its intensity 0, the filter as designed).
+    let mut cl = td
+        .with_design_preview(&w, &sol)
+        .unwrap()
+        .closed_loop_at(0, &sol.k);
+    let mut noise = (**cl.noise.as_ref().unwrap()).clone();
+    noise.v.iter_mut().for_each(|v| *v = 0.0);
+    cl.noise = Some(Arc::new(noise));
+    assert!(cl.preview_estimate.is_some());
+    let free_cl = hmas_model::closed_loop::ClosedLoop {
+        preview: None,
+        preview_estimate: None,
+        ..cl.clone()
+    };
+    let want = t.rms(&cl).unwrap();
+    let plain = t.rms(&free_cl).unwrap();
+    let dt = t.road.dt;
+    let q = &t.road.q;
+    let sensors: Vec<String> = f.sensors.iter().map(|s| s.name()).collect();
+    let vehicle = Vehicle::new(&td.plant, &hmas_model::lqg::catalogue(), dt).unwrap();
+    let states = f.front_road_states();
+    let pv = EcuPreview::estimated(&ff, dt, states).unwrap();
+    assert_eq!(pv.source, RoadSource::Estimated { states });
+    // A filter does not estimate the road ahead of the wheels.
+    let mut ahead_road = road;
+    ahead_road.ahead = 0.05;
+    let ahead_ff = PreviewBase::new(&td.plant, &w, &sol)
+        .unwrap()
+        .feedforward(&ahead_road)
+        .unwrap();
+    assert!(EcuPreview::estimated(&ahead_ff, dt, states).is_err());
+    let plain_ecu = f.ecu(&sol.k, dt, None).unwrap();
+    let ecu = plain_ecu.clone().with_preview(Some(pv.clone()));
+    assert_eq!(ecu.n_road(), 0, "the estimated preview reads no road input");
+    // Road heights given to a controller that reads none are refused.
+    let r = vec![[0.0; 2]; q.len()];
+    assert!(run_road(&ecu, &vehicle, &sensors, q, &r).is_err());
+    // The loop by hand, to see the ring: after step k its newest entry is q̂(t_{k+1}).
+    let taps = ff.taps(dt).unwrap();
+    let mut x = vec![0.0; vehicle.n];
+    let mut s = ecu.init();
+    let mut o = vec![0.0; vehicle.n_out()];
+    let mut xw = vec![0.0; vehicle.n + hmas_model::ecu::VEHICLE_INPUTS];
+    let idx: Vec<usize> = sensors
+        .iter()
+        .map(|n| vehicle.names.iter().position(|m| m == n).unwrap())
+        .collect();
+    let mut est: Vec<[f64; 2]> = Vec::with_capacity(q.len());
+    let (mut num, mut den, mut late) = ([0.0; 4], [0.0; 4], [0.0; 4]);
+    for (k, qk) in q.iter().enumerate() {
+        let u = s.u;
+        vehicle.state_and_inputs(&x, &u, qk, &mut xw);
+        vehicle.outputs(&xw, &mut o);
+        let y: Vec<f64> = idx.iter().map(|&i| o[i]).collect();
+        vehicle.step(&xw, &mut x);
+        ecu.step(&mut s, &y);
+        let newest = s.ring[s.head];
+        assert_eq!(newest, [s.xi[states[0]], s.xi[states[1]]]);
+        est.push(newest);
+        if k < pv.len() + 2 {
+            continue;
+        }
+        // The road at the instant s as the controller knows it after step k: the estimates
+        // at t_{j+1}, j ≤ k, interpolated, and e^{−α s} q̂(t_{k+1}) beyond the newest.
+        let known = |s_: f64, lag: usize| -> [f64; 2] {
+            let xk = s_ / dt - 1.0 - lag as f64;
+            let k = k - lag;
+            if xk > k as f64 {
+                let w = (-road.alpha * (xk - k as f64) * dt).exp();
+                return [w * est[k][0], w * est[k][1]];
+            }
+            let j = xk.floor();
+            let phi = xk - j;
+            let (a, b) = (est[j as usize], est[(j as usize + 1).min(k)]);
+            [
+                (1.0 - phi) * a[0] + phi * b[0],
+                (1.0 - phi) * a[1] + phi * b[1],
+            ]
+        };
+        let kernel = |lag: usize| -> [f64; 4] {
+            let mut v = [0.0; 4];
+            let t1 = (k + 1) as f64 * dt;
+            for (i, tap) in taps.front.iter().enumerate() {
+                let r = known(t1 + i as f64 * dt, lag);
+                for (f, w) in v.iter_mut().enumerate() {
+                    *w += tap[f][0] * r[0] + tap[f][1] * r[1];
+                }
+            }
+            for (i, tap) in taps.rear.iter().enumerate() {
+                let r = known(t1 + i as f64 * dt - road.tau, lag);
+                for (f, w) in v.iter_mut().enumerate() {
+                    *w += tap[f][0] * r[0] + tap[f][1] * r[1];
+                }
+            }
+            v
+        };
+        let got = pv.feedforward(&s.ring, s.head);
+        let (exact, stale) = (kernel(0), kernel(1));
+        for i in 0..4 {
+            num[i] += (got[i] - exact[i]).powi(2);
+            den[i] += exact[i].powi(2);
+            late[i] += (stale[i] - exact[i]).powi(2);
+        }
+    }
+    for i in 0..4 {
+        let (e, tick) = ((num[i] / den[i]).sqrt(), (late[i] / den[i]).sqrt());
+        eprintln!(
+            "feedforward {i}: the ring against the kernel on the estimates {e:.1e} of its RMS (on estimates a tick old: {tick:.1e})"
+        );
+        assert!(e < 1e-12 && tick > 1e-3, "feedforward {i}: {e:e}, {tick:e}");
+    }
+    let got_run = run(&ecu, &vehicle, &sensors, q).unwrap();
+    let free_run = run(&plain_ecu, &vehicle, &sensors, q).unwrap();
+    let with = t.trajectory(&cl).unwrap();
+    let without = t.trajectory(&free_cl).unwrap();
+    let mut worst_part: f64 = 0.0;
+    for j in 0..11 + N_U {
+        let (mut a, mut b) = (0.0, 0.0);
+        for k in 0..q.len() {
+            let sampled = |r: &hmas_model::ecu::EcuRun| {
+                if j < 11 {
+                    r.out[k][j]
+                } else {
+                    r.u[k][j - 11]
+                }
+            };
+            let x = sampled(&got_run) - sampled(&free_run);
+            let y = with.y[k][j] - without.y[k][j];
+            a += x * x;
+            b += y * y;
+        }
+        let e = rel(a.sqrt(), b.sqrt());
+        worst_part = worst_part.max(e);
+        eprintln!(
+            "signal {j}: the preview's part, ECU {:.4e} continuous {:.4e} ({:.3} %)",
+            (a / q.len() as f64).sqrt(),
+            (b / q.len() as f64).sqrt(),
+            100.0 * e
+        );
+        assert!(
+            e < 0.02,
+            "signal {j}: the preview's part differs by {:.3} %",
+            100.0 * e
+        );
+    }
+    let (got, free) = (got_run.rms(), free_run.rms());
+    let mut worst: f64 = 0.0;
+    for j in 0..11 {
+        let e = rel(got[4 + j], want.y[j]);
+        worst = worst.max(e);
+        eprintln!(
+            "index {j}: ECU {:.5e} continuous {:.5e} ({:.3} %); without preview ECU {:.5e} continuous {:.5e}",
+            got[4 + j],
+            want.y[j],
+            100.0 * e,
+            free[4 + j],
+            plain.y[j]
+        );
+        assert!(e < 0.02, "index {j}: {:.3} %", 100.0 * e);
+    }
+    for i in 0..N_U {
+        let e = rel(got[i], want.u[i]);
+        worst = worst.max(e);
+        eprintln!(
+            "force {i}: ECU {:.2} continuous {:.2} ({:.3} %); without preview ECU {:.2} continuous {:.2}",
+            got[i], want.u[i], 100.0 * e, free[i], plain.u[i]
+        );
+        assert!(e < 0.04, "force {i}: {:.3} %", 100.0 * e);
+    }
+    eprintln!(
+        "largest ECU/continuous difference {:.3} %, of the preview's part {:.3} %",
+        100.0 * worst,
+        100.0 * worst_part
+    );
+    // The preview matters on this road: the rear eccentricity falls well beyond the tolerance.
+    assert!(
+        got[4 + 3] < 0.95 * free[4 + 3],
+        "e3 {} vs {}",
+        got[7],
+        free[7]
+    );
+}

@@ -109,6 +109,65 @@ fn the_cars_code_with_look_ahead_runs_the_loop_as_hmas_does() {
     check_preview(&base, &run, &v, 0.0503, None);
 }
 
+/// An LQG design with wheelbase preview (SPEC §19): the feedforward runs on the estimator's
+/// own front road states, so the C step and the FMU have no road inputs, and the C and the FMUs
+/// still give hmas's run bit for bit, with an actuator limit that clips.
+#[test]
+fn the_cars_code_with_estimated_preview_runs_the_loop_as_hmas_does() {
+    let base = temp_dir("car-code-estimated");
+    let run = preview_run(
+        &base,
+        "preview = \"wheelbase\"\ncontroller = \"lqg\"",
+        &format!("saturate = true\nf_sat = {F_SAT}"),
+    );
+    let v = check_car_code(&base, &run, Some(F_SAT));
+    assert_eq!(v["road_inputs"], serde_json::json!([]));
+    let header = std::fs::read_to_string(base.join("c/hmas_controller.h")).unwrap();
+    for must in [
+        "#define HMAS_CONTROLLER_N_RING",
+        "its front road states xi[",
+        "(q1_hat, q2_hat at (k+1)T)",
+        "those of the feedback alone",
+    ] {
+        assert!(header.contains(must), "the header lacks `{must}`");
+    }
+    for never in ["HMAS_CONTROLLER_N_R ", "road_ahead_1", "const double r["] {
+        assert!(!header.contains(never), "the header has `{never}`");
+    }
+    let c: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(base.join("controller.json")).unwrap())
+            .unwrap();
+    let p = &c["preview"];
+    assert_eq!(p["inputs"], serde_json::json!([]));
+    assert_eq!(
+        p["road_state_names"],
+        serde_json::json!(["q1_hat", "q2_hat"]),
+        "{p}"
+    );
+    let (tau, dt) = (p["tau_s"].as_f64().unwrap(), p["dt"].as_f64().unwrap());
+    let ring = p["ring_length"].as_u64().unwrap() as f64;
+    assert!(
+        ring >= tau / dt && ring < tau / dt + 2.0,
+        "ring {ring} for tau {tau}, dt {dt}"
+    );
+    let road = std::fs::read_to_string(base.join("sim/road.csv")).unwrap();
+    assert!(road.starts_with("t,road_q1,road_q2,road_q3,road_q4\n"));
+    replay_the_json_law(&c, &road, &base, Some(F_SAT));
+    // The design's own export carries the kernel and says what drives it.
+    let out = base.join("design.json");
+    export(&run, &["--format", "json", "--out", out.to_str().unwrap()]);
+    let d: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
+    assert!(
+        d["preview"]["road_source"]
+            .as_str()
+            .unwrap_or("")
+            .starts_with("estimated"),
+        "{}",
+        d["preview"]
+    );
+}
+
 /// What a preview export says of its road inputs, and `hmas simulate` on its own record (after
 /// [`check_car_code`] in `base`).
 fn check_preview(
@@ -184,7 +243,8 @@ fn check_preview(
 }
 
 /// The JSON export is the whole law: its A, B, C, `preview.gamma_u` and taps, stepped as
-/// `preview.law` says on the measurements and the applied commands of `hmas simulate`'s run,
+/// `preview.law` says on the measurements (the road ahead, or the estimate's road states
+/// `preview.road_states`) and the applied commands of `hmas simulate`'s run,
 /// give that run's next command at every tick. (Fed the applied command, the estimator is the
 /// stable Φ = A − Γ_u C: a replay does not diverge as the controller alone would.)
 fn replay_the_json_law(c: &serde_json::Value, road: &str, base: &Path, f_sat: Option<f64>) {
@@ -240,7 +300,16 @@ fn replay_the_json_law(c: &serde_json::Value, road: &str, base: &Path, f_sat: Op
                     + (0..4).map(|j| g[i][j] * (u[j] - cx[j])).sum::<f64>()
             })
             .collect();
-        ring.insert(0, [road[k][5], road[k][6]]);
+        // The ring takes the road heights ahead measured at kT, or the estimator's own front
+        // road states of x_{k+1}.
+        let r = match c["preview"]["road_states"].as_array() {
+            Some(st) => {
+                let i = |j: usize| st[j].as_u64().unwrap() as usize;
+                [x[i(0)], x[i(1)]]
+            }
+            None => [road[k][5], road[k][6]],
+        };
+        ring.insert(0, r);
         ring.truncate(taps.len());
         for f in 0..4 {
             let mut v: f64 = (0..n).map(|j| cc[f][j] * x[j]).sum();

@@ -152,7 +152,8 @@ fn a_schedule_with_preview_is_refused() {
 
 /// An LQG design with wheelbase preview: the GA scores it with the feedforward from the
 /// filter's road estimate, the comparison shows it beside the ideal preview of the same design
-/// and LQG without preview (the price of estimation), and its exports are refused.
+/// and LQG without preview (the price of estimation), and its exports say that the
+/// feedforward runs on the estimate.
 #[test]
 fn an_lqg_preview_run_shows_the_price_of_estimation() {
     let dir = temp_dir("lqg-preview-run");
@@ -192,19 +193,37 @@ fn an_lqg_preview_run_shows_the_price_of_estimation() {
         ideal < est && est < none,
         "H: ideal {ideal}, estimated {est}, none {none}"
     );
-    for args in [
-        vec!["export", run.to_str().unwrap(), "--format", "json"],
-        vec![
-            "export",
-            run.to_str().unwrap(),
-            "--controller",
-            "--sample-rate",
-            "5000",
-        ],
-    ] {
-        let o = hmas(&args);
-        assert!(!o.status.success(), "{args:?} exported");
-        assert!(stderr(&o).contains("road estimate"), "{}", stderr(&o));
-    }
+    // The design's export says that its kernel runs on the estimate; the sampled controller
+    // reads no road input and runs its delay line on its own road states.
+    let o = hmas(&["export", run.to_str().unwrap(), "--format", "json"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let d: serde_json::Value = serde_json::from_str(&stdout(&o)).unwrap();
+    assert!(
+        d["preview"]["road_source"]
+            .as_str()
+            .unwrap_or("")
+            .starts_with("estimated"),
+        "{}",
+        d["preview"]
+    );
+    assert!(d["control_law"].as_str().unwrap().contains("x_hat"));
+    let o = hmas(&[
+        "export",
+        run.to_str().unwrap(),
+        "--controller",
+        "--sample-rate",
+        "5000",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let c: serde_json::Value = serde_json::from_str(&stdout(&o)).unwrap();
+    assert_eq!(c["preview"]["inputs"], serde_json::json!([]));
+    assert!(
+        c["preview"]["law"]
+            .as_str()
+            .unwrap()
+            .contains("x_{k+1}[road_states[0]]"),
+        "{}",
+        c["preview"]["law"]
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -51,7 +51,6 @@ pub fn run(
     }
     let loaded = load(run_dir, design)?;
     if !what.controller && !what.plant {
-        estimated_preview_not_exported(&loaded.cfg)?;
         return emit(&loaded.design, format, out);
     }
     if what.plant {
@@ -125,26 +124,11 @@ pub fn load(run_dir: &Path, design: Option<crate::pareto::FrontPick>) -> Result<
     Ok(Loaded { design: d, cfg })
 }
 
-/// An LQG design with wheelbase preview drives its feedforward from the filter's road
-/// estimate (docs/model.md §11g). The exports carry the feedforward of measured road heights
-/// (the `road_ahead` inputs and their delay line), which is not that controller: refused until
-/// the exported delay line runs on the estimator's road states.
-fn estimated_preview_not_exported(cfg: &hmas_model::config::Config) -> Result<()> {
-    use hmas_model::config::{ControlLaw, PreviewMode};
-    if cfg.control.controller == ControlLaw::Lqg && cfg.control.preview == PreviewMode::Wheelbase {
-        bail!(
-            "this design's wheelbase preview is driven by the Kalman filter's road estimate              (controller = \"lqg\", preview = \"wheelbase\"); the design and controller exports              carry a feedforward from measured road heights (road_ahead inputs) and do not yet              run its delay line on the estimator's road states, so they would not be the              evaluated controller. Export a design with controller = \"lqr\", with preview =              \"ahead\" (a measured road), or without preview; --plant --sample-rate HZ works for any design"
-        );
-    }
-    Ok(())
-}
-
 /// The controller of a loaded design, checked (and its warnings said).
 pub fn controller_export(
     l: &Loaded,
     what: &What,
 ) -> Result<crate::export_controller::ControllerExport> {
-    estimated_preview_not_exported(&l.cfg)?;
     if !l.cfg.control.preview.is_none() && what.sample_rate.is_none() {
         bail!(
             "this design previews the road ([control] preview = \"{}\"): its controller runs the \

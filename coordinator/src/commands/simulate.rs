@@ -55,7 +55,7 @@ pub fn run(
         .map(|p| format!("the record {}", p.display()))
         .unwrap_or_default();
     // With preview the controller reads the road t_p ahead of the front axle at each tick.
-    let previews = ecu.preview.is_some();
+    let previews = ecu.n_road() > 0;
     let ahead_s = ecu.preview.as_ref().map_or(0.0, |p| p.ahead);
     let (q, ahead) = match &road.file {
         Some(p) => read_road(p, dt, previews)?,
@@ -128,15 +128,26 @@ pub fn run(
     // condition), and how stable the loop is.
     println!("road: {road_from}");
     if let (Some(p), Some(r)) = (&ecu.preview, &x.preview) {
-        println!(
-            "road preview ({}): the controller reads road_ahead_1, road_ahead_2 (the road {} s \
-             ahead of the front axle) at each tick, the rear wheels' road from a ring of {} ticks \
-             (tau = {} s); the feedforward leaves the loop and its margins as they are",
-            r.mode.name(),
-            p.ahead,
-            p.len(),
-            p.tau
-        );
+        if previews {
+            println!(
+                "road preview ({}): the controller reads road_ahead_1, road_ahead_2 (the road {} \
+                 s ahead of the front axle) at each tick, the rear wheels' road from a ring of {} \
+                 ticks (tau = {} s); the feedforward leaves the loop and its margins as they are",
+                r.mode.name(),
+                p.ahead,
+                p.len(),
+                p.tau
+            );
+        } else {
+            println!(
+                "road preview ({}): the controller takes the front road from its filter's \
+                 estimate at each tick and the rear wheels' road from a ring of {} ticks of it \
+                 (tau = {} s); the feedforward leaves the loop and its margins as they are",
+                r.mode.name(),
+                p.len(),
+                p.tau
+            );
+        }
     }
     println!(
         "vehicle: the design plant ({} kg on board), {} states",
