@@ -260,7 +260,10 @@ pub fn controller(x: &ControllerExport) -> Result<CFiles> {
 
 /// The C of a controller with road preview: the step of [`controller`] with the road heights
 /// ahead as a second input, their ring buffer in the state and the feedforward added before the
-/// saturation, in the operation order of `hmas_model::ecu::EcuController::step_road`.
+/// saturation, in the operation order of `hmas_model::ecu::EcuController::step_road`. The ring
+/// is read once, oldest-last, into the four forces' sums side by side: each sum is still its
+/// own chain from the newest sample (the same bits), but the four chains overlap instead of
+/// running one after another (a quarter of the time of one force after the other).
 ///
 /// With an estimated preview (`RoadSource::Estimated`) the step has no road input: it puts the
 /// estimator's front road states of xi_{k+1} into the ring instead, and keeps the signature of
@@ -365,7 +368,7 @@ fn preview_controller(ecu: &EcuController, pv: &EcuPreview, lines: &[String]) ->
          s->head = 0;\n}}\n\n\
          void hmas_controller_step(hmas_controller_state *s, const double y[HMAS_CONTROLLER_N_Y],\n\
          \x20                         {road_param}double u[HMAS_CONTROLLER_N_U])\n{{\n    \
-         double v[{w}];\n    double ff[HMAS_CONTROLLER_N_U];\n    int i, j;\n    \
+         double v[{w}];\n    double ff[HMAS_CONTROLLER_N_U];\n    int i, j, m;\n    \
          for (i = 0; i < HMAS_CONTROLLER_N_XI; i++) {{\n        v[i] = s->xi[i];\n    }}\n    \
          for (i = 0; i < HMAS_CONTROLLER_N_U; i++) {{\n        v[HMAS_CONTROLLER_N_XI + i] = s->u[i];\n    }}\n    \
          for (i = 0; i < HMAS_CONTROLLER_N_Y; i++) {{\n        v[HMAS_CONTROLLER_N_XI + HMAS_CONTROLLER_N_U + i] = y[i];\n    }}\n    \
@@ -374,13 +377,15 @@ fn preview_controller(ecu: &EcuController, pv: &EcuPreview, lines: &[String]) ->
          s->xi[i] = acc;\n    }}\n    \
          s->head = (s->head == 0) ? HMAS_CONTROLLER_N_RING - 1 : s->head - 1;\n\
          {take}    \
-         for (i = 0; i < HMAS_CONTROLLER_N_U; i++) {{\n        double acc = 0.0;\n        \
-         int m = s->head;\n        \
-         for (j = 0; j < HMAS_CONTROLLER_N_RING; j++) {{\n            \
-         acc += PREVIEW[j][2 * i] * s->ring[m][0];\n            \
-         acc += PREVIEW[j][2 * i + 1] * s->ring[m][1];\n            \
-         m = (m + 1 == HMAS_CONTROLLER_N_RING) ? 0 : m + 1;\n        }}\n        \
-         ff[i] = acc;\n    }}\n    \
+         for (i = 0; i < HMAS_CONTROLLER_N_U; i++) {{\n        ff[i] = 0.0;\n    }}\n    \
+         m = s->head;\n    \
+         for (j = 0; j < HMAS_CONTROLLER_N_RING; j++) {{\n        \
+         const double left = s->ring[m][0];\n        \
+         const double right = s->ring[m][1];\n        \
+         for (i = 0; i < HMAS_CONTROLLER_N_U; i++) {{\n            \
+         ff[i] += PREVIEW[j][2 * i] * left;\n            \
+         ff[i] += PREVIEW[j][2 * i + 1] * right;\n        }}\n        \
+         m = (m + 1 == HMAS_CONTROLLER_N_RING) ? 0 : m + 1;\n    }}\n    \
          for (i = 0; i < HMAS_CONTROLLER_N_U; i++) {{\n        double acc = 0.0;\n        \
          for (j = 0; j < HMAS_CONTROLLER_N_XI; j++) {{\n            acc += GAIN[i][j] * s->xi[j];\n        }}\n        \
          acc += ff[i];\n\

@@ -207,20 +207,22 @@ impl EcuPreview {
     }
 
     /// u_ff from the ring buffer (`ring[head]` the newest): by force, the sum by age from the
-    /// newest, left then right, from 0 (the C does the same).
+    /// newest, left then right, from 0 (the C does the same). The four forces' sums run side
+    /// by side over one pass of the ring: each is its own chain of additions in that order.
     pub fn feedforward(&self, ring: &[[f64; 2]], head: usize) -> [f64; N_U] {
         let len = ring.len();
         assert_eq!(len, self.len(), "the ring of this feedforward");
-        std::array::from_fn(|f| {
-            let mut acc = 0.0;
-            let mut m = head;
-            for t in &self.taps {
-                acc += t[f][0] * ring[m][0];
-                acc += t[f][1] * ring[m][1];
-                m = if m + 1 == len { 0 } else { m + 1 };
+        let mut acc = [0.0; N_U];
+        let mut m = head;
+        for t in &self.taps {
+            let [left, right] = ring[m];
+            for (a, tf) in acc.iter_mut().zip(t) {
+                *a += tf[0] * left;
+                *a += tf[1] * right;
             }
-            acc
-        })
+            m = if m + 1 == len { 0 } else { m + 1 };
+        }
+        acc
     }
 
     /// The kernel by age, 8 values per measurement: F_u1 left, F_u1 right, F_u2 left, ….
