@@ -249,10 +249,17 @@ impl TimeDomain {
         steps: usize,
         horizon: usize,
     ) -> Result<Vec<[f64; 4]>, LinalgError> {
-        if self.umf.is_some() || cl.noise.as_ref().is_none_or(|v| v.fixed_block.is_none()) {
-            // The UMF residual and a plant other than the filter's would make the estimate
-            // depend on the feedforward (the evaluator refuses both).
-            return Err(LinalgError::NotFinite);
+        // The UMF residual and a plant other than the filter's would make the estimate depend
+        // on the feedforward (the evaluator refuses both).
+        if self.umf.is_some() {
+            return Err(LinalgError::EstimateSeesCommand(
+                "no UMF harmonics in the time domain",
+            ));
+        }
+        if cl.noise.as_ref().is_none_or(|v| v.fixed_block.is_none()) {
+            return Err(LinalgError::EstimateSeesCommand(
+                "the filter's own design plant in the loop",
+            ));
         }
         let n = cl.n_x();
         // The loop with the estimates as its first two outputs, without the feedforward.

@@ -326,6 +326,17 @@ fn the_ecu_loop_with_estimated_preview_reproduces_the_continuous_loop() {
     noise.v.iter_mut().for_each(|v| *v = 0.0);
     cl.noise = Some(Arc::new(noise));
     assert!(cl.preview_estimate.is_some());
+    // Without the filter's block structure the time domain cannot take the estimate from a
+    // run without the feedforward, and says so.
+    let no_filter = hmas_model::closed_loop::ClosedLoop {
+        noise: None,
+        ..cl.clone()
+    };
+    let e = t.rms(&no_filter).unwrap_err();
+    assert!(
+        matches!(e, hmas_model::linalg::LinalgError::EstimateSeesCommand(_)),
+        "{e}"
+    );
     let free_cl = hmas_model::closed_loop::ClosedLoop {
         preview: None,
         preview_estimate: None,

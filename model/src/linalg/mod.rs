@@ -40,6 +40,10 @@ pub enum LinalgError {
     TooManyStates(usize),
     #[error("the road ends {0} samples before the preview horizon of its last step")]
     RoadTooShort(usize),
+    /// The estimated preview needs the filter on its own design plant and no force the filter
+    /// does not model (the evaluator refuses the configs where that fails).
+    #[error("an estimated road preview needs {0}: the road estimate would otherwise depend on the command")]
+    EstimateSeesCommand(&'static str),
 }
 
 impl From<schur::SchurError> for LinalgError {
