@@ -23,7 +23,10 @@ pub mod response;
 use crate::linalg::schur::eigenvalues_only;
 use crate::linalg::to_colmajor;
 use crate::lqg::Controller;
-use cplx::{mu_upper, osborne, osborne_sweeps, sigma_max, Cmat, C};
+use cplx::{
+    balanced_frobenius_all, mu_upper, osborne, osborne_sweeps, sigma_max_scaled_value,
+    sigma_max_value, Cmat, C,
+};
 use faer::Mat;
 pub use response::{LoopSystem, Modal, Response, Transfer};
 use std::f64::consts::PI;
@@ -237,7 +240,7 @@ pub fn profile_response(
     let out = ws
         .iter()
         .filter(|w| **w > 0.0)
-        .filter_map(|&w| m_of(&resp.at(w)).map(|m| (w, m)))
+        .filter_map(|&w| m_of(resp.at(w)).map(|m| (w, m)))
         .map(|(w, m)| {
             let (mu, _) = mu_upper(&m, &osborne(&m));
             ProfilePoint {
@@ -251,13 +254,14 @@ pub fn profile_response(
 }
 
 /// M = (I + L)⁻¹ − I/2; `None` when I + L is singular (a closed-loop pole on the point).
-fn m_of(l: &Cmat) -> Option<Cmat> {
+/// I + L is formed and eliminated in L's storage.
+fn m_of(l: Cmat) -> Option<Cmat> {
     let m = l.m;
-    let mut ipl = l.clone();
+    let mut ipl = l;
     for i in 0..m {
         ipl.v[i * m + i] += C::ONE;
     }
-    let mut s = ipl.inverse()?;
+    let mut s = ipl.into_inverse()?;
     for i in 0..m {
         s.v[i * m + i].re -= 0.5;
     }
@@ -350,8 +354,8 @@ impl<'a> Sweep<'a> {
         let mut kept = Vec::with_capacity(ws.len());
         // A point on an undamped pole of L itself (L infinite, M = −I/2 in the limit) says
         // nothing; it is left out. None left is an error.
-        for &w in ws {
-            if let Some(m) = m_of(&resp.at(w)) {
+        for (&w, l) in ws.iter().zip(resp.at_many(ws)) {
+            if let Some(m) = m_of(l) {
                 ms.push(m);
                 kept.push(w);
             }
@@ -368,7 +372,7 @@ impl<'a> Sweep<'a> {
     }
 
     fn m_at(&self, w: f64) -> Option<Cmat> {
-        m_of(&self.resp.at(w))
+        m_of(self.resp.at(w))
     }
 
     fn margins(&self, scope: Scope) -> Result<Margins, MarginError> {
@@ -384,7 +388,7 @@ impl<'a> Sweep<'a> {
                 loops: Vec::new(),
             });
         }
-        let unstructured = self.peak(|m| sigma_max(m).0);
+        let unstructured = self.peak(sigma_max_value);
         let loops = (0..self.resp.m)
             .map(|i| self.peak(move |m| m.at(i, i).abs()))
             .collect();
@@ -434,39 +438,31 @@ impl<'a> Sweep<'a> {
         let n = self.ws.len();
         // The cheapest bound first: ‖D M D⁻¹‖_F ≥ σ̄(D M D⁻¹) ≥ μ_ub with a short balancing; then
         // σ̄ with that scaling; the optimisation only where both can beat the running maximum.
-        let cheap: Vec<(f64, Vec<f64>)> = self
-            .ms
-            .iter()
-            .map(|m| {
-                let d = osborne_sweeps(m, 2);
-                (m.scaled_frobenius(&d), d)
-            })
-            .collect();
+        let cheap: Vec<f64> = balanced_frobenius_all(&self.ms, 2);
         let mut order: Vec<usize> = (0..n).collect();
         order.sort_by(|&a, &b| {
             cheap[b]
-                .0
-                .partial_cmp(&cheap[a].0)
+                .partial_cmp(&cheap[a])
                 .unwrap_or(std::cmp::Ordering::Equal)
         });
-        let mut vals: Vec<f64> = cheap.iter().map(|b| b.0).collect();
+        let mut vals: Vec<f64> = cheap.clone();
         let mut scal: Vec<Option<Vec<f64>>> = vec![None; n];
         let mut best = 0.0f64;
         let mut wbest = 0.0;
         // Below the floor a point is not optimised, but its bound still counts.
         let mut bound = (0.0f64, 0.0);
         for &i in &order {
-            if cheap[i].0 <= best {
+            if cheap[i] <= best {
                 break;
             }
-            if cheap[i].0 <= floor {
-                if cheap[i].0 > bound.0 {
-                    bound = (cheap[i].0, self.ws[i]);
+            if cheap[i] <= floor {
+                if cheap[i] > bound.0 {
+                    bound = (cheap[i], self.ws[i]);
                 }
                 continue;
             }
             let d = osborne(&self.ms[i]);
-            let balanced = sigma_max(&self.ms[i].scaled(&d)).0;
+            let balanced = sigma_max_scaled_value(&self.ms[i], &d);
             vals[i] = balanced;
             if balanced <= best {
                 continue;
@@ -495,7 +491,7 @@ impl<'a> Sweep<'a> {
             let (lo, hi) = self.bracket(i);
             let (_, w) = golden_max(lo, hi, |w| {
                 self.m_at(w)
-                    .map_or(f64::INFINITY, |m| sigma_max(&m.scaled(&d)).0)
+                    .map_or(f64::INFINITY, |m| sigma_max_scaled_value(&m, &d))
             });
             let Some(mw) = self.m_at(w) else {
                 return Ok(Margin::of_peak(f64::INFINITY, w));

@@ -140,7 +140,8 @@ impl Modal {
 enum Route {
     Modal {
         lambda: Vec<C>,
-        residues: Vec<C>,
+        /// The residues in [`split`] form.
+        residues: Vec<f64>,
     },
     Direct,
     /// L = −G₁ G₂ (an output-feedback loop: controller and plant, each in its own modal form,
@@ -155,7 +156,8 @@ pub struct Transfer {
     b: Mat<f64>,
     c: Mat<f64>,
     d: Mat<f64>,
-    modal: Option<(Vec<C>, Vec<C>)>,
+    /// The poles and the residues in [`split`] form.
+    modal: Option<(Vec<C>, Vec<f64>)>,
 }
 
 impl Transfer {
@@ -179,7 +181,10 @@ impl Transfer {
             b: b.clone(),
             c: c.clone(),
             d: d.clone(),
-            modal: md.map(|m| (m.lambda.clone(), m.residues(c))),
+            modal: md.map(|m| {
+                let size = c.nrows() * b.ncols();
+                (m.lambda.clone(), split(&m.residues(c), size))
+            }),
         }
     }
 
@@ -187,14 +192,17 @@ impl Transfer {
         self.modal.as_ref().map(|(l, _)| l.as_slice())
     }
 
-    /// The value at p, row-major p × m.
-    fn at(&self, p: C) -> Vec<C> {
+    /// The value at p, row-major p × m, written to `re` and `im` (p·m entries each).
+    fn at_split(&self, p: C, re: &mut [f64], im: &mut [f64]) {
         let (mo, m) = (self.c.nrows(), self.b.ncols());
-        let mut out: Vec<C> = (0..mo * m)
-            .map(|x| C::new(self.d[(x / m, x % m)], 0.0))
-            .collect();
+        for i in 0..mo {
+            for j in 0..m {
+                re[i * m + j] = self.d[(i, j)];
+                im[i * m + j] = 0.0;
+            }
+        }
         match &self.modal {
-            Some((lambda, res)) => add_modal(&mut out, lambda, res, p),
+            Some((lambda, res)) => add_modal(re, im, lambda, res, p),
             None => {
                 let x = solve(&self.a, &self.b, p);
                 let n = self.a.nrows();
@@ -204,29 +212,223 @@ impl Transfer {
                         for k in 0..n {
                             s += x[k * m + j].scale(self.c[(i, k)]);
                         }
-                        out[i * m + j] += s;
+                        re[i * m + j] += s.re;
+                        im[i * m + j] += s.im;
                     }
                 }
             }
         }
-        out
     }
 }
 
-/// out += Σ_k R_k / (p − λ_k), the residues R_k stored k-major in blocks of out's size.
-/// 1/(p − λ) as conj/|·|²: an undamped pole on the point gives a non-finite value, which the
-/// sweep leaves out.
-fn add_modal(out: &mut [C], lambda: &[C], residues: &[C], p: C) {
-    let size = out.len();
-    for (k, lk) in lambda.iter().enumerate() {
-        let d = p - *lk;
-        let g = d.conj().scale(1.0 / d.norm_sqr());
-        let r = &residues[k * size..(k + 1) * size];
-        for (x, rk) in out.iter_mut().zip(r) {
-            x.re += rk.re * g.re - rk.im * g.im;
-            x.im += rk.re * g.im + rk.im * g.re;
+impl Transfer {
+    /// [`Self::at_split`] at every point of `ps`, point q in entries q·p·m.. of `re` and `im`.
+    fn at_split_many(&self, ps: &[C], re: &mut [f64], im: &mut [f64]) {
+        let size = self.c.nrows() * self.b.ncols();
+        match &self.modal {
+            Some((lambda, res)) => {
+                let (mo, m) = (self.c.nrows(), self.b.ncols());
+                for q in 0..ps.len() {
+                    for i in 0..mo {
+                        for j in 0..m {
+                            re[q * size + i * m + j] = self.d[(i, j)];
+                            im[q * size + i * m + j] = 0.0;
+                        }
+                    }
+                }
+                add_modal_many(re, im, size, lambda, res, ps);
+            }
+            None => {
+                for (q, p) in ps.iter().enumerate() {
+                    let range = q * size..(q + 1) * size;
+                    self.at_split(*p, &mut re[range.clone()], &mut im[range]);
+                }
+            }
         }
     }
+}
+
+/// Residues stored k-major in blocks of `size` entries, rewritten block by block as the
+/// block's real parts followed by its imaginary parts: the layout [`add_modal`] reads with
+/// whole vectors (interleaved parts needed a shuffle per complex product).
+fn split(residues: &[C], size: usize) -> Vec<f64> {
+    let mut out = Vec::with_capacity(2 * residues.len());
+    if size == 0 {
+        return out;
+    }
+    for block in residues.chunks_exact(size) {
+        out.extend(block.iter().map(|z| z.re));
+        out.extend(block.iter().map(|z| z.im));
+    }
+    out
+}
+
+/// (re, im) += Σ_k R_k / (p − λ_k), the residues R_k in [`split`] form, in blocks of re's
+/// length. 1/(p − λ) as conj/|·|²: an undamped pole on the point gives a non-finite value,
+/// which the sweep leaves out.
+///
+/// Each entry receives the products and sums of the complex product R_k g_k, in the order of
+/// `C`'s multiplication, pole after pole: the same bits as the accumulation into interleaved
+/// complex entries it replaces, whichever copy runs (Rust never fuses a multiply and an add).
+/// This is the inner loop of every margin evaluation (a full-state loop's 16 entries per pole,
+/// an output-feedback loop's two 32-entry factors per pole of each).
+fn add_modal(re: &mut [f64], im: &mut [f64], lambda: &[C], residues: &[f64], p: C) {
+    #[cfg(target_arch = "x86_64")]
+    if crate::linalg::dense::simd::wide() {
+        // SAFETY: `wide()` checked that the CPU has AVX-512F.
+        return unsafe { wide::add_modal(re, im, lambda, residues, p) };
+    }
+    add_modal_body(re, im, lambda, residues, p)
+}
+
+/// The body of [`add_modal`], inlined into a portable and an AVX-512 copy.
+#[inline(always)]
+fn add_modal_body(re: &mut [f64], im: &mut [f64], lambda: &[C], residues: &[f64], p: C) {
+    let size = re.len();
+    assert!(im.len() == size && residues.len() == 2 * size * lambda.len());
+    if size == 0 {
+        return;
+    }
+    for (lk, block) in lambda.iter().zip(residues.chunks_exact(2 * size)) {
+        let d = p - *lk;
+        let g = d.conj().scale(1.0 / d.norm_sqr());
+        let (rr, ri) = block.split_at(size);
+        for (((xr, xi), ar), ai) in re.iter_mut().zip(im.iter_mut()).zip(rr).zip(ri) {
+            *xr += ar * g.re - ai * g.im;
+            *xi += ar * g.im + ai * g.re;
+        }
+    }
+}
+
+/// [`add_modal`] at the points `ps` at once, point q's `size` entries at q·size of `re` and
+/// `im`. Pole after pole as there, each point's entries receiving the same operations in the
+/// same order (the same bits); what changes is that the points' sums are independent, so
+/// their additions overlap instead of each waiting for the one before (a single point's sum
+/// over the poles is a chain of dependent additions).
+fn add_modal_many(
+    re: &mut [f64],
+    im: &mut [f64],
+    size: usize,
+    lambda: &[C],
+    residues: &[f64],
+    ps: &[C],
+) {
+    #[cfg(target_arch = "x86_64")]
+    if crate::linalg::dense::simd::wide() {
+        // SAFETY: `wide()` checked that the CPU has AVX-512F.
+        return unsafe { wide::add_modal_many(re, im, size, lambda, residues, ps) };
+    }
+    add_modal_many_body(re, im, size, lambda, residues, ps)
+}
+
+/// The body of [`add_modal_many`] (portable and AVX-512 copies).
+#[inline(always)]
+fn add_modal_many_body(
+    re: &mut [f64],
+    im: &mut [f64],
+    size: usize,
+    lambda: &[C],
+    residues: &[f64],
+    ps: &[C],
+) {
+    let np = ps.len();
+    assert!(re.len() == np * size && im.len() == np * size);
+    assert!(residues.len() == 2 * size * lambda.len());
+    if size == 0 {
+        return;
+    }
+    for (lk, block) in lambda.iter().zip(residues.chunks_exact(2 * size)) {
+        let (rr, ri) = block.split_at(size);
+        for ((p, xr), xi) in ps
+            .iter()
+            .zip(re.chunks_exact_mut(size))
+            .zip(im.chunks_exact_mut(size))
+        {
+            let d = *p - *lk;
+            let g = d.conj().scale(1.0 / d.norm_sqr());
+            for (((xr, xi), ar), ai) in xr.iter_mut().zip(xi.iter_mut()).zip(rr).zip(ri) {
+                *xr += ar * g.re - ai * g.im;
+                *xi += ar * g.im + ai * g.re;
+            }
+        }
+    }
+}
+
+/// Points per call of [`add_modal_many`] in [`Response::at_many`].
+const GROUP: usize = 4;
+
+#[cfg(target_arch = "x86_64")]
+mod wide {
+    use super::*;
+
+    /// [`super::add_modal_many_body`] compiled for AVX-512.
+    ///
+    /// # Safety
+    /// The CPU must support AVX-512F.
+    #[target_feature(enable = "avx512f")]
+    pub(super) unsafe fn add_modal_many(
+        re: &mut [f64],
+        im: &mut [f64],
+        size: usize,
+        lambda: &[C],
+        residues: &[f64],
+        ps: &[C],
+    ) {
+        add_modal_many_body(re, im, size, lambda, residues, ps)
+    }
+
+    /// [`super::add_modal_body`] compiled for AVX-512.
+    ///
+    /// # Safety
+    /// The CPU must support AVX-512F.
+    #[target_feature(enable = "avx512f")]
+    pub(super) unsafe fn add_modal(
+        re: &mut [f64],
+        im: &mut [f64],
+        lambda: &[C],
+        residues: &[f64],
+        p: C,
+    ) {
+        add_modal_body(re, im, lambda, residues, p)
+    }
+}
+
+/// L = −G₁ G₂ from the parts of G₁ (m × inner) and G₂ (inner × m), row-major: `C`'s product
+/// and sum, term by term from zero.
+fn series_product(m: usize, inner: usize, ar: &[f64], ai: &[f64], br: &[f64], bi: &[f64]) -> Cmat {
+    let mut l = Cmat::zeros(m);
+    for i in 0..m {
+        let (ar, ai) = (&ar[i * inner..][..inner], &ai[i * inner..][..inner]);
+        for j in 0..m {
+            let (mut sr, mut si) = (0.0, 0.0);
+            for k in 0..inner {
+                let (br, bi) = (br[k * m + j], bi[k * m + j]);
+                sr += ar[k] * br - ai[k] * bi;
+                si += ar[k] * bi + ai[k] * br;
+            }
+            l.set(i, j, C::new(-sr, -si));
+        }
+    }
+    l
+}
+
+/// Scratch for the real and imaginary parts of a small response: on the stack up to
+/// [`SMALL`] entries (every loop of hmas, [`GROUP`] points at a time), else on the heap.
+const SMALL: usize = 128;
+
+/// Runs `f` on zeroed (re, im) slices of `size` entries each.
+#[inline(always)]
+fn with_scratch<R>(size: usize, f: impl FnOnce(&mut [f64], &mut [f64]) -> R) -> R {
+    let mut stack = [0.0f64; 2 * SMALL];
+    let mut heap = Vec::new();
+    let buf: &mut [f64] = if size <= SMALL {
+        &mut stack[..2 * size]
+    } else {
+        heap.resize(2 * size, 0.0);
+        &mut heap
+    };
+    let (re, im) = buf.split_at_mut(size);
+    f(re, im)
 }
 
 /// (pI − A)⁻¹ B by a dense complex LU, row-major n × m.
@@ -271,7 +473,7 @@ impl Response {
         let route = match modal {
             Some(md) => Route::Modal {
                 lambda: md.lambda.clone(),
-                residues: md.residues(&sys.c),
+                residues: split(&md.residues(&sys.c), m * sys.b.ncols()),
             },
             None => Route::Direct,
         };
@@ -320,28 +522,79 @@ impl Response {
     pub fn at(&self, w: f64) -> Cmat {
         let p = self.point(w);
         match &self.route {
-            Route::Modal { lambda, residues } => {
-                let mut l = Cmat::zeros(self.m);
-                add_modal(&mut l.v, lambda, residues, p);
-                l
-            }
+            Route::Modal { lambda, residues } => with_scratch(self.m * self.m, |re, im| {
+                add_modal(re, im, lambda, residues, p);
+                Cmat {
+                    m: self.m,
+                    v: re
+                        .iter()
+                        .zip(im.iter())
+                        .map(|(r, i)| C::new(*r, *i))
+                        .collect(),
+                }
+            }),
             Route::Direct => self.direct(p),
             Route::Series(g1, g2) => {
-                let (a, b) = (g1.at(p), g2.at(p));
                 let (m, inner) = (self.m, g1.b.ncols());
-                let mut l = Cmat::zeros(m);
-                for i in 0..m {
-                    for j in 0..m {
-                        let mut s = C::ZERO;
-                        for k in 0..inner {
-                            s += a[i * inner + k] * b[k * m + j];
-                        }
-                        l.set(i, j, -s);
-                    }
-                }
-                l
+                with_scratch(m * inner, |ar, ai| {
+                    with_scratch(inner * m, |br, bi| {
+                        g1.at_split(p, ar, ai);
+                        g2.at_split(p, br, bi);
+                        series_product(m, inner, ar, ai, br, bi)
+                    })
+                })
             }
         }
+    }
+
+    /// [`Self::at`] at every frequency of `ws`, in order: bitwise the same matrices, the modal
+    /// sums formed [`GROUP`] frequencies at a time ([`add_modal_many`]).
+    pub fn at_many(&self, ws: &[f64]) -> Vec<Cmat> {
+        let m = self.m;
+        let mut out = Vec::with_capacity(ws.len());
+        for chunk in ws.chunks(GROUP) {
+            let ps: Vec<C> = chunk.iter().map(|w| self.point(*w)).collect();
+            let np = ps.len();
+            match &self.route {
+                Route::Modal { lambda, residues } => {
+                    with_scratch(GROUP * m * m, |re, im| {
+                        let (re, im) = (&mut re[..np * m * m], &mut im[..np * m * m]);
+                        add_modal_many(re, im, m * m, lambda, residues, &ps);
+                        for (br, bi) in re.chunks_exact(m * m).zip(im.chunks_exact(m * m)) {
+                            out.push(Cmat {
+                                m,
+                                v: br.iter().zip(bi).map(|(r, i)| C::new(*r, *i)).collect(),
+                            });
+                        }
+                    });
+                }
+                Route::Direct => out.extend(ps.iter().map(|p| self.direct(*p))),
+                Route::Series(g1, g2) => {
+                    let inner = g1.b.ncols();
+                    let size = m * inner;
+                    with_scratch(GROUP * size, |ar, ai| {
+                        with_scratch(GROUP * size, |br, bi| {
+                            let (ar, ai) = (&mut ar[..np * size], &mut ai[..np * size]);
+                            let (br, bi) = (&mut br[..np * size], &mut bi[..np * size]);
+                            g1.at_split_many(&ps, ar, ai);
+                            g2.at_split_many(&ps, br, bi);
+                            for q in 0..np {
+                                let r = q * size..(q + 1) * size;
+                                out.push(series_product(
+                                    m,
+                                    inner,
+                                    &ar[r.clone()],
+                                    &ai[r.clone()],
+                                    &br[r.clone()],
+                                    &bi[r],
+                                ));
+                            }
+                        })
+                    });
+                }
+            }
+        }
+        out
     }
 
     /// L at frequency ω by a dense complex solve of (pI − A) X = B: the reference route,
@@ -372,5 +625,75 @@ impl Response {
             }
         }
         l
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn lcg(seed: &mut u64) -> f64 {
+        *seed = seed
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        ((*seed >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
+    }
+
+    /// The accumulation into interleaved complex entries that the split layout replaced.
+    fn reference(size: usize, lambda: &[C], residues: &[C], p: C) -> Vec<C> {
+        let mut out = vec![C::new(0.25, -0.5); size];
+        for (k, lk) in lambda.iter().enumerate() {
+            let d = p - *lk;
+            let g = d.conj().scale(1.0 / d.norm_sqr());
+            for (x, rk) in out.iter_mut().zip(&residues[k * size..(k + 1) * size]) {
+                x.re += rk.re * g.re - rk.im * g.im;
+                x.im += rk.re * g.im + rk.im * g.re;
+            }
+        }
+        out
+    }
+
+    /// The split-layout accumulation, one point or many, portable or AVX-512, gives bitwise
+    /// the interleaved reference: the margins of every design do not depend on the copy.
+    #[test]
+    fn modal_accumulation_is_bitwise_the_reference() {
+        let mut seed = 5;
+        for (size, poles) in [(16, 22), (32, 48), (1, 3), (4, 7)] {
+            let lambda: Vec<C> = (0..poles)
+                .map(|_| C::new(-10.0 * lcg(&mut seed).abs(), 100.0 * lcg(&mut seed)))
+                .collect();
+            let residues: Vec<C> = (0..poles * size)
+                .map(|_| C::new(lcg(&mut seed) * 1e3, lcg(&mut seed) * 1e-3))
+                .collect();
+            let split_res = split(&residues, size);
+            let ps: Vec<C> = (0..9)
+                .map(|_| C::new(0.0, 200.0 * lcg(&mut seed)))
+                .collect();
+            let (mut mr, mut mi) = (vec![0.25; ps.len() * size], vec![-0.5; ps.len() * size]);
+            add_modal_many(&mut mr, &mut mi, size, &lambda, &split_res, &ps);
+            let (mut pr, mut pi) = (mr.clone(), mi.clone());
+            pr.fill(0.25);
+            pi.fill(-0.5);
+            add_modal_many_body(&mut pr, &mut pi, size, &lambda, &split_res, &ps);
+            for (q, p) in ps.iter().enumerate() {
+                let want = reference(size, &lambda, &residues, *p);
+                let (mut re, mut im) = (vec![0.25; size], vec![-0.5; size]);
+                add_modal(&mut re, &mut im, &lambda, &split_res, *p);
+                let (mut br, mut bi) = (vec![0.25; size], vec![-0.5; size]);
+                add_modal_body(&mut br, &mut bi, &lambda, &split_res, *p);
+                for (x, w) in want.iter().enumerate() {
+                    let at = q * size + x;
+                    for got in [
+                        (re[x], im[x]),
+                        (br[x], bi[x]),
+                        (mr[at], mi[at]),
+                        (pr[at], pi[at]),
+                    ] {
+                        assert_eq!(got.0.to_bits(), w.re.to_bits(), "size {size} point {q}");
+                        assert_eq!(got.1.to_bits(), w.im.to_bits(), "size {size} point {q}");
+                    }
+                }
+            }
+        }
     }
 }
