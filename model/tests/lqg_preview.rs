@@ -2,6 +2,9 @@
 //! Kalman filter's front road estimate and its delay line, against the same design's ideal
 //! preview (the true road) and against LQG without preview.
 
+mod common;
+
+use common::preview_part;
 use hmas_model::closed_loop::Rms;
 use hmas_model::config::{Config, ControlLaw, EvaluatorKind, PreviewMode, ScenarioKind};
 use hmas_model::control::{Weights, REFERENCE_DESIGN};
@@ -445,26 +448,11 @@ fn the_ecu_loop_with_estimated_preview_reproduces_the_continuous_loop() {
     let without = t.trajectory(&free_cl).unwrap();
     let mut worst_part: f64 = 0.0;
     for j in 0..11 + N_U {
-        let (mut a, mut b) = (0.0, 0.0);
-        for k in 0..q.len() {
-            let sampled = |r: &hmas_model::ecu::EcuRun| {
-                if j < 11 {
-                    r.out[k][j]
-                } else {
-                    r.u[k][j - 11]
-                }
-            };
-            let x = sampled(&got_run) - sampled(&free_run);
-            let y = with.y[k][j] - without.y[k][j];
-            a += x * x;
-            b += y * y;
-        }
-        let e = rel(a.sqrt(), b.sqrt());
+        let (ecu_part, continuous_part, e) =
+            preview_part(&got_run, &free_run, &with, &without, j, q.len());
         worst_part = worst_part.max(e);
         eprintln!(
-            "signal {j}: the preview's part, ECU {:.4e} continuous {:.4e} ({:.3} %)",
-            (a / q.len() as f64).sqrt(),
-            (b / q.len() as f64).sqrt(),
+            "signal {j}: the preview's part, ECU {ecu_part:.4e} continuous {continuous_part:.4e} ({:.3} %)",
             100.0 * e
         );
         assert!(

@@ -1,6 +1,9 @@
 //! Road preview (docs/model.md §13): the exact-delay design against the Padé chain, the
 //! stationary evaluation against a long time-domain run, and the cases that have no preview.
 
+mod common;
+
+use common::preview_part;
 use hmas_model::closed_loop::{ClosedLoop, Rms};
 use hmas_model::config::{Config, EvaluatorKind, PreviewMode, ScenarioKind};
 use hmas_model::control::{Weights, REFERENCE_DESIGN};
@@ -313,21 +316,8 @@ fn the_ecu_loop_with_preview_reproduces_the_continuous_loop() {
         let without = t.trajectory(&cl).unwrap();
         let mut worst_part: f64 = 0.0;
         for j in 0..15 {
-            let (mut a, mut b) = (0.0, 0.0);
-            for k in 0..q.len() {
-                let sampled = |r: &hmas_model::ecu::EcuRun| {
-                    if j < 11 {
-                        r.out[k][j]
-                    } else {
-                        r.u[k][j - 11]
-                    }
-                };
-                let x = sampled(&got_run) - sampled(&free_run);
-                let y = with.y[k][j] - without.y[k][j];
-                a += x * x;
-                b += y * y;
-            }
-            let e = rel(a.sqrt(), b.sqrt());
+            let (ecu_part, continuous_part, e) =
+                preview_part(&got_run, &free_run, &with, &without, j, q.len());
             worst_part = worst_part.max(e);
             assert!(
                 e < 0.02,
@@ -335,9 +325,8 @@ fn the_ecu_loop_with_preview_reproduces_the_continuous_loop() {
                 100.0 * e
             );
             eprintln!(
-                "{mode:?} signal {j}: the preview's part, ECU {:.4e} continuous {:.4e} ({:.3} %)",
-                (a / q.len() as f64).sqrt(),
-                (b / q.len() as f64).sqrt(),
+                "{mode:?} signal {j}: the preview's part, ECU {ecu_part:.4e} continuous \
+                 {continuous_part:.4e} ({:.3} %)",
                 100.0 * e
             );
         }
