@@ -595,6 +595,7 @@ impl Response {
 
     /// C Z (jωI − T)⁻¹ r for the two complex right-hand sides packed in the lanes of `x`,
     /// solved in place (the direct feedthrough is the caller's).
+    #[inline(always)]
     pub(crate) fn respond(&self, w: f64, x: &mut [[f64; 4]]) -> [[f64; 4]; N_OUT_CL] {
         self.respond_lanes::<4, 1>(&[w], x)
     }

@@ -272,22 +272,25 @@ impl Feedforward {
     }
 
     /// F_k(ω) of each term at ω (rad/s).
+    #[inline(always)]
     pub fn terms_at(&self, w: f64, x: &mut Vec<[f64; 4]>) -> Vec<Lanes> {
         match &self.kind {
-            Kind::Exact(e) => e
-                .terms
-                .iter()
-                .map(|t| {
+            Kind::Exact(e) => {
+                // A loop, not a closure: it would not be inlined into the AVX2 copy.
+                let mut out = Vec::with_capacity(e.terms.len());
+                for t in &e.terms {
                     x.clear();
                     x.extend_from_slice(&t.zy);
-                    e.apply(w, &t.c, [1.0, 0.0], x)
-                })
-                .collect(),
+                    out.push(e.apply(w, &t.c, [1.0, 0.0], x));
+                }
+                out
+            }
             Kind::Chain(c) => vec![c.at(w)],
         }
     }
 
     /// u_ff(jω)/q_f(jω) = Σ_k e^{−jω d_k} F_k(ω), one solve for all terms.
+    #[inline(always)]
     pub fn combined_at(&self, w: f64, x: &mut Vec<[f64; 4]>) -> Lanes {
         match &self.kind {
             Kind::Exact(e) => {
@@ -354,6 +357,7 @@ impl Feedforward {
 }
 
 /// (a + jb)(co + j s) on both lanes.
+#[inline(always)]
 fn rotate(l: [f64; 4], co: f64, s: f64) -> [f64; 4] {
     [
         l[0] * co - l[1] * s,
@@ -365,19 +369,22 @@ fn rotate(l: [f64; 4], co: f64, s: f64) -> [f64; 4] {
 
 impl Exact {
     /// −R̃⁻¹ [c·phase + Bᵀ (M + jωI)⁻¹ y] with Zᵀ y in `x` (overwritten) and c real.
+    #[inline(always)]
     fn apply(&self, w: f64, c: &[[f64; 2]; N_U], phase: [f64; 2], x: &mut [[f64; 4]]) -> Lanes {
-        let lanes: Lanes = std::array::from_fn(|i| {
-            [
-                c[i][0] * phase[0],
-                c[i][0] * phase[1],
-                c[i][1] * phase[0],
-                c[i][1] * phase[1],
-            ]
-        });
+        let mut lanes: Lanes = [[0.0; 4]; N_U];
+        for (l, ci) in lanes.iter_mut().zip(c) {
+            *l = [
+                ci[0] * phase[0],
+                ci[0] * phase[1],
+                ci[1] * phase[0],
+                ci[1] * phase[1],
+            ];
+        }
         self.apply_lanes(w, &lanes, x)
     }
 
     /// −R̃⁻¹ [c + (Zᵀ B)ᵀ (Tᵀ + jωI)⁻¹ x] for c and x in lanes.
+    #[inline(always)]
     fn apply_lanes(&self, w: f64, c: &Lanes, x: &mut [[f64; 4]]) -> Lanes {
         self.solve_transposed(w, x);
         let mut s = *c;
@@ -389,13 +396,19 @@ impl Exact {
             }
         }
         let rinv = &self.base.rinv;
-        std::array::from_fn(|i| {
-            std::array::from_fn(|l| -(0..N_U).map(|j| rinv[(i, j)] * s[j][l]).sum::<f64>())
-        })
+        // Loops, not `array::from_fn`: its closure would not be inlined into the AVX2 copy.
+        let mut out = [[0.0; 4]; N_U];
+        for (i, oi) in out.iter_mut().enumerate() {
+            for (l, o) in oi.iter_mut().enumerate() {
+                *o = -(0..N_U).map(|j| rinv[(i, j)] * s[j][l]).sum::<f64>();
+            }
+        }
+        out
     }
 
     /// (Tᵀ + jωI) v = x in place: Tᵀ is lower quasi-triangular, so top block first; a solved
     /// block moves its part to the rows below.
+    #[inline(always)]
     fn solve_transposed(&self, w: f64, x: &mut [[f64; 4]]) {
         let t = &self.base.t;
         let n = self.base.n_x();

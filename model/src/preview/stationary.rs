@@ -15,6 +15,7 @@ use crate::linalg::schur::RealSchur;
 use crate::linalg::LinalgError;
 use crate::math as m;
 use crate::model::N_U;
+use crate::road::RoadSpectrum;
 use crate::stationary::{filon_weights, Response, Stationary, GAUSS_ORDER, GAUSS_W, GAUSS_X};
 use std::f64::consts::PI;
 
@@ -132,6 +133,7 @@ impl<'a> Setup<'a> {
     /// The outputs' response (lanes) to the input Σ (wheel part) + B_s F, with the wheel
     /// part's lanes given by `wheel` (re, im) for the front or rear pair, and F in lanes.
     /// `x` is left holding the solution in Schur coordinates.
+    #[inline(always)]
     fn respond(
         &self,
         w: f64,
@@ -141,7 +143,9 @@ impl<'a> Setup<'a> {
     ) -> [[f64; 4]; N_OUT_CL] {
         let n = self.zs.len();
         x.clear();
-        x.extend((0..n).map(|r| {
+        // A loop, not `extend` over a closure: the closure would not be inlined into the AVX2
+        // copy of the integral.
+        for r in 0..n {
             let mut v = [0.0; 4];
             for &(p, cr, ci) in wheels {
                 let (bl, br) = (self.resp.zb[2 * p][r], self.resp.zb[2 * p + 1][r]);
@@ -155,8 +159,8 @@ impl<'a> Setup<'a> {
                     v[l] += zsi * f[i][l];
                 }
             }
-            v
-        }));
+            x.push(v);
+        }
         let mut y = self.resp.respond(w, x);
         for (j, yj) in y.iter_mut().enumerate() {
             for &(p, cr, ci) in wheels {
@@ -178,6 +182,7 @@ impl<'a> Setup<'a> {
     /// The outputs' responses to each force at ω, `[p]` in the lanes of forces 2p and 2p + 1:
     /// an estimated preview's feedforward is an input of its own, applied to the road's and
     /// to every sensor pair's estimate, so one solve per force pair serves them all.
+    #[inline(always)]
     fn forces_at(&self, w: f64, x: &mut Vec<[f64; 4]>) -> [Outputs; 2] {
         if let Some((wc, h)) = *self.forces.borrow() {
             if wc == w {
@@ -197,6 +202,7 @@ impl<'a> Setup<'a> {
 
     /// The wheels' response and, with an estimated preview, the estimate's (of q̂₁, q̂₂, in
     /// the same lanes).
+    #[inline(always)]
     fn respond_wheels(
         &self,
         w: f64,
@@ -209,6 +215,7 @@ impl<'a> Setup<'a> {
     }
 
     /// The whole response of each output at ω (both tracks, in lanes).
+    #[inline(always)]
     fn total(&self, w: f64, x: &mut Vec<[f64; 4]>) -> [[f64; 4]; N_OUT_CL] {
         // Front wheels undelayed, rear wheels e^{−jωτ}.
         let (s, c) = m::sin_cos(-w * self.tau);
@@ -226,18 +233,20 @@ impl<'a> Setup<'a> {
     }
 
     /// A_g(ω) of every group.
+    #[inline(always)]
     fn groups_at(&self, w: f64, x: &mut Vec<[f64; 4]>) -> Vec<[[f64; 4]; N_OUT_CL]> {
         // Each wheel pair's own response, and (estimated preview) the estimate it drives.
-        let pairs: Vec<(Outputs, [[f64; 4]; 2])> = match self.estimate {
-            Some(_) => (0..2)
-                .map(|p| self.respond_wheels(w, &[(p, 1.0, 0.0)], x))
-                .collect(),
-            None => Vec::new(),
-        };
+        // Loops, not iterator closures: those would not be inlined into the AVX2 copy.
+        let mut pairs: Vec<(Outputs, [[f64; 4]; 2])> = Vec::new();
+        if self.estimate.is_some() {
+            for p in 0..2 {
+                pairs.push(self.respond_wheels(w, &[(p, 1.0, 0.0)], x));
+            }
+        }
         let terms = self.ff.terms_at(w, x);
-        self.groups
-            .iter()
-            .map(|g| {
+        let mut out = Vec::with_capacity(self.groups.len());
+        for g in &self.groups {
+            out.push({
                 let mut f = [[0.0; 4]; N_U];
                 for &(k, src) in &g.ff {
                     let t = match src {
@@ -251,20 +260,21 @@ impl<'a> Setup<'a> {
                     }
                 }
                 if self.estimate.is_none() {
-                    let wheels: Vec<(usize, f64, f64)> =
-                        g.wheels.iter().map(|&p| (p, 1.0, 0.0)).collect();
-                    return self.respond(w, &wheels, &f, x);
+                    let wheel = g.wheels.map(|p| (p, 1.0, 0.0));
+                    self.respond(w, wheel.as_slice(), &f, x)
+                } else {
+                    let mut y = match g.wheels {
+                        Some(p) => pairs[p].0,
+                        None => [[0.0; 4]; N_OUT_CL],
+                    };
+                    if !g.ff.is_empty() {
+                        add_to(&mut y, &through(&self.forces_at(w, x), &f));
+                    }
+                    y
                 }
-                let mut y = match g.wheels {
-                    Some(p) => pairs[p].0,
-                    None => [[0.0; 4]; N_OUT_CL],
-                };
-                if !g.ff.is_empty() {
-                    add_to(&mut y, &through(&self.forces_at(w, x), &f));
-                }
-                y
-            })
-            .collect()
+            });
+        }
+        out
     }
 
     /// Σ over groups of the squared feedthrough at ω → ∞, per output. An estimate is a
@@ -304,6 +314,7 @@ impl<'a> Setup<'a> {
     /// already counts) and, by the noise groups of [`Estimate::groups`], the responses
     /// whose PSD is the whole noise part with the feedforward.
     #[allow(clippy::type_complexity)]
+    #[inline(always)]
     fn noise_at(
         &self,
         e: &Estimate,
@@ -345,6 +356,7 @@ impl<'a> Setup<'a> {
 
     /// What the estimated preview adds to the noise's PSD at ω (panel narrow against the
     /// delays: the responses summed with their phases).
+    #[inline(always)]
     fn noise_extra_psd(&self, w: f64, x: &mut Vec<[f64; 4]>) -> [f64; N_OUT_CL] {
         let mut out = [0.0; N_OUT_CL];
         let Some(e) = &self.estimate else {
@@ -408,6 +420,7 @@ impl Estimate {
     }
 
     /// q̂₁, q̂₂ (lanes) of the solution `x` in Schur coordinates.
+    #[inline(always)]
     fn of(&self, x: &[[f64; 4]]) -> [[f64; 4]; 2] {
         let mut q = [[0.0; 4]; 2];
         for (r, xr) in self.rows.iter().zip(x) {
@@ -424,6 +437,7 @@ impl Estimate {
 /// The feedforward F (by force: its response to the left and right front road, in lanes)
 /// acting on the estimates q̂₁, q̂₂ whose lanes are their responses to two sources: the
 /// forces' responses to those sources.
+#[inline(always)]
 fn compose(f: &Lanes, q: &[[f64; 4]; 2]) -> Lanes {
     std::array::from_fn(|i| {
         let mut o = [0.0; 4];
@@ -440,6 +454,7 @@ fn compose(f: &Lanes, q: &[[f64; 4]; 2]) -> Lanes {
 }
 
 /// The outputs' response to the forces `f` (lanes) from their responses to each force.
+#[inline(always)]
 fn through(h: &[Outputs; 2], f: &Lanes) -> Outputs {
     std::array::from_fn(|j| {
         let mut o = [0.0; 4];
@@ -456,6 +471,7 @@ fn through(h: &[Outputs; 2], f: &Lanes) -> Outputs {
     })
 }
 
+#[inline(always)]
 fn add_to(y: &mut [[f64; 4]; N_OUT_CL], z: &[[f64; 4]; N_OUT_CL]) {
     for (a, b) in y.iter_mut().zip(z) {
         for l in 0..4 {
@@ -465,11 +481,13 @@ fn add_to(y: &mut [[f64; 4]; N_OUT_CL], z: &[[f64; 4]; N_OUT_CL]) {
 }
 
 /// Both lanes of `l` times (co + j s).
+#[inline(always)]
 fn rotate4(l: [f64; 4], co: f64, s: f64) -> [f64; 4] {
     super::rotate(l, co, s)
 }
 
 /// g (|L|² + |R|² + 2γ Re L R*) of every output.
+#[inline(always)]
 fn psd_of(y: &[[f64; 4]; N_OUT_CL], g: f64, coh: f64) -> [f64; N_OUT_CL] {
     std::array::from_fn(|j| {
         let [lr, li, rr, ri] = y[j];
@@ -478,6 +496,7 @@ fn psd_of(y: &[[f64; 4]; N_OUT_CL], g: f64, coh: f64) -> [f64; N_OUT_CL] {
 }
 
 /// g [A_L B_L* + A_R B_R* + γ (A_L B_R* + A_R B_L*)] (re, im) of every output.
+#[inline(always)]
 fn cross_of(
     a: &[[f64; 4]; N_OUT_CL],
     b: &[[f64; 4]; N_OUT_CL],
@@ -518,8 +537,106 @@ fn oscillatory_weights(kappa: f64, c: f64, h: f64) -> [(f64, f64); GAUSS_ORDER] 
     }
 }
 
+/// The road's PSD at `f` (Hz) and, with an estimated preview, what the feedforward adds to the
+/// noise's (the rest of the noise part is the Lyapunov equation's, outside).
+#[inline(always)]
+fn plain_psd(setup: &Setup, spec: &RoadSpectrum, f: f64, x: &mut Vec<[f64; 4]>) -> [f64; N_OUT_CL] {
+    let y = setup.total(2.0 * PI * f, x);
+    let mut p = psd_of(&y, spec.g_q(f), spec.coherence(f / spec.v));
+    if setup.estimate.is_some() {
+        let e = setup.noise_extra_psd(2.0 * PI * f, x);
+        for j in 0..N_OUT_CL {
+            p[j] += e[j];
+        }
+    }
+    p
+}
+
+/// One node's PSD `p` with weight `wq` into the moments, plain and ISO-weighted by `wt`.
+#[inline(always)]
+fn add(
+    ms: &mut [f64; N_OUT_CL],
+    mw: &mut [f64; N_OUT_CL],
+    wt: Option<&[f64; N_OUT_CL]>,
+    wq: f64,
+    p: &[f64; N_OUT_CL],
+) {
+    for j in 0..N_OUT_CL {
+        ms[j] += wq * p[j];
+    }
+    if let Some(wt) = wt {
+        for j in 0..N_OUT_CL {
+            mw[j] += wq * (p[j] * wt[j]);
+        }
+    }
+}
+
+/// One Filon node's cross term 2 Re(e^{jκf} C) with complex weight (wr, wi), as [`add`].
+#[inline(always)]
+fn add_cross(
+    ms: &mut [f64; N_OUT_CL],
+    mw: &mut [f64; N_OUT_CL],
+    wt: Option<&[f64; N_OUT_CL]>,
+    (wr, wi): (f64, f64),
+    cr: &[(f64, f64); N_OUT_CL],
+) {
+    for j in 0..N_OUT_CL {
+        ms[j] += 2.0 * (wr * cr[j].0 - wi * cr[j].1);
+    }
+    if let Some(wt) = wt {
+        for j in 0..N_OUT_CL {
+            mw[j] += 2.0 * (wr * cr[j].0 * wt[j] - wi * cr[j].1 * wt[j]);
+        }
+    }
+}
+
+/// The moments of a loop with preview: the portable copy of [`integrate_body`] or, where the
+/// CPU has AVX2, the same body compiled for it.
 #[allow(clippy::type_complexity)]
 pub(crate) fn integrate(
+    st: &Stationary,
+    cl: &ClosedLoop,
+    ff: &Feedforward,
+    sch: &RealSchur,
+    poles: &[(f64, f64)],
+    weight: Option<&dyn Fn(f64) -> [f64; N_OUT_CL]>,
+) -> Result<([f64; N_OUT_CL], Option<[f64; N_OUT_CL]>), LinalgError> {
+    #[cfg(target_arch = "x86_64")]
+    if crate::linalg::dense::simd::avx2() {
+        // SAFETY: `avx2()` checked that the CPU has AVX2.
+        return unsafe { wide::integrate(st, cl, ff, sch, poles, weight) };
+    }
+    integrate_body(st, cl, ff, sch, poles, weight)
+}
+
+#[cfg(target_arch = "x86_64")]
+mod wide {
+    use super::*;
+
+    /// [`super::integrate_body`] compiled for AVX2.
+    ///
+    /// # Safety
+    /// The CPU must support AVX2.
+    #[target_feature(enable = "avx2")]
+    #[allow(clippy::type_complexity)]
+    pub(super) unsafe fn integrate(
+        st: &Stationary,
+        cl: &ClosedLoop,
+        ff: &Feedforward,
+        sch: &RealSchur,
+        poles: &[(f64, f64)],
+        weight: Option<&dyn Fn(f64) -> [f64; N_OUT_CL]>,
+    ) -> Result<([f64; N_OUT_CL], Option<[f64; N_OUT_CL]>), LinalgError> {
+        integrate_body(st, cl, ff, sch, poles, weight)
+    }
+}
+
+/// The body of [`integrate`], inlined into a portable and an AVX2 copy with what it calls per
+/// node (the solves, the feedforward, the PSD sums): the same operations lane by lane, so both
+/// copies give the same bits; the wider registers take a node's four lanes at once.
+#[inline(always)]
+#[allow(clippy::type_complexity)]
+fn integrate_body(
     st: &Stationary,
     cl: &ClosedLoop,
     ff: &Feedforward,
@@ -535,52 +652,9 @@ pub(crate) fn integrate(
     let mut ms = [0.0f64; N_OUT_CL];
     let mut mw = [0.0f64; N_OUT_CL];
     let wt_at = |f: f64| weight.map(|g| g(f));
-    // The road's PSD and, with an estimated preview, what the feedforward adds to the noise's
-    // (the rest of the noise part is the Lyapunov equation's, outside).
-    let plain_psd = |f: f64, x: &mut Vec<[f64; 4]>| {
-        let y = setup.total(2.0 * PI * f, x);
-        let mut p = psd_of(&y, spec.g_q(f), spec.coherence(f / spec.v));
-        if est.is_some() {
-            let e = setup.noise_extra_psd(2.0 * PI * f, x);
-            for j in 0..N_OUT_CL {
-                p[j] += e[j];
-            }
-        }
-        p
-    };
-    // One node's PSD `p` with weight `wq`, plain and ISO-weighted by `wt`.
-    let add = |ms: &mut [f64; N_OUT_CL],
-               mw: &mut [f64; N_OUT_CL],
-               wt: Option<&[f64; N_OUT_CL]>,
-               wq: f64,
-               p: &[f64; N_OUT_CL]| {
-        for j in 0..N_OUT_CL {
-            ms[j] += wq * p[j];
-        }
-        if let Some(wt) = wt {
-            for j in 0..N_OUT_CL {
-                mw[j] += wq * (p[j] * wt[j]);
-            }
-        }
-    };
-    // One Filon node's cross term 2 Re(e^{jκf} C) with complex weight (wr, wi), as `add`.
-    let add_cross = |ms: &mut [f64; N_OUT_CL],
-                     mw: &mut [f64; N_OUT_CL],
-                     wt: Option<&[f64; N_OUT_CL]>,
-                     (wr, wi): (f64, f64),
-                     cr: &[(f64, f64); N_OUT_CL]| {
-        for j in 0..N_OUT_CL {
-            ms[j] += 2.0 * (wr * cr[j].0 - wi * cr[j].1);
-        }
-        if let Some(wt) = wt {
-            for j in 0..N_OUT_CL {
-                mw[j] += 2.0 * (wr * cr[j].0 * wt[j] - wi * cr[j].1 * wt[j]);
-            }
-        }
-    };
     // Head: the flat rectangle below the grid's start.
     let start = bp[0];
-    let head = plain_psd(start, &mut x);
+    let head = plain_psd(&setup, spec, start, &mut x);
     add(&mut ms, &mut mw, wt_at(start).as_ref(), start, &head);
     // The delay differences of every pair of groups.
     let pairs: Vec<(usize, usize, f64)> = (0..setup.groups.len())
@@ -650,7 +724,7 @@ pub(crate) fn integrate(
             let (mid, half) = (0.5 * (ua + ub), 0.5 * (ub - ua));
             for (xg, wg) in GAUSS_X.iter().zip(GAUSS_W.iter()) {
                 let f = m::exp(mid + half * xg);
-                let p = plain_psd(f, &mut x);
+                let p = plain_psd(&setup, spec, f, &mut x);
                 add(&mut ms, &mut mw, wt_at(f).as_ref(), wg * half * f, &p);
             }
         }
