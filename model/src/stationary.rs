@@ -216,14 +216,13 @@ impl Stationary {
         Ok(out)
     }
 
-    #[allow(clippy::type_complexity)]
     fn integrate(
         &self,
         cl: &ClosedLoop,
         sch: &RealSchur,
         poles: &[(f64, f64)],
         weight: Option<&dyn Fn(f64) -> [f64; N_OUT_CL]>,
-    ) -> Result<([f64; N_OUT_CL], Option<[f64; N_OUT_CL]>), LinalgError> {
+    ) -> Integral {
         if let Some(ff) = &cl.preview {
             return crate::preview::stationary::integrate(self, cl, ff, sch, poles, weight);
         }
@@ -239,14 +238,13 @@ impl Stationary {
     /// operations lane by lane, so both give the same bits (the wider registers hold two
     /// nodes' right-hand sides, or one Filon node's four wheels).
     #[inline(always)]
-    #[allow(clippy::type_complexity)]
     fn integrate_body(
         &self,
         cl: &ClosedLoop,
         sch: &RealSchur,
         poles: &[(f64, f64)],
         weight: Option<&dyn Fn(f64) -> [f64; N_OUT_CL]>,
-    ) -> Result<([f64; N_OUT_CL], Option<[f64; N_OUT_CL]>), LinalgError> {
+    ) -> Integral {
         let quad = self.quadrature(poles);
         let resp = Response::new(cl, sch, self.spectrum.delay());
         let mut x = Vec::with_capacity(cl.n_x());
@@ -309,6 +307,10 @@ impl Stationary {
 
 /// The plain and the weighted mean squares of every output.
 pub type Moments = ([f64; N_OUT_CL], [f64; N_OUT_CL]);
+
+/// What a stationary integral gives: every output's plain mean square and, when it was given
+/// a weight, the weighted one too; an error when a node's response is not finite.
+pub(crate) type Integral = Result<([f64; N_OUT_CL], Option<[f64; N_OUT_CL]>), LinalgError>;
 
 /// The plain and weighted mean squares of one closed loop on several roads (the conditions of
 /// one plant: other speeds and roughness, the same evaluator settings), sharing what does not
@@ -471,14 +473,13 @@ mod wide {
     use super::*;
 
     #[target_feature(enable = "avx2")]
-    #[allow(clippy::type_complexity)]
     pub(super) unsafe fn integrate(
         st: &Stationary,
         cl: &ClosedLoop,
         sch: &RealSchur,
         poles: &[(f64, f64)],
         weight: Option<&dyn Fn(f64) -> [f64; N_OUT_CL]>,
-    ) -> Result<([f64; N_OUT_CL], Option<[f64; N_OUT_CL]>), LinalgError> {
+    ) -> Integral {
         st.integrate_body(cl, sch, poles, weight)
     }
 

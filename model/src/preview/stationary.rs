@@ -16,7 +16,9 @@ use crate::linalg::LinalgError;
 use crate::math as m;
 use crate::model::N_U;
 use crate::road::RoadSpectrum;
-use crate::stationary::{filon_weights, Response, Stationary, GAUSS_ORDER, GAUSS_W, GAUSS_X};
+use crate::stationary::{
+    filon_weights, Integral, Response, Stationary, GAUSS_ORDER, GAUSS_W, GAUSS_X,
+};
 use std::f64::consts::PI;
 
 /// The terms of one delay: the wheels it drives (0 front, 1 rear) and the feedforward's, each
@@ -592,7 +594,6 @@ fn add_cross(
 
 /// The moments of a loop with preview: the portable copy of [`integrate_body`] or, where the
 /// CPU has AVX2, the same body compiled for it.
-#[allow(clippy::type_complexity)]
 pub(crate) fn integrate(
     st: &Stationary,
     cl: &ClosedLoop,
@@ -600,7 +601,7 @@ pub(crate) fn integrate(
     sch: &RealSchur,
     poles: &[(f64, f64)],
     weight: Option<&dyn Fn(f64) -> [f64; N_OUT_CL]>,
-) -> Result<([f64; N_OUT_CL], Option<[f64; N_OUT_CL]>), LinalgError> {
+) -> Integral {
     #[cfg(target_arch = "x86_64")]
     if crate::linalg::dense::simd::avx2() {
         // SAFETY: `avx2()` checked that the CPU has AVX2.
@@ -618,7 +619,6 @@ mod wide {
     /// # Safety
     /// The CPU must support AVX2.
     #[target_feature(enable = "avx2")]
-    #[allow(clippy::type_complexity)]
     pub(super) unsafe fn integrate(
         st: &Stationary,
         cl: &ClosedLoop,
@@ -626,7 +626,7 @@ mod wide {
         sch: &RealSchur,
         poles: &[(f64, f64)],
         weight: Option<&dyn Fn(f64) -> [f64; N_OUT_CL]>,
-    ) -> Result<([f64; N_OUT_CL], Option<[f64; N_OUT_CL]>), LinalgError> {
+    ) -> Integral {
         integrate_body(st, cl, ff, sch, poles, weight)
     }
 }
@@ -635,7 +635,6 @@ mod wide {
 /// node (the solves, the feedforward, the PSD sums): the same operations lane by lane, so both
 /// copies give the same bits; the wider registers take a node's four lanes at once.
 #[inline(always)]
-#[allow(clippy::type_complexity)]
 fn integrate_body(
     st: &Stationary,
     cl: &ClosedLoop,
@@ -643,7 +642,7 @@ fn integrate_body(
     sch: &RealSchur,
     poles: &[(f64, f64)],
     weight: Option<&dyn Fn(f64) -> [f64; N_OUT_CL]>,
-) -> Result<([f64; N_OUT_CL], Option<[f64; N_OUT_CL]>), LinalgError> {
+) -> Integral {
     let setup = Setup::new(st, cl, ff, sch)?;
     let spec = &st.spectrum;
     let bp = st.breakpoints(poles);
