@@ -31,12 +31,16 @@ pub struct Stationary {
     pub filon_above: f64,
 }
 
-/// Default of [`Stationary::filon_above`]: a panel wider than ≈ 0.6 periods of e^{jωτ}.
-pub const FILON_ABOVE: f64 = 2.0;
+/// Default of [`Stationary::filon_above`]: a panel wider than ≈ 1.3 periods of e^{jωτ}.
+/// Narrower panels keep plain Gauss–Legendre, whose error on e^{jθx} over [−1, 1] is about
+/// 2·10⁻¹⁸ θ¹⁶, 10⁻⁸ at θ = 4; a Filon node costs two plain ones (the four wheels apart).
+/// Over box draws 4 instead of 2 made a quarter of the Filon nodes plain without moving the
+/// worst error against a dense grid (the grid study in docs/numerics.md §2).
+pub const FILON_ABOVE: f64 = 4.0;
 
 /// Nodes of the stationary integral. On a panel narrow against the rear-axle delay's period
 /// 1/τ the whole PSD is smooth and Gauss–Legendre in ln f integrates it (`plain`). On a wider
-/// panel (above ≈ 10 Hz with the default grid) the PSD carries the cross terms of front and
+/// panel (above ≈ 20 Hz with the default grid) the PSD carries the cross terms of front and
 /// rear wheels, 2 Re(e^{jκf} C(f)) with κ = 2πτ, which oscillate faster than the nodes resolve;
 /// there the PSD is split into its smooth part g·S (Gauss–Legendre in f) and g·C, integrated
 /// against e^{jκf} exactly for its degree-7 interpolant (Filon's rule, complex weights).
@@ -72,11 +76,12 @@ impl Stationary {
     }
 
     /// Panel breakpoints for a closed loop with the given poles: a logarithmic set from
-    /// [`Self::lower_limit`], plus f_d + σ·{0, ±1, ±3, ±8} around each lightly damped pole
-    /// (σ = |Re λ|/2π is the half-width of its resonance), continued geometrically (×2.5)
+    /// [`Self::lower_limit`], plus f_d + σ·{0, ±1.5, ±8} around each lightly damped pole
+    /// (σ = |Re λ|/2π is the half-width of its resonance), continued geometrically (30σ, ×4)
     /// while the offset is below f_d/4 — a very sharp resonance's tails are then graded into
     /// the logarithmic panels instead of sitting near a wide panel's edge. Poles at nearly the
-    /// same place share one set.
+    /// same place share one set. (The offsets {1, 3, 8, 20, ×2.5} before took a quarter more
+    /// nodes for the same worst error on box draws: docs/numerics.md §2.)
     pub fn breakpoints(&self, poles: &[(f64, f64)]) -> Vec<f64> {
         let f_lo = self.lower_limit(poles);
         let decades = m::log10(self.f_max / f_lo);
@@ -106,11 +111,11 @@ impl Stationary {
             }
         }
         for (fd, sigma) in groups {
-            let mut offsets = vec![0.0, 1.0, 3.0, 8.0];
-            let mut c: f64 = 20.0;
+            let mut offsets = vec![0.0, 1.5, 8.0];
+            let mut c: f64 = 30.0;
             while c * sigma < 0.25 * fd {
                 offsets.push(c);
-                c *= 2.5;
+                c *= 4.0;
             }
             for c in offsets {
                 for x in [fd - c * sigma, fd + c * sigma] {
@@ -1013,6 +1018,53 @@ mod tests {
 
     /// Filon's weights integrate ℓ_k(x) e^{jθx} exactly: against a 2 000-point composite
     /// Gauss–Legendre rule, for a polynomial of degree 7 times the oscillation.
+    /// The evaluator's grid against 100× the nodes with plain Gauss–Legendre everywhere, on
+    /// designs drawn log-uniformly from the whole weight box [1, 10¹⁵]¹⁵ (lightly damped poles
+    /// from 10⁻⁴ Hz to the stator modes, resonances with ζ down to 10⁻⁵): every RMS (indices
+    /// and forces) within 0.01 %. Prints the worst and the median error and the mean node count
+    /// (`cargo test --release -p hmas-model --lib grid_holds_on_box_draws -- --nocapture`).
+    #[test]
+    fn the_grid_holds_on_box_draws() {
+        let (_, ev, base) = defaults();
+        let dense = super::Stationary {
+            points_per_decade: 2400,
+            filon_above: f64::INFINITY,
+            ..base.clone()
+        };
+        let mut seed = 29u64;
+        let (mut errs, mut nodes, mut filon) = (Vec::new(), 0usize, 0usize);
+        while errs.len() < 100 {
+            let w: crate::control::Weights = std::array::from_fn(|_| {
+                10f64.powf(15.0 * (crate::linalg::test_rng::lcg(&mut seed) + 0.5))
+            });
+            let Ok(sol) = ev.lqr(&w) else { continue };
+            let cl = ClosedLoop::new(&ev.plant, &sol.k);
+            let Ok((_, poles)) = super::stable_schur(&cl) else {
+                continue;
+            };
+            let (a, b) = (
+                base.mean_squares(&cl).unwrap(),
+                dense.mean_squares(&cl).unwrap(),
+            );
+            let quad = base.quadrature(&poles);
+            nodes += quad.len();
+            filon += quad.filon.len();
+            let worst = (0..a.len())
+                .map(|j| (a[j].sqrt() / b[j].sqrt() - 1.0).abs())
+                .fold(0.0f64, f64::max);
+            assert!(worst < 1e-4, "design {w:?}: RMS off by {worst:e}");
+            errs.push(worst);
+        }
+        errs.sort_by(|a, b| a.total_cmp(b));
+        eprintln!(
+            "100 box draws: worst RMS error {:.2e}, median {:.2e}; {:.1} nodes ({:.1} Filon)",
+            errs[99],
+            errs[50],
+            nodes as f64 / 100.0,
+            filon as f64 / 100.0
+        );
+    }
+
     #[test]
     fn filon_weights_are_exact_for_degree_7() {
         let p = |x: f64| 0.3 - x + 2.0 * x.powi(3) - 0.7 * x.powi(5) + 0.25 * x.powi(7);
