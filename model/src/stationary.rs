@@ -34,8 +34,8 @@ pub struct Stationary {
 /// Default of [`Stationary::filon_above`]: a panel wider than ≈ 1.3 periods of e^{jωτ}.
 /// Narrower panels keep plain Gauss–Legendre, whose error on e^{jθx} over [−1, 1] is about
 /// 2·10⁻¹⁸ θ¹⁶, 10⁻⁸ at θ = 4; a Filon node costs two plain ones (the four wheels apart).
-/// Over box draws 4 instead of 2 made a quarter of the Filon nodes plain without moving the
-/// worst error against a dense grid (the grid study in docs/numerics.md §2).
+/// On box draws a threshold of 2 (0.6 periods) takes a third more Filon nodes for the same
+/// worst error against a dense grid (docs/numerics.md §2, "The grid").
 pub const FILON_ABOVE: f64 = 4.0;
 
 /// Nodes of the stationary integral. On a panel narrow against the rear-axle delay's period
@@ -80,8 +80,8 @@ impl Stationary {
     /// (σ = |Re λ|/2π is the half-width of its resonance), continued geometrically (30σ, ×4)
     /// while the offset is below f_d/4 — a very sharp resonance's tails are then graded into
     /// the logarithmic panels instead of sitting near a wide panel's edge. Poles at nearly the
-    /// same place share one set. (The offsets {1, 3, 8, 20, ×2.5} before took a quarter more
-    /// nodes for the same worst error on box draws: docs/numerics.md §2.)
+    /// same place share one set. (Denser offsets, {1, 3, 8}σ then 20σ × 2.5, take a quarter
+    /// more nodes for the same worst error on box draws: docs/numerics.md §2, "The grid".)
     pub fn breakpoints(&self, poles: &[(f64, f64)]) -> Vec<f64> {
         let f_lo = self.lower_limit(poles);
         let decades = m::log10(self.f_max / f_lo);
@@ -1016,8 +1016,6 @@ mod tests {
         (cfg, ev, base)
     }
 
-    /// Filon's weights integrate ℓ_k(x) e^{jθx} exactly: against a 2 000-point composite
-    /// Gauss–Legendre rule, for a polynomial of degree 7 times the oscillation.
     /// The evaluator's grid against 100× the nodes with plain Gauss–Legendre everywhere, on
     /// designs drawn log-uniformly from the whole weight box [1, 10¹⁵]¹⁵ (lightly damped poles
     /// from 10⁻⁴ Hz to the stator modes, resonances with ζ down to 10⁻⁵): every RMS (indices
@@ -1065,6 +1063,8 @@ mod tests {
         );
     }
 
+    /// Filon's weights integrate ℓ_k(x) e^{jθx} exactly: against a 2 000-point composite
+    /// Gauss–Legendre rule, for a polynomial of degree 7 times the oscillation.
     #[test]
     fn filon_weights_are_exact_for_degree_7() {
         let p = |x: f64| 0.3 - x + 2.0 * x.powi(3) - 0.7 * x.powi(5) + 0.25 * x.powi(7);
