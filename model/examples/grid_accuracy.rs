@@ -21,7 +21,7 @@ fn main() {
             .and_then(|s| s.parse().ok())
             .unwrap_or(default)
     };
-    let (draws, seed) = (arg(1, 300) as usize, arg(2, 29));
+    let (draws, seed) = ((arg(1, 300) as usize).max(1), arg(2, 29));
     let cfg = Config::default();
     let ev = Evaluator::new(&cfg, EvaluatorKind::Stationary, ScenarioKind::Random).unwrap();
     let Response::Stationary(grid) = &ev.nominal().response else {
