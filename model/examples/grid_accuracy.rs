@@ -11,7 +11,6 @@ use hmas_model::compare::bryson_for;
 use hmas_model::config::{Config, EvaluatorKind, ScenarioKind, N_WEIGHTS};
 use hmas_model::control::REFERENCE_DESIGN;
 use hmas_model::evaluator::{Evaluator, Response};
-use hmas_model::stationary::Stationary;
 use rand::{RngExt, SeedableRng};
 
 fn main() {
@@ -27,11 +26,7 @@ fn main() {
     let Response::Stationary(grid) = &ev.nominal().response else {
         unreachable!("a stationary evaluator")
     };
-    let dense = Stationary {
-        points_per_decade: 2400,
-        filon_above: f64::INFINITY,
-        ..grid.clone()
-    };
+    let dense = grid.dense();
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
     let (mut errs, mut nodes, mut filon) = (Vec::new(), 0usize, 0usize);
     let mut tried = 0;
@@ -40,27 +35,18 @@ fn main() {
         let w: [f64; N_WEIGHTS] = std::array::from_fn(|_| 10f64.powf(15.0 * rng.random::<f64>()));
         let Ok(sol) = ev.lqr(&w) else { continue };
         let cl = ClosedLoop::new(&ev.plant, &sol.k);
-        let (Ok(a), Ok(b), Ok(sch)) = (grid.mean_squares(&cl), dense.mean_squares(&cl), cl.schur())
-        else {
+        let Ok(e) = grid.grid_error(&dense, &cl) else {
             continue;
         };
-        let quad = grid.quadrature(&sch.eigenvalues());
-        nodes += quad.len();
-        filon += quad.filon.len();
-        let worst = (0..a.len())
-            .map(|j| (a[j].sqrt() / b[j].sqrt() - 1.0).abs())
-            .fold(0.0f64, f64::max);
-        errs.push(worst);
+        nodes += e.nodes;
+        filon += e.filon;
+        errs.push(e.rms);
     }
     errs.sort_by(|a, b| a.total_cmp(b));
     let mut typical = 0.0f64;
     for w in [bryson_for(&cfg).unwrap(), REFERENCE_DESIGN] {
         let cl = ClosedLoop::new(&ev.plant, &ev.lqr(&w).unwrap().k);
-        let (a, b) = (
-            grid.mean_squares(&cl).unwrap(),
-            dense.mean_squares(&cl).unwrap(),
-        );
-        typical = (0..a.len()).fold(typical, |t, j| t.max((a[j] / b[j] - 1.0).abs()));
+        typical = typical.max(grid.grid_error(&dense, &cl).unwrap().mean_square);
     }
     let n = draws as f64;
     let (nodes, filon) = (nodes as f64 / n, filon as f64 / n);

@@ -270,9 +270,22 @@ impl Response {
         cl: &ClosedLoop,
         sheet: bool,
     ) -> Result<Measures, LinalgError> {
+        self.measure_and_poles(plant, cl, sheet).map(|(m, _)| m)
+    }
+
+    /// [`Self::measure`] and, from a stationary response, the closed loop's eigenvalues of the
+    /// Schur form it computed (`None` from a time-domain run, which has none).
+    pub fn measure_and_poles(
+        &self,
+        plant: &Plant,
+        cl: &ClosedLoop,
+        sheet: bool,
+    ) -> Result<(Measures, Option<Poles>), LinalgError> {
+        let mut poles = None;
         let (rms, weighted, force_peak) = match self {
             Response::Stationary(s) => {
-                let (ms, mw) = s.moments(cl)?;
+                let ((ms, mw), p) = s.moments_and_poles(cl)?;
+                poles = Some(p);
                 stationary_values(&ms, &mw)
             }
             Response::Time(t) => {
@@ -298,7 +311,8 @@ impl Response {
                 (rms, running.each_ref().map(|r| r.rms()), peak)
             }
         };
-        self.complete(plant, cl, sheet, (rms, weighted, force_peak))
+        let m = self.complete(plant, cl, sheet, (rms, weighted, force_peak))?;
+        Ok((m, poles))
     }
 
     /// The measures from the values of the response pass, with the force rate and power of a
@@ -343,6 +357,9 @@ fn stationary_values(
     let weighted: [f64; 3] = std::array::from_fn(|i| mw[WEIGHTED[i].0].max(0.0).sqrt());
     (rms, weighted, rms.u.map(|f| 3.0 * f))
 }
+
+/// A closed loop's eigenvalues, (re, im).
+pub type Poles = Vec<(f64, f64)>;
 
 /// What one response pass measures of a closed loop: the fitness's inputs.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -703,7 +720,7 @@ impl Evaluator {
                 v += 1.0;
             } else if self.uncertainty_use == UncertaintyUse::Margin && a_min > 0.0 {
                 let a = self
-                    .plant_margins(&s.plant, k, Scope::Requirement(a_min), None)
+                    .plant_margins(&s.plant, k, Scope::Requirement(a_min), None, Some(&poles))
                     .map_err(|_| LinalgError::NotFinite)?
                     .alpha();
                 v += ((a_min - a) / a_min).max(0.0);
@@ -742,14 +759,11 @@ impl Evaluator {
                 continue;
             };
             let cl = self.closed_loop(&s.plant, k);
-            let max_re = cl
-                .poles()?
-                .iter()
-                .map(|p| p.0)
-                .fold(f64::NEG_INFINITY, f64::max);
+            let poles = cl.poles()?;
+            let max_re = poles.iter().map(|p| p.0).fold(f64::NEG_INFINITY, f64::max);
             out.max_re = out.max_re.max(max_re);
             let alpha = if max_re < 0.0 {
-                self.plant_margins(&s.plant, k, Scope::Requirement(0.0), None)
+                self.plant_margins(&s.plant, k, Scope::Requirement(0.0), None, Some(&poles))
                     .map_err(|e| EvalError::Margin(e.to_string()))?
                     .alpha()
             } else {
@@ -839,7 +853,7 @@ impl Evaluator {
             let d = match done.iter().find(|(q, _)| *q == p) {
                 Some((_, d)) => d.clone(),
                 None => {
-                    let d = self.margin_in(c, k, scope)?;
+                    let d = self.margin_in(c, k, scope, None)?;
                     done.push((p, d.clone()));
                     d
                 }
@@ -855,7 +869,7 @@ impl Evaluator {
             (ControlLaw::Lqg, Some(f)) => {
                 output_feedback_margins(&self.plant, f, k, 0.0, Scope::All, None)
             }
-            _ => state_feedback_margins(&self.plant, k, None, Scope::All),
+            _ => state_feedback_margins(&self.plant, k, None, Scope::All, None),
         }
     }
 
@@ -872,32 +886,36 @@ impl Evaluator {
         crate::margins::design::input_profile(&self.plant, filter, k)
     }
 
-    /// The margins of gain `k` on condition `c`'s plant.
+    /// The margins of gain `k` on condition `c`'s plant. `closed`: the eigenvalues of this
+    /// plant's closed loop A − B_u K when the caller has them (the stationary response's Schur
+    /// form), used by a full-state loop for its grid instead of an eigenvalue problem of its own.
     fn margin_in(
         &self,
         c: &ConditionEval,
         k: &Mat<f64>,
         scope: Scope,
+        closed: Option<&[(f64, f64)]>,
     ) -> Result<DesignMargins, MarginError> {
         let modal = c
             .modal
             .get_or_init(|| Modal::new(&c.plant.a, &c.plant.b_u))
             .as_ref();
-        self.plant_margins(&c.plant, k, scope, modal)
+        self.plant_margins(&c.plant, k, scope, modal, closed)
     }
 
     /// The margins of gain `k` on `plant` by the evaluator's law (`modal`: the plant's cached
-    /// modal form of (A, B_u)).
+    /// modal form of (A, B_u); `closed` as for [`Self::margin_in`]).
     fn plant_margins(
         &self,
         plant: &Plant,
         k: &Mat<f64>,
         scope: Scope,
         modal: Option<&Modal>,
+        closed: Option<&[(f64, f64)]>,
     ) -> Result<DesignMargins, MarginError> {
         match (&self.law, &self.filter) {
             (ControlLaw::Lqg, Some(f)) => output_feedback_margins(plant, f, k, 0.0, scope, modal),
-            _ => state_feedback_margins(plant, k, modal, scope),
+            _ => state_feedback_margins(plant, k, modal, scope, closed),
         }
     }
 
@@ -1015,20 +1033,27 @@ impl Evaluator {
         let mut each = Vec::with_capacity(self.conditions.len());
         let mut alphas: Vec<(f64, f64)> = Vec::new();
         for (i, (c, pre)) in self.conditions.iter().zip(shared).enumerate() {
-            let m = match pre {
-                Some(m) => m,
-                None => c
-                    .response
-                    .measure(&c.plant, &self.closed_loop_at(i, k), sheet),
+            let (m, poles) = match pre {
+                Some(m) => (m, None),
+                None => {
+                    match c
+                        .response
+                        .measure_and_poles(&c.plant, &self.closed_loop_at(i, k), sheet)
+                    {
+                        Ok((m, poles)) => (Ok(m), poles),
+                        Err(e) => (Err(e), None),
+                    }
+                }
             };
             let m = match (m, self.fitness.min_disk_margin > 0.0) {
                 (Ok(mut m), true) => {
                     // The margin depends on the plant only: one per payload.
                     let p = c.condition.payload;
+                    let scope = Scope::Requirement(self.fitness.min_disk_margin);
                     let a = match alphas.iter().find(|(q, _)| *q == p) {
                         Some((_, a)) => Ok(*a),
                         None => self
-                            .margin_in(c, k, Scope::Requirement(self.fitness.min_disk_margin))
+                            .margin_in(c, k, scope, poles.as_deref())
                             .map(|d| d.alpha()),
                     };
                     match a {

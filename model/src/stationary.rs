@@ -54,6 +54,18 @@ pub struct Quadrature {
     pub filon: Vec<(f64, f64, (f64, f64))>,
 }
 
+/// One closed loop's values on the grid against a denser one ([`Stationary::grid_error`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GridError {
+    /// The largest relative RMS error of any index or force.
+    pub rms: f64,
+    /// The largest relative mean-square error of any index or force.
+    pub mean_square: f64,
+    /// The grid's nodes, and how many of them are Filon nodes.
+    pub nodes: usize,
+    pub filon: usize,
+}
+
 impl Quadrature {
     pub fn len(&self) -> usize {
         self.plain.len() + self.filon.len()
@@ -165,6 +177,40 @@ impl Stationary {
         q
     }
 
+    /// The reference of the grid's accuracy checks: the same spectrum on 100 times the nodes
+    /// (2400 points per decade) with plain Gauss–Legendre everywhere, so that neither the
+    /// node spacing nor Filon's rule is what it is checked against.
+    pub fn dense(&self) -> Stationary {
+        Stationary {
+            points_per_decade: 2400,
+            filon_above: f64::INFINITY,
+            ..self.clone()
+        }
+    }
+
+    /// This grid against `dense` (normally [`Self::dense`]) on one closed loop: the test of
+    /// the box draws and the `grid_accuracy` example both measure the grid this way.
+    pub fn grid_error(
+        &self,
+        dense: &Stationary,
+        cl: &ClosedLoop,
+    ) -> Result<GridError, LinalgError> {
+        let (a, b) = (self.mean_squares(cl)?, dense.mean_squares(cl)?);
+        let (_, poles) = stable_schur(cl)?;
+        let quad = self.quadrature(&poles);
+        let rel = |f: &dyn Fn(f64) -> f64| {
+            (0..a.len())
+                .map(|j| (f(a[j]) / f(b[j]) - 1.0).abs())
+                .fold(0.0f64, f64::max)
+        };
+        Ok(GridError {
+            rms: rel(&|v| v.sqrt()),
+            mean_square: rel(&|v| v),
+            nodes: quad.len(),
+            filon: quad.filon.len(),
+        })
+    }
+
     /// Stationary RMS of the 11 indices and 4 forces (the road's part and, in an LQG loop,
     /// the sensor noise's); an unstable closed loop has none.
     pub fn rms(&self, cl: &ClosedLoop) -> Result<Rms, LinalgError> {
@@ -214,11 +260,20 @@ impl Stationary {
     /// evaluator's RMS and ISO values cost one Schur form and one set of frequency responses.
     /// The plain ones are bit for bit those of [`Self::rms`].
     pub fn moments(&self, cl: &ClosedLoop) -> Result<Moments, LinalgError> {
+        self.moments_and_poles(cl).map(|(m, _)| m)
+    }
+
+    /// [`Self::moments`] and the closed loop's eigenvalues from the Schur form it computed, so
+    /// that a margin of the same loop needs no eigenvalue problem of its own.
+    pub fn moments_and_poles(
+        &self,
+        cl: &ClosedLoop,
+    ) -> Result<(Moments, Vec<(f64, f64)>), LinalgError> {
         let (sch, poles) = stable_schur(cl)?;
         let (plain, weighted) = self.integrate(cl, &sch, &poles, Some(&weights_squared))?;
         let mut out = (plain, weighted.expect("asked for"));
         add_noise(cl, &sch, std::slice::from_mut(&mut out))?;
-        Ok(out)
+        Ok((out, poles))
     }
 
     fn integrate(
@@ -1024,11 +1079,7 @@ mod tests {
     #[test]
     fn the_grid_holds_on_box_draws() {
         let (_, ev, base) = defaults();
-        let dense = super::Stationary {
-            points_per_decade: 2400,
-            filon_above: f64::INFINITY,
-            ..base.clone()
-        };
+        let dense = base.dense();
         let mut seed = 29u64;
         let (mut errs, mut nodes, mut filon) = (Vec::new(), 0usize, 0usize);
         while errs.len() < 100 {
@@ -1037,21 +1088,13 @@ mod tests {
             });
             let Ok(sol) = ev.lqr(&w) else { continue };
             let cl = ClosedLoop::new(&ev.plant, &sol.k);
-            let Ok((_, poles)) = super::stable_schur(&cl) else {
+            let Ok(e) = base.grid_error(&dense, &cl) else {
                 continue;
             };
-            let (a, b) = (
-                base.mean_squares(&cl).unwrap(),
-                dense.mean_squares(&cl).unwrap(),
-            );
-            let quad = base.quadrature(&poles);
-            nodes += quad.len();
-            filon += quad.filon.len();
-            let worst = (0..a.len())
-                .map(|j| (a[j].sqrt() / b[j].sqrt() - 1.0).abs())
-                .fold(0.0f64, f64::max);
-            assert!(worst < 1e-4, "design {w:?}: RMS off by {worst:e}");
-            errs.push(worst);
+            nodes += e.nodes;
+            filon += e.filon;
+            assert!(e.rms < 1e-4, "design {w:?}: RMS off by {:e}", e.rms);
+            errs.push(e.rms);
         }
         errs.sort_by(|a, b| a.total_cmp(b));
         eprintln!(
@@ -1105,11 +1148,7 @@ mod tests {
     fn default_grid_matches_a_dense_plain_grid() {
         let (cfg, ev, base) = defaults();
         let base = &base;
-        let dense = super::Stationary {
-            points_per_decade: 2400,
-            filon_above: f64::INFINITY,
-            ..base.clone()
-        };
+        let dense = base.dense();
         let plain = super::Stationary {
             filon_above: f64::INFINITY,
             ..base.clone()
@@ -1155,9 +1194,7 @@ mod tests {
         let base = &base;
         let dense = super::Stationary {
             f_min: 1e-6,
-            points_per_decade: 2400,
-            filon_above: f64::INFINITY,
-            ..base.clone()
+            ..base.dense()
         };
         let stiff: [f64; 15] = std::array::from_fn(|i| {
             if [1, 2, 3, 4, 10].contains(&i) {

@@ -151,11 +151,11 @@ fn the_requirement_scope_is_exact_below_and_safe_above() {
     let cfg = Config::default();
     let ev = Evaluator::from_config(&cfg).unwrap();
     let k = ev.lqr(&REFERENCE_DESIGN).unwrap().k;
-    let full = state_feedback_margins(&ev.plant, &k, None, Scope::All)
+    let full = state_feedback_margins(&ev.plant, &k, None, Scope::All, None)
         .unwrap()
         .alpha();
     for a_min in [0.3, 0.438, 0.5, 2.0 / 3.0, 1.5] {
-        let req = state_feedback_margins(&ev.plant, &k, None, Scope::Requirement(a_min))
+        let req = state_feedback_margins(&ev.plant, &k, None, Scope::Requirement(a_min), None)
             .unwrap()
             .alpha();
         assert!(
@@ -171,4 +171,45 @@ fn the_requirement_scope_is_exact_below_and_safe_above() {
             );
         }
     }
+}
+
+/// The closed-loop eigenvalues a caller hands over (the stationary response's Schur form of
+/// A − B_u K) give the margin of the loop's own eigenvalue problem: on the best known design
+/// and on box draws, α to 1e-9; a list that is not this loop's size is not used.
+#[test]
+fn handed_poles_give_the_same_margin() {
+    use hmas_model::closed_loop::ClosedLoop;
+    use hmas_model::margins::design::state_feedback_margins;
+    let cfg = Config::default();
+    let ev = Evaluator::from_config(&cfg).unwrap();
+    let mut seed = 11u64;
+    let mut draw = || {
+        seed = seed
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        (seed >> 11) as f64 / (1u64 << 53) as f64
+    };
+    let mut designs = vec![REFERENCE_DESIGN];
+    for _ in 0..12 {
+        designs.push(std::array::from_fn(|_| 10f64.powf(15.0 * draw())));
+    }
+    let mut compared = 0;
+    for w in designs {
+        let Ok(sol) = ev.lqr(&w) else { continue };
+        let cl = ClosedLoop::new(&ev.plant, &sol.k);
+        let poles = cl.schur().unwrap().eigenvalues();
+        if poles.iter().any(|p| p.0 >= 0.0) {
+            continue;
+        }
+        let own = state_feedback_margins(&ev.plant, &sol.k, None, Scope::All, None).unwrap();
+        let handed =
+            state_feedback_margins(&ev.plant, &sol.k, None, Scope::All, Some(&poles)).unwrap();
+        close("handed poles", handed.alpha(), own.alpha(), 1e-9);
+        assert_eq!(handed.input.stable, own.input.stable);
+        let short =
+            state_feedback_margins(&ev.plant, &sol.k, None, Scope::All, Some(&poles[1..])).unwrap();
+        assert_eq!(short, own, "a list of the wrong size must not be used");
+        compared += 1;
+    }
+    assert!(compared >= 8, "only {compared} stable designs compared");
 }

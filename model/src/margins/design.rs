@@ -4,8 +4,8 @@
 
 use super::response::Response;
 use super::{
-    analyse, output_feedback_analysis, output_feedback_profile, profile_response, state_feedback,
-    zoh, LoopMargins, MarginError, Modal, ProfilePoint, Scope, SensedPlant,
+    analyse_with_poles, output_feedback_analysis, output_feedback_profile, profile_response,
+    state_feedback, zoh, LoopMargins, MarginError, Modal, ProfilePoint, Scope, SensedPlant,
 };
 use crate::lqg::Filter;
 use crate::model::Plant;
@@ -32,14 +32,17 @@ impl DesignMargins {
 }
 
 /// Full-state feedback u = −K x on `plant`; `modal` is the plant's cached decomposition of
-/// (A, B_u) when the caller has it.
+/// (A, B_u) and `closed` the eigenvalues of A − B_u K when the caller has them (see
+/// [`analyse_with_poles`]).
 pub fn state_feedback_margins(
     plant: &Plant,
     k: &Mat<f64>,
     modal: Option<&Modal>,
     scope: Scope,
+    closed: Option<&[(f64, f64)]>,
 ) -> Result<DesignMargins, MarginError> {
-    let input = analyse(state_feedback(&plant.a, &plant.b_u, k), modal, scope)?;
+    let sys = state_feedback(&plant.a, &plant.b_u, k);
+    let input = analyse_with_poles(sys, modal, scope, closed)?;
     Ok(DesignMargins {
         input,
         output: None,

@@ -148,7 +148,20 @@ pub fn analyse(
     modal: Option<&Modal>,
     scope: Scope,
 ) -> Result<LoopMargins, MarginError> {
-    analyse_response(sys, |sys| Response::new(sys, modal), scope)
+    analyse_with_poles(sys, modal, scope, None)
+}
+
+/// [`analyse`] with `closed`, the eigenvalues of the closed loop A − B C when the caller has
+/// them (the stationary response's Schur form of the same matrix): the loop's stability and
+/// the grid come from them instead of an eigenvalue problem of its own. They must be that
+/// matrix's eigenvalues to rounding; anything else misplaces the grid.
+pub fn analyse_with_poles(
+    sys: LoopSystem,
+    modal: Option<&Modal>,
+    scope: Scope,
+    closed: Option<&[(f64, f64)]>,
+) -> Result<LoopMargins, MarginError> {
+    analyse_inner(sys, |sys| Response::new(sys, modal), scope, closed)
 }
 
 /// [`analyse`] with the response built by `respond` from the loop's state-space form.
@@ -157,8 +170,17 @@ pub fn analyse_response(
     respond: impl FnOnce(LoopSystem) -> Response,
     scope: Scope,
 ) -> Result<LoopMargins, MarginError> {
+    analyse_inner(sys, respond, scope, None)
+}
+
+fn analyse_inner(
+    sys: LoopSystem,
+    respond: impl FnOnce(LoopSystem) -> Response,
+    scope: Scope,
+    closed: Option<&[(f64, f64)]>,
+) -> Result<LoopMargins, MarginError> {
     let m = sys.c.nrows();
-    let (stability, ready) = prepare(sys, respond)?;
+    let (stability, ready) = prepare(sys, respond, closed)?;
     let Some((resp, ws)) = ready else {
         return Ok(LoopMargins {
             stability,
@@ -182,6 +204,7 @@ type Prepared = (f64, Option<(Response, Vec<f64>)>);
 fn prepare(
     sys: LoopSystem,
     respond: impl FnOnce(LoopSystem) -> Response,
+    closed: Option<&[(f64, f64)]>,
 ) -> Result<Prepared, MarginError> {
     let n = sys.a.nrows();
     if !(crate::linalg::all_finite(sys.a.as_ref())
@@ -191,8 +214,15 @@ fn prepare(
         return Err(MarginError::NotFinite);
     }
     let discrete = sys.dt > 0.0;
-    let acl = &sys.a - &sys.b * &sys.c;
-    let cl = eigenvalues_only(&to_colmajor(acl.as_ref()), n).map_err(|_| MarginError::Eigen)?;
+    let cl = match closed {
+        Some(p) if p.len() == n && p.iter().all(|z| z.0.is_finite() && z.1.is_finite()) => {
+            p.to_vec()
+        }
+        _ => {
+            let acl = &sys.a - &sys.b * &sys.c;
+            eigenvalues_only(&to_colmajor(acl.as_ref()), n).map_err(|_| MarginError::Eigen)?
+        }
+    };
     let stability = if discrete {
         cl.iter()
             .map(|(re, im)| crate::math::hypot(*re, *im))
@@ -234,7 +264,7 @@ pub fn profile_response(
     sys: LoopSystem,
     respond: impl FnOnce(LoopSystem) -> Response,
 ) -> Result<Option<Vec<ProfilePoint>>, MarginError> {
-    let Some((resp, ws)) = prepare(sys, respond)?.1 else {
+    let Some((resp, ws)) = prepare(sys, respond, None)?.1 else {
         return Ok(None);
     };
     let out = ws
