@@ -138,11 +138,7 @@ impl Modal {
 /// How L is evaluated at a point.
 #[derive(Debug, Clone)]
 enum Route {
-    Modal {
-        lambda: Vec<C>,
-        /// The residues in [`split`] form.
-        residues: Vec<f64>,
-    },
+    Modal(ModalSum),
     Direct,
     /// L = −G₁ G₂ (an output-feedback loop: controller and plant, each in its own modal form,
     /// smaller and better conditioned than the loop's).
@@ -156,8 +152,8 @@ pub struct Transfer {
     b: Mat<f64>,
     c: Mat<f64>,
     d: Mat<f64>,
-    /// The poles and the residues in [`split`] form.
-    modal: Option<(Vec<C>, Vec<f64>)>,
+    /// The poles and residues, ready to sum.
+    modal: Option<ModalSum>,
 }
 
 impl Transfer {
@@ -183,13 +179,13 @@ impl Transfer {
             d: d.clone(),
             modal: md.map(|m| {
                 let size = c.nrows() * b.ncols();
-                (m.lambda.clone(), split(&m.residues(c), size))
+                ModalSum::new(&m.lambda, &m.residues(c), size)
             }),
         }
     }
 
     fn poles(&self) -> Option<&[C]> {
-        self.modal.as_ref().map(|(l, _)| l.as_slice())
+        self.modal.as_ref().map(|s| s.lambda.as_slice())
     }
 
     /// The value at p, row-major p × m, written to `re` and `im` (p·m entries each).
@@ -202,7 +198,7 @@ impl Transfer {
             }
         }
         match &self.modal {
-            Some((lambda, res)) => add_modal(re, im, lambda, res, p),
+            Some(sum) => add_modal(re, im, sum, p),
             None => {
                 let x = solve(&self.a, &self.b, p);
                 let n = self.a.nrows();
@@ -226,7 +222,7 @@ impl Transfer {
     fn at_split_many(&self, ps: &[C], re: &mut [f64], im: &mut [f64]) {
         let size = self.c.nrows() * self.b.ncols();
         match &self.modal {
-            Some((lambda, res)) => {
+            Some(sum) => {
                 let (mo, m) = (self.c.nrows(), self.b.ncols());
                 for q in 0..ps.len() {
                     for i in 0..mo {
@@ -236,7 +232,7 @@ impl Transfer {
                         }
                     }
                 }
-                add_modal_many(re, im, size, lambda, res, ps);
+                add_modal_many(re, im, size, sum, ps);
             }
             None => {
                 for (q, p) in ps.iter().enumerate() {
@@ -248,107 +244,161 @@ impl Transfer {
     }
 }
 
-/// Residues stored k-major in blocks of `size` entries, rewritten block by block as the
-/// block's real parts followed by its imaginary parts: the layout [`add_modal`] reads with
-/// whole vectors (interleaved parts needed a shuffle per complex product).
-fn split(residues: &[C], size: usize) -> Vec<f64> {
-    let mut out = Vec::with_capacity(2 * residues.len());
-    if size == 0 {
-        return out;
-    }
-    for block in residues.chunks_exact(size) {
-        out.extend(block.iter().map(|z| z.re));
-        out.extend(block.iter().map(|z| z.im));
-    }
-    out
+/// A nearly real conjugate pair (|Im λ| below this times |Re λ|) stays two terms of the
+/// [`ModalSum`]: there U p + V cancels (its error grows like |Re λ| / |Im λ|).
+const PAIR_MIN_IM: f64 = 1e-3;
+
+/// L(p) = Σ_k R_k / (p − λ_k) ready to be summed. A conjugate pair of poles λ, λ̄ (residues R,
+/// R̄ of a real system) is one term (U p + V) / ((p − λ)(p − λ̄)) with U = 2 Re R and
+/// V = −2 (Re R Re λ + Im R Im λ): one complex factor per pair and point instead of two, and
+/// half the entry updates, which are the inner loop of every margin evaluation (a full-state
+/// loop's 16 entries per pole, an output-feedback loop's two 32-entry factors per pole of
+/// each). The pair's residues are averaged (R and R̄ agree to rounding). The denominator is
+/// the product of the two factors, accurate to rounding also on a resonance.
+#[derive(Debug, Clone)]
+struct ModalSum {
+    /// Every pole, for the grid.
+    lambda: Vec<C>,
+    terms: Vec<Term>,
+    /// Per term, two blocks of `size` entries: a pole's Re R then Im R; a pair's U then V.
+    blocks: Vec<f64>,
 }
 
-/// (re, im) += Σ_k R_k / (p − λ_k), the residues R_k in [`split`] form, in blocks of re's
-/// length. 1/(p − λ) as conj/|·|²: an undamped pole on the point gives a non-finite value,
-/// which the sweep leaves out.
-///
-/// Each entry receives the products and sums of the complex product R_k g_k, in the order of
-/// `C`'s multiplication, pole after pole: the same bits as the accumulation into interleaved
-/// complex entries it replaces, whichever copy runs (Rust never fuses a multiply and an add).
-/// This is the inner loop of every margin evaluation (a full-state loop's 16 entries per pole,
-/// an output-feedback loop's two 32-entry factors per pole of each).
-fn add_modal(re: &mut [f64], im: &mut [f64], lambda: &[C], residues: &[f64], p: C) {
+#[derive(Debug, Clone, Copy)]
+enum Term {
+    Pole(C),
+    /// One pole of the pair (the term is symmetric in λ and λ̄).
+    Pair(C),
+}
+
+impl Term {
+    /// The coefficients c of an entry's update at p: re += X c₀ + Y c₁, im += X c₂ + Y c₃,
+    /// with X, Y the term's two blocks. For a pole that is R g, g = 1/(p − λ) as conj/|·|²
+    /// (a − b as a + (−b): the bits of the complex product); an undamped pole on the point
+    /// gives a non-finite value, which the sweep leaves out.
+    #[inline(always)]
+    fn coefficients(self, p: C) -> [f64; 4] {
+        match self {
+            Term::Pole(l) => {
+                let d = p - l;
+                let g = d.conj().scale(1.0 / d.norm_sqr());
+                [g.re, -g.im, g.im, g.re]
+            }
+            Term::Pair(l) => {
+                let den = (p - l) * (p - l.conj());
+                let d = den.conj().scale(1.0 / den.norm_sqr());
+                let e = p * d;
+                [e.re, d.re, e.im, d.im]
+            }
+        }
+    }
+}
+
+impl ModalSum {
+    /// From the poles and their residues (k-major, blocks of `size` entries).
+    fn new(lambda: &[C], residues: &[C], size: usize) -> ModalSum {
+        assert_eq!(residues.len(), lambda.len() * size);
+        let mut terms = Vec::with_capacity(lambda.len());
+        let mut blocks = Vec::with_capacity(2 * residues.len());
+        let mut k = 0;
+        while k < lambda.len() {
+            let l = lambda[k];
+            let r1 = &residues[k * size..(k + 1) * size];
+            let paired = k + 1 < lambda.len()
+                && l.im != 0.0
+                && lambda[k + 1].re == l.re
+                && lambda[k + 1].im == -l.im
+                && l.im.abs() >= PAIR_MIN_IM * l.re.abs();
+            if paired {
+                let r2 = &residues[(k + 1) * size..(k + 2) * size];
+                // R = (r1 + conj r2)/2: U = 2 Re R, V = −2 (Re R Re λ + Im R Im λ).
+                let u = r1.iter().zip(r2).map(|(a, b)| a.re + b.re);
+                blocks.extend(u);
+                let v = r1
+                    .iter()
+                    .zip(r2)
+                    .map(|(a, b)| -((a.re + b.re) * l.re + (a.im - b.im) * l.im));
+                blocks.extend(v);
+                terms.push(Term::Pair(l));
+                k += 2;
+            } else {
+                blocks.extend(r1.iter().map(|z| z.re));
+                blocks.extend(r1.iter().map(|z| z.im));
+                terms.push(Term::Pole(l));
+                k += 1;
+            }
+        }
+        ModalSum {
+            lambda: lambda.to_vec(),
+            terms,
+            blocks,
+        }
+    }
+}
+
+/// (re, im) += L(p) for the terms of `sum`, in blocks of re's length, term after term.
+fn add_modal(re: &mut [f64], im: &mut [f64], sum: &ModalSum, p: C) {
     #[cfg(target_arch = "x86_64")]
     if crate::linalg::dense::simd::wide() {
         // SAFETY: `wide()` checked that the CPU has AVX-512F.
-        return unsafe { wide::add_modal(re, im, lambda, residues, p) };
+        return unsafe { wide::add_modal(re, im, sum, p) };
     }
-    add_modal_body(re, im, lambda, residues, p)
+    add_modal_body(re, im, sum, p)
 }
 
-/// The body of [`add_modal`], inlined into a portable and an AVX-512 copy.
+/// The body of [`add_modal`], inlined into a portable and an AVX-512 copy (Rust never fuses
+/// a multiply and an add, so both give the same bits).
 #[inline(always)]
-fn add_modal_body(re: &mut [f64], im: &mut [f64], lambda: &[C], residues: &[f64], p: C) {
+fn add_modal_body(re: &mut [f64], im: &mut [f64], sum: &ModalSum, p: C) {
     let size = re.len();
-    assert!(im.len() == size && residues.len() == 2 * size * lambda.len());
+    assert!(im.len() == size && sum.blocks.len() == 2 * size * sum.terms.len());
     if size == 0 {
         return;
     }
-    for (lk, block) in lambda.iter().zip(residues.chunks_exact(2 * size)) {
-        let d = p - *lk;
-        let g = d.conj().scale(1.0 / d.norm_sqr());
-        let (rr, ri) = block.split_at(size);
-        for (((xr, xi), ar), ai) in re.iter_mut().zip(im.iter_mut()).zip(rr).zip(ri) {
-            *xr += ar * g.re - ai * g.im;
-            *xi += ar * g.im + ai * g.re;
+    for (term, block) in sum.terms.iter().zip(sum.blocks.chunks_exact(2 * size)) {
+        let c = term.coefficients(p);
+        let (bx, by) = block.split_at(size);
+        for (((xr, xi), x), y) in re.iter_mut().zip(im.iter_mut()).zip(bx).zip(by) {
+            *xr += x * c[0] + y * c[1];
+            *xi += x * c[2] + y * c[3];
         }
     }
 }
 
 /// [`add_modal`] at the points `ps` at once, point q's `size` entries at q·size of `re` and
-/// `im`. Pole after pole as there, each point's entries receiving the same operations in the
+/// `im`. Term after term as there, each point's entries receiving the same operations in the
 /// same order (the same bits); what changes is that the points' sums are independent, so
 /// their additions overlap instead of each waiting for the one before (a single point's sum
 /// over the poles is a chain of dependent additions).
-fn add_modal_many(
-    re: &mut [f64],
-    im: &mut [f64],
-    size: usize,
-    lambda: &[C],
-    residues: &[f64],
-    ps: &[C],
-) {
+fn add_modal_many(re: &mut [f64], im: &mut [f64], size: usize, sum: &ModalSum, ps: &[C]) {
     #[cfg(target_arch = "x86_64")]
     if crate::linalg::dense::simd::wide() {
         // SAFETY: `wide()` checked that the CPU has AVX-512F.
-        return unsafe { wide::add_modal_many(re, im, size, lambda, residues, ps) };
+        return unsafe { wide::add_modal_many(re, im, size, sum, ps) };
     }
-    add_modal_many_body(re, im, size, lambda, residues, ps)
+    add_modal_many_body(re, im, size, sum, ps)
 }
 
 /// The body of [`add_modal_many`] (portable and AVX-512 copies).
 #[inline(always)]
-fn add_modal_many_body(
-    re: &mut [f64],
-    im: &mut [f64],
-    size: usize,
-    lambda: &[C],
-    residues: &[f64],
-    ps: &[C],
-) {
+fn add_modal_many_body(re: &mut [f64], im: &mut [f64], size: usize, sum: &ModalSum, ps: &[C]) {
     let np = ps.len();
     assert!(re.len() == np * size && im.len() == np * size);
-    assert!(residues.len() == 2 * size * lambda.len());
+    assert!(sum.blocks.len() == 2 * size * sum.terms.len());
     if size == 0 {
         return;
     }
-    for (lk, block) in lambda.iter().zip(residues.chunks_exact(2 * size)) {
-        let (rr, ri) = block.split_at(size);
+    for (term, block) in sum.terms.iter().zip(sum.blocks.chunks_exact(2 * size)) {
+        let (bx, by) = block.split_at(size);
         for ((p, xr), xi) in ps
             .iter()
             .zip(re.chunks_exact_mut(size))
             .zip(im.chunks_exact_mut(size))
         {
-            let d = *p - *lk;
-            let g = d.conj().scale(1.0 / d.norm_sqr());
-            for (((xr, xi), ar), ai) in xr.iter_mut().zip(xi.iter_mut()).zip(rr).zip(ri) {
-                *xr += ar * g.re - ai * g.im;
-                *xi += ar * g.im + ai * g.re;
+            let c = term.coefficients(*p);
+            for (((xr, xi), x), y) in xr.iter_mut().zip(xi.iter_mut()).zip(bx).zip(by) {
+                *xr += x * c[0] + y * c[1];
+                *xi += x * c[2] + y * c[3];
             }
         }
     }
@@ -370,11 +420,10 @@ mod wide {
         re: &mut [f64],
         im: &mut [f64],
         size: usize,
-        lambda: &[C],
-        residues: &[f64],
+        sum: &ModalSum,
         ps: &[C],
     ) {
-        add_modal_many_body(re, im, size, lambda, residues, ps)
+        add_modal_many_body(re, im, size, sum, ps)
     }
 
     /// [`super::add_modal_body`] compiled for AVX-512.
@@ -382,14 +431,8 @@ mod wide {
     /// # Safety
     /// The CPU must support AVX-512F.
     #[target_feature(enable = "avx512f")]
-    pub(super) unsafe fn add_modal(
-        re: &mut [f64],
-        im: &mut [f64],
-        lambda: &[C],
-        residues: &[f64],
-        p: C,
-    ) {
-        add_modal_body(re, im, lambda, residues, p)
+    pub(super) unsafe fn add_modal(re: &mut [f64], im: &mut [f64], sum: &ModalSum, p: C) {
+        add_modal_body(re, im, sum, p)
     }
 }
 
@@ -471,10 +514,11 @@ impl Response {
             }
         };
         let route = match modal {
-            Some(md) => Route::Modal {
-                lambda: md.lambda.clone(),
-                residues: split(&md.residues(&sys.c), m * sys.b.ncols()),
-            },
+            Some(md) => Route::Modal(ModalSum::new(
+                &md.lambda,
+                &md.residues(&sys.c),
+                m * sys.b.ncols(),
+            )),
             None => Route::Direct,
         };
         Response { sys, m, route }
@@ -494,7 +538,7 @@ impl Response {
     /// The poles of L (A's eigenvalues), when known from the modal forms.
     pub fn poles(&self) -> Option<Vec<C>> {
         match &self.route {
-            Route::Modal { lambda, .. } => Some(lambda.clone()),
+            Route::Modal(sum) => Some(sum.lambda.clone()),
             Route::Direct => None,
             Route::Series(g1, g2) => match (g1.poles(), g2.poles()) {
                 (Some(a), Some(b)) => Some(a.iter().chain(b).copied().collect()),
@@ -522,8 +566,8 @@ impl Response {
     pub fn at(&self, w: f64) -> Cmat {
         let p = self.point(w);
         match &self.route {
-            Route::Modal { lambda, residues } => with_scratch(self.m * self.m, |re, im| {
-                add_modal(re, im, lambda, residues, p);
+            Route::Modal(sum) => with_scratch(self.m * self.m, |re, im| {
+                add_modal(re, im, sum, p);
                 Cmat {
                     m: self.m,
                     v: re
@@ -556,10 +600,10 @@ impl Response {
             let ps: Vec<C> = chunk.iter().map(|w| self.point(*w)).collect();
             let np = ps.len();
             match &self.route {
-                Route::Modal { lambda, residues } => {
+                Route::Modal(sum) => {
                     with_scratch(GROUP * m * m, |re, im| {
                         let (re, im) = (&mut re[..np * m * m], &mut im[..np * m * m]);
-                        add_modal_many(re, im, m * m, lambda, residues, &ps);
+                        add_modal_many(re, im, m * m, sum, &ps);
                         for (br, bi) in re.chunks_exact(m * m).zip(im.chunks_exact(m * m)) {
                             out.push(Cmat {
                                 m,
@@ -653,8 +697,9 @@ mod tests {
         out
     }
 
-    /// The split-layout accumulation, one point or many, portable or AVX-512, gives bitwise
-    /// the interleaved reference: the margins of every design do not depend on the copy.
+    /// Without conjugate pairs the accumulation, one point or many, portable or AVX-512, gives
+    /// bitwise the interleaved reference: the margins of every design do not depend on the
+    /// copy.
     #[test]
     fn modal_accumulation_is_bitwise_the_reference() {
         let mut seed = 5;
@@ -665,22 +710,23 @@ mod tests {
             let residues: Vec<C> = (0..poles * size)
                 .map(|_| C::new(lcg(&mut seed) * 1e3, lcg(&mut seed) * 1e-3))
                 .collect();
-            let split_res = split(&residues, size);
+            let sum = ModalSum::new(&lambda, &residues, size);
+            assert!(sum.terms.iter().all(|t| matches!(t, Term::Pole(_))));
             let ps: Vec<C> = (0..9)
                 .map(|_| C::new(0.0, 200.0 * lcg(&mut seed)))
                 .collect();
             let (mut mr, mut mi) = (vec![0.25; ps.len() * size], vec![-0.5; ps.len() * size]);
-            add_modal_many(&mut mr, &mut mi, size, &lambda, &split_res, &ps);
+            add_modal_many(&mut mr, &mut mi, size, &sum, &ps);
             let (mut pr, mut pi) = (mr.clone(), mi.clone());
             pr.fill(0.25);
             pi.fill(-0.5);
-            add_modal_many_body(&mut pr, &mut pi, size, &lambda, &split_res, &ps);
+            add_modal_many_body(&mut pr, &mut pi, size, &sum, &ps);
             for (q, p) in ps.iter().enumerate() {
                 let want = reference(size, &lambda, &residues, *p);
                 let (mut re, mut im) = (vec![0.25; size], vec![-0.5; size]);
-                add_modal(&mut re, &mut im, &lambda, &split_res, *p);
+                add_modal(&mut re, &mut im, &sum, *p);
                 let (mut br, mut bi) = (vec![0.25; size], vec![-0.5; size]);
-                add_modal_body(&mut br, &mut bi, &lambda, &split_res, *p);
+                add_modal_body(&mut br, &mut bi, &sum, *p);
                 for (x, w) in want.iter().enumerate() {
                     let at = q * size + x;
                     for got in [
@@ -692,6 +738,94 @@ mod tests {
                         assert_eq!(got.0.to_bits(), w.re.to_bits(), "size {size} point {q}");
                         assert_eq!(got.1.to_bits(), w.im.to_bits(), "size {size} point {q}");
                     }
+                }
+            }
+        }
+    }
+
+    /// Conjugate pairs summed as one term agree with the two poles summed apart (in exact
+    /// arithmetic they are equal): lightly damped pairs (ζ down to 1e-6) at points on and
+    /// around their resonances, well damped ones, and nearly real pairs, which stay two terms.
+    /// Every copy gives the same bits.
+    #[test]
+    fn conjugate_pairs_sum_as_one_term() {
+        let mut seed = 17;
+        let size = 16;
+        let mut lambda = Vec::new();
+        for zeta in [1e-6, 1e-4, 0.01, 0.3, 0.9, 0.999_999_9] {
+            let wn = 10f64.powf(3.0 * lcg(&mut seed));
+            let l = C::new(-zeta * wn, wn * (1.0 - zeta * zeta).sqrt());
+            lambda.push(l);
+            lambda.push(l.conj());
+        }
+        lambda.push(C::new(-3.0, 0.0));
+        // Residues of a real system: conjugate for a pair, up to rounding-level differences.
+        let mut residues = Vec::new();
+        let mut k = 0;
+        while k < lambda.len() {
+            let r: Vec<C> = (0..size)
+                .map(|_| C::new(lcg(&mut seed) * 1e3, lcg(&mut seed) * 1e2))
+                .collect();
+            if lambda[k].im != 0.0 {
+                residues.extend(r.iter().copied());
+                residues.extend(r.iter().map(|z| C::new(z.re * (1.0 + 1e-16), -z.im)));
+                k += 2;
+            } else {
+                residues.extend(r.iter().map(|z| C::new(z.re, 0.0)));
+                k += 1;
+            }
+        }
+        let sum = ModalSum::new(&lambda, &residues, size);
+        let pairs = sum
+            .terms
+            .iter()
+            .filter(|t| matches!(t, Term::Pair(_)))
+            .count();
+        assert_eq!(
+            pairs, 5,
+            "the nearly real pair (ζ = 1 − 1e-7) must stay two poles"
+        );
+        let mut ps = Vec::new();
+        for l in lambda.iter().filter(|l| l.im > 0.0) {
+            for f in [0.0, 0.5, 1.0 - 1e-6, 1.0, 1.0 + 1e-6, 2.0, 30.0] {
+                ps.push(C::new(0.0, f * l.im));
+            }
+        }
+        let (mut mr, mut mi) = (vec![0.0; ps.len() * size], vec![0.0; ps.len() * size]);
+        add_modal_many(&mut mr, &mut mi, size, &sum, &ps);
+        let (mut pr, mut pi) = (mr.clone(), mi.clone());
+        pr.fill(0.0);
+        pi.fill(0.0);
+        add_modal_many_body(&mut pr, &mut pi, size, &sum, &ps);
+        for (q, p) in ps.iter().enumerate() {
+            let want = reference(size, &lambda, &residues, *p);
+            // The scale of the sum: its terms' magnitudes, pole by pole.
+            let scale: f64 = lambda
+                .iter()
+                .enumerate()
+                .map(|(k, l)| {
+                    let g = 1.0 / (*p - *l).abs();
+                    (0..size)
+                        .map(|x| residues[k * size + x].abs() * g)
+                        .fold(0.0, f64::max)
+                })
+                .sum();
+            let (mut re, mut im) = (vec![0.0; size], vec![0.0; size]);
+            add_modal(&mut re, &mut im, &sum, *p);
+            let (mut br, mut bi) = (vec![0.0; size], vec![0.0; size]);
+            add_modal_body(&mut br, &mut bi, &sum, *p);
+            for x in 0..size {
+                let at = q * size + x;
+                // The reference starts from (0.25, −0.5).
+                let (wr, wi) = (want[x].re - 0.25, want[x].im + 0.5);
+                let err = (re[x] - wr).abs().max((im[x] - wi).abs());
+                assert!(
+                    err <= 1e-12 * scale,
+                    "point {q} entry {x}: {err:e} of {scale:e}"
+                );
+                for got in [(br[x], bi[x]), (mr[at], mi[at]), (pr[at], pi[at])] {
+                    assert_eq!(got.0.to_bits(), re[x].to_bits(), "point {q}");
+                    assert_eq!(got.1.to_bits(), im[x].to_bits(), "point {q}");
                 }
             }
         }
