@@ -33,6 +33,9 @@ impl Rms {
     }
 }
 
+/// A loop's eigenvalues, (re, im).
+pub type Poles = Vec<(f64, f64)>;
+
 #[derive(Debug, Clone)]
 pub struct ClosedLoop {
     pub a: Mat<f64>,

@@ -4,7 +4,7 @@
 //! Everything that does not depend on the weights (plant, road, passive reference) is built
 //! once in `Evaluator::new`, so `evaluate` is cheap to call 20 000 times.
 
-use crate::closed_loop::{ClosedLoop, Rms};
+use crate::closed_loop::{ClosedLoop, Poles, Rms};
 use crate::comfort::{Comfort, WEIGHTED};
 use crate::config::UncertaintyUse;
 use crate::config::{
@@ -357,9 +357,6 @@ fn stationary_values(
     let weighted: [f64; 3] = std::array::from_fn(|i| mw[WEIGHTED[i].0].max(0.0).sqrt());
     (rms, weighted, rms.u.map(|f| 3.0 * f))
 }
-
-/// A closed loop's eigenvalues, (re, im).
-pub type Poles = Vec<(f64, f64)>;
 
 /// What one response pass measures of a closed loop: the fitness's inputs.
 #[derive(Debug, Clone, Copy, PartialEq)]

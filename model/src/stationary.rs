@@ -10,7 +10,7 @@
 //! for the front/rear cross terms where it is not (see [`Quadrature`]); the tyre-load
 //! feedthrough beyond f_max is added in closed form.
 
-use crate::closed_loop::{ClosedLoop, Rms, N_OUT_CL};
+use crate::closed_loop::{ClosedLoop, Poles, Rms, N_OUT_CL};
 use crate::comfort::weights_squared;
 use crate::linalg::fma::{product, product_tn};
 use crate::linalg::schur::RealSchur;
@@ -61,8 +61,9 @@ pub struct GridError {
     pub rms: f64,
     /// The largest relative mean-square error of any index or force.
     pub mean_square: f64,
-    /// The grid's nodes, and how many of them are Filon nodes.
+    /// The grid's nodes, all kinds.
     pub nodes: usize,
+    /// How many of them are Filon nodes (each a solve of the four wheels apart).
     pub filon: usize,
 }
 
@@ -177,9 +178,9 @@ impl Stationary {
         q
     }
 
-    /// The reference of the grid's accuracy checks: the same spectrum on 100 times the nodes
-    /// (2400 points per decade) with plain Gauss–Legendre everywhere, so that neither the
-    /// node spacing nor Filon's rule is what it is checked against.
+    /// The reference of the grid's accuracy checks: the same spectrum on 2400 points per
+    /// decade (100 times the default's) with plain Gauss–Legendre everywhere, so that neither
+    /// the node spacing nor Filon's rule is what it is checked against.
     pub fn dense(&self) -> Stationary {
         Stationary {
             points_per_decade: 2400,
@@ -265,10 +266,7 @@ impl Stationary {
 
     /// [`Self::moments`] and the closed loop's eigenvalues from the Schur form it computed, so
     /// that a margin of the same loop needs no eigenvalue problem of its own.
-    pub fn moments_and_poles(
-        &self,
-        cl: &ClosedLoop,
-    ) -> Result<(Moments, Vec<(f64, f64)>), LinalgError> {
+    pub fn moments_and_poles(&self, cl: &ClosedLoop) -> Result<(Moments, Poles), LinalgError> {
         let (sch, poles) = stable_schur(cl)?;
         let (plain, weighted) = self.integrate(cl, &sch, &poles, Some(&weights_squared))?;
         let mut out = (plain, weighted.expect("asked for"));
@@ -1088,8 +1086,10 @@ mod tests {
             });
             let Ok(sol) = ev.lqr(&w) else { continue };
             let cl = ClosedLoop::new(&ev.plant, &sol.k);
-            let Ok(e) = base.grid_error(&dense, &cl) else {
-                continue;
+            let e = match base.grid_error(&dense, &cl) {
+                Ok(e) => e,
+                Err(LinalgError::Unstable(_)) => continue,
+                Err(e) => panic!("design {w:?}: {e}"),
             };
             nodes += e.nodes;
             filon += e.filon;

@@ -209,6 +209,32 @@ fn handed_poles_give_the_same_margin() {
         let short =
             state_feedback_margins(&ev.plant, &sol.k, None, Scope::All, Some(&poles[1..])).unwrap();
         assert_eq!(short, own, "a list of the wrong size must not be used");
+        // A list that is not this loop's is refused: the fastest pole's real part flipped
+        // (the trace moves by twice it). And a list that passes is used: two real parts moved
+        // against each other (the same trace), one into the right half-plane, make the loop
+        // unstable.
+        let mut foreign = poles.clone();
+        let fast = (0..foreign.len())
+            .max_by(|&a, &b| foreign[a].0.abs().total_cmp(&foreign[b].0.abs()))
+            .unwrap();
+        foreign[fast].0 = -foreign[fast].0;
+        let refused =
+            state_feedback_margins(&ev.plant, &sol.k, None, Scope::All, Some(&foreign)).unwrap();
+        assert_eq!(
+            refused, own,
+            "a list that is not the loop's must not be used"
+        );
+        let mut shifted = poles.clone();
+        let (i, j) = (0, poles.len() - 1);
+        let d = 1e-9 * (poles[i].0.abs() + poles[j].0.abs());
+        shifted[i].0 += poles[i].0.abs() + d;
+        shifted[j].0 -= poles[i].0.abs() + d;
+        let used =
+            state_feedback_margins(&ev.plant, &sol.k, None, Scope::All, Some(&shifted)).unwrap();
+        assert!(
+            !used.input.stable,
+            "handed poles decide the loop's stability"
+        );
         compared += 1;
     }
     assert!(compared >= 8, "only {compared} stable designs compared");

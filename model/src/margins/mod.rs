@@ -214,14 +214,10 @@ fn prepare(
         return Err(MarginError::NotFinite);
     }
     let discrete = sys.dt > 0.0;
+    let acl = &sys.a - &sys.b * &sys.c;
     let cl = match closed {
-        Some(p) if p.len() == n && p.iter().all(|z| z.0.is_finite() && z.1.is_finite()) => {
-            p.to_vec()
-        }
-        _ => {
-            let acl = &sys.a - &sys.b * &sys.c;
-            eigenvalues_only(&to_colmajor(acl.as_ref()), n).map_err(|_| MarginError::Eigen)?
-        }
+        Some(p) if handed_poles_fit(p, &acl) => p.to_vec(),
+        _ => eigenvalues_only(&to_colmajor(acl.as_ref()), n).map_err(|_| MarginError::Eigen)?,
     };
     let stability = if discrete {
         cl.iter()
@@ -246,6 +242,25 @@ fn prepare(
     };
     let ws = grid(&open, &cl, resp.sys.dt);
     Ok((stability, Some((resp, ws))))
+}
+
+/// Whether `poles` can be the eigenvalues of `acl`: as many, finite, and summing to its trace
+/// (to 1e-8 of Σ|λ| + Σ|a_ii|; a backward-stable eigenvalue problem is off by ~n ε ‖A‖). A
+/// list of another matrix would misplace the grid and could miss a narrow peak.
+fn handed_poles_fit(poles: &[(f64, f64)], acl: &Mat<f64>) -> bool {
+    let n = acl.nrows();
+    if poles.len() != n || !poles.iter().all(|z| z.0.is_finite() && z.1.is_finite()) {
+        return false;
+    }
+    let trace: f64 = (0..n).map(|i| acl[(i, i)]).sum();
+    let sum: f64 = poles.iter().map(|z| z.0).sum();
+    let imag: f64 = poles.iter().map(|z| z.1).sum();
+    let scale: f64 = poles
+        .iter()
+        .map(|z| crate::math::hypot(z.0, z.1))
+        .sum::<f64>()
+        + (0..n).map(|i| acl[(i, i)].abs()).sum::<f64>();
+    (sum - trace).abs() <= 1e-8 * scale && imag.abs() <= 1e-8 * scale
 }
 
 /// One frequency of a margin profile (for a figure): the multiloop disk margin

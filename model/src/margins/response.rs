@@ -245,7 +245,7 @@ impl Transfer {
 }
 
 /// A nearly real conjugate pair (|Im λ| below this times |Re λ|) stays two terms of the
-/// [`ModalSum`]: there U p + V cancels (its error grows like |Re λ| / |Im λ|).
+/// [`ModalSum`]: there U p + V cancels (its error grows like |λ| / |Im λ|).
 const PAIR_MIN_IM: f64 = 1e-3;
 
 /// L(p) = Σ_k R_k / (p − λ_k) ready to be summed. A conjugate pair of poles λ, λ̄ (residues R,
@@ -304,13 +304,14 @@ impl ModalSum {
         while k < lambda.len() {
             let l = lambda[k];
             let r1 = &residues[k * size..(k + 1) * size];
+            let r2 = residues.get((k + 1) * size..(k + 2) * size).unwrap_or(&[]);
             let paired = k + 1 < lambda.len()
                 && l.im != 0.0
                 && lambda[k + 1].re == l.re
                 && lambda[k + 1].im == -l.im
-                && l.im.abs() >= PAIR_MIN_IM * l.re.abs();
+                && l.im.abs() >= PAIR_MIN_IM * l.re.abs()
+                && conjugate(r1, r2);
             if paired {
-                let r2 = &residues[(k + 1) * size..(k + 2) * size];
                 // R = (r1 + conj r2)/2: U = 2 Re R, V = −2 (Re R Re λ + Im R Im λ).
                 let u = r1.iter().zip(r2).map(|(a, b)| a.re + b.re);
                 blocks.extend(u);
@@ -334,6 +335,17 @@ impl ModalSum {
             blocks,
         }
     }
+}
+
+/// Whether the residues `b` are those of `a` conjugated, to 1e-8 of their largest entry: a
+/// real system's pair is (rounding apart); anything else is summed pole by pole, since the pair
+/// form keeps only (a + conj b)/2.
+fn conjugate(a: &[C], b: &[C]) -> bool {
+    let scale = a.iter().map(|z| z.abs()).fold(0.0, f64::max);
+    a.len() == b.len()
+        && a.iter()
+            .zip(b)
+            .all(|(x, y)| (*x - y.conj()).abs() <= 1e-8 * scale)
 }
 
 /// (re, im) += L(p) for the terms of `sum`, in blocks of re's length, term after term.
@@ -768,66 +780,96 @@ mod tests {
                 .collect();
             if lambda[k].im != 0.0 {
                 residues.extend(r.iter().copied());
-                residues.extend(r.iter().map(|z| C::new(z.re * (1.0 + 1e-16), -z.im)));
+                // R̄ as a modal basis gives it: conjugate up to a few ulps.
+                let ulps = 1.0 + 4.0 * f64::EPSILON;
+                residues.extend(r.iter().map(|z| C::new(z.re * ulps, -z.im / ulps)));
                 k += 2;
             } else {
                 residues.extend(r.iter().map(|z| C::new(z.re, 0.0)));
                 k += 1;
             }
         }
-        let sum = ModalSum::new(&lambda, &residues, size);
-        let pairs = sum
-            .terms
-            .iter()
-            .filter(|t| matches!(t, Term::Pair(_)))
-            .count();
-        assert_eq!(
-            pairs, 5,
-            "the nearly real pair (ζ = 1 − 1e-7) must stay two poles"
-        );
-        let mut ps = Vec::new();
-        for l in lambda.iter().filter(|l| l.im > 0.0) {
-            for f in [0.0, 0.5, 1.0 - 1e-6, 1.0, 1.0 + 1e-6, 2.0, 30.0] {
-                ps.push(C::new(0.0, f * l.im));
-            }
-        }
-        let (mut mr, mut mi) = (vec![0.0; ps.len() * size], vec![0.0; ps.len() * size]);
-        add_modal_many(&mut mr, &mut mi, size, &sum, &ps);
-        let (mut pr, mut pi) = (mr.clone(), mi.clone());
-        pr.fill(0.0);
-        pi.fill(0.0);
-        add_modal_many_body(&mut pr, &mut pi, size, &sum, &ps);
-        for (q, p) in ps.iter().enumerate() {
-            let want = reference(size, &lambda, &residues, *p);
-            // The scale of the sum: its terms' magnitudes, pole by pole.
-            let scale: f64 = lambda
+        // Continuous (p = jω) and sampled at 5 kHz (λ ↦ e^{λT}, p = e^{jωT}, where the pair
+        // form's error grows like 1/arg λ and the nearly real test bounds it).
+        let t = 2e-4;
+        for discrete in [false, true] {
+            let map = |z: C| {
+                if discrete {
+                    C::cis(z.im * t).scale(crate::math::exp(z.re * t))
+                } else {
+                    z
+                }
+            };
+            let lam: Vec<C> = lambda.iter().map(|l| map(*l)).collect();
+            let sum = ModalSum::new(&lam, &residues, size);
+            let pairs = sum
+                .terms
                 .iter()
-                .enumerate()
-                .map(|(k, l)| {
-                    let g = 1.0 / (*p - *l).abs();
-                    (0..size)
-                        .map(|x| residues[k * size + x].abs() * g)
-                        .fold(0.0, f64::max)
-                })
-                .sum();
-            let (mut re, mut im) = (vec![0.0; size], vec![0.0; size]);
-            add_modal(&mut re, &mut im, &sum, *p);
-            let (mut br, mut bi) = (vec![0.0; size], vec![0.0; size]);
-            add_modal_body(&mut br, &mut bi, &sum, *p);
-            for x in 0..size {
-                let at = q * size + x;
-                // The reference starts from (0.25, −0.5).
-                let (wr, wi) = (want[x].re - 0.25, want[x].im + 0.5);
-                let err = (re[x] - wr).abs().max((im[x] - wi).abs());
-                assert!(
-                    err <= 1e-12 * scale,
-                    "point {q} entry {x}: {err:e} of {scale:e}"
+                .filter(|t| matches!(t, Term::Pair(_)))
+                .count();
+            if !discrete {
+                assert_eq!(
+                    pairs, 5,
+                    "the nearly real pair (ζ = 1 − 1e-7) must stay two poles"
                 );
-                for got in [(br[x], bi[x]), (mr[at], mi[at]), (pr[at], pi[at])] {
-                    assert_eq!(got.0.to_bits(), re[x].to_bits(), "point {q}");
-                    assert_eq!(got.1.to_bits(), im[x].to_bits(), "point {q}");
+            }
+            let mut ps = Vec::new();
+            for l in lambda.iter().filter(|l| l.im > 0.0) {
+                for f in [0.0, 0.5, 1.0 - 1e-6, 1.0, 1.0 + 1e-6, 2.0, 30.0] {
+                    ps.push(map(C::new(0.0, f * l.im)));
                 }
             }
+            let (mut mr, mut mi) = (vec![0.0; ps.len() * size], vec![0.0; ps.len() * size]);
+            add_modal_many(&mut mr, &mut mi, size, &sum, &ps);
+            let (mut pr, mut pi) = (mr.clone(), mi.clone());
+            pr.fill(0.0);
+            pi.fill(0.0);
+            add_modal_many_body(&mut pr, &mut pi, size, &sum, &ps);
+            for (q, p) in ps.iter().enumerate() {
+                let want = reference(size, &lam, &residues, *p);
+                // The scale of the sum: its terms' magnitudes, pole by pole.
+                let scale: f64 = lam
+                    .iter()
+                    .enumerate()
+                    .map(|(k, l)| {
+                        let g = 1.0 / (*p - *l).abs();
+                        (0..size)
+                            .map(|x| residues[k * size + x].abs() * g)
+                            .fold(0.0, f64::max)
+                    })
+                    .sum();
+                let (mut re, mut im) = (vec![0.0; size], vec![0.0; size]);
+                add_modal(&mut re, &mut im, &sum, *p);
+                let (mut br, mut bi) = (vec![0.0; size], vec![0.0; size]);
+                add_modal_body(&mut br, &mut bi, &sum, *p);
+                for x in 0..size {
+                    let at = q * size + x;
+                    // The reference starts from (0.25, −0.5).
+                    let (wr, wi) = (want[x].re - 0.25, want[x].im + 0.5);
+                    let err = (re[x] - wr).abs().max((im[x] - wi).abs());
+                    assert!(
+                        err <= 1e-12 * scale,
+                        "discrete {discrete} point {q} entry {x}: {err:e} of {scale:e}"
+                    );
+                    for got in [(br[x], bi[x]), (mr[at], mi[at]), (pr[at], pi[at])] {
+                        assert_eq!(got.0.to_bits(), re[x].to_bits(), "point {q}");
+                        assert_eq!(got.1.to_bits(), im[x].to_bits(), "point {q}");
+                    }
+                }
+            }
+        }
+        // Residues that are not a conjugate pair are summed pole by pole, exactly as apart.
+        let mut skew = residues[..2 * size].to_vec();
+        skew[size].im += 1.0;
+        let sum = ModalSum::new(&lambda[..2], &skew, size);
+        assert!(sum.terms.iter().all(|t| matches!(t, Term::Pole(_))));
+        let p = C::new(0.0, lambda[0].im);
+        let want = reference(size, &lambda[..2], &skew, p);
+        let (mut re, mut im) = (vec![0.25; size], vec![-0.5; size]);
+        add_modal(&mut re, &mut im, &sum, p);
+        for x in 0..size {
+            assert_eq!(re[x].to_bits(), want[x].re.to_bits(), "entry {x}");
+            assert_eq!(im[x].to_bits(), want[x].im.to_bits(), "entry {x}");
         }
     }
 }
