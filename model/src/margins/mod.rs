@@ -153,8 +153,8 @@ pub fn analyse(
 
 /// [`analyse`] with `closed`, the eigenvalues of the closed loop A − B C when the caller has
 /// them (the stationary response's Schur form of the same matrix): the loop's stability and
-/// the grid come from them instead of an eigenvalue problem of its own. They must be that
-/// matrix's eigenvalues to rounding; anything else misplaces the grid.
+/// the grid come from them instead of an eigenvalue problem of its own. A list that cannot be
+/// that matrix's (another size, non-finite, another trace) is not used.
 pub fn analyse_with_poles(
     sys: LoopSystem,
     modal: Option<&Modal>,
@@ -173,6 +173,8 @@ pub fn analyse_response(
     analyse_inner(sys, respond, scope, None)
 }
 
+/// The margins of `sys` with its response from `respond` and its closed-loop eigenvalues from
+/// `closed` when they fit.
 fn analyse_inner(
     sys: LoopSystem,
     respond: impl FnOnce(LoopSystem) -> Response,
