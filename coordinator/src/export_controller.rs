@@ -108,7 +108,7 @@ impl ControllerExport {
         let margins = plants
             .iter()
             .map(|(p, plant)| {
-                output_feedback_margins(plant, &filter, &design.k, 0.0, Scope::All, None)
+                output_feedback_margins(plant, &filter, &design.k, 0.0, Scope::All, None, None)
                     .map(|m| (*p, m))
                     .map_err(|e| anyhow!("margins with payload {p} kg: {e}"))
             })

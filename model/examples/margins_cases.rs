@@ -40,7 +40,7 @@ fn main() {
         let f = ev.filter.clone().unwrap();
         let k = ev.lqr(&bryson).unwrap().k;
         let t = std::time::Instant::now();
-        let m = output_feedback_margins(&ev.plant, &f, &k, 0.0, Scope::All, None).unwrap();
+        let m = output_feedback_margins(&ev.plant, &f, &k, 0.0, Scope::All, None, None).unwrap();
         eprintln!(
             "lqg pn {pn}: in {:?}\n out {:?} ({:?})",
             m.input.margins,

@@ -864,7 +864,7 @@ impl Evaluator {
     pub fn design_margins(&self, k: &Mat<f64>) -> Result<DesignMargins, MarginError> {
         match (&self.law, &self.filter) {
             (ControlLaw::Lqg, Some(f)) => {
-                output_feedback_margins(&self.plant, f, k, 0.0, Scope::All, None)
+                output_feedback_margins(&self.plant, f, k, 0.0, Scope::All, None, None)
             }
             _ => state_feedback_margins(&self.plant, k, None, Scope::All, None),
         }
@@ -884,8 +884,9 @@ impl Evaluator {
     }
 
     /// The margins of gain `k` on condition `c`'s plant. `closed`: the eigenvalues of this
-    /// plant's closed loop A − B_u K when the caller has them (the stationary response's Schur
-    /// form), used by a full-state loop for its grid instead of an eigenvalue problem of its own.
+    /// plant's closed loop under the evaluator's law when the caller has them (the stationary
+    /// response's Schur form), used for the margin's grid instead of an eigenvalue problem of
+    /// its own.
     fn margin_in(
         &self,
         c: &ConditionEval,
@@ -911,7 +912,9 @@ impl Evaluator {
         closed: Option<&[(f64, f64)]>,
     ) -> Result<DesignMargins, MarginError> {
         match (&self.law, &self.filter) {
-            (ControlLaw::Lqg, Some(f)) => output_feedback_margins(plant, f, k, 0.0, scope, modal),
+            (ControlLaw::Lqg, Some(f)) => {
+                output_feedback_margins(plant, f, k, 0.0, scope, modal, closed)
+            }
             _ => state_feedback_margins(plant, k, modal, scope, closed),
         }
     }

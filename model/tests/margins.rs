@@ -121,7 +121,7 @@ fn margins_agree_with_an_independent_reference() {
             want["k_fro"].as_f64().unwrap(),
             1e-9,
         );
-        let m = output_feedback_margins(&ev.plant, &f, &k, 0.0, Scope::All, None).unwrap();
+        let m = output_feedback_margins(&ev.plant, &f, &k, 0.0, Scope::All, None, None).unwrap();
         check(&name, &m, &want);
         if pn == 1.0 {
             let want = case("lqg_bryson_pn1_5khz");
@@ -238,4 +238,54 @@ fn handed_poles_give_the_same_margin() {
         compared += 1;
     }
     assert!(compared >= 8, "only {compared} stable designs compared");
+}
+
+/// An LQG design's margins with the stationary loop's eigenvalues handed over (its Schur form
+/// from the fixed filter block): both breaks as with the loop's own eigenvalue problem, to
+/// 1e-9; an unstable list of the same trace is used (the loop reads unstable); a sampled
+/// analysis ignores the continuous list.
+#[test]
+fn handed_poles_give_the_same_lqg_margins() {
+    use hmas_model::closed_loop::ClosedLoop;
+    let mut cfg = Config::default();
+    cfg.control.controller = ControlLaw::Lqg;
+    cfg.sensing.process_noise = 1.0;
+    let ev = Evaluator::from_config(&cfg).unwrap();
+    let f = ev.filter.clone().unwrap();
+    for w in [REFERENCE_DESIGN, bryson_for(&cfg).unwrap()] {
+        let k = ev.lqr(&w).unwrap().k;
+        let cl: ClosedLoop = ev.closed_loop(&ev.plant, &k);
+        let poles = cl.poles().unwrap();
+        let own = output_feedback_margins(&ev.plant, &f, &k, 0.0, Scope::All, None, None).unwrap();
+        let handed =
+            output_feedback_margins(&ev.plant, &f, &k, 0.0, Scope::All, None, Some(&poles))
+                .unwrap();
+        close("LQG input α", handed.alpha(), own.alpha(), 1e-9);
+        let (ho, oo) = (handed.output.unwrap(), own.output.unwrap());
+        close(
+            "LQG output α",
+            ho.margins.multiloop.alpha,
+            oo.margins.multiloop.alpha,
+            1e-9,
+        );
+        let mut shifted = poles.clone();
+        let (i, j) = (0, poles.len() - 1);
+        let d = 1e-9 * (poles[i].0.abs() + poles[j].0.abs());
+        shifted[i].0 += poles[i].0.abs() + d;
+        shifted[j].0 -= poles[i].0.abs() + d;
+        let used =
+            output_feedback_margins(&ev.plant, &f, &k, 0.0, Scope::All, None, Some(&shifted))
+                .unwrap();
+        assert!(
+            !used.input.stable,
+            "handed poles decide the LQG loop's stability"
+        );
+        let sampled =
+            output_feedback_margins(&ev.plant, &f, &k, 2e-4, Scope::All, None, Some(&shifted))
+                .unwrap();
+        assert!(
+            sampled.input.stable,
+            "a sampled loop must not take continuous poles"
+        );
+    }
 }

@@ -68,7 +68,9 @@ pub fn input_profile(
 
 /// Output feedback: K on the estimate of `filter`, on `plant` (whose own sensor rows the
 /// controller sees), continuous (`dt` = 0) or sampled every `dt` with the plant held by a
-/// zero-order hold and the controller of [`Filter::controller_zoh`].
+/// zero-order hold and the controller of [`Filter::controller_zoh`]. `closed`: the
+/// eigenvalues of the continuous closed loop when the caller has them (see
+/// [`super::analyse_with_poles`]; both breaks have the same closed loop).
 pub fn output_feedback_margins(
     plant: &Plant,
     filter: &Filter,
@@ -76,9 +78,12 @@ pub fn output_feedback_margins(
     dt: f64,
     scope: Scope,
     plant_modal: Option<&Modal>,
+    closed: Option<&[(f64, f64)]>,
 ) -> Result<DesignMargins, MarginError> {
-    // The cached modal form is of the continuous plant (A, B_u) only.
+    // The cached modal form is of the continuous plant (A, B_u) only, and so are the closed
+    // loop's eigenvalues a caller hands over.
     let plant_modal = plant_modal.filter(|_| dt == 0.0);
+    let closed = closed.filter(|_| dt == 0.0);
     let (sensed, ctrl) = if dt > 0.0 {
         let (c_m, d_m) = filter.sensed(plant);
         let (phi, gamma) = zoh(&plant.a, &plant.b_u, dt);
@@ -98,7 +103,7 @@ pub fn output_feedback_margins(
     } else {
         (continuous_sensed(plant, filter), filter.controller(k))
     };
-    let input = output_feedback_analysis(&sensed, &ctrl, false, plant_modal, scope)?;
+    let input = output_feedback_analysis(&sensed, &ctrl, false, plant_modal, scope, closed)?;
     let output = if scope == Scope::All {
         Some(output_feedback_analysis(
             &sensed,
@@ -106,6 +111,7 @@ pub fn output_feedback_margins(
             true,
             plant_modal,
             scope,
+            closed,
         )?)
     } else {
         None
@@ -145,7 +151,7 @@ pub fn sampled_check(
     let ctrl = filter
         .controller_zoh(k, dt)
         .map_err(|_| MarginError::NotFinite)?;
-    let margins = output_feedback_margins(plant, filter, k, dt, Scope::All, None)?;
+    let margins = output_feedback_margins(plant, filter, k, dt, Scope::All, None, None)?;
     Ok(SampledCheck {
         rate_hz,
         loop_radius: margins.input.stability,

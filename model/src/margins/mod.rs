@@ -682,9 +682,10 @@ pub fn output_feedback_analysis(
     at_output: bool,
     plant_modal: Option<&Modal>,
     scope: Scope,
+    closed: Option<&[(f64, f64)]>,
 ) -> Result<LoopMargins, MarginError> {
     let (sys, g1, g2) = output_feedback_series(p, ctrl, at_output, plant_modal)?;
-    analyse_response(sys, |sys| Response::series(sys, g1, g2), scope)
+    analyse_inner(sys, |sys| Response::series(sys, g1, g2), scope, closed)
 }
 
 /// [`output_feedback_analysis`]'s margins over frequency at the plant input.
