@@ -173,6 +173,18 @@ fn the_requirement_scope_is_exact_below_and_safe_above() {
     }
 }
 
+/// `poles` with the first one's real part moved just into the right half-plane and the last
+/// one's moved back by as much: a list of the same trace (so it passes the size and trace
+/// test of a handed list) that reads unstable.
+fn unstable_same_trace(poles: &[(f64, f64)]) -> Vec<(f64, f64)> {
+    let mut shifted = poles.to_vec();
+    let (i, j) = (0, poles.len() - 1);
+    let step = poles[i].0.abs() + 1e-9 * (poles[i].0.abs() + poles[j].0.abs());
+    shifted[i].0 += step;
+    shifted[j].0 -= step;
+    shifted
+}
+
 /// The closed-loop eigenvalues a caller hands over (the stationary response's Schur form of
 /// A − B_u K) give the margin of the loop's own eigenvalue problem: on the best known design
 /// and on box draws, α to 1e-9; a list that is not this loop's size is not used.
@@ -224,11 +236,7 @@ fn handed_poles_give_the_same_margin() {
             refused, own,
             "a list that is not the loop's must not be used"
         );
-        let mut shifted = poles.clone();
-        let (i, j) = (0, poles.len() - 1);
-        let d = 1e-9 * (poles[i].0.abs() + poles[j].0.abs());
-        shifted[i].0 += poles[i].0.abs() + d;
-        shifted[j].0 -= poles[i].0.abs() + d;
+        let shifted = unstable_same_trace(&poles);
         let used =
             state_feedback_margins(&ev.plant, &sol.k, None, Scope::All, Some(&shifted)).unwrap();
         assert!(
@@ -268,11 +276,7 @@ fn handed_poles_give_the_same_lqg_margins() {
             oo.margins.multiloop.alpha,
             1e-9,
         );
-        let mut shifted = poles.clone();
-        let (i, j) = (0, poles.len() - 1);
-        let d = 1e-9 * (poles[i].0.abs() + poles[j].0.abs());
-        shifted[i].0 += poles[i].0.abs() + d;
-        shifted[j].0 -= poles[i].0.abs() + d;
+        let shifted = unstable_same_trace(&poles);
         let used =
             output_feedback_margins(&ev.plant, &f, &k, 0.0, Scope::All, None, Some(&shifted))
                 .unwrap();
