@@ -19,6 +19,9 @@ use crate::math as m;
 use crate::road::RoadSpectrum;
 use std::f64::consts::PI;
 
+#[cfg(target_arch = "x86_64")]
+mod zmm;
+
 #[derive(Debug, Clone)]
 pub struct Stationary {
     pub spectrum: RoadSpectrum,
@@ -614,6 +617,9 @@ pub(crate) struct Response {
     cz: Vec<[f64; N_OUT_CL]>,
     pub(crate) d: Vec<[f64; 4]>,
     tau: f64,
+    /// Whether the eight-lane solves run in AVX-512 registers ([`zmm`]): the CPU has AVX-512F
+    /// and the wide kernels are allowed. The values are the same either way.
+    zmm: bool,
 }
 
 impl Response {
@@ -642,6 +648,10 @@ impl Response {
             k += size;
         }
         blocks.reverse();
+        #[cfg(target_arch = "x86_64")]
+        let zmm = crate::linalg::dense::simd::wide();
+        #[cfg(not(target_arch = "x86_64"))]
+        let zmm = false;
         Response {
             t,
             blocks,
@@ -649,6 +659,7 @@ impl Response {
             cz,
             d,
             tau,
+            zmm,
         }
     }
 
@@ -657,6 +668,17 @@ impl Response {
     #[inline(always)]
     pub(crate) fn respond(&self, w: f64, x: &mut [[f64; 4]]) -> [[f64; 4]; N_OUT_CL] {
         self.respond_lanes::<4, 1>(&[w], x)
+    }
+
+    /// [`Self::respond_lanes`] for two frequencies, in AVX-512 registers where the CPU has them.
+    #[inline(always)]
+    fn respond8(&self, w: &[f64; 2], x: &mut [[f64; 8]]) -> [[f64; 8]; N_OUT_CL] {
+        #[cfg(target_arch = "x86_64")]
+        if self.zmm {
+            // SAFETY: `zmm` is set only when the CPU has AVX-512F; `x` holds n rows.
+            return unsafe { zmm::respond8(self, w, x) };
+        }
+        self.respond_lanes::<8, 2>(w, x)
     }
 
     /// [`Self::respond`] for `G` groups of four lanes at once, group g at ω = `w[g]`: every
@@ -833,7 +855,7 @@ impl Response {
                 ]);
             }
         }
-        let mut y = self.respond_lanes::<8, 2>(&w, x);
+        let mut y = self.respond8(&w, x);
         // (Loops, not `array::from_fn`: its closure would not be inlined into the AVX copy.)
         let mut out = [[0.0; N_OUT_CL]; 2];
         for (g, psd) in out.iter_mut().enumerate() {
@@ -869,7 +891,7 @@ impl Response {
         for (r, v) in x.iter_mut().enumerate() {
             *v = [zb[0][r], 0.0, zb[1][r], 0.0, zb[2][r], 0.0, zb[3][r], 0.0];
         }
-        let y = self.respond_lanes::<8, 2>(&[w, w], x);
+        let y = self.respond8(&[w, w], x);
         let mut yf = [[0.0; 4]; N_OUT_CL];
         let mut yr = [[0.0; 4]; N_OUT_CL];
         for j in 0..N_OUT_CL {

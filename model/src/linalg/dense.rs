@@ -305,30 +305,39 @@ fn padded<const LD: usize>(a: &mut [f64], n: usize, rel_pivot: f64) -> bool {
 /// [`gauss_jordan_body`] on n columns of `LD` rows, the rows from n on zero (see [`padded`]).
 #[inline(always)]
 fn gauss_jordan_ld<const LD: usize>(a: &mut [f64], n: usize, rel_pivot: f64) -> bool {
-    gauss_jordan_strided(a, n, LD, rel_pivot)
+    let (mut rows, mut mk) = ([0usize; LD], [0.0f64; LD]);
+    gauss_jordan_strided(a, n, LD, rel_pivot, &mut rows[..n], &mut mk)
 }
 
 /// The portable body of [`gauss_jordan_inverse`].
 #[inline(always)]
 fn gauss_jordan_body(a: &mut [f64], n: usize, rel_pivot: f64) -> bool {
-    gauss_jordan_strided(a, n, n, rel_pivot) && a.iter().all(|v| v.is_finite())
+    let (mut rows, mut mk) = (vec![0usize; n], vec![0.0f64; n]);
+    gauss_jordan_strided(a, n, n, rel_pivot, &mut rows, &mut mk) && a.iter().all(|v| v.is_finite())
 }
 
 /// The elimination on n columns of `ld` ≥ n rows (the rows from n on are padding, updated like
-/// the others but never read into them). Whether the result is finite is the caller's check.
+/// the others but never read into them), with `rows` (n) and `mk` (ld) as scratch. Whether the
+/// result is finite is the caller's check.
 #[inline(always)]
-fn gauss_jordan_strided(a: &mut [f64], n: usize, ld: usize, rel_pivot: f64) -> bool {
+fn gauss_jordan_strided(
+    a: &mut [f64],
+    n: usize,
+    ld: usize,
+    rel_pivot: f64,
+    rows: &mut [usize],
+    mk: &mut [f64],
+) -> bool {
     if a.iter().any(|v| !v.is_finite()) {
         return false;
     }
-    let mut rows = vec![0usize; n];
-    let mut mk = vec![0.0f64; ld];
     let mut scale = 0.0f64;
     for k in 0..n {
-        // The largest |a_ik| first (a branch-free max), then its first position: a running
-        // arg-max mispredicts about every other comparison.
+        // The largest |a_ik| (in eight partial maxima: one running maximum is a chain of
+        // dependent comparisons, and a maximum does not depend on the order), then its first
+        // position. NaN compares false, so it is passed over as `f64::max` passes it over.
         let col = &a[k * ld + k..k * ld + n];
-        let best = col.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        let best = max_abs(col);
         let p = k + col.iter().position(|v| v.abs() == best).unwrap_or(0);
         scale = scale.max(best);
         if !(best.is_finite() && best > rel_pivot * scale) {
@@ -369,6 +378,25 @@ fn gauss_jordan_strided(a: &mut [f64], n: usize, ld: usize, rel_pivot: f64) -> b
         }
     }
     true
+}
+
+/// max |x_i| (0 for an empty slice), NaN passed over.
+#[inline(always)]
+fn max_abs(x: &[f64]) -> f64 {
+    let mut m = [0.0f64; 8];
+    let chunks = x.chunks_exact(8);
+    let rest = chunks.remainder();
+    for c in chunks {
+        for l in 0..8 {
+            let v = c[l].abs();
+            m[l] = if v > m[l] { v } else { m[l] };
+        }
+    }
+    for (l, v) in rest.iter().enumerate() {
+        let v = v.abs();
+        m[l] = if v > m[l] { v } else { m[l] };
+    }
+    m.iter().fold(0.0f64, |a, &b| if b > a { b } else { a })
 }
 
 /// Allows (the default) or forbids the AVX-512 builds of the kernels for the whole process.
