@@ -616,6 +616,9 @@ pub(crate) struct Response {
     /// C Z by state: `cz[r][j]` is output j's coefficient on Schur coordinate r.
     cz: Vec<[f64; N_OUT_CL]>,
     pub(crate) d: Vec<[f64; 4]>,
+    /// D by input and output, two registers' worth of outputs (the rest zero): `dt[h][i][k]`
+    /// is input i's feedthrough to output 8h + k, for the AVX-512 PSD ([`zmm::psds8`]).
+    dt: [[[f64; 8]; 4]; 2],
     tau: f64,
     /// Whether the eight-lane solves run in AVX-512 registers ([`zmm`]): the CPU has AVX-512F
     /// and the wide kernels are allowed. The values are the same either way.
@@ -632,7 +635,7 @@ impl Response {
         let cz = (0..n)
             .map(|r| std::array::from_fn(|j| cz_m[(j, r)]))
             .collect();
-        let d = (0..N_OUT_CL)
+        let d: Vec<[f64; 4]> = (0..N_OUT_CL)
             .map(|j| std::array::from_fn(|i| cl.d[(j, i)]))
             .collect();
         let t = sch.t.clone();
@@ -652,12 +655,19 @@ impl Response {
         let zmm = crate::linalg::dense::simd::wide();
         #[cfg(not(target_arch = "x86_64"))]
         let zmm = false;
+        let mut dt = [[[0.0; 8]; 4]; 2];
+        for (j, dj) in d.iter().enumerate() {
+            for (i, &v) in dj.iter().enumerate() {
+                dt[j / 8][i][j % 8] = v;
+            }
+        }
         Response {
             t,
             blocks,
             zb,
             cz,
             d,
+            dt,
             tau,
             zmm,
         }
@@ -855,7 +865,14 @@ impl Response {
                 ]);
             }
         }
-        let mut y = self.respond8(&w, x);
+        #[cfg(target_arch = "x86_64")]
+        if self.zmm {
+            let gq = [0, 1].map(|g| spec.g_q(f[g]));
+            let coh = [0, 1].map(|g| spec.coherence(f[g] / spec.v));
+            // SAFETY: `zmm` is set only when the CPU has AVX-512F; `x` holds n rows.
+            return unsafe { zmm::psds8(self, &w, &e, gq, coh, x) };
+        }
+        let mut y = self.respond_lanes::<8, 2>(&w, x);
         // (Loops, not `array::from_fn`: its closure would not be inlined into the AVX copy.)
         let mut out = [[0.0; N_OUT_CL]; 2];
         for (g, psd) in out.iter_mut().enumerate() {

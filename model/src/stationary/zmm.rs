@@ -68,6 +68,31 @@ pub(super) unsafe fn respond8(
     let n = resp.zb[0].len();
     assert!(x.len() >= n, "respond8: x must hold n rows");
     let px = x.as_mut_ptr() as *mut f64;
+    back_substitute(resp, w, px);
+    // The outputs five at a time, each over the states in order.
+    const GROUP: usize = 5;
+    let mut y = [[0.0f64; 8]; N_OUT_CL];
+    for g in 0..N_OUT_CL / GROUP {
+        let mut acc = [_mm512_setzero_pd(); GROUP];
+        for (r, cr) in resp.cz.iter().enumerate().take(n) {
+            let xr = load(px, r);
+            for (o, a) in acc.iter_mut().enumerate() {
+                *a = axpy(*a, cr[GROUP * g + o], xr);
+            }
+        }
+        for (o, a) in acc.iter().enumerate() {
+            _mm512_storeu_pd(y[GROUP * g + o].as_mut_ptr(), *a);
+        }
+    }
+    y
+}
+
+/// (jωI − T) x = r in place for the two groups of four lanes of the n rows at `px`, the
+/// portable solve's panels and order.
+#[inline]
+#[target_feature(enable = "avx512f")]
+unsafe fn back_substitute(resp: &Response, w: &[f64; 2], px: *mut f64) {
+    let n = resp.zb[0].len();
     let t = &resp.t;
     let blocks = &resp.blocks;
     // The panels of the portable solve: up to PANEL columns block by block, then the rows
@@ -103,22 +128,73 @@ pub(super) unsafe fn respond8(
         }
         b = e;
     }
-    // The outputs five at a time, each over the states in order.
-    const GROUP: usize = 5;
-    let mut y = [[0.0f64; 8]; N_OUT_CL];
-    for g in 0..N_OUT_CL / GROUP {
-        let mut acc = [_mm512_setzero_pd(); GROUP];
-        for (r, cr) in resp.cz.iter().enumerate().take(n) {
-            let xr = load(px, r);
-            for (o, a) in acc.iter_mut().enumerate() {
-                *a = axpy(*a, cr[GROUP * g + o], xr);
-            }
-        }
-        for (o, a) in acc.iter().enumerate() {
-            _mm512_storeu_pd(y[GROUP * g + o].as_mut_ptr(), *a);
+}
+
+/// The one-sided PSD of every output at the node pair of `x` (the two tracks' right-hand
+/// sides, the delay folded in, at ω = `w[g]`): [`super::Response::output_psds`]' values bit
+/// for bit. After the solve the outputs are projected with the lanes and the outputs
+/// exchanged (each lane's fifteen outputs in two registers, the same sums over the states in
+/// the same order), so that the feedthrough and the PSD run on all outputs at once instead of
+/// one output's lanes at a time.
+///
+/// # Safety
+/// The CPU must support AVX-512F, and `x` must hold at least n rows.
+#[target_feature(enable = "avx512f")]
+pub(super) unsafe fn psds8(
+    resp: &Response,
+    w: &[f64; 2],
+    e: &[(f64, f64); 2],
+    gq: [f64; 2],
+    coh: [f64; 2],
+    x: &mut [[f64; 8]],
+) -> [[f64; N_OUT_CL]; 2] {
+    let n = resp.zb[0].len();
+    assert!(x.len() >= n, "psds8: x must hold n rows");
+    const _: () = assert!(N_OUT_CL > 8 && N_OUT_CL <= 16);
+    const TAIL: __mmask8 = ((1u32 << (N_OUT_CL - 8)) - 1) as __mmask8;
+    let px = x.as_mut_ptr() as *mut f64;
+    back_substitute(resp, w, px);
+    // y[l] = Σ_r (C Z)[·, r] x_r[l]: lane l's outputs 0..8 and 8..N_OUT_CL.
+    let mut y = [[_mm512_setzero_pd(); 2]; 8];
+    for (r, cr) in resp.cz.iter().enumerate().take(n) {
+        let c0 = _mm512_loadu_pd(cr.as_ptr());
+        let c1 = _mm512_maskz_loadu_pd(TAIL, cr.as_ptr().add(8));
+        let xr = &x[r];
+        for (l, yl) in y.iter_mut().enumerate() {
+            let v = _mm512_set1_pd(xr[l]);
+            yl[0] = _mm512_add_pd(yl[0], _mm512_mul_pd(c0, v));
+            yl[1] = _mm512_add_pd(yl[1], _mm512_mul_pd(c1, v));
         }
     }
-    y
+    let mut out = [[0.0f64; N_OUT_CL]; 2];
+    for g in 0..2 {
+        let (dc, ds) = e[g];
+        let (dc, ds) = (_mm512_set1_pd(dc), _mm512_set1_pd(ds));
+        let (gq, coh2) = (_mm512_set1_pd(gq[g]), _mm512_set1_pd(2.0 * coh[g]));
+        let mut p = [0.0f64; 16];
+        for h in 0..2 {
+            let d = &resp.dt[h];
+            let [d0, d1, d2, d3] = [0, 1, 2, 3].map(|i| _mm512_loadu_pd(d[i].as_ptr()));
+            // y_j += D_j (q1 + q3 delayed, q2 + q4 delayed).
+            let lr = _mm512_add_pd(y[4 * g][h], _mm512_add_pd(d0, _mm512_mul_pd(dc, d2)));
+            let li = _mm512_add_pd(y[4 * g + 1][h], _mm512_mul_pd(ds, d2));
+            let rr = _mm512_add_pd(y[4 * g + 2][h], _mm512_add_pd(d1, _mm512_mul_pd(dc, d3)));
+            let ri = _mm512_add_pd(y[4 * g + 3][h], _mm512_mul_pd(ds, d3));
+            // g (lr² + li² + rr² + ri² + 2γ (lr rr + li ri)), summed left to right.
+            let sq = _mm512_add_pd(
+                _mm512_add_pd(
+                    _mm512_add_pd(_mm512_mul_pd(lr, lr), _mm512_mul_pd(li, li)),
+                    _mm512_mul_pd(rr, rr),
+                ),
+                _mm512_mul_pd(ri, ri),
+            );
+            let cross = _mm512_add_pd(_mm512_mul_pd(lr, rr), _mm512_mul_pd(li, ri));
+            let v = _mm512_mul_pd(gq, _mm512_add_pd(sq, _mm512_mul_pd(coh2, cross)));
+            _mm512_storeu_pd(p.as_mut_ptr().add(8 * h), v);
+        }
+        out[g].copy_from_slice(&p[..N_OUT_CL]);
+    }
+    out
 }
 
 /// x_i += Σ_c T[i, cols[c]] x_{cols[c]} for the rows i < `lo`, the columns in the order given.
@@ -236,7 +312,8 @@ mod tests {
     /// The AVX-512 solve against the portable eight-lane solve, bit for bit, on box-drawn
     /// closed loops (1 × 1 and 2 × 2 blocks, panels of every width), frequencies from 10⁻³ to
     /// 10⁴ Hz and on the resonances, and right-hand sides with every lane different (so that a
-    /// lane swapped or a term taken in another order would show).
+    /// lane swapped or a term taken in another order would show); and the node pair's PSDs
+    /// ([`super::psds8`], outputs and lanes exchanged) against the portable `output_psds`.
     #[test]
     fn the_avx512_solve_is_the_portable_one_bit_for_bit() {
         if !crate::linalg::dense::simd::wide() {
@@ -245,6 +322,10 @@ mod tests {
         }
         let cfg = Config::default();
         let ev = Evaluator::new(&cfg, EvaluatorKind::Stationary, ScenarioKind::Random).unwrap();
+        let crate::evaluator::Response::Stationary(grid) = &ev.nominal().response else {
+            unreachable!("a stationary evaluator")
+        };
+        let spec = &grid.spectrum;
         let mut seed = 8u64;
         let (mut loops, mut solves, mut pairs) = (0, 0, 0);
         while loops < 40 {
@@ -256,7 +337,7 @@ mod tests {
                 continue;
             };
             loops += 1;
-            let resp = Response::new(&cl, &sch, 0.0);
+            let mut resp = Response::new(&cl, &sch, spec.delay());
             assert!(resp.zmm, "the wide kernels are allowed here");
             pairs += resp.blocks.iter().filter(|b| b.1 == 2).count();
             let mut freqs: Vec<f64> = (0..8).map(|i| 10f64.powf(-3.0 + i as f64)).collect();
@@ -281,6 +362,16 @@ mod tests {
                     |y: &[[f64; 8]]| y.iter().flatten().map(|v| v.to_bits()).collect::<Vec<_>>();
                 assert_eq!(bits(&portable), bits(&wide), "outputs at ω = {w:?}");
                 assert_eq!(bits(&a), bits(&b), "states at ω = {w:?}");
+                let f = w.map(|w| w / (2.0 * std::f64::consts::PI));
+                let psd = |resp: &Response, x: &mut Vec<[f64; 8]>| {
+                    let p = resp.output_psds(f, spec, x);
+                    p.iter().flatten().map(|v| v.to_bits()).collect::<Vec<_>>()
+                };
+                let wide = psd(&resp, &mut a);
+                resp.zmm = false;
+                let portable = psd(&resp, &mut a);
+                resp.zmm = true;
+                assert_eq!(portable, wide, "PSDs at f = {f:?}");
                 solves += 1;
             }
         }
