@@ -602,6 +602,9 @@ pub(crate) const GAUSS_W: [f64; GAUSS_ORDER] = [
     0.101_228_536_290_376_26,
 ];
 
+/// The widest panel of the back substitution, in columns (one or more diagonal blocks).
+const PANEL: usize = 4;
+
 /// The closed loop in real Schur coordinates: A = Z T Zᵀ with T quasi-upper-triangular, Zᵀ b and
 /// C Z precomputed. (sI − T) needs no elimination, only a back substitution with real
 /// coefficients; the two tracks' real and imaginary parts travel together as the four lanes of
@@ -611,6 +614,9 @@ pub(crate) struct Response {
     t: Vec<f64>,
     /// Diagonal blocks (first row, size 1 or 2), bottom to top.
     blocks: Vec<(usize, usize)>,
+    /// The back substitution's panels, bottom to top: the blocks `b..e` of [`Self::blocks`],
+    /// as many as fit in [`PANEL`] columns.
+    panels: Vec<(usize, usize)>,
     /// Zᵀ b_i of the four wheel inputs.
     pub(crate) zb: [Vec<f64>; 4],
     /// C Z by state: `cz[r][j]` is output j's coefficient on Schur coordinate r.
@@ -620,8 +626,9 @@ pub(crate) struct Response {
     /// is input i's feedthrough to output 8h + k, for the AVX-512 PSD ([`zmm::psds8`]).
     dt: [[[f64; 8]; 4]; 2],
     tau: f64,
-    /// Whether the eight-lane solves run in AVX-512 registers ([`zmm`]): the CPU has AVX-512F
-    /// and the wide kernels are allowed. The values are the same either way.
+    /// Whether the eight-lane solves and a node pair's PSDs run in AVX-512 registers ([`zmm`]):
+    /// the CPU had AVX-512F and the wide kernels were allowed when this response was built.
+    /// The values are the same either way.
     zmm: bool,
 }
 
@@ -651,6 +658,17 @@ impl Response {
             k += size;
         }
         blocks.reverse();
+        let mut panels = Vec::new();
+        let mut b = 0;
+        while b < blocks.len() {
+            let (mut e, mut width) = (b, 0);
+            while e < blocks.len() && width + blocks[e].1 <= PANEL {
+                width += blocks[e].1;
+                e += 1;
+            }
+            panels.push((b, e));
+            b = e;
+        }
         #[cfg(target_arch = "x86_64")]
         let zmm = crate::linalg::dense::simd::wide();
         #[cfg(not(target_arch = "x86_64"))]
@@ -664,6 +682,7 @@ impl Response {
         Response {
             t,
             blocks,
+            panels,
             zb,
             cz,
             d,
@@ -704,24 +723,16 @@ impl Response {
         debug_assert_eq!(L, 4 * G);
         let n = self.zb[0].len();
         // (jωI − T) x = r, bottom block first; a solved block moves T[0..k, block] x_block
-        // to the right-hand sides above it. The blocks go in panels of up to PANEL columns:
-        // inside a panel block by block, then the rows above the panel take all the panel's
-        // columns in one pass (each row loaded and stored once, not once per column). Every
-        // row still receives the columns in the same order, so the sums are the same.
-        const PANEL: usize = 4;
+        // to the right-hand sides above it. The blocks go in `panels`: inside a panel block
+        // by block, then the rows above the panel take all the panel's columns in one pass
+        // (each row loaded and stored once, not once per column). Every row still receives
+        // the columns in the same order, so the sums are the same.
         let t = &self.t;
-        let blocks = &self.blocks;
-        let mut b = 0;
-        while b < blocks.len() {
-            let (mut e, mut width) = (b, 0);
-            while e < blocks.len() && width + blocks[e].1 <= PANEL {
-                width += blocks[e].1;
-                e += 1;
-            }
-            let lo = blocks[e - 1].0;
+        for &(b, e) in &self.panels {
+            let lo = self.blocks[e - 1].0;
             let mut cols = [0usize; PANEL];
             let mut count = 0;
-            for &(k, size) in &blocks[b..e] {
+            for &(k, size) in &self.blocks[b..e] {
                 self.solve_block::<L, G>(w, x, k, size);
                 for col in k..k + size {
                     let xc = x[col];
@@ -739,7 +750,6 @@ impl Response {
                 3 => update_above::<L, 3>(x, t, n, lo, [cols[0], cols[1], cols[2]]),
                 _ => update_above::<L, 4>(x, t, n, lo, cols),
             }
-            b = e;
         }
         // A few outputs at a time, each over the states in order (the same sums as state by
         // state over all outputs): fifteen outputs of eight lanes would not fit in the
@@ -774,14 +784,11 @@ impl Response {
         // does the scalar formula's operations (a − b is a + (−b), products and sums commute
         // in IEEE arithmetic), so the values are those of the scalar solve bit for bit.
         let (t, n) = (&self.t, self.zb[0].len());
+        let (ps, qs) = block_scalars(t, n, w, k, size);
         let mut pl = [0.0f64; L];
         let mut ql = [0.0f64; L];
         if size == 1 {
-            // x_k = r_k / (jω − t) = r_k (−t − jω) / (t² + ω²) = r_k (p + jq).
-            let tk = t[k + k * n];
-            for (g, &w) in w.iter().enumerate() {
-                let den = 1.0 / (tk * tk + w * w);
-                let (p, q) = (-tk * den, -w * den);
+            for (g, (&p, &q)) in ps.iter().zip(&qs).enumerate() {
                 for l in 4 * g..4 * g + 4 {
                     pl[l] = p;
                     ql[l] = if l & 1 == 0 { -q } else { q };
@@ -799,10 +806,7 @@ impl Response {
             let (b, d) = (t[k + (k + 1) * n], t[k + 1 + (k + 1) * n]);
             let mut wl = [0.0f64; L];
             for (g, &w) in w.iter().enumerate() {
-                // det = (s − a)(s − d) − bc = (ad − bc − ω²) − jω(a + d); 1/det = (p, q).
-                let (dr, di) = (a * d - b * c - w * w, -w * (a + d));
-                let m = 1.0 / (dr * dr + di * di);
-                let (p, q) = (dr * m, -di * m);
+                let (p, q) = (ps[g], qs[g]);
                 for l in 4 * g..4 * g + 4 {
                     let re = l & 1 == 0;
                     pl[l] = p;
@@ -865,10 +869,12 @@ impl Response {
                 ]);
             }
         }
+        let (mut gq, mut coh) = ([0.0; 2], [0.0; 2]);
+        for g in 0..2 {
+            (gq[g], coh[g]) = (spec.g_q(f[g]), spec.coherence(f[g] / spec.v));
+        }
         #[cfg(target_arch = "x86_64")]
         if self.zmm {
-            let gq = [0, 1].map(|g| spec.g_q(f[g]));
-            let coh = [0, 1].map(|g| spec.coherence(f[g] / spec.v));
             // SAFETY: `zmm` is set only when the CPU has AVX-512F; `x` holds n rows.
             return unsafe { zmm::psds8(self, &w, &e, gq, coh, x) };
         }
@@ -878,8 +884,7 @@ impl Response {
         for (g, psd) in out.iter_mut().enumerate() {
             let (dc, ds) = e[g];
             let o = 4 * g;
-            let gq = spec.g_q(f[g]);
-            let coh = spec.coherence(f[g] / spec.v);
+            let (gq, coh) = (gq[g], coh[g]);
             for ((yj, d), p) in y.iter_mut().zip(&self.d).zip(psd.iter_mut()) {
                 // y_j += D_j (q1 + q3 delayed, q2 + q4 delayed).
                 yj[o] += d[0] + dc * d[2];
@@ -936,6 +941,38 @@ impl Response {
         let (yf, yr) = self.wheels(f, x);
         split_from_wheels(spec, f, &yf, &yr)
     }
+}
+
+/// The scalars (p, q) of the diagonal block of T at row `k` (size 1 or 2) for each ω of `w`,
+/// which the portable and the AVX-512 solve both take from here: for a 1 × 1 block
+/// 1/(jω − t) = (−t − jω)/(t² + ω²); for a 2 × 2 block [[a, b], [c, d]] the inverse of
+/// det(jωI − block) = (ad − bc − ω²) − jω(a + d).
+#[inline(always)]
+fn block_scalars<const G: usize>(
+    t: &[f64],
+    n: usize,
+    w: &[f64; G],
+    k: usize,
+    size: usize,
+) -> ([f64; G], [f64; G]) {
+    let mut p = [0.0f64; G];
+    let mut q = [0.0f64; G];
+    if size == 1 {
+        let tk = t[k + k * n];
+        for g in 0..G {
+            let den = 1.0 / (tk * tk + w[g] * w[g]);
+            (p[g], q[g]) = (-tk * den, -w[g] * den);
+        }
+    } else {
+        let (a, c) = (t[k + k * n], t[k + 1 + k * n]);
+        let (b, d) = (t[k + (k + 1) * n], t[k + 1 + (k + 1) * n]);
+        for g in 0..G {
+            let (dr, di) = (a * d - b * c - w[g] * w[g], -w[g] * (a + d));
+            let m = 1.0 / (dr * dr + di * di);
+            (p[g], q[g]) = (dr * m, -di * m);
+        }
+    }
+    (p, q)
 }
 
 /// x_i += Σ_c T[i, cols[c]] x_{cols[c]} for the rows i < `lo`, the columns in the order given

@@ -1,4 +1,5 @@
-//! [`Response::respond_lanes`] for two frequencies (eight lanes) in AVX-512 registers.
+//! [`Response::respond_lanes`] for two frequencies (eight lanes), and a node pair's PSDs, in
+//! AVX-512 registers.
 //!
 //! Why a hand-written copy: the eight lanes of one node pair are one zmm register, so every row
 //! update is one multiply and one add instead of two of each, and the loads and stores halve.
@@ -9,7 +10,7 @@
 //! values are those of [`Response::respond_lanes`] bit for bit (`model/tests/wide_kernels.rs`
 //! and the tests of this module compare them).
 
-use super::{Response, N_OUT_CL};
+use super::{block_scalars, Response, N_OUT_CL, PANEL};
 use std::arch::x86_64::*;
 
 /// Lanes whose (re, im) position is odd: the imaginary parts.
@@ -95,16 +96,9 @@ unsafe fn back_substitute(resp: &Response, w: &[f64; 2], px: *mut f64) {
     let n = resp.zb[0].len();
     let t = &resp.t;
     let blocks = &resp.blocks;
-    // The panels of the portable solve: up to PANEL columns block by block, then the rows
-    // above the panel take all its columns in one pass, in the same column order.
-    const PANEL: usize = 4;
-    let mut b = 0;
-    while b < blocks.len() {
-        let (mut e, mut width) = (b, 0);
-        while e < blocks.len() && width + blocks[e].1 <= PANEL {
-            width += blocks[e].1;
-            e += 1;
-        }
+    // The portable solve's panels: block by block inside one, then the rows above it take all
+    // its columns in one pass, in the same column order.
+    for &(b, e) in &resp.panels {
         let lo = blocks[e - 1].0;
         let mut cols = [0usize; PANEL];
         let mut count = 0;
@@ -126,7 +120,6 @@ unsafe fn back_substitute(resp: &Response, w: &[f64; 2], px: *mut f64) {
             3 => update_above::<3>(px, t, n, lo, [cols[0], cols[1], cols[2]]),
             _ => update_above::<4>(px, t, n, lo, cols),
         }
-        b = e;
     }
 }
 
@@ -174,7 +167,14 @@ pub(super) unsafe fn psds8(
         let mut p = [0.0f64; 16];
         for h in 0..2 {
             let d = &resp.dt[h];
-            let [d0, d1, d2, d3] = [0, 1, 2, 3].map(|i| _mm512_loadu_pd(d[i].as_ptr()));
+            let (d0, d1) = (
+                _mm512_loadu_pd(d[0].as_ptr()),
+                _mm512_loadu_pd(d[1].as_ptr()),
+            );
+            let (d2, d3) = (
+                _mm512_loadu_pd(d[2].as_ptr()),
+                _mm512_loadu_pd(d[3].as_ptr()),
+            );
             // y_j += D_j (q1 + q3 delayed, q2 + q4 delayed).
             let lr = _mm512_add_pd(y[4 * g][h], _mm512_add_pd(d0, _mm512_mul_pd(dc, d2)));
             let li = _mm512_add_pd(y[4 * g + 1][h], _mm512_mul_pd(ds, d2));
@@ -220,33 +220,8 @@ unsafe fn update_above<const C: usize>(
     }
 }
 
-/// The scalars of the diagonal block at row `k` (size 1 or 2) at the two frequencies:
-/// (p, q) = 1/(jω − t) for a 1 × 1 block, 1/det of (jωI − block) for a 2 × 2 one, by the
-/// portable `solve_block`'s formulas.
-#[inline(always)]
-fn block_scalars(t: &[f64], n: usize, w: &[f64; 2], k: usize, size: usize) -> ([f64; 2], [f64; 2]) {
-    let mut p = [0.0f64; 2];
-    let mut q = [0.0f64; 2];
-    if size == 1 {
-        let tk = t[k + k * n];
-        for g in 0..2 {
-            let den = 1.0 / (tk * tk + w[g] * w[g]);
-            (p[g], q[g]) = (-tk * den, -w[g] * den);
-        }
-    } else {
-        let (a, c) = (t[k + k * n], t[k + 1 + k * n]);
-        let (b, d) = (t[k + (k + 1) * n], t[k + 1 + (k + 1) * n]);
-        for g in 0..2 {
-            let (dr, di) = (a * d - b * c - w[g] * w[g], -w[g] * (a + d));
-            let m = 1.0 / (dr * dr + di * di);
-            (p[g], q[g]) = (dr * m, -di * m);
-        }
-    }
-    (p, q)
-}
-
 /// The diagonal block at row `k` (size 1 or 2) of (jωI − T) x = r, in place, given its
-/// [`block_scalars`]: the portable `solve_block`'s lane operations in the same order.
+/// [`super::block_scalars`]: the portable `solve_block`'s lane operations in the same order.
 #[inline]
 #[target_feature(enable = "avx512f")]
 #[allow(clippy::too_many_arguments)]
@@ -310,7 +285,7 @@ mod tests {
     use crate::linalg::test_rng::lcg;
 
     /// The AVX-512 solve against the portable eight-lane solve, bit for bit, on box-drawn
-    /// closed loops (1 × 1 and 2 × 2 blocks, panels of every width), frequencies from 10⁻³ to
+    /// closed loops (1 × 1 and 2 × 2 blocks, panels as the greedy packing makes them), frequencies from 10⁻³ to
     /// 10⁴ Hz and on the resonances, and right-hand sides with every lane different (so that a
     /// lane swapped or a term taken in another order would show); and the node pair's PSDs
     /// ([`super::psds8`], outputs and lanes exchanged) against the portable `output_psds`.
