@@ -201,49 +201,77 @@ fn kill_9_mid_batch_gives_identical_results_and_respawns() {
     let path = write_config(&dir, "hmas.toml", &default_text());
     let ev = Evaluator::from_config(&cfg).unwrap();
     let mut pool = spawn(&path, ident(&cfg), 2, &dir).unwrap();
-    let victim = pool.worker_pids()[0].unwrap();
-    let done = pool.completed_counter();
-    let killer = std::thread::spawn(move || {
-        let t0 = Instant::now();
-        while done.load(Ordering::Relaxed) < 20 {
-            assert!(t0.elapsed() < Duration::from_secs(20), "no progress");
-            std::thread::sleep(Duration::from_micros(200));
-        }
-        let at = done.load(Ordering::Relaxed);
-        let st = std::process::Command::new("kill")
-            .args(["-9", &victim.to_string()])
-            .status()
-            .unwrap();
-        assert!(st.success());
-        at
-    });
     // Enough work that the victim still holds some when the kill lands: with 300 sets each
     // worker's share finished in ~0.1 s and the kill could arrive after the batch.
     let w = weights(3000, 7);
-    let t0 = Instant::now();
-    let got: Vec<Outcome> = pool
-        .evaluate_batch(0, &w)
-        .unwrap()
-        .iter()
-        .map(|o| o.0)
-        .collect();
-    let killed_at = killer.join().unwrap();
-    let stats = pool.stats();
-    eprintln!(
-        "kill batch took {:?}, killed after {killed_at} results, stats {stats:?}",
-        t0.elapsed()
+    let mut batch = 0;
+    // A kill that lands while the victim holds no candidate (still starting, or between
+    // answers on a loaded machine whose coordinator has not refilled it yet) tests no
+    // re-dispatch: then the scenario runs again with the respawned worker as the victim, at
+    // most five times. Every kill's batch must still be exact and lose nothing.
+    let mut kills = 0;
+    let mut victim = 0;
+    while kills < 5 {
+        victim = pool.worker_pids()[0].unwrap();
+        // The victim up and answering before the batch the kill lands in. Batches of 8,
+        // below the killer's 20.
+        let warm = weights(8, 6);
+        loop {
+            let wire = pool.evaluate_batch_wire(batch, &warm).unwrap();
+            batch += 1;
+            if wire.iter().any(|o| o.worker_id == 0) {
+                break;
+            }
+            assert!(batch < 200, "worker 0 never answered a warm-up batch");
+        }
+        let done = pool.completed_counter();
+        let killer = std::thread::spawn(move || {
+            let t0 = Instant::now();
+            while done.load(Ordering::Relaxed) < 20 {
+                assert!(t0.elapsed() < Duration::from_secs(20), "no progress");
+                std::thread::sleep(Duration::from_micros(200));
+            }
+            let at = done.load(Ordering::Relaxed);
+            let st = std::process::Command::new("kill")
+                .args(["-9", &victim.to_string()])
+                .status()
+                .unwrap();
+            assert!(st.success());
+            at
+        });
+        let t0 = Instant::now();
+        let got: Vec<Outcome> = pool
+            .evaluate_batch(batch, &w)
+            .unwrap()
+            .iter()
+            .map(|o| o.0)
+            .collect();
+        batch += 1;
+        kills += 1;
+        let killed_at = killer.join().unwrap();
+        let stats = pool.stats();
+        eprintln!(
+            "kill {kills}: batch took {:?}, killed after {killed_at} results, stats {stats:?}",
+            t0.elapsed()
+        );
+        assert!(killed_at < w.len() as _, "the kill happened mid-batch");
+        check_exact(&ev, &w, &got);
+        assert_eq!(stats.links.deaths, kills);
+        assert_eq!(stats.links.respawns, kills);
+        assert_eq!(stats.lost_candidates, 0);
+        if stats.redispatched >= 1 {
+            break;
+        }
+    }
+    assert!(
+        pool.stats().redispatched >= 1,
+        "the victim had work in flight in one of {kills} kills"
     );
-    assert!(killed_at < w.len() as _, "the kill happened mid-batch");
-    check_exact(&ev, &w, &got);
-    assert_eq!(stats.links.deaths, 1);
-    assert_eq!(stats.links.respawns, 1);
-    assert_eq!(stats.lost_candidates, 0);
-    assert!(stats.redispatched >= 1, "the victim had work in flight");
     let new_pid = pool.worker_pids()[0].unwrap();
     assert_ne!(new_pid, victim);
     // the respawned worker takes part in the next batch
     let w = weights(30, 8);
-    let wire = pool.evaluate_batch_wire(1, &w).unwrap();
+    let wire = pool.evaluate_batch_wire(batch, &w).unwrap();
     assert!(wire.iter().any(|o| o.worker_id == 0));
     let got: Vec<Outcome> = wire.iter().map(from_wire).collect();
     check_exact(&ev, &w, &got);
