@@ -104,7 +104,7 @@ impl Cm {
     }
 
     pub fn all_finite(&self) -> bool {
-        self.v.iter().all(|x| x.is_finite())
+        all_finite(&self.v)
     }
 
     /// Frobenius norm, safe against overflow and underflow.
@@ -281,25 +281,22 @@ pub fn gauss_jordan_inverse(a: &mut [f64], n: usize, rel_pivot: f64) -> bool {
 /// mix into the real ones, and each real entry sees the same operations in the same order,
 /// so the inverse is bitwise that of the unpadded elimination (tested).
 fn padded<const LD: usize>(a: &mut [f64], n: usize, rel_pivot: f64) -> bool {
+    #[cfg(target_arch = "x86_64")]
+    if simd::wide() {
+        // SAFETY: the CPU supports the features `gauss_jordan_padded_wide` is compiled for.
+        return unsafe { simd::gauss_jordan_padded_wide::<LD>(a, n, rel_pivot) } && all_finite(a);
+    }
     // LD × LD, not 32 × 32: zeroing the whole largest buffer was 1 % of an evaluation.
     let mut store = [[0.0f64; LD]; LD];
     let buf = &mut store.as_flattened_mut()[..LD * n];
     for j in 0..n {
         buf[j * LD..j * LD + n].copy_from_slice(&a[j * n..(j + 1) * n]);
     }
-    #[cfg(target_arch = "x86_64")]
-    let ok = if simd::wide() {
-        // SAFETY: the CPU supports the features `gauss_jordan_padded_wide` is compiled for.
-        unsafe { simd::gauss_jordan_padded_wide::<LD>(buf, n, rel_pivot) }
-    } else {
-        gauss_jordan_ld::<LD>(buf, n, rel_pivot)
-    };
-    #[cfg(not(target_arch = "x86_64"))]
     let ok = gauss_jordan_ld::<LD>(buf, n, rel_pivot);
     for j in 0..n {
         a[j * n..(j + 1) * n].copy_from_slice(&buf[j * LD..j * LD + n]);
     }
-    ok && a.iter().all(|v| v.is_finite())
+    ok && all_finite(a)
 }
 
 /// [`gauss_jordan_body`] on n columns of `LD` rows, the rows from n on zero (see [`padded`]).
@@ -380,6 +377,25 @@ fn gauss_jordan_strided(
     true
 }
 
+/// Whether every entry is finite, in eight partial sums of x − x (0 for a finite x, NaN for an
+/// infinite or NaN one, and NaN stays NaN): a vector loop, where `iter().all(is_finite)` is one
+/// compare and branch per entry (it was a tenth of the inverse's time).
+#[allow(clippy::eq_op)] // x − x is the point: 0 exactly when x is finite
+pub fn all_finite(x: &[f64]) -> bool {
+    let mut acc = [0.0f64; 8];
+    let chunks = x.chunks_exact(8);
+    let rest = chunks.remainder();
+    for c in chunks {
+        for l in 0..8 {
+            acc[l] += c[l] - c[l];
+        }
+    }
+    for (l, v) in rest.iter().enumerate() {
+        acc[l] += v - v;
+    }
+    acc.iter().all(|a| *a == 0.0)
+}
+
 /// max |x_i| (0 for an empty slice), NaN passed over.
 #[inline(always)]
 fn max_abs(x: &[f64]) -> f64 {
@@ -446,17 +462,18 @@ pub(crate) mod simd {
         super::gauss_jordan_body(a, n, rel_pivot)
     }
 
-    /// [`super::gauss_jordan_ld`] compiled for AVX-512.
+    /// [`super::padded`]'s elimination in AVX-512 registers, bit for bit, on the unpadded
+    /// n × n `a` (`linalg::inverse_zmm`).
     ///
     /// # Safety
-    /// The CPU must support AVX-512F ([`wide`]).
+    /// The CPU must support AVX-512F ([`wide`]); `LD` is the least of 8, 16, 24, 32 ≥ n.
     #[target_feature(enable = "avx512f")]
     pub unsafe fn gauss_jordan_padded_wide<const LD: usize>(
         a: &mut [f64],
         n: usize,
         rel_pivot: f64,
     ) -> bool {
-        super::gauss_jordan_ld::<LD>(a, n, rel_pivot)
+        super::all_finite(a) && crate::linalg::inverse_zmm::gauss_jordan::<LD>(a, n, rel_pivot)
     }
 
     /// [`super::gemm_acc_ld`]'s tiles compiled for AVX-512.
@@ -764,17 +781,43 @@ mod tests {
                     );
                 }
             }
-            // The padded (and, on x86-64, wide) path against the plain portable elimination.
+            // The padded (and, on x86-64, wide) path and the unpadded one against the
+            // textbook elimination, bit for bit.
             let mut portable = a.clone();
             assert!(gauss_jordan_body(&mut portable.v, n, 1e-14));
-            assert!(
-                portable
-                    .v
-                    .iter()
-                    .zip(&inv.v)
-                    .all(|(p, q)| p.to_bits() == q.to_bits()),
-                "n = {n}: not bitwise the unpadded elimination"
-            );
+            let mut textbook = a.clone();
+            assert!(textbook_gauss_jordan(&mut textbook.v, n, 1e-14));
+            for (path, got) in [("unpadded", &portable), ("padded", &inv)] {
+                assert!(
+                    got.v
+                        .iter()
+                        .zip(&textbook.v)
+                        .all(|(p, q)| p.to_bits() == q.to_bits()),
+                    "n = {n}: the {path} elimination is not bitwise the textbook one"
+                );
+            }
+        }
+        // Entries of equal magnitude (±1, ±2): ties for the pivot (certainly on the first
+        // step), which go to the first row in the interchanged order.
+        for n in [5usize, 13, 22, 30] {
+            let a = Cm::from_fn(n, n, |_, _| match (lcg(&mut s) * 8.0 + 4.0) as u32 {
+                0 | 1 => -2.0,
+                2 | 3 => -1.0,
+                4 | 5 => 1.0,
+                _ => 2.0,
+            });
+            let (mut inv, mut textbook) = (a.clone(), a.clone());
+            let ok = textbook_gauss_jordan(&mut textbook.v, n, 1e-14);
+            assert_eq!(gauss_jordan_inverse(&mut inv.v, n, 1e-14), ok, "n = {n}");
+            if ok {
+                assert!(
+                    inv.v
+                        .iter()
+                        .zip(&textbook.v)
+                        .all(|(p, q)| p.to_bits() == q.to_bits()),
+                    "n = {n}: ties broken differently from the textbook elimination"
+                );
+            }
         }
         // Rank 1 and a NaN: refused.
         let mut r1 = Cm::from_fn(4, 4, |i, j| (i + 1) as f64 * (j + 2) as f64);
@@ -782,6 +825,77 @@ mod tests {
         let mut nan = Cm::from_fn(3, 3, |i, j| if i == j { 1.0 } else { 0.0 });
         nan[(1, 1)] = f64::NAN;
         assert!(!gauss_jordan_inverse(&mut nan.v, 3, 1e-14));
+    }
+
+    /// Gauss–Jordan with partial pivoting as in a textbook: the row interchange in every
+    /// column, then each column's update, then its entry in the pivot row. The reference for
+    /// the order of the operations on each entry.
+    fn textbook_gauss_jordan(a: &mut [f64], n: usize, rel_pivot: f64) -> bool {
+        let mut rows = vec![0usize; n];
+        let mut scale = 0.0f64;
+        for k in 0..n {
+            let best = a[k * n + k..(k + 1) * n].iter().fold(0.0f64, |m, v| {
+                if v.abs() > m {
+                    v.abs()
+                } else {
+                    m
+                }
+            });
+            let p = k + a[k * n + k..(k + 1) * n]
+                .iter()
+                .position(|v| v.abs() == best)
+                .unwrap_or(0);
+            scale = scale.max(best);
+            if !(best.is_finite() && best > rel_pivot * scale) {
+                return false;
+            }
+            rows[k] = p;
+            for j in 0..n {
+                a.swap(k + j * n, p + j * n);
+            }
+            let mk = a[k * n..(k + 1) * n].to_vec();
+            let inv = 1.0 / mk[k];
+            for j in (0..n).filter(|&j| j != k) {
+                let col = &mut a[j * n..(j + 1) * n];
+                let akj = col[k] * inv;
+                for i in 0..n {
+                    col[i] -= mk[i] * akj;
+                }
+                col[k] = akj;
+            }
+            let col = &mut a[k * n..(k + 1) * n];
+            for i in 0..n {
+                col[i] = -mk[i] * inv;
+            }
+            col[k] = inv;
+        }
+        for k in (0..n).rev() {
+            for i in 0..n {
+                a.swap(i + k * n, i + rows[k] * n);
+            }
+        }
+        a.iter().all(|v| v.is_finite())
+    }
+
+    #[test]
+    fn all_finite_finds_every_infinity_and_nan() {
+        for len in [0usize, 1, 7, 8, 9, 22, 484] {
+            let x = vec![1.5f64; len];
+            assert!(all_finite(&x));
+            for at in 0..len {
+                for bad in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
+                    let mut y = x.clone();
+                    y[at] = bad;
+                    assert!(!all_finite(&y), "{bad} at {at} of {len}");
+                }
+            }
+        }
+        assert!(all_finite(&[
+            f64::MAX,
+            -f64::MAX,
+            f64::MIN_POSITIVE / 4.0,
+            -0.0
+        ]));
     }
 
     #[test]

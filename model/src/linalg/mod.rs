@@ -5,6 +5,8 @@
 pub mod dense;
 pub mod expm;
 pub mod fma;
+#[cfg(target_arch = "x86_64")]
+mod inverse_zmm;
 pub mod lyap;
 pub mod schur;
 
