@@ -286,6 +286,11 @@ fn padded<const LD: usize>(a: &mut [f64], n: usize, rel_pivot: f64) -> bool {
         // SAFETY: the CPU supports the features `gauss_jordan_padded_wide` is compiled for.
         return unsafe { simd::gauss_jordan_padded_wide::<LD>(a, n, rel_pivot) } && all_finite(a);
     }
+    padded_portable::<LD>(a, n, rel_pivot)
+}
+
+/// [`padded`] without the AVX-512 kernel: the portable elimination in a padded copy.
+fn padded_portable<const LD: usize>(a: &mut [f64], n: usize, rel_pivot: f64) -> bool {
     // LD × LD, not 32 × 32: zeroing the whole largest buffer was 1 % of an evaluation.
     let mut store = [[0.0f64; LD]; LD];
     let buf = &mut store.as_flattened_mut()[..LD * n];
@@ -787,7 +792,21 @@ mod tests {
             assert!(gauss_jordan_body(&mut portable.v, n, 1e-14));
             let mut textbook = a.clone();
             assert!(textbook_gauss_jordan(&mut textbook.v, n, 1e-14));
-            for (path, got) in [("unpadded", &portable), ("padded", &inv)] {
+            // The portable padded copy too, which the dispatcher skips on an AVX-512 machine.
+            let mut padded_copy = a.clone();
+            let ok = match n {
+                1..=8 => padded_portable::<8>(&mut padded_copy.v, n, 1e-14),
+                9..=16 => padded_portable::<16>(&mut padded_copy.v, n, 1e-14),
+                17..=24 => padded_portable::<24>(&mut padded_copy.v, n, 1e-14),
+                25..=32 => padded_portable::<32>(&mut padded_copy.v, n, 1e-14),
+                _ => gauss_jordan_body(&mut padded_copy.v, n, 1e-14),
+            };
+            assert!(ok, "n = {n}");
+            for (path, got) in [
+                ("unpadded", &portable),
+                ("dispatched", &inv),
+                ("portable padded", &padded_copy),
+            ] {
                 assert!(
                     got.v
                         .iter()
