@@ -838,6 +838,45 @@ mod tests {
                 );
             }
         }
+        // A tie after an interchange: the first pivot is row 2, so rows 0 and 2 trade places;
+        // the second column then ties between row 1 (second in the interchanged order) and
+        // row 0 (now third), and the textbook takes row 1, not the lowest row by index. The
+        // pivot row's zero in that column leaves the tie exact through the first update.
+        for n in [3usize, 5, 13, 22, 30] {
+            let a = Cm::from_fn(n, n, |i, j| match (i, j) {
+                (2, 0) => 4.0,
+                (2, 1) => 0.0,
+                (0, 1) => 3.0,
+                (1, 1) => -3.0,
+                _ => lcg(&mut s) - 0.5,
+            });
+            let (mut inv, mut textbook) = (a.clone(), a.clone());
+            assert!(textbook_gauss_jordan(&mut textbook.v, n, 1e-14), "n = {n}");
+            assert!(gauss_jordan_inverse(&mut inv.v, n, 1e-14), "n = {n}");
+            // Pivoting on row 0 instead gives other roundings: the test can tell them apart.
+            let mut other = a.clone();
+            for j in 0..n {
+                other.v.swap(j * n, j * n + 1);
+            }
+            assert!(textbook_gauss_jordan(&mut other.v, n, 1e-14));
+            let swapped_back =
+                Cm::from_fn(n, n, |i, j| other[(i, [1, 0].get(j).map_or(j, |&c| c))]);
+            assert!(
+                swapped_back
+                    .v
+                    .iter()
+                    .zip(&textbook.v)
+                    .any(|(p, q)| p.to_bits() != q.to_bits()),
+                "n = {n}: both tie-breaks give the same bits, the case tests nothing"
+            );
+            assert!(
+                inv.v
+                    .iter()
+                    .zip(&textbook.v)
+                    .all(|(p, q)| p.to_bits() == q.to_bits()),
+                "n = {n}: a tie after an interchange broken differently from the textbook"
+            );
+        }
         // Rank 1 and a NaN: refused.
         let mut r1 = Cm::from_fn(4, 4, |i, j| (i + 1) as f64 * (j + 2) as f64);
         assert!(!gauss_jordan_inverse(&mut r1.v, 4, 1e-14));
