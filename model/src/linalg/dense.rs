@@ -808,10 +808,7 @@ mod tests {
                 ("portable padded", &padded_copy),
             ] {
                 assert!(
-                    got.v
-                        .iter()
-                        .zip(&textbook.v)
-                        .all(|(p, q)| p.to_bits() == q.to_bits()),
+                    same_bits(&got.v, &textbook.v),
                     "n = {n}: the {path} elimination is not bitwise the textbook one"
                 );
             }
@@ -830,10 +827,7 @@ mod tests {
             assert_eq!(gauss_jordan_inverse(&mut inv.v, n, 1e-14), ok, "n = {n}");
             if ok {
                 assert!(
-                    inv.v
-                        .iter()
-                        .zip(&textbook.v)
-                        .all(|(p, q)| p.to_bits() == q.to_bits()),
+                    same_bits(&inv.v, &textbook.v),
                     "n = {n}: ties broken differently from the textbook elimination"
                 );
             }
@@ -862,18 +856,11 @@ mod tests {
             let swapped_back =
                 Cm::from_fn(n, n, |i, j| other[(i, [1, 0].get(j).map_or(j, |&c| c))]);
             assert!(
-                swapped_back
-                    .v
-                    .iter()
-                    .zip(&textbook.v)
-                    .any(|(p, q)| p.to_bits() != q.to_bits()),
+                !same_bits(&swapped_back.v, &textbook.v),
                 "n = {n}: both tie-breaks give the same bits, the case tests nothing"
             );
             assert!(
-                inv.v
-                    .iter()
-                    .zip(&textbook.v)
-                    .all(|(p, q)| p.to_bits() == q.to_bits()),
+                same_bits(&inv.v, &textbook.v),
                 "n = {n}: a tie after an interchange broken differently from the textbook"
             );
         }
@@ -883,6 +870,12 @@ mod tests {
         let mut nan = Cm::from_fn(3, 3, |i, j| if i == j { 1.0 } else { 0.0 });
         nan[(1, 1)] = f64::NAN;
         assert!(!gauss_jordan_inverse(&mut nan.v, 3, 1e-14));
+    }
+
+    /// Whether `x` and `y` hold the same numbers bit for bit (signs of zero and NaN payloads
+    /// included).
+    fn same_bits(x: &[f64], y: &[f64]) -> bool {
+        x.len() == y.len() && x.iter().zip(y).all(|(p, q)| p.to_bits() == q.to_bits())
     }
 
     /// Gauss–Jordan with partial pivoting as in a textbook: the row interchange in every
